@@ -14,7 +14,9 @@ group       required  what
 :func:`check_data_dir` tells which files of a directory are present and intact;
 :func:`fetch` downloads the missing ones, each to a temporary file that is verified and
 then renamed into place, so a directory never holds a partial or corrupt file under its
-final name.  Where the data directory is looked for is :mod:`depthpose.paths`' business.
+final name.  :func:`describe_files` makes manifest entries from a directory (for
+maintainers adding data).  Where the data directory is looked for is
+:mod:`depthpose.paths`' business.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cache
 from importlib import resources
@@ -178,13 +181,35 @@ def check_data_dir(root: str | os.PathLike, *, groups: Iterable[str] | None = No
                    verify: bool = True) -> DataReport:
     """Check every manifest file of `groups` (all by default) in the directory `root`.
 
-    With ``verify`` (the default) each present file is hashed; the whole data set
-    (72 MB) hashes in about 0.3 s, so there is little reason to skip it.
+    With ``verify`` (the default) each present file is hashed, on one thread per CPU
+    (hashlib releases the GIL): the whole data set (150 MB) takes about 0.5 s on two
+    idle cores, so there is little reason to skip it.
     """
     root = Path(root)
-    return DataReport(root, tuple(
-        GroupStatus(g, tuple(check_file(root, f, verify=verify) for f in g.files))
-        for g in select_groups(groups)))
+    selected = select_groups(groups)
+    files = [f for g in selected for f in g.files]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        found = dict(zip(files, pool.map(lambda f: check_file(root, f, verify=verify), files)))
+    return DataReport(root, tuple(GroupStatus(g, tuple(found[f] for f in g.files))
+                                  for g in selected))
+
+
+def describe_files(root: str | os.PathLike, folder: str,
+                   urls: Callable[[str], Sequence[str]]) -> list[dict]:
+    """Manifest ``files`` entries for every file under ``root/folder``, sorted by path.
+
+    ``urls(name)`` gives a file's origins from its path relative to `folder`; hidden
+    files (a name starting with ".") are left out.  For maintainers adding data.
+    """
+    base = Path(root) / folder
+    if not base.is_dir():
+        raise FileNotFoundError(f"no directory {base}")
+    paths = sorted(p for p in base.rglob("*")
+                   if p.is_file() and not any(part.startswith(".")
+                                              for part in p.relative_to(base).parts))
+    return [{"path": p.relative_to(root).as_posix(), "size": p.stat().st_size,
+             "sha256": sha256_file(p), "urls": list(urls(p.relative_to(base).as_posix()))}
+            for p in paths]
 
 
 # --------------------------------------------------------------------------- fetch

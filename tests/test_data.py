@@ -122,6 +122,23 @@ def test_unknown_group_is_named():
         data.select_groups(["body", "nosuch"])
 
 
+def test_describe_files_makes_manifest_entries(tmp_path):
+    (tmp_path / "set" / "sub").mkdir(parents=True)
+    (tmp_path / "set" / "b.txt").write_bytes(b"bee")
+    (tmp_path / "set" / "sub" / "a.txt").write_bytes(b"")
+    (tmp_path / "set" / ".hidden").write_bytes(b"x")
+    (tmp_path / "set" / "sub" / ".x.part").write_bytes(b"x")
+    entries = data.describe_files(tmp_path, "set", lambda name: [f"https://example.org/{name}"])
+    assert entries == [
+        {"path": "set/b.txt", "size": 3, "sha256": hashlib.sha256(b"bee").hexdigest(),
+         "urls": ["https://example.org/b.txt"]},
+        {"path": "set/sub/a.txt", "size": 0, "sha256": hashlib.sha256(b"").hexdigest(),
+         "urls": ["https://example.org/sub/a.txt"]}]
+    with pytest.raises(FileNotFoundError, match="no directory .*nosuch"):
+        data.describe_files(tmp_path, "nosuch", lambda name: [])
+
+
+
 # ------------------------------------------------------------------------- data directory
 
 def test_explicit_directory_wins_even_when_absent(tmp_path, monkeypatch):
