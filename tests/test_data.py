@@ -89,6 +89,14 @@ def leftovers(root: Path) -> list[Path]:
     return [p for p in root.rglob("*.part")]
 
 
+# An origin URL is pinned when it names a commit or a fixed, versioned document.
+_COMMIT_URL = re.compile(r"https://raw\.githubusercontent\.com/[\w.-]+/[\w.-]+/[0-9a-f]{40}/\S+")
+_FIXED_URLS = (
+    re.compile(r"http://mocap\.cs\.cmu\.edu/subjects/\d\d/\d\d(_\d\d)?\.(asf|amc)"),
+    re.compile(r"https://creativecommons\.org/publicdomain/zero/1\.0/legalcode\.txt"),
+)
+
+
 # ------------------------------------------------------------------------- manifest
 
 def test_manifest_groups_and_entries():
@@ -115,6 +123,19 @@ def test_manifest_matches_the_data_directory(data_dir):
     on_disk = {p.relative_to(data_dir).as_posix() for p in data_dir.rglob("*")
                if p.is_file() and p.name != "README.md"}
     assert on_disk == {f.path for g in data.manifest() for f in g.files}
+
+
+def test_every_origin_is_pinned():
+    """No origin follows a branch (master, main, HEAD): an upstream change can't alter a fetch."""
+    for group in data.manifest():
+        for file in group.files:
+            for url in file.urls:
+                assert (_COMMIT_URL.fullmatch(url)
+                        or any(rule.fullmatch(url) for rule in _FIXED_URLS)), (file.path, url)
+                assert not re.search(r"/(master|main|HEAD)/", url), (file.path, url)
+    cc0 = next(f for f in data.select_groups(["body"])[0].files if f.path.endswith("CC0.txt"))
+    assert cc0.urls[1].endswith("/makehuman-assets/8cf9645b975a98eea056b140df11a1d278da0d10/"
+                                "LICENSE.txt")
 
 
 def test_unknown_group_is_named():
