@@ -1,15 +1,20 @@
 """The reference data depthpose reads: what it is, whether a directory holds it, how to fetch it.
 
 The manifest (``data_manifest.json``, shipped in the package) lists every file with its
-size, SHA-256 digest and public origin URLs, in three groups:
+size, SHA-256 digest and public origin URLs (each pinned to a fixed commit or file), in
+groups:
 
-==========  ========  ==========================================================
-group       required  what
-==========  ========  ==========================================================
-``body``    yes       MakeHuman CC0 base mesh, proxies, CMU rig and skin weights
-``mocap``   yes       CMU Graphics Lab ASF skeletons and AMC clips (subjects 1-3)
-``kinect``  no        12 real Kinect v1 depth frames (Skeltrack test resources)
-==========  ========  ==========================================================
+================  ========  ====================================================
+group             required  what
+================  ========  ====================================================
+``body``          yes       MakeHuman CC0 base mesh, proxies, CMU rig and skin weights
+``mocap``         yes       CMU Graphics Lab ASF skeletons and AMC clips (subjects 1-3)
+``mocap-bvh``     yes       CMU Graphics Lab clips as BVH (subjects 5-9, 70 clips)
+``kinect``        no        12 real Kinect v1 depth frames (Skeltrack test resources)
+``utd-mhad``      no        UTD-MHAD Kinect v1 depth and SDK skeletons (subjects 1-2)
+``pcl-people``    no        one real Kinect frame of five people (PCL test data)
+``azure-kinect``  no        a short Azure Kinect recording (pyk4a test asset)
+================  ========  ====================================================
 
 :func:`check_data_dir` tells which files of a directory are present and intact;
 :func:`fetch` downloads the missing ones, each to a temporary file that is verified and

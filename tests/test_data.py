@@ -1,12 +1,14 @@
 """The reference data: manifest, data directory choice, `depthpose data check|fetch`.
 
 Downloads go to a real HTTP server on 127.0.0.1 (an ephemeral port) serving the data
-directory itself, a damaged copy of part of it (in tmp), or nothing.
+directory itself, a damaged copy of part of it (in tmp), or nothing.  Tests that fetch
+"everything" use a manifest cut to a few files per group (``small_manifest``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import os
@@ -89,6 +91,14 @@ def leftovers(root: Path) -> list[Path]:
     return [p for p in root.rglob("*.part")]
 
 
+@pytest.fixture
+def small_manifest(monkeypatch) -> tuple[data.DataGroup, ...]:
+    """The manifest with each group cut to its first 3 files (every group kept)."""
+    groups = tuple(dataclasses.replace(g, files=g.files[:3]) for g in data.manifest())
+    monkeypatch.setattr(data, "manifest", lambda: groups)
+    return groups
+
+
 # An origin URL is pinned when it names a commit or a fixed, versioned document.
 _COMMIT_URL = re.compile(r"https://raw\.githubusercontent\.com/[\w.-]+/[\w.-]+/[0-9a-f]{40}/\S+")
 _FIXED_URLS = (
@@ -101,13 +111,23 @@ _FIXED_URLS = (
 
 def test_manifest_groups_and_entries():
     groups = {g.name: g for g in data.manifest()}
-    assert {n: g.required for n, g in groups.items()} == {"body": True, "mocap": True,
-                                                          "kinect": False}
+    assert {n: g.required for n, g in groups.items()} == {
+        "body": True, "mocap": True, "mocap-bvh": True, "kinect": False, "utd-mhad": False,
+        "pcl-people": False, "azure-kinect": False}
     files = [f for g in groups.values() for f in g.files]
-    assert len({f.path for f in files}) == len(files) == 54
+    assert len({f.path for f in files}) == len(files) == 10 + 31 + 70 + 13 + 431 + 2 + 2
     assert len(groups["mocap"].files) == 3 + 28
     assert sum(f.path.endswith(".amc") for f in groups["mocap"].files) == 28
     assert sum(f.path.startswith("skeltrack-kinect/depth-data-") for f in files) == 12
+    bvh = [f.path for f in groups["mocap-bvh"].files]
+    assert len(bvh) == 70 and all(re.fullmatch(r"cmu-bvh/(0[5-9])/\1_\d\d\.bvh", p) for p in bvh)
+    assert {p.split("/")[1] for p in bvh} == {"05", "06", "07", "08", "09"}
+    utd = [f.path for f in groups["utd-mhad"].files]
+    depth = {p for p in utd if re.fullmatch(r"utd-mhad/Depth/a\d+_s[12]_t[1-4]_depth\.mat", p)}
+    skeleton = {p for p in utd if re.fullmatch(r"utd-mhad/Skeleton/a\d+_s[12]_t[1-4]_skeleton\.mat", p)}
+    assert len(depth) == len(skeleton) == 215
+    assert {p.replace("_depth", "_skeleton").replace("Depth/", "Skeleton/") for p in depth} == skeleton
+    assert set(utd) - depth - skeleton == {"utd-mhad/Skeleton_joint_order.txt"}
     for f in files:
         assert re.fullmatch(r"[0-9a-f]{64}", f.sha256), f.path
         assert f.size > 0 and not f.path.startswith("/") and ".." not in f.path
@@ -119,7 +139,7 @@ def test_manifest_groups_and_entries():
 def test_manifest_matches_the_data_directory(data_dir):
     report = data.check_data_dir(data_dir)
     assert [(g.group.name, g.problems) for g in report.groups] == [
-        ("body", ()), ("mocap", ()), ("kinect", ())]
+        (name, ()) for name in data.group_names()]
     on_disk = {p.relative_to(data_dir).as_posix() for p in data_dir.rglob("*")
                if p.is_file() and p.name != "README.md"}
     assert on_disk == {f.path for g in data.manifest() for f in g.files}
@@ -139,7 +159,8 @@ def test_every_origin_is_pinned():
 
 
 def test_unknown_group_is_named():
-    with pytest.raises(ValueError, match="unknown data group.*nosuch.*body, mocap, kinect"):
+    with pytest.raises(ValueError, match="unknown data group.*nosuch.*body, mocap, mocap-bvh, "
+                                         "kinect, utd-mhad, pcl-people, azure-kinect"):
         data.select_groups(["body", "nosuch"])
 
 
@@ -158,6 +179,13 @@ def test_describe_files_makes_manifest_entries(tmp_path):
     with pytest.raises(FileNotFoundError, match="no directory .*nosuch"):
         data.describe_files(tmp_path, "nosuch", lambda name: [])
 
+
+def test_describe_files_reproduces_a_manifest_group(data_dir):
+    group = data.select_groups(["mocap-bvh"])[0]
+    origin = group.files[0].urls[0].removesuffix("/data/05/05_01.bvh")
+    entries = data.describe_files(data_dir, "cmu-bvh", lambda name: [f"{origin}/data/{name}"])
+    assert entries == [{"path": f.path, "size": f.size, "sha256": f.sha256, "urls": list(f.urls)}
+                       for f in group.files]
 
 
 # ------------------------------------------------------------------------- data directory
@@ -195,27 +223,66 @@ def test_check_missing_directory_exits_1_naming_files(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert f"data directory: {missing}" in out and "given with --data" in out
     assert "body model [body, required]: 0/10 files ok" in out
+    assert "BVH motion capture [mocap-bvh, required]: 0/70 files ok" in out
     assert "real Kinect frames [kinect, optional]: 0/13 files ok" in out
-    assert "missing: makehuman/weights.cmu_mb.json" in out
-    assert err.startswith("depthpose: error: the body model and motion capture data")
-    required = [f.path for g in data.manifest() if g.required for f in g.files]
-    assert all(path in err for path in required)
-    assert "skeltrack-kinect" not in err
+    assert "[utd-mhad, optional]: 0/431 files ok" in out
+    assert "    missing: all 70 files under cmu-bvh/\n" in out
+    assert err.startswith("depthpose: error: the body model, motion capture and BVH motion "
+                          f"capture data in {missing} is incomplete; missing or damaged: "
+                          "111 files (see above)")
+    assert "utd-mhad" not in err and "skeltrack-kinect" not in err
     assert "depthpose data fetch" in err
 
 
+def test_check_names_the_files_when_few_are_missing(data_dir, tmp_path, capsys):
+    link_groups(data_dir, tmp_path, ["body", "mocap", "mocap-bvh"])
+    (tmp_path / "makehuman" / "weights.cmu_mb.json").unlink()
+    assert main(["data", "check", "--data", str(tmp_path)]) == 1
+    out, err = capsys.readouterr()
+    assert "body model [body, required]: 9/10 files ok" in out
+    assert "    missing: makehuman/weights.cmu_mb.json\n" in out
+    assert err.startswith(f"depthpose: error: the body model data in {tmp_path} is incomplete; "
+                          "missing or damaged: makehuman/weights.cmu_mb.json. Run")
+
+
 def test_check_passes_without_optional_group(data_dir, tmp_path, capsys):
-    link_groups(data_dir, tmp_path, ["body", "mocap"])
+    link_groups(data_dir, tmp_path, ["body", "mocap", "mocap-bvh", "pcl-people", "azure-kinect"])
     assert main(["--data", str(tmp_path), "data", "check"]) == 0
     out, _ = capsys.readouterr()
     assert "motion capture [mocap, required]: 31/31 files ok" in out
+    assert "BVH motion capture [mocap-bvh, required]: 70/70 files ok" in out
     assert "real Kinect frames [kinect, optional]: 0/13 files ok" in out
-    assert "optional data incomplete (kinect)" in out and out.rstrip().endswith("data ok")
+    assert "[pcl-people, optional]: 2/2 files ok" in out
+    assert ("optional data incomplete (kinect, utd-mhad): what uses it will be skipped; "
+            "`depthpose data fetch --only kinect --only utd-mhad` gets it") in out
+    assert out.rstrip().endswith("data ok")
+
+
+@pytest.mark.parametrize("group, victim, code", [
+    ("mocap-bvh", "cmu-bvh/07/07_05.bvh", 1),
+    ("utd-mhad", "utd-mhad/Skeleton/a27_s2_t4_skeleton.mat", 0),
+])
+def test_check_fails_only_for_a_missing_required_file(data_dir, tmp_path, capsys, group,
+                                                      victim, code):
+    """A BVH clip is required (the default pose database uses them); UTD-MHAD is optional."""
+    link_groups(data_dir, tmp_path, list(data.group_names()))
+    (tmp_path / victim).unlink()
+    assert main(["data", "check", "--data", str(tmp_path)]) == code
+    out, err = capsys.readouterr()
+    n = len(group_files(group))
+    assert f"[{group}, {'required' if code else 'optional'}]: {n - 1}/{n} files ok" in out
+    assert f"    missing: {victim}\n" in out
+    if code:
+        assert err.startswith("depthpose: error: the BVH motion capture data in ")
+        assert victim in err and "data ok" not in out
+    else:
+        assert not err and f"optional data incomplete ({group})" in out
+        assert out.rstrip().endswith("data ok")
 
 
 @pytest.mark.parametrize("damage", ["flip", "truncate"])
 def test_check_finds_damaged_required_file(data_dir, tmp_path, capsys, damage):
-    link_groups(data_dir, tmp_path, ["body", "mocap"])
+    link_groups(data_dir, tmp_path, ["body", "mocap", "mocap-bvh"])
     victim = tmp_path / "makehuman" / "rig.cmu_mb.json"
     content = bytearray(victim.read_bytes())
     victim.unlink()
@@ -235,17 +302,18 @@ def test_check_finds_damaged_required_file(data_dir, tmp_path, capsys, damage):
 
 # ------------------------------------------------------------------------- fetch
 
-def test_fetch_from_mirror_then_check_passes(data_dir, tmp_path, capsys):
+def test_fetch_from_mirror_then_check_passes(data_dir, tmp_path, capsys, small_manifest):
     dest = tmp_path / "fetched"
+    n = sum(len(g.files) for g in small_manifest)
     with serve(data_dir) as (url, state):
         assert main(["data", "fetch", "--mirror", url, "--dest", str(dest)]) == 0
         out, _ = capsys.readouterr()
-        assert "downloaded 54 files" in out
-        assert sum(state["requests"].values()) == 54
+        assert f"downloaded {n} files" in out
+        assert sum(state["requests"].values()) == n
         # a second fetch finds everything present and valid and asks for nothing
         assert main(["data", "fetch", "--mirror", url + "/", "--dest", str(dest)]) == 0
-        assert "downloaded 0 files (0.0 MB), 54 already present and valid" in capsys.readouterr()[0]
-        assert sum(state["requests"].values()) == 54
+        assert f"downloaded 0 files (0.0 MB), {n} already present and valid" in capsys.readouterr()[0]
+        assert sum(state["requests"].values()) == n
     assert main(["data", "check", "--data", str(dest)]) == 0
     assert capsys.readouterr()[0].rstrip().endswith("data ok")
     assert not leftovers(dest)
@@ -253,6 +321,20 @@ def test_fetch_from_mirror_then_check_passes(data_dir, tmp_path, capsys):
     os.umask(umask)
     # an ordinary file's mode (0666 less the umask), not a private temporary file's 0600
     assert stat.S_IMODE((dest / "makehuman" / "base.obj").stat().st_mode) == 0o666 & ~umask
+
+
+def test_fetch_gets_the_new_groups(data_dir, tmp_path, capsys, small_manifest):
+    dest = tmp_path / "dest"
+    with serve(data_dir) as (url, state):
+        assert main(["data", "fetch", "--only", "mocap-bvh", "--only", "utd-mhad",
+                     "--mirror", url, "--dest", str(dest), "--no-progress"]) == 0
+    assert "downloaded 6 files" in capsys.readouterr()[0]
+    assert sorted(state["requests"]) == sorted(
+        "/" + f.path for g in small_manifest if g.name in ("mocap-bvh", "utd-mhad") for f in g.files)
+    report = data.check_data_dir(dest, groups=["mocap-bvh", "utd-mhad"])
+    assert all(g.complete for g in report.groups)
+    assert (dest / "cmu-bvh" / "05" / "05_01.bvh").read_bytes().startswith(b"HIERARCHY\nROOT Hips")
+    assert (dest / "utd-mhad" / "Depth" / "a10_s1_t1_depth.mat").read_bytes().startswith(b"MATLAB")
 
 
 def test_fetch_replaces_a_damaged_file_and_keeps_valid_ones(data_dir, tmp_path):

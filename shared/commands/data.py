@@ -16,21 +16,24 @@ _WHY = {
     "beside the repository": "../shared/data beside the repository checkout",
     "user data directory": "the user data directory",
 }
+_NAMED_IN_ERROR = 10   # a check error names at most this many damaged files, else counts them
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    required = _titles(g for g in data.manifest() if g.required)
+    optional = _titles(g for g in data.manifest() if not g.required)
     parser = subparsers.add_parser(
-        "data", help="check or fetch the reference data (body model, mocap, Kinect frames)",
-        description="The reference data: a body model and motion capture (required) and real "
-                    "Kinect frames (optional). `check` tells what the data directory holds, "
-                    "`fetch` downloads what is missing from the public origins.")
+        "data", help="check or fetch the reference data (body model, mocap, real depth)",
+        description=f"The reference data: {required} (required) and {optional} (optional). "
+                    "`check` tells what the data directory holds, `fetch` downloads what is "
+                    "missing from the public origins.")
     actions = parser.add_subparsers(dest="data_action", metavar="ACTION", required=True)
 
     check = actions.add_parser(
         "check", help="list the data found and missing, verify checksums",
         description="List, per group, the files found and missing in the data directory and "
-                    "verify their SHA-256 digests (the whole set hashes in well under a second). "
-                    "Exits 1 when the body model or the motion capture is incomplete.")
+                    "verify their SHA-256 digests (the whole set hashes in about a second). "
+                    f"Exits 1 when a required group ({required}) is incomplete.")
     add_data_option(check)
     check.set_defaults(func=run_check)
 
@@ -73,22 +76,35 @@ def run_check(args: argparse.Namespace) -> int:
         kind = "required" if group.required else "optional"
         print(f"{group.title} [{group.name}, {kind}]: {n_ok}/{len(status.files)} files ok"
               f" - {group.what}")
+        if n_ok == 0 and all(p.state is data.FileState.MISSING for p in status.problems):
+            folder = os.path.commonpath([f.path for f in group.files])
+            print(f"    missing: all {len(group.files)} files under {folder}/")
+            continue
         for problem in status.problems:
             detail = f" ({problem.detail})" if problem.detail else ""
             print(f"    {problem.state.value}: {problem.file.path}{detail}")
     if not report.usable:
         bad = report.missing_required()
-        groups = [s.group.title for s in report.groups if s.group.required and not s.complete]
+        groups = [s.group for s in report.groups if s.group.required and not s.complete]
+        named = (", ".join(p.file.path for p in bad) if len(bad) <= _NAMED_IN_ERROR
+                 else f"{len(bad)} files (see above)")
         raise CommandError(
-            f"the {' and '.join(groups)} data in {root} is incomplete; missing or damaged: "
-            f"{', '.join(p.file.path for p in bad)}. Run `depthpose data fetch` to download it, "
-            "or point --data / $DEPTHPOSE_DATA at a directory that holds it.")
+            f"the {_titles(groups)} data in {root} is incomplete; missing or damaged: {named}. "
+            "Run `depthpose data fetch` to download it, or point --data / $DEPTHPOSE_DATA at "
+            "a directory that holds it.")
     optional_gaps = [s.group.name for s in report.groups if not s.group.required and not s.complete]
     if optional_gaps:
-        print(f"optional data incomplete ({', '.join(optional_gaps)}): the checks on real "
-              "Kinect frames will be skipped; `depthpose data fetch --only kinect` gets them")
+        only = " ".join(f"--only {name}" for name in optional_gaps)
+        print(f"optional data incomplete ({', '.join(optional_gaps)}): what uses it will be "
+              f"skipped; `depthpose data fetch {only}` gets it")
     print("data ok")
     return 0
+
+
+def _titles(groups) -> str:
+    """The titles of (at least one) groups as prose: "a", "a and b", "a, b and c"."""
+    titles = [g.title for g in groups]
+    return titles[0] if len(titles) == 1 else f"{', '.join(titles[:-1])} and {titles[-1]}"
 
 
 def run_fetch(args: argparse.Namespace) -> int:
