@@ -25,9 +25,10 @@ class AssetError(ValueError):
 class ObjMesh:
     """A polygon mesh read from an OBJ file (metres)."""
 
-    vertices: np.ndarray            # (n, 3) float64
-    triangles: np.ndarray           # (m, 3) int32, quads split in two
-    groups: dict[str, np.ndarray]   # face group -> the vertex indices its faces use
+    vertices: np.ndarray                    # (n, 3) float64
+    triangles: np.ndarray                   # (m, 3) int32, quads split in two
+    groups: dict[str, np.ndarray]           # face group -> the vertex indices its faces use
+    group_triangles: dict[str, np.ndarray]  # face group -> the indices of its triangles
 
 
 def read_obj(path: Path) -> ObjMesh:
@@ -38,7 +39,8 @@ def read_obj(path: Path) -> ObjMesh:
     vertices: list[list[float]] = []
     triangles: list[tuple[int, int, int]] = []
     groups: dict[str, set[int]] = {}
-    current: set[int] | None = None
+    group_triangles: dict[str, list[int]] = {}
+    current: str | None = None
     with path.open() as fh:
         for lineno, line in enumerate(fh, 1):
             tag, _, rest = line.partition(" ")
@@ -49,7 +51,9 @@ def read_obj(path: Path) -> ObjMesh:
                 except (ValueError, IndexError):
                     raise AssetError(f"{path}:{lineno}: a vertex needs 3 numbers, got {rest.strip()!r}") from None
             elif tag == "g":
-                current = groups.setdefault(rest.strip(), set())
+                current = rest.strip()
+                groups.setdefault(current, set())
+                group_triangles.setdefault(current, [])
             elif tag == "f":
                 try:
                     idx = [int(tok.split("/")[0]) - 1 for tok in rest.split()]
@@ -57,17 +61,19 @@ def read_obj(path: Path) -> ObjMesh:
                     raise AssetError(f"{path}:{lineno}: malformed face {rest.strip()!r}") from None
                 if len(idx) < 3:
                     raise AssetError(f"{path}:{lineno}: a face needs at least 3 vertices")
+                if current is not None:
+                    groups[current].update(idx)
+                    group_triangles[current].extend(range(len(triangles), len(triangles) + len(idx) - 2))
                 for k in range(1, len(idx) - 1):
                     triangles.append((idx[0], idx[k], idx[k + 1]))
-                if current is not None:
-                    current.update(idx)
     if not vertices or not triangles:
         raise AssetError(f"{path}: no vertices or no faces")
     tri = np.asarray(triangles, dtype=np.int32)
     if tri.max() >= len(vertices) or tri.min() < 0:
         raise AssetError(f"{path}: a face refers to a vertex that does not exist")
     return ObjMesh(np.asarray(vertices) * DECIMETRE, tri,
-                   {name: np.array(sorted(ids), dtype=np.int64) for name, ids in groups.items()})
+                   {name: np.array(sorted(ids), dtype=np.int64) for name, ids in groups.items()},
+                   {name: np.array(ids, dtype=np.int64) for name, ids in group_triangles.items()})
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,9 @@ The chain is :mod:`depthpose.skeleton` with forward kinematics from
 :mod:`depthpose.kinematics`.  The mesh is a MakeHuman proxy (``male1591`` by
 default, ``female1605`` and ``proxy741`` selectable) fitted to the base mesh, with the
 ``cmu_mb`` rig's skinning weights carried through the proxy binding and reduced from
-the rig's 31 bones to our 20 joints; it is deformed by linear blend skinning.
+the rig's 31 bones to our 20 joints; it is deformed by linear blend skinning.  An
+actor of the simulator may also be the base mesh itself (``base``: the skin of
+``base.obj``, 13,380 vertices, its own weights reduced the same way).
 
 Model frame: metres, +Y up, the body faces +Z and its left is at +X.
 """
@@ -26,7 +28,12 @@ from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS, PARENTS
 
 log = logging.getLogger(__name__)
 
+#: Meshes of a tracking body model: the MakeHuman proxies (at most 1,605 vertices).
 MESHES: tuple[str, ...] = ("male1591", "female1605", "proxy741")
+#: Meshes of an actor (the simulator's body): the proxies and the base mesh.  The base mesh
+#: (13,380 vertices, a smooth closed skin) is an actor only: no tracking model is built from
+#: it, so it stays a body unlike the tracker's (a SR4000 frame of it renders in ~2x the time).
+ACTOR_MESHES: tuple[str, ...] = MESHES + ("base",)
 
 #: Which of our 20 joints each ``cmu_mb`` rig bone follows.  The rotation stored at a
 #: joint turns the bone that ends there (see depthpose.kinematics), so a rig bone is
@@ -136,7 +143,7 @@ class BodyModel:
     Attributes
     ----------
     name : str
-        The mesh (``male1591``, ``female1605``, ``proxy741``), with a scale suffix if scaled.
+        The mesh (one of :data:`ACTOR_MESHES`), with a scale suffix if scaled.
     rest_vertices : (n, 3) float64
         Mesh vertices in the rest pose (metres, model frame).
     triangles : (m, 3) int32
@@ -326,6 +333,19 @@ def _fit_proxy(data: Path, name: str, base: makehuman.ObjMesh,
     return vertices, mesh.triangles, weights
 
 
+def _base_skin(base: makehuman.ObjMesh, base_weights: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rest vertices, triangles and reduced weights of the base mesh's skin.
+
+    The skin is the ``body`` face group: the ``helper-*`` groups (tights, skirt, hair, eyes,
+    teeth, ...) and the ``joint-*`` cubes are left out, with the vertices only they use.
+    """
+    if "body" not in base.group_triangles:
+        raise makehuman.AssetError("base.obj has no 'body' face group")
+    used, triangles = np.unique(base.triangles[base.group_triangles["body"]], return_inverse=True)
+    return base.vertices[used], triangles.reshape(-1, 3), base_weights[used]
+
+
 #: Files the body model is built from (relative to the data directory).
 BODY_INPUTS: tuple[str, ...] = ("makehuman/base.obj", "makehuman/rig.cmu_mb.json",
                                 "makehuman/weights.cmu_mb.json")
@@ -334,8 +354,10 @@ _CACHE_FORMAT = 1
 
 def _inputs_digest(data: Path, mesh: str) -> str:
     """A digest of the input files' contents and this module's build code version."""
-    names = list(BODY_INPUTS) + [f"makehuman/{mesh}.obj", f"makehuman/{mesh}.proxy"]
-    if mesh != "male1591":
+    names = list(BODY_INPUTS)
+    if mesh in MESHES:
+        names += [f"makehuman/{mesh}.obj", f"makehuman/{mesh}.proxy"]
+    if mesh not in ("male1591", "base"):           # fitted through the male1591 donor if unbound
         names += ["makehuman/male1591.obj", "makehuman/male1591.proxy"]
     h = hashlib.sha1(f"body-cache-{_CACHE_FORMAT}".encode())
     h.update(Path(__file__).read_bytes())
@@ -348,16 +370,23 @@ def _inputs_digest(data: Path, mesh: str) -> str:
     return h.hexdigest()[:16]
 
 
+def _check_mesh(mesh: str) -> None:
+    if mesh not in ACTOR_MESHES:
+        raise ValueError(f"unknown mesh {mesh!r}; choose one of {', '.join(ACTOR_MESHES)}")
+
+
 def build_body_model(data: Path, mesh: str = "male1591") -> BodyModel:
     """Build the body model from the MakeHuman assets in ``data/makehuman`` (no cache)."""
-    if mesh not in MESHES:
-        raise ValueError(f"unknown mesh {mesh!r}; choose one of {', '.join(MESHES)}")
+    _check_mesh(mesh)
     mh = Path(data) / "makehuman"
     base = makehuman.read_obj(mh / "base.obj")
     rig = makehuman.read_rig(mh / "rig.cmu_mb.json", base)
     base_weights = _reduce_weights(makehuman.read_weights(mh / "weights.cmu_mb.json", len(base.vertices)),
                                    len(base.vertices))
-    vertices, triangles, weights = _fit_proxy(mh, mesh, base, base_weights)
+    if mesh == "base":
+        vertices, triangles, weights = _base_skin(base, base_weights)
+    else:
+        vertices, triangles, weights = _fit_proxy(mh, mesh, base, base_weights)
     weights = _normalise_rows(weights)
     rest_joints = _rig_joint_positions(rig)
     return BodyModel(
@@ -368,9 +397,9 @@ def build_body_model(data: Path, mesh: str = "male1591") -> BodyModel:
 
 
 def load_body_model(data_dir: str | Path | None = None, mesh: str = "male1591") -> BodyModel:
-    """The body model for ``mesh``, built once and cached (rebuilt when an input changes)."""
-    if mesh not in MESHES:
-        raise ValueError(f"unknown mesh {mesh!r}; choose one of {', '.join(MESHES)}")
+    """The body model for ``mesh`` (one of :data:`ACTOR_MESHES`), built once and cached
+    (rebuilt when an input changes)."""
+    _check_mesh(mesh)
     data = resolve_data_dir(data_dir)
     if not (data / "makehuman").is_dir():
         raise FileNotFoundError(

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from depthpose import __version__
-from depthpose.body import MESHES, load_body_model
+from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
 from depthpose.cli import CommandError, add_data_option
 from depthpose.geometry import rotvec_to_matrix
@@ -225,7 +225,8 @@ def _register_render(benchmarks: argparse._SubParsersAction) -> None:
                         choices=list(CAMERA_PRESETS), help="camera presets (default: all)")
     parser.add_argument("--distance", metavar="M", type=float, default=2.5,
                         help="actor distance from the camera, metres (default 2.5)")
-    parser.add_argument("--actor", default="male1591", choices=MESHES, help="body mesh (default male1591)")
+    parser.add_argument("--actor", default="male1591", choices=ACTOR_MESHES,
+                        help="body mesh (default male1591; base: the MakeHuman base mesh)")
     parser.add_argument("--motion", default="02_05", metavar="CLIP",
                         help="clip that poses the actor (default 02_05)")
     parser.add_argument("--stand-in", action="store_true",

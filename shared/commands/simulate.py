@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from depthpose.body import MESHES, load_body_model
+from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
 from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
 from depthpose.motion.clip import MotionFormatError
@@ -32,8 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
                         help="start time in the clip (default 0)")
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frame rate (default 30)")
-    parser.add_argument("--actor", default="male1591", choices=MESHES,
-                        help="the actor's mesh (default male1591, the tracking model's)")
+    parser.add_argument("--actor", default="male1591", choices=ACTOR_MESHES,
+                        help="the actor's mesh (default male1591, the tracking model's; base: the "
+                             "MakeHuman base mesh, 13,380 vertices)")
     parser.add_argument("--scale", type=positive_float, default=1.0, metavar="S",
                         help="scale of the actor's bones (default 1)")
     parser.add_argument("--turn", type=float, default=0.0, metavar="DEGREES",

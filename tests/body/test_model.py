@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from depthpose.body import MESHES, build_body_model, load_body_model
+from depthpose.body import ACTOR_MESHES, build_body_model, load_body_model
 from depthpose.body import makehuman
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.kinematics import identity_rotations
@@ -13,6 +13,11 @@ from depthpose.skeleton import JOINT_INDEX, N_JOINTS, descendants_mask
 @pytest.fixture(scope="module")
 def body(data_dir):
     return load_body_model(data_dir, "male1591")
+
+
+@pytest.fixture(scope="module")
+def base_obj(data_dir):
+    return makehuman.read_obj(data_dir / "makehuman" / "base.obj")
 
 
 def _ray_crossings(origin, direction, vertices, triangles):
@@ -31,9 +36,9 @@ def _ray_crossings(origin, direction, vertices, triangles):
     return int(np.sum(ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)))
 
 
-def test_rest_pose_reproduces_the_rig_joints(body, data_dir):
+def test_rest_pose_reproduces_the_rig_joints(body, base_obj):
     """Joints at rest are the centroids of base.obj's joint cubes named by the rig."""
-    base = makehuman.read_obj(data_dir / "makehuman" / "base.obj")
+    base = base_obj
     cube = lambda name: base.vertices[base.groups[name]].mean(axis=0)  # noqa: E731
     expected = {"HipCenter": cube("joint-pelvis"), "ShoulderLeft": cube("joint-l-shoulder"),
                 "ElbowRight": cube("joint-r-elbow"), "KneeLeft": cube("joint-l-knee"),
@@ -45,10 +50,11 @@ def test_rest_pose_reproduces_the_rig_joints(body, data_dir):
                                atol=1e-9)
 
 
-@pytest.mark.parametrize("mesh", MESHES)
+@pytest.mark.parametrize("mesh", ACTOR_MESHES)
 def test_fitted_mesh_encloses_the_inner_joints(data_dir, mesh):
     """The proxy, fitted to the base mesh, holds the rig's joints inside its surface
-    (unfitted, the .obj sits ~5 cm off and knees and elbows poke out)."""
+    (unfitted, the .obj sits ~5 cm off and knees and elbows poke out); so does the base
+    mesh's own skin."""
     model = load_body_model(data_dir, mesh)
     inner = ["HipCenter", "Spine", "ShoulderCenter", "Head", "ElbowLeft", "ElbowRight",
              "KneeLeft", "KneeRight", "AnkleLeft", "AnkleRight", "HipLeft", "HipRight"]
@@ -69,6 +75,29 @@ def test_skinning_weights_sum_to_one_and_every_joint_has_flesh(body):
     counts = np.bincount(body.segment, minlength=N_JOINTS)
     assert np.all(counts > 0), counts
     assert body.n_vertices == 1591
+
+
+def test_the_base_mesh_actor_is_the_closed_skin_of_base_obj(data_dir, base_obj):
+    """``base``: the ``body`` face group of base.obj, no helper or joint-cube geometry."""
+    model = load_body_model(data_dir, "base")
+    skin = base_obj.groups["body"]
+    assert model.n_vertices == len(skin) == 13380 and len(model.triangles) == len(base_obj.group_triangles["body"])
+    others = np.unique(np.concatenate([v for g, v in base_obj.groups.items() if g != "body"]))
+    assert len(others) == len(base_obj.vertices) - len(skin)              # helpers and cubes: the rest
+    np.testing.assert_array_equal(model.rest_vertices, base_obj.vertices[skin])
+    np.testing.assert_allclose(model.weights.sum(axis=1), 1.0, atol=1e-5)
+    assert set(model.segment[model.correspondence_vertices]) == set(range(N_JOINTS))
+    # closed: every edge is shared by exactly two triangles (no holes to see into)
+    t = model.triangles
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    assert set(np.unique(edges, axis=0, return_counts=True)[1]) == {2}
+    # every joint inside, hands and feet too: at least 7 mm from the nearest vertex, and (the surface
+    # being closed) every ray from it crosses the surface an odd number of times
+    rays = np.random.default_rng(1).normal(size=(3, 3))
+    for j, name in enumerate(JOINT_INDEX):
+        assert np.min(np.linalg.norm(model.rest_vertices - model.rest_joints[j], axis=1)) > 0.007, name
+        assert all(_ray_crossings(model.rest_joints[j], d / np.linalg.norm(d), model.rest_vertices,
+                                  model.triangles) % 2 == 1 for d in rays), name
 
 
 def test_turning_one_joint_moves_only_the_vertices_that_depend_on_it(body):
@@ -132,7 +161,7 @@ def test_cache_is_rebuilt_when_an_input_changes(data_dir, tmp_path, monkeypatch)
 def test_missing_and_malformed_assets_give_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="data fetch"):
         load_body_model(tmp_path, "male1591")
-    with pytest.raises(ValueError, match="unknown mesh"):
+    with pytest.raises(ValueError, match="unknown mesh 'robot'; choose one of .*proxy741, base"):
         load_body_model(tmp_path, "robot")
     bad = tmp_path / "bad.obj"
     bad.write_text("v 1 2\n")

@@ -74,6 +74,14 @@ def test_simulate_command_writes_a_recording(tmp_path, data_dir):
     np.testing.assert_allclose(np.diff(rec.timestamps), 1 / 30)
 
 
+def test_simulate_command_sets_the_actors_mesh(tmp_path, data_dir):
+    out = tmp_path / "base.npz"
+    assert main(["--data", str(data_dir), "simulate", "--motion", "02_01", "--frames", "2", "--actor", "base",
+                 "--noise", "off", "--out", str(out)]) == 0
+    rec = Recording.load(out)
+    assert rec.meta["actor"] == "base"
+
+
 def test_simulate_command_errors(tmp_path, data_dir, capsys):
     assert main(["--data", str(data_dir), "simulate", "--motion", "99_99", "--out", str(tmp_path / "x.npz")]) == 1
     assert "no CMU clip '99_99'" in capsys.readouterr().err
@@ -84,3 +92,5 @@ def test_simulate_command_errors(tmp_path, data_dir, capsys):
     assert "bad" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["simulate", "--motion", "02_01", "--camera", "webcam", "--out", str(tmp_path / "x.npz")])
+    with pytest.raises(SystemExit):
+        main(["simulate", "--motion", "02_01", "--actor", "robot", "--out", str(tmp_path / "x.npz")])
