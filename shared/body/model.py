@@ -168,6 +168,11 @@ class BodyModel:
         return len(self.rest_vertices)
 
     @property
+    def stature(self) -> float:
+        """Height at rest, sole to the top of the head (metres)."""
+        return float(np.ptp(self.rest_vertices[:, 1]))
+
+    @property
     def segment(self) -> np.ndarray:
         """(n,) the joint whose weight dominates each vertex."""
         return np.argmax(self.weights, axis=1)
@@ -206,15 +211,19 @@ class BodyModel:
         local = np.einsum("jba,...jbc,jcd->...jad", self.frames, rotations, self.frames)
         return matrix_to_rotvec(local)
 
-    def scaled(self, bone_scales: float | dict[str, float] | np.ndarray) -> "BodyModel":
+    def scaled(self, bone_scales: float | dict[str, float] | np.ndarray = 1.0, *,
+               height_m: float | None = None) -> "BodyModel":
         """An actor of other proportions: each bone (and the flesh it carries) scaled.
 
         ``bone_scales`` is one factor for the whole body, a mapping joint name -> factor
         for the bone that ends at that joint (``HipCenter`` scales the pelvis), or a (20,)
         array.  Unnamed bones keep scale 1.  Vertices follow their joints by the skinning
-        weights, each segment scaled about its pivot joint.
+        weights, each segment scaled about its pivot joint.  With ``height_m`` the result is
+        then scaled as a whole (about the root joint) to that :attr:`stature`, metres.
         """
         scales = _bone_scale_array(bone_scales)
+        if height_m is not None and not (np.isfinite(height_m) and height_m > 0):
+            raise ValueError(f"`height_m` must be a positive height in metres, got {height_m!r}")
         new_joints = self.rest_joints.copy()
         for c in range(1, N_JOINTS):
             p = PARENTS[c]
@@ -225,6 +234,11 @@ class BodyModel:
                      * (self.rest_vertices[:, None, :] - pivots_old[None]))    # (n, 20, 3)
         vertices = np.einsum("nj,njd->nd", self.weights.astype(np.float64), per_joint)
         label = "x".join(f"{s:g}" for s in np.unique(scales))
+        if height_m is not None:
+            factor = height_m / np.ptp(vertices[:, 1])
+            vertices = new_joints[0] + factor * (vertices - new_joints[0])
+            new_joints = new_joints[0] + factor * (new_joints - new_joints[0])
+            label = f"{height_m:.2f}m" if np.all(scales == 1.0) else f"{label},{height_m:.2f}m"
         return replace(self, name=f"{self.name}@{label}", rest_vertices=vertices, rest_joints=new_joints,
                        frames=joint_frames(new_joints))
 

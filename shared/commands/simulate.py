@@ -37,6 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "MakeHuman base mesh, 13,380 vertices)")
     parser.add_argument("--scale", type=positive_float, default=1.0, metavar="S",
                         help="scale of the actor's bones (default 1)")
+    parser.add_argument("--height", type=positive_float, metavar="M",
+                        help="the actor's height in metres, sole to the top of the head, after --scale "
+                             "(default: the mesh's own, 1.66 m, times --scale)")
     parser.add_argument("--turn", type=float, default=0.0, metavar="DEGREES",
                         help="turn the actor away from facing the camera (positive: to their left)")
     parser.add_argument("--distance", type=positive_float, default=Placement.distance_m, metavar="M",
@@ -57,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
               "off": SensorModel.off()}[args.noise]
     try:
         actor = load_body_model(args.data, args.actor)
-        if args.scale != 1.0:
-            actor = actor.scaled(args.scale)
+        if args.scale != 1.0 or args.height is not None:
+            actor = actor.scaled(args.scale, height_m=args.height)
         motion = load_motion(args.motion, actor.rest_joints, data_dir=args.data, fps=args.fps)
         if args.start or args.frames:
             duration = args.frames / args.fps if args.frames else motion.duration - args.start

@@ -100,6 +100,26 @@ def test_the_base_mesh_actor_is_the_closed_skin_of_base_obj(data_dir, base_obj):
                                   model.triangles) % 2 == 1 for d in rays), name
 
 
+def test_the_stature_of_an_actor_is_set_in_metres(data_dir, body):
+    """Rest statures of the meshes, and an actor scaled to a height after its proportions."""
+    assert body.stature == pytest.approx(1.663, abs=0.005)          # the base mesh's default person
+    for mesh in ACTOR_MESHES:
+        model = load_body_model(data_dir, mesh)
+        assert model.stature == pytest.approx(1.66, abs=0.01)
+        for height, proportions in ((1.55, {}), (1.95, {"KneeLeft": 1.1, "KneeRight": 1.1, "ElbowLeft": 0.9})):
+            actor = model.scaled(proportions or 1.0, height_m=height)
+            assert abs(actor.stature - height) < 0.01, (mesh, height)
+            np.testing.assert_array_equal(actor.weights, model.weights)
+    tall = body.scaled({"KneeLeft": 1.1, "KneeRight": 1.1}, height_m=1.80)
+    leg, torso = (JOINT_INDEX["HipLeft"], JOINT_INDEX["KneeLeft"]), (JOINT_INDEX["HipCenter"], JOINT_INDEX["Head"])
+    length = lambda m, a, b: np.linalg.norm(m.rest_joints[b] - m.rest_joints[a])  # noqa: E731
+    assert length(tall, *leg) / length(tall, *torso) == pytest.approx(1.1 * length(body, *leg) / length(body, *torso))
+    assert tall.name == "male1591@1x1.1,1.80m" and body.scaled(height_m=1.6).name == "male1591@1.60m"
+    for bad in (0.0, -1.7, float("nan")):
+        with pytest.raises(ValueError, match="height_m"):
+            body.scaled(height_m=bad)
+
+
 def test_turning_one_joint_moves_only_the_vertices_that_depend_on_it(body):
     below = descendants_mask()
     root = np.array([0.1, 0.9, 2.0])

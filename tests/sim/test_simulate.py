@@ -12,6 +12,7 @@ from depthpose.recording import Recording
 from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import SensorModel, sensor_preset
 from depthpose.sim.simulate import Placement, place_motion, simulate_clip
+from depthpose.skeleton import JOINT_INDEX
 
 
 @pytest.fixture(scope="module")
@@ -74,12 +75,15 @@ def test_simulate_command_writes_a_recording(tmp_path, data_dir):
     np.testing.assert_allclose(np.diff(rec.timestamps), 1 / 30)
 
 
-def test_simulate_command_sets_the_actors_mesh(tmp_path, data_dir):
+def test_simulate_command_sets_the_actors_mesh_and_height(tmp_path, data_dir):
     out = tmp_path / "base.npz"
     assert main(["--data", str(data_dir), "simulate", "--motion", "02_01", "--frames", "2", "--actor", "base",
-                 "--noise", "off", "--out", str(out)]) == 0
+                 "--height", "1.9", "--noise", "off", "--out", str(out)]) == 0
     rec = Recording.load(out)
-    assert rec.meta["actor"] == "base"
+    assert rec.meta["actor"] == "base@1.90m"
+    head, feet = JOINT_INDEX["Head"], [JOINT_INDEX["FootLeft"], JOINT_INDEX["FootRight"]]
+    head_above_feet = rec.joints[:, head, 1] - rec.joints[:, feet, 1].min(axis=1)
+    assert np.all((head_above_feet > 1.7) & (head_above_feet < 1.85))      # 1.57 m for the 1.66 m mesh
 
 
 def test_simulate_command_errors(tmp_path, data_dir, capsys):
@@ -92,5 +96,7 @@ def test_simulate_command_errors(tmp_path, data_dir, capsys):
     assert "bad" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["simulate", "--motion", "02_01", "--camera", "webcam", "--out", str(tmp_path / "x.npz")])
-    with pytest.raises(SystemExit):
-        main(["simulate", "--motion", "02_01", "--actor", "robot", "--out", str(tmp_path / "x.npz")])
+    for bad in (["--actor", "robot"], ["--height", "0"], ["--height", "-1.7"]):
+        with pytest.raises(SystemExit):
+            main(["simulate", "--motion", "02_01", *bad, "--out", str(tmp_path / "x.npz")])
+    assert "--height: must be a finite number > 0" in capsys.readouterr().err
