@@ -131,9 +131,9 @@ def run_suite(specs: Sequence[SequenceSpec], *, body: BodyModel, database: PoseD
     meshes: dict[str, BodyModel] = {body.name: body}
     runs = []
     for spec in specs:
-        if spec.actor not in meshes:
-            meshes[spec.actor] = load_body_model(data_dir, spec.actor)
-        runs.append(run_sequence(spec, body=body, database=database, mesh_model=meshes[spec.actor],
+        if spec.actor.mesh not in meshes:
+            meshes[spec.actor.mesh] = load_body_model(data_dir, spec.actor.mesh)
+        runs.append(run_sequence(spec, body=body, database=database, mesh_model=meshes[spec.actor.mesh],
                                  modes=modes, data_dir=data_dir, progress=progress))
         log.info("%s: %s", spec.name, ", ".join(
             f"{m} {error_summary(r.errors, counted=runs[-1].counted).mean_mm:.0f} mm"
@@ -166,8 +166,8 @@ def summarise(runs: Sequence[SequenceRun], *, suite_name: str, database: PoseDat
                       else s["modes"][mode]["worst_frame_mm"])
             overall["worst"][mode] = {"sequence": row["name"], "frame": row["modes"][mode]["worst_frame"],
                                       "mm": row["modes"][mode]["worst_frame_mm"]}
-    tags = sorted({t for r in runs for t in r.spec.covers})
-    by_cover = {t: _pooled([r for r in runs if t in r.spec.covers], modes, within_m=within_m,
+    tags = sorted({t for r in runs for t in r.spec.tags})
+    by_cover = {t: _pooled([r for r in runs if t in r.spec.tags], modes, within_m=within_m,
                            radius_m=radius_m) for t in tags}
     hardest = None
     if plain:
@@ -203,8 +203,8 @@ def _sequence_result(run: SequenceRun, *, within_m: float, radius_m: float) -> d
         modes[mode] = summary
     check = feature_check([e.extrema5 for e in first.estimates], run.end_effectors,
                           run.visible & run.counted[:, None], radius_m=radius_m)
-    result = {"name": spec.name, "description": spec.description, "covers": list(spec.covers),
-              "clip": spec.clip, "camera": spec.camera, "actor": spec.actor_label,
+    result = {"name": spec.name, "description": spec.description, "covers": list(spec.tags),
+              "clip": spec.clip, "camera": spec.camera, "actor": spec.actor.label,
               "heavy_noise": spec.heavy_noise, "turn_deg": spec.placement.turn_deg,
               "frames": run.n_frames, "counted_frames": int(run.counted.sum()),
               "fps": FPS, "loss": None, "modes": modes, "feature_check": check.to_dict()}

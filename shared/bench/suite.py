@@ -9,7 +9,19 @@ The split is part of the suite's definition: every sequence comes from one of
 :data:`~depthpose.tracker.database.EVALUATION_CLIPS`, the clips the default pose database
 leaves out, and :func:`check_split` refuses a database that holds any clip of the suite.
 
-What the full suite covers (:data:`FULL_SUITE`; the ``covers`` tags of each sequence):
+No inverse crime by default: the actors of the default suite (:data:`FULL_SUITE`) are bodies
+other than the tracking model (``male1591`` at its own 1.66 m).  Each is an :class:`Actor`: a
+mesh (the MakeHuman base mesh itself, ``base``, 13,380 vertices; the proxies ``female1605`` and
+``proxy741``), a stature (1.55-1.95 m) and per-bone proportions (arms, legs or torso 5-12 %
+longer or shorter), shown as e.g. ``base 1.62 m, arms x1.08``.  The suite is the own-body set
+(:data:`OWN_BODY_SUITE`, the suite as it was up to 2026-12-17, 41 sequences) with every sequence
+on another actor: the 33 on the model's own body take :data:`ACTORS` in turn (the three meshes
+in turn, statures and proportions spread), the 8 of other actors the extremes (1.55 and 1.86-1.95
+m, +-12 %); clip window, camera, noise, turn, room and loss stay, and so do the placements but
+where a taller actor needs more room (:func:`framing`).  ``bench accuracy --actors own`` runs the
+own-body set, ``all`` both; the results report the two kinds of body apart.
+
+What the sequences cover (the ``covers`` of each sequence and the body tag, :attr:`SequenceSpec.tags`):
 
 ``walk``       walking towards the camera (02_01), on uneven terrain (03_02)
 ``arms``       punches (02_05), swordplay (02_08): fast arm motion, poses unlike any database pose
@@ -21,13 +33,16 @@ What the full suite covers (:data:`FULL_SUITE`; the ``covers`` tags of each sequ
 ``occlusion``  self-occlusion: an arm behind the body when turned, arms crossing in swordplay
 ``camera``     each camera preset: sr4000 (176x144), kinect (640x480, tracked at 320x240 like
                ``depthpose track``), kinect-half (320x240)
-``actor``      other bodies than the tracking model (male1591): the female1605 and proxy741 meshes,
-               the male scaled by 0.9 and 1.1, and per-bone scales of +-10 % (arms vs legs)
 ``noise``      the heavy-noise sensor (:meth:`~depthpose.sim.sensor.SensorModel.heavy`, 3x noise,
                flying pixels and dropout)
 ``recovery``   an injected loss: one frame of garbage, or a jump (a stretch of the motion skipped)
+``actor``      a body other than the tracking model's (every sequence of the default suite; in the
+               own-body set the female1605 and proxy741 meshes, the model scaled by 0.9 and 1.1,
+               and per-bone scales of +-10 %, arms vs legs)
+``own-body``   the tracking model's own body (male1591 unscaled): the inverse crime, reported apart
 
-:data:`QUICK_SUITE` takes eleven of these sequences, cut to at most 2 s, covering every tag.
+:data:`QUICK_SUITE` takes eleven sequences of the default suite, cut to at most 2 s, covering
+every tag but ``own-body``; :data:`QUICK_OWN_BODY_SUITE` the same eleven of the own-body set.
 """
 
 from __future__ import annotations
@@ -39,7 +54,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from depthpose.body import BodyModel
+from depthpose.body import ACTOR_MESHES, BodyModel
 from depthpose.camera import Intrinsics, camera_preset
 from depthpose.motion.clip import Motion, SourceMotion
 from depthpose.motion.files import load_source_motion
@@ -70,6 +85,10 @@ ROOM = Scene()
 _ARMS = ("ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
          "ShoulderRight", "ElbowRight", "WristRight", "HandRight")
 _LEGS = ("KneeLeft", "AnkleLeft", "FootLeft", "KneeRight", "AnkleRight", "FootRight")
+_TORSO = ("Spine", "ShoulderCenter")       # the lower and the upper back
+
+#: The tags that follow from a sequence's actor (:attr:`SequenceSpec.tags`).
+BODY_TAGS = ("actor", "own-body")
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +125,67 @@ class Loss:
         return self.frame + 1 if self.kind == "garbage" else self.frame
 
 
+#: The mesh of the body model that ``bench accuracy`` tracks with (the default of
+#: :func:`~depthpose.body.load_body_model`); an actor of that mesh, unscaled, is its own body.
+TRACKING_MESH = "male1591"
+
+
+@dataclass(frozen=True, slots=True)
+class Actor:
+    """The simulated person of a sequence: a body mesh at a stature, with per-bone proportions.
+
+    Attributes
+    ----------
+    mesh : str
+        One of :data:`~depthpose.body.ACTOR_MESHES`.
+    height_m : float or None
+        Stature in metres, sole to the top of the head, after the proportions
+        (:meth:`BodyModel.scaled`); None: the mesh's own (1.66 m for every mesh) times them.
+    bone_scales : tuple of (joint name, factor)
+        Per-bone proportions (:meth:`BodyModel.scaled`); empty: the mesh's own.
+    """
+
+    mesh: str = TRACKING_MESH
+    height_m: float | None = None
+    bone_scales: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.mesh not in ACTOR_MESHES:
+            raise ValueError(f"`mesh` must be one of {', '.join(ACTOR_MESHES)}, got {self.mesh!r}")
+        if self.height_m is not None and not (math.isfinite(self.height_m) and self.height_m > 0):
+            raise ValueError(f"`height_m` must be a positive height in metres, got {self.height_m!r}")
+        for joint, factor in self.bone_scales:
+            if joint not in JOINT_NAMES or not (math.isfinite(factor) and factor > 0):
+                raise ValueError(f"`bone_scales`: bad entry ({joint!r}, {factor!r})")
+
+    @property
+    def own_body(self) -> bool:
+        """The tracking model's own body (:data:`TRACKING_MESH`, unscaled): the inverse crime."""
+        return self.mesh == TRACKING_MESH and self.height_m is None and not self.bone_scales
+
+    @property
+    def label(self) -> str:
+        """The actor as the tables show it, e.g. ``base 1.62 m, arms x1.08``."""
+        if self.own_body:
+            return f"{self.mesh} (own body)"
+        head = self.mesh if self.height_m is None else f"{self.mesh} {self.height_m:.2f} m"
+        factors = sorted({f for _, f in self.bone_scales})
+        if not factors:
+            return head
+        if len(self.bone_scales) == len(JOINT_NAMES) and len(factors) == 1:
+            return f"{head} x{factors[0]:g}"
+        return head + (" " if self.height_m is None else ", ") + ", ".join(
+            f"{_part(j for j, f in self.bone_scales if f == v)} x{v:g}" for v in factors)
+
+    def body(self, mesh_model: BodyModel) -> BodyModel:
+        """This actor, from the unscaled model of its mesh."""
+        if mesh_model.name != self.mesh:
+            raise ValueError(f"`mesh_model` must be the {self.mesh!r} model, got {mesh_model.name!r}")
+        if self.height_m is None and not self.bone_scales:
+            return mesh_model
+        return mesh_model.scaled(dict(self.bone_scales) or 1.0, height_m=self.height_m)
+
+
 @dataclass(frozen=True, slots=True)
 class SequenceSpec:
     """One simulated sequence of the suite.
@@ -119,13 +199,12 @@ class SequenceSpec:
     start_s, duration_s : float
         The window of the clip, seconds (at :data:`FPS`).
     covers : tuple of str
-        What the sequence tests (the tags of the module docstring).
+        What the sequence tests (the tags of the module docstring but the body tags
+        ``actor`` and ``own-body``, which follow from ``actor``: see :attr:`tags`).
     camera : str
         Camera preset; the sensor model is the preset of the same name.
-    actor : str
-        Body mesh of the actor.
-    bone_scales : tuple of (joint name, factor)
-        Per-bone scales of the actor (:meth:`BodyModel.scaled`); empty: unscaled.
+    actor : Actor
+        The simulated person (default: the tracking model's own body).
     heavy_noise : bool
         Use the sensor's heavy-noise variant.
     placement : Placement
@@ -145,8 +224,7 @@ class SequenceSpec:
     duration_s: float
     covers: tuple[str, ...]
     camera: str = "sr4000"
-    actor: str = "male1591"
-    bone_scales: tuple[tuple[str, float], ...] = ()
+    actor: Actor = Actor()
     heavy_noise: bool = False
     placement: Placement = PLACEMENT
     scene: Scene = ROOM
@@ -155,9 +233,9 @@ class SequenceSpec:
 
     def __post_init__(self) -> None:
         camera_preset(self.camera)                       # raises on an unknown preset
-        for joint, factor in self.bone_scales:
-            if joint not in JOINT_NAMES or not (math.isfinite(factor) and factor > 0):
-                raise ValueError(f"`bone_scales` of {self.name!r}: bad entry ({joint!r}, {factor!r})")
+        if set(self.covers) & set(BODY_TAGS):
+            raise ValueError(f"`covers` of {self.name!r}: the tags {' and '.join(BODY_TAGS)} follow from "
+                             f"the actor, got {self.covers}")
         if self.loss is not None and not self.loss.at_s < self.duration_s:
             raise ValueError(f"the loss of {self.name!r} at {self.loss.at_s} s is past the end "
                              f"({self.duration_s} s)")
@@ -167,21 +245,20 @@ class SequenceSpec:
         return self.seed if self.seed is not None else zlib.crc32(self.name.encode())
 
     @property
-    def actor_label(self) -> str:
-        """The actor as the tables show it: mesh and scales."""
-        if not self.bone_scales:
-            return self.actor
-        factors = sorted({f for _, f in self.bone_scales})
-        if len(self.bone_scales) == len(JOINT_NAMES) and len(factors) == 1:
-            return f"{self.actor} x{factors[0]:g}"
-        return f"{self.actor} " + ", ".join(
-            f"{_part(j for j, f in self.bone_scales if f == v)} x{v:g}" for v in factors)
+    def own_body(self) -> bool:
+        """Whether the actor is the tracking model's own body (:attr:`Actor.own_body`)."""
+        return self.actor.own_body
+
+    @property
+    def tags(self) -> tuple[str, ...]:
+        """``covers`` and the body tag: ``own-body`` on the tracking model's own body, else ``actor``."""
+        return self.covers + (BODY_TAGS[1] if self.own_body else BODY_TAGS[0],)
 
     @property
     def description(self) -> str:
         """One line: clip window, camera, actor, noise, turn, loss."""
         parts = [f"{self.clip} {self.start_s:g}-{self.start_s + self.duration_s:g} s", self.camera,
-                 self.actor_label]
+                 self.actor.label]
         if self.heavy_noise:
             parts.append("heavy noise")
         if self.placement.turn_deg:
@@ -194,10 +271,9 @@ class SequenceSpec:
 
 def _part(joints) -> str:
     joints = set(joints)
-    if joints == set(_ARMS):
-        return "arms"
-    if joints == set(_LEGS):
-        return "legs"
+    for name, part in (("arms", _ARMS), ("legs", _LEGS), ("torso", _TORSO)):
+        if joints == set(part):
+            return name
     return "+".join(sorted(joints))
 
 
@@ -221,9 +297,10 @@ _KINECT_WALK = Placement(distance_m=4.2)   # the Kinect sees the feet from 2.5 m
 _KINECT_ROOM = Scene(wall_z=6.5)
 
 
-#: The full suite (see the module docstring): 41 sequences, about 4,800 frames (the paper's
-#: benchmark: 28 sequences, 7,900 frames).
-FULL_SUITE: tuple[SequenceSpec, ...] = (
+#: The own-body set: the suite as it was up to 2026-12-17 (41 sequences, 4,767 frames), kept
+#: as it was so that figures measured before stay comparable (hybrid 78.8 mm then): 33
+#: sequences on the tracking model's own body, 8 on the other proxies and the scaled model.
+OWN_BODY_SUITE: tuple[SequenceSpec, ...] = (
     # motions, SR4000, the tracking model's own body
     SequenceSpec("walk", "02_01", 0.3, 1.2, ("walk",), placement=_WALK, scene=_DEEP_ROOM),
     SequenceSpec("walk-terrain", "03_02", 0.5, 1.8, ("walk",), placement=_WALK, scene=_DEEP_ROOM),
@@ -257,19 +334,19 @@ FULL_SUITE: tuple[SequenceSpec, ...] = (
     SequenceSpec("turn-around-kinect", "01_01", 7.0, 5.0, ("turn", "occlusion", "camera"), camera="kinect",
                  placement=_SWORD),
     # actors
-    SequenceSpec("punch-female", "02_05", 10.0, 5.0, ("arms", "actor"), actor="female1605"),
-    SequenceSpec("sword-proxy741", "02_08", 8.0, 4.0, ("arms", "actor"), actor="proxy741",
-                 placement=_SWORD),
-    SequenceSpec("jump-female", "02_04", 0.0, 4.0, ("fast", "actor"), actor="female1605", placement=_HIGH),
-    SequenceSpec("punch-proxy741-kinect-half", "02_05", 0.0, 5.0, ("arms", "actor", "camera"), actor="proxy741",
+    SequenceSpec("punch-female", "02_05", 10.0, 5.0, ("arms",), actor=Actor("female1605")),
+    SequenceSpec("sword-proxy741", "02_08", 8.0, 4.0, ("arms",), actor=Actor("proxy741"), placement=_SWORD),
+    SequenceSpec("jump-female", "02_04", 0.0, 4.0, ("fast",), actor=Actor("female1605"), placement=_HIGH),
+    SequenceSpec("punch-proxy741-kinect-half", "02_05", 0.0, 5.0, ("arms", "camera"), actor=Actor("proxy741"),
                  camera="kinect-half"),
-    SequenceSpec("punch-small", "02_05", 5.0, 5.0, ("arms", "actor"), bone_scales=_scales(0.9)),
-    SequenceSpec("jump-tall", "02_04", 0.0, 4.0, ("fast", "actor"), bone_scales=_scales(1.1),
+    SequenceSpec("punch-small", "02_05", 5.0, 5.0, ("arms",), actor=Actor(bone_scales=_scales(0.9))),
+    SequenceSpec("jump-tall", "02_04", 0.0, 4.0, ("fast",), actor=Actor(bone_scales=_scales(1.1)),
                  placement=Placement(distance_m=4.0)),      # 2 m tall, 0.5 m jumps
-    SequenceSpec("sword-long-arms", "02_08", 0.0, 4.0, ("arms", "actor"),
-                 bone_scales=_scales(1.1, _ARMS) + _scales(0.9, _LEGS), placement=_SWORD),
-    SequenceSpec("walk-long-legs", "03_02", 0.5, 1.8, ("walk", "actor"),
-                 bone_scales=_scales(0.9, _ARMS) + _scales(1.1, _LEGS), placement=_WALK, scene=_DEEP_ROOM),
+    SequenceSpec("sword-long-arms", "02_08", 0.0, 4.0, ("arms",),
+                 actor=Actor(bone_scales=_scales(1.1, _ARMS) + _scales(0.9, _LEGS)), placement=_SWORD),
+    SequenceSpec("walk-long-legs", "03_02", 0.5, 1.8, ("walk",),
+                 actor=Actor(bone_scales=_scales(0.9, _ARMS) + _scales(1.1, _LEGS)), placement=_WALK,
+                 scene=_DEEP_ROOM),
     # heavy noise
     SequenceSpec("punch-heavy", "02_05", 0.0, 5.0, ("arms", "noise"), heavy_noise=True),
     SequenceSpec("sword-heavy", "02_08", 8.0, 4.0, ("arms", "noise"), heavy_noise=True, placement=_SWORD),
@@ -287,6 +364,67 @@ FULL_SUITE: tuple[SequenceSpec, ...] = (
                  loss=Loss("jump", 2.0, skip_s=1.5)),
 )
 
+#: The actors of the default suite, given in turn to the own-body set's sequences on the model's
+#: body: the three other meshes in turn, statures over 1.55-1.95 m (the model: 1.66 m), arms,
+#: legs or torso 5-10 % longer or shorter than the model's.
+ACTORS: tuple[Actor, ...] = (
+    Actor("base", 1.62, _scales(1.08, _ARMS)),
+    Actor("female1605", 1.77, _scales(0.94, _LEGS)),
+    Actor("proxy741", 1.55),
+    Actor("base", 1.88, _scales(0.92, _TORSO)),
+    Actor("female1605", 1.59, _scales(0.92, _ARMS) + _scales(1.06, _LEGS)),
+    Actor("proxy741", 1.84, _scales(1.05, _ARMS)),
+    Actor("base", 1.70, _scales(1.08, _LEGS)),
+    Actor("female1605", 1.95),
+    Actor("proxy741", 1.66, _scales(1.08, _TORSO)),
+    Actor("base", 1.80, _scales(0.9, _ARMS)),
+    Actor("female1605", 1.73, _scales(1.1, _ARMS) + _scales(0.95, _LEGS)),
+    Actor("proxy741", 1.91, _scales(1.05, _LEGS) + _scales(0.95, _TORSO)),
+)
+
+#: The own-body set's 8 sequences of other actors, on the extremes: (the window's name, actor).
+_EXTREMES: dict[str, tuple[str, Actor]] = {
+    "punch-female": ("punch-c", Actor("base", 1.55, _scales(0.88, _ARMS))),
+    "sword-proxy741": ("sword-c", Actor("proxy741", 1.95, _scales(1.12, _ARMS))),
+    "jump-female": ("jump", Actor("female1605", 1.56, _scales(1.12, _LEGS))),
+    "punch-proxy741-kinect-half": ("punch-a-kinect-half", Actor("proxy741", 1.60, _scales(1.1, _TORSO))),
+    "punch-small": ("punch-b", Actor("female1605", 1.57, _scales(0.9, _TORSO))),
+    "jump-tall": ("jump", Actor("base", 1.86, _scales(1.06, _LEGS))),
+    "sword-long-arms": ("sword-a", Actor("female1605", 1.74, _scales(1.12, _ARMS) + _scales(0.9, _LEGS))),
+    "walk-long-legs": ("walk-terrain", Actor("base", 1.85, _scales(0.9, _ARMS) + _scales(1.12, _LEGS))),
+}
+
+#: Placements of the default suite that differ from their own-body twin's, to keep every joint
+#: in view (:func:`framing`).  The tallest jumper (1.86 m): his head joint rises 1.28 m above
+#: the camera at 3.98 m, where the SR4000 sees up to 1.29 m; a 1.9 m jumper leaves the image
+#: in some frames from any distance in front of the wall at 4.5 m.
+_PLACEMENTS: dict[str, Placement] = {"jump-base": Placement(distance_m=4.1)}
+
+
+def _other_bodies(own_body_set: tuple[SequenceSpec, ...]) -> dict[str, SequenceSpec]:
+    """Each sequence of the own-body set with another actor: own name -> ``{window}-{mesh}``.
+
+    The sequences on the model's own body take :data:`ACTORS` in turn, the others
+    :data:`_EXTREMES`; the clip window, camera, noise, room, loss and turn stay.
+    """
+    twins, turn = {}, 0
+    for spec in own_body_set:
+        if spec.own_body:
+            window, actor = spec.name, ACTORS[turn % len(ACTORS)]
+            turn += 1
+        else:
+            window, actor = _EXTREMES[spec.name]
+        name = f"{window}-{actor.mesh}"
+        twins[spec.name] = replace(spec, name=name, actor=actor, placement=_PLACEMENTS.get(name, spec.placement))
+    return twins
+
+
+_TWINS = _other_bodies(OWN_BODY_SUITE)
+
+#: The full suite, the default (see the module docstring): every sequence of the own-body set
+#: on another body, 41 sequences, 4,767 frames (the paper's benchmark: 28 sequences, 7,900).
+FULL_SUITE: tuple[SequenceSpec, ...] = tuple(_TWINS.values())
+
 QUICK_DURATION_S = 2.0
 _QUICK_NAMES = ("walk", "punch-a", "jump", "punch-turn+45", "punch-turn+90", "sword-kinect",
                 "punch-female", "sword-long-arms", "punch-heavy", "recover-garbage", "recover-jump")
@@ -298,14 +436,24 @@ def _shortened(spec: SequenceSpec, duration_s: float) -> SequenceSpec:
     return replace(spec, duration_s=duration_s, loss=loss)
 
 
-#: The quick suite: sequences of every kind, at most 2 s each (about 640 frames).
-QUICK_SUITE: tuple[SequenceSpec, ...] = tuple(
-    _shortened(next(s for s in FULL_SUITE if s.name == name), QUICK_DURATION_S) for name in _QUICK_NAMES)
+#: The quick suite, the default with ``quick``: sequences of every kind on other bodies, at
+#: most 2 s each (about 640 frames).
+QUICK_SUITE: tuple[SequenceSpec, ...] = tuple(_shortened(_TWINS[name], QUICK_DURATION_S) for name in _QUICK_NAMES)
+#: The quick suite of the own-body set (as it was up to 2026-12-17).
+QUICK_OWN_BODY_SUITE: tuple[SequenceSpec, ...] = tuple(
+    _shortened(next(s for s in OWN_BODY_SUITE if s.name == name), QUICK_DURATION_S) for name in _QUICK_NAMES)
+
+#: What ``bench accuracy --actors`` selects: the other bodies (the default), the own-body set,
+#: or both.
+ACTOR_SETS: tuple[str, ...] = ("other", "own", "all")
 
 
-def suite(*, quick: bool = False) -> tuple[SequenceSpec, ...]:
-    """The quick or the full suite (looked up at call time)."""
-    return QUICK_SUITE if quick else FULL_SUITE
+def suite(*, quick: bool = False, actors: str = "other") -> tuple[SequenceSpec, ...]:
+    """The quick or the full suite of the actor set ``actors`` (looked up at call time)."""
+    if actors not in ACTOR_SETS:
+        raise ValueError(f"`actors` must be one of {', '.join(ACTOR_SETS)}, got {actors!r}")
+    other, own = (QUICK_SUITE, QUICK_OWN_BODY_SUITE) if quick else (FULL_SUITE, OWN_BODY_SUITE)
+    return {"other": other, "own": own, "all": other + own}[actors]
 
 
 def check_split(specs, database: PoseDatabase) -> None:
@@ -354,13 +502,6 @@ def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *,
                   joints=None if motion.joints is None else motion.joints[keep])
 
 
-def sequence_actor(spec: SequenceSpec, mesh_model: BodyModel) -> BodyModel:
-    """The actor of ``spec`` from the unscaled model of its mesh."""
-    if mesh_model.name != spec.actor:
-        raise ValueError(f"`mesh_model` must be the {spec.actor!r} model, got {mesh_model.name!r}")
-    return mesh_model.scaled(dict(spec.bone_scales)) if spec.bone_scales else mesh_model
-
-
 def simulate_sequence(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path | None = None,
                       progress=None) -> Recording:
     """The recording of one sequence, with ground truth and the loss injected.
@@ -369,12 +510,12 @@ def simulate_sequence(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: st
     ----------
     spec : SequenceSpec
     mesh_model : BodyModel
-        The unscaled body model of ``spec.actor`` (loaded once by the caller).
+        The unscaled body model of ``spec.actor.mesh`` (loaded once by the caller).
     data_dir : path, optional
     progress : callable, optional
         Called with the number of frames simulated.
     """
-    actor = sequence_actor(spec, mesh_model)
+    actor = spec.actor.body(mesh_model)
     motion = sequence_motion(spec, actor.rest_joints, data_dir=data_dir)
     camera = camera_preset(spec.camera)
     sensor = sensor_preset(spec.camera)
@@ -398,7 +539,7 @@ def framing(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path |
 
     A check of the suite's placements (no rendering).
     """
-    actor = sequence_actor(spec, mesh_model)
+    actor = spec.actor.body(mesh_model)
     motion = sequence_motion(spec, actor.rest_joints, data_dir=data_dir)
     root, rotations = place_motion(motion, actor, spec.scene, spec.placement)
     joints = actor.joint_positions(root, rotations)

@@ -66,7 +66,7 @@ def test_summarise_pools_frames_and_measures_recovery(database_claiming):
     assert rec["local"]["frames_to_within"] is None                # 10 cm is not under 10 cm
     assert results["overall"]["feature_check"]["frames"] == 0      # nothing visible: nothing counted
     md = markdown(results, header="HEADER")
-    assert "HEADER" in md and "| plain | 02_05 0-0.1 s, sr4000, male1591 | 3 | 60 | 200 |" in md
+    assert "HEADER" in md and "| plain | 02_05 0-0.1 s, sr4000, male1591 (own body) | 3 | 60 | 200 |" in md
     assert "| lossy | garbage at frame 3 | hybrid | 50 | 1 | - | local |" in md
 
 

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from depthpose.bench import suite as suite_module
-from depthpose.bench.suite import (FULL_SUITE, QUICK_SUITE, Loss, SequenceSpec, check_split, framing,
-                                   sequence_motion, simulate_sequence)
-from depthpose.body import load_body_model
+from depthpose.bench.suite import (ACTORS, FULL_SUITE, OWN_BODY_SUITE, QUICK_OWN_BODY_SUITE, QUICK_SUITE, Actor,
+                                   Loss, SequenceSpec, check_split, framing, sequence_motion, simulate_sequence)
+from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.motion.files import load_motion
 from depthpose.tracker.database import EVALUATION_CLIPS, database_clips
 
 
 def test_the_suites_use_only_held_out_clips_and_the_split_is_checked(database_claiming):
-    for specs in (FULL_SUITE, QUICK_SUITE):
+    for specs in (FULL_SUITE, QUICK_SUITE, OWN_BODY_SUITE, QUICK_OWN_BODY_SUITE, FULL_SUITE + OWN_BODY_SUITE):
         assert {s.clip for s in specs} <= set(EVALUATION_CLIPS)
         check_split(specs, database_claiming(("01_02", "02_02")))
     with pytest.raises(ValueError, match=r"holds clip\(s\) 02_05 .*punch-a"):
@@ -26,36 +26,76 @@ def test_the_suites_use_only_held_out_clips_and_the_split_is_checked(database_cl
 
 
 def test_the_default_database_clips_leave_the_suite_out(data_dir):
-    assert not {s.clip for s in FULL_SUITE} & set(database_clips(data_dir))
+    assert not {s.clip for s in FULL_SUITE + OWN_BODY_SUITE} & set(database_clips(data_dir))
 
 
 def test_the_full_suite_covers_what_the_issue_asks():
-    tags = {t for s in FULL_SUITE for t in s.covers}
-    documented = set(re.findall(r"^``(\w+)``", suite_module.__doc__, flags=re.MULTILINE))
+    tags = {t for s in FULL_SUITE + OWN_BODY_SUITE for t in s.tags}
+    documented = set(re.findall(r"^``([\w-]+)`` {2,}", suite_module.__doc__, flags=re.MULTILINE))
     assert tags == documented == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise",
-                                  "recovery"}
-    assert {s.camera for s in FULL_SUITE} == set(CAMERA_PRESETS)
-    assert {s.actor for s in FULL_SUITE} >= {"male1591", "female1605", "proxy741"}
-    factors = {f for s in FULL_SUITE for _, f in s.bone_scales}
-    assert factors == {0.9, 1.1}
-    assert any(len({f for _, f in s.bone_scales}) == 2 for s in FULL_SUITE)    # per-bone, not only global
-    assert {s.heavy_noise for s in FULL_SUITE} == {False, True}
-    turns = {s.placement.turn_deg for s in FULL_SUITE}
-    assert {45, -45, 90} <= turns
-    assert {s.loss.kind for s in FULL_SUITE if s.loss} == {"garbage", "jump"}
-    assert len({s.name for s in FULL_SUITE}) == len(FULL_SUITE)
+                                  "recovery", "own-body"}
+    for specs in (FULL_SUITE, OWN_BODY_SUITE):
+        assert {s.camera for s in specs} == set(CAMERA_PRESETS)
+        assert {s.heavy_noise for s in specs} == {False, True}
+        assert {45, -45, 90} <= {s.placement.turn_deg for s in specs}
+        assert {s.loss.kind for s in specs if s.loss} == {"garbage", "jump"}
+    names = [s.name for s in FULL_SUITE + OWN_BODY_SUITE]
+    assert len(set(names)) == len(names)
 
 
-def test_the_quick_suite_is_a_short_cut_of_the_full_one():
-    full = {s.name: s for s in FULL_SUITE}
-    assert {t for s in QUICK_SUITE for t in s.covers} == {t for s in FULL_SUITE for t in s.covers}
-    for s in QUICK_SUITE:
-        f = full[s.name]
-        assert s.duration_s <= min(2.0, f.duration_s) and (s.clip, s.start_s, s.camera) == (f.clip, f.start_s, f.camera)
-        assert s.noise_seed == f.noise_seed
-        if s.loss:
-            assert 0 < s.loss.at_s < s.duration_s
+def test_no_default_sequence_is_on_the_tracking_models_own_body():
+    """The default suite: other meshes, statures over 1.55-1.95 m, other proportions; each sequence
+    is a sequence of the own-body set (the suite of 2026-12-17) on another actor, the case unchanged."""
+    assert not any(s.own_body for s in FULL_SUITE + QUICK_SUITE)
+    assert all("actor" in s.tags and "own-body" not in s.tags for s in FULL_SUITE)
+    assert {s.actor.mesh for s in FULL_SUITE} == {"base", "female1605", "proxy741"} == set(ACTOR_MESHES) - {"male1591"}
+    heights = sorted({s.actor.height_m for s in FULL_SUITE})
+    assert heights[0] == 1.55 and heights[-1] == 1.95 and len(heights) >= 12
+    factors = {(suite_module._part(j for j, g in s.actor.bone_scales if g == f), f)
+               for s in FULL_SUITE for f in {f for _, f in s.actor.bone_scales}}
+    for part in ("arms", "legs", "torso"):
+        off = [f - 1 for p, f in factors if p == part]
+        assert min(off) <= -0.05 and max(off) >= 0.05 and max(map(abs, off)) <= 0.12 + 1e-9, part
+    assert len(OWN_BODY_SUITE) == len(FULL_SUITE) == 41
+    for own, other in zip(OWN_BODY_SUITE, FULL_SUITE):
+        assert other.name.startswith(own.name.split("-")[0]) and other.name.endswith(other.actor.mesh)
+        assert (own.clip, own.start_s, own.duration_s, own.camera, own.heavy_noise, own.scene, own.loss, own.covers,
+                own.placement.turn_deg) == (other.clip, other.start_s, other.duration_s, other.camera,
+                                            other.heavy_noise, other.scene, other.loss, other.covers,
+                                            other.placement.turn_deg)
+
+
+def test_the_own_body_set_is_the_suite_as_it_was():
+    """41 sequences, 4,767 frames, 33 on the model's own body: its names (hence seeds) and windows kept."""
+    assert sum(s.own_body for s in OWN_BODY_SUITE) == 33 and sum(round(30 * s.duration_s) for s in OWN_BODY_SUITE) == 4767
+    assert [s.name for s in OWN_BODY_SUITE if not s.own_body] == [
+        "punch-female", "sword-proxy741", "jump-female", "punch-proxy741-kinect-half", "punch-small", "jump-tall",
+        "sword-long-arms", "walk-long-legs"]
+    walk, small = OWN_BODY_SUITE[0], next(s for s in OWN_BODY_SUITE if s.name == "punch-small")
+    assert (walk.name, walk.actor, walk.noise_seed, walk.placement.distance_m) == ("walk", Actor(), 2375121493, 3.95)
+    assert small.description == "02_05 5-10 s, sr4000, male1591 x0.9"
+    assert all(s.tags[-1] == "own-body" for s in OWN_BODY_SUITE if s.own_body)
+
+
+def test_the_quick_suites_are_short_cuts_of_the_full_ones():
+    for quick, full_suite in ((QUICK_SUITE, FULL_SUITE), (QUICK_OWN_BODY_SUITE, OWN_BODY_SUITE)):
+        full = {s.name: s for s in full_suite}
+        assert {t for s in quick for t in s.covers} == {t for s in full_suite for t in s.covers}
+        for s in quick:
+            f = full[s.name]
+            assert s.duration_s <= min(2.0, f.duration_s)
+            assert (s.clip, s.start_s, s.camera, s.actor) == (f.clip, f.start_s, f.camera, f.actor)
+            assert s.noise_seed == f.noise_seed
+            if s.loss:
+                assert 0 < s.loss.at_s < s.duration_s
+    assert {s.actor.mesh for s in QUICK_SUITE} == {"base", "female1605", "proxy741"}
+    assert {t for s in QUICK_SUITE for t in s.tags} == {t for s in FULL_SUITE + OWN_BODY_SUITE for t in s.tags} - {
+        "own-body"}
     assert suite_module.suite(quick=True) is QUICK_SUITE and suite_module.suite() is FULL_SUITE
+    assert suite_module.suite(actors="own") is OWN_BODY_SUITE
+    assert suite_module.suite(quick=True, actors="all") == QUICK_SUITE + QUICK_OWN_BODY_SUITE
+    with pytest.raises(ValueError, match="`actors` must be one of other, own, all"):
+        suite_module.suite(actors="mine")
 
 
 def test_sequence_and_loss_definitions_are_checked():
@@ -68,20 +108,41 @@ def test_sequence_and_loss_definitions_are_checked():
     with pytest.raises(ValueError, match="camera"):
         SequenceSpec("x", "02_05", 0.0, 1.0, ("arms",), camera="webcam")
     with pytest.raises(ValueError, match="bone_scales"):
-        SequenceSpec("x", "02_05", 0.0, 1.0, ("actor",), bone_scales=(("Tail", 1.1),))
-    spec = SequenceSpec("x", "02_05", 0.0, 1.0, ("actor",), bone_scales=(("HandLeft", 1.1),), heavy_noise=True)
+        Actor(bone_scales=(("Tail", 1.1),))
+    with pytest.raises(ValueError, match="`mesh` must be one of male1591, female1605, proxy741, base, got 'robot'"):
+        Actor("robot")
+    for bad in (0.0, -1.6, float("inf")):
+        with pytest.raises(ValueError, match="height_m"):
+            Actor("base", bad)
+    with pytest.raises(ValueError, match="follow from the actor"):
+        SequenceSpec("x", "02_05", 0.0, 1.0, ("arms", "own-body"))
+    spec = SequenceSpec("x", "02_05", 0.0, 1.0, ("arms",), actor=Actor(bone_scales=(("HandLeft", 1.1),)),
+                        heavy_noise=True)
     assert "HandLeft x1.1" in spec.description and "heavy noise" in spec.description
+    assert spec.tags == ("arms", "actor") and SequenceSpec("y", "02_05", 0.0, 1.0, ("arms",)).tags == ("arms", "own-body")
+    assert ACTORS[0].label == "base 1.62 m, arms x1.08" and Actor("proxy741", 1.55).label == "proxy741 1.55 m"
+    assert Actor().label == "male1591 (own body)"
+
+
+def test_every_actor_of_the_suite_has_its_stature(meshes):
+    for actor in {s.actor for s in FULL_SUITE}:
+        body = actor.body(meshes[actor.mesh])
+        assert abs(body.stature - actor.height_m) < 0.01, actor.label
+    with pytest.raises(ValueError, match="`mesh_model` must be the 'base' model"):
+        ACTORS[0].body(meshes["male1591"])
 
 
 @pytest.fixture(scope="module")
 def meshes(data_dir):
-    return {name: load_body_model(data_dir, name) for name in sorted({s.actor for s in FULL_SUITE})}
+    return {name: load_body_model(data_dir, name) for name in ACTOR_MESHES}
 
 
-def test_every_full_sequence_keeps_the_actor_in_view(meshes, data_dir):
-    """All 20 true joints in the image and before the wall in nearly every frame."""
-    shares = {s.name: framing(s, meshes[s.actor], data_dir=data_dir) for s in FULL_SUITE}
-    assert min(shares.values()) >= 0.95, {n: v for n, v in shares.items() if v < 0.95}
+@pytest.mark.parametrize("specs", [FULL_SUITE, OWN_BODY_SUITE], ids=["default", "own-body"])
+def test_every_full_sequence_keeps_the_actor_in_view(meshes, data_dir, specs):
+    """All 20 true joints in the image and before the wall in every frame (as in every sequence of the
+    suite of 2026-12-17), the taller and shorter actors too."""
+    shares = {s.name: framing(s, meshes[s.actor.mesh], data_dir=data_dir) for s in specs}
+    assert min(shares.values()) == 1.0, {n: v for n, v in shares.items() if v < 1.0}
 
 
 def test_injected_losses(meshes, data_dir):
@@ -106,7 +167,7 @@ def test_injected_losses(meshes, data_dir):
 
 def test_sequence_motion_is_the_clip_window_at_30_fps(meshes, data_dir):
     body = meshes["female1605"]
-    spec = SequenceSpec("window", "02_04", 1.0, 1.5, ("fast",), actor="female1605")
+    spec = SequenceSpec("window", "02_04", 1.0, 1.5, ("fast",), actor=Actor("female1605"))
     got = sequence_motion(spec, body.rest_joints, data_dir=data_dir)
     want = load_motion("02_04", body.rest_joints, data_dir=data_dir, fps=30).slice_time(1.0, 1.5)
     assert got.n_frames == 45 and got.fps == 30
