@@ -6,7 +6,10 @@ ablation); :func:`summarise` turns the runs into the results document (standard 
 per sequence and overall, per mode, the error summary (:func:`~depthpose.bench.metrics.error_summary`)
 and the voting split; per sequence the feature check of the geodesic extrema
 (:func:`~depthpose.bench.metrics.feature_check`); for the sequences with an injected loss,
-the recovery.  :func:`markdown` writes its tables, :mod:`depthpose.bench.plots` its figures.
+the recovery.  The sequences on the tracking model's own body (the inverse crime,
+:attr:`~depthpose.bench.suite.SequenceSpec.own_body`) are pooled apart from those on other
+bodies, and per actor mesh.  :func:`markdown` writes its tables, :mod:`depthpose.bench.plots`
+its figures.
 
 The extrema do not depend on the mode (the features stage sees the same frames), so the
 feature check uses the extrema of the first mode run.
@@ -14,6 +17,7 @@ feature check uses the extrema of the first mode run.
 
 from __future__ import annotations
 
+import functools
 import logging
 import warnings
 from collections.abc import Callable, Sequence
@@ -25,7 +29,8 @@ import numpy as np
 from depthpose.bench.common import Progress, markdown_table, stepper
 from depthpose.bench.metrics import (FEATURE_RADIUS_M, WITHIN_M, VisibilityParams, end_effector_visibility,
                                      error_summary, feature_check, recovery_frames)
-from depthpose.bench.suite import FPS, SequenceSpec, check_split, simulate_sequence, tracking_downsample
+from depthpose.bench.suite import (FPS, TRACKING_MESH, SequenceSpec, check_split, simulate_sequence,
+                                   tracking_downsample)
 from depthpose.body import BodyModel, load_body_model
 from depthpose.recording import Recording
 from depthpose.skeleton import END_EFFECTOR_INDEX, END_EFFECTORS, JOINT_NAMES, N_JOINTS, TRACKING_STATES
@@ -37,7 +42,10 @@ from depthpose.tracker.tracker import MODES, STAGES, PoseEstimate, Tracker, Trac
 log = logging.getLogger(__name__)
 
 #: Version of the results document; bumped on every change of its layout.
-RESULTS_FORMAT = 1
+RESULTS_FORMAT = 2
+
+#: The two kinds of body the results pool apart, as the document names them.
+BODIES: tuple[str, ...] = ("other", "own")
 
 #: The ``winner`` of a frame on which the tracker raised (:func:`track_guarded`).
 TRACKER_ERROR = "error"
@@ -148,33 +156,34 @@ def summarise(runs: Sequence[SequenceRun], *, suite_name: str, database: PoseDat
               within_m: float = WITHIN_M, radius_m: float = FEATURE_RADIUS_M) -> dict:
     """The results document of a suite run (standard JSON values, lengths in mm).
 
-    ``overall`` pools the frames of the sequences without an injected loss; ``by_cover``
-    pools, per tag of the suite, the frames of the sequences carrying it.
+    ``overall`` pools the frames of the sequences without an injected loss, per kind of body
+    (:data:`BODIES`: ``other`` than the tracking model's, its ``own``; ``all`` when the run has
+    both; ``None`` for a kind without such sequences); ``by_actor`` pools them per actor mesh
+    (the own body apart); ``by_cover`` pools, per kind of body and tag of the suite, the frames
+    of the sequences carrying it.  ``hardest_sequence`` is the hybrid's worst sequence without
+    a loss on other bodies (on the own body if the run has no other).
     """
     if not runs:
         raise ValueError("`runs` is empty: nothing to summarise")
     modes = list(runs[0].runs)
     visibility = runs[0].visibility
     sequences = [_sequence_result(r, within_m=within_m, radius_m=radius_m) for r in runs]
+    rows = {s["name"]: s for s in sequences}
+    pool = functools.partial(_pooled, modes=modes, within_m=within_m, radius_m=radius_m)
+    bodies = {kind: [r for r in runs if r.spec.own_body == (kind == "own")] for kind in BODIES}
+    overall = {kind: _overall(group, rows, pool) for kind, group in bodies.items()}
+    overall["all"] = _overall(runs, rows, pool) if all(bodies.values()) else None
     plain = [r for r in runs if r.spec.loss is None]
-    overall = _pooled(plain, modes, within_m=within_m, radius_m=radius_m) if plain else None
-    if overall is not None:
-        overall["worst"] = {}
-        for mode in modes:
-            row = max((s for s in sequences if s["loss"] is None),
-                      key=lambda s: -1.0 if s["modes"][mode]["worst_frame_mm"] is None
-                      else s["modes"][mode]["worst_frame_mm"])
-            overall["worst"][mode] = {"sequence": row["name"], "frame": row["modes"][mode]["worst_frame"],
-                                      "mm": row["modes"][mode]["worst_frame_mm"]}
-    tags = sorted({t for r in runs for t in r.spec.tags})
-    by_cover = {t: _pooled([r for r in runs if t in r.spec.tags], modes, within_m=within_m,
-                           radius_m=radius_m) for t in tags}
+    by_actor = {key: pool([r for r in plain if _actor_key(r.spec) == key])
+                for key in dict.fromkeys(_actor_key(r.spec) for r in plain)}
+    by_cover = {kind: {t: pool([r for r in group if t in r.spec.tags])
+                       for t in sorted({t for r in group for t in r.spec.tags})}
+                for kind, group in bodies.items() if group}
+    headline = [rows[r.spec.name] for r in plain if not r.spec.own_body] or [rows[r.spec.name] for r in plain]
+    key = "hybrid" if "hybrid" in modes else modes[0]
     hardest = None
-    if plain:
-        key = "hybrid" if "hybrid" in modes else modes[0]
-        hardest = max((s for s in sequences if s["loss"] is None),
-                      key=lambda s: s["modes"][key]["mean_mm"] if s["modes"][key]["mean_mm"] is not None else -1.0
-                      )["name"]
+    if headline:
+        hardest = max(headline, key=lambda s: _or(s["modes"][key]["mean_mm"], -1.0))["name"]
     return {"format": RESULTS_FORMAT, "suite": suite_name, "modes": modes,
             "frames": sum(r.n_frames for r in runs),
             "database": {"poses": len(database), "clips": list(database.clips),
@@ -183,7 +192,31 @@ def summarise(runs: Sequence[SequenceRun], *, suite_name: str, database: PoseDat
                        "visibility": {"window_px": visibility.window_px, "in_front_m": visibility.in_front_m,
                                       "behind_m": visibility.behind_m, "background_m": visibility.background_m}},
             "joint_names": list(JOINT_NAMES), "end_effectors": list(END_EFFECTORS),
-            "overall": overall, "by_cover": by_cover, "hardest_sequence": hardest, "sequences": sequences}
+            "overall": overall, "by_actor": by_actor, "by_cover": by_cover, "hardest_sequence": hardest,
+            "sequences": sequences}
+
+
+def _actor_key(spec: SequenceSpec) -> str:
+    """The group of :func:`summarise`'s ``by_actor``: the mesh, or the own body's label."""
+    return spec.actor.label if spec.own_body else spec.actor.mesh
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+def _overall(runs: Sequence[SequenceRun], rows: dict[str, dict], pool) -> dict | None:
+    """The pooled summary of the runs without an injected loss, with each mode's worst frame."""
+    plain = [r for r in runs if r.spec.loss is None]
+    if not plain:
+        return None
+    out = pool(plain)
+    out["worst"] = {}
+    for mode in out["modes"]:
+        row = max((rows[r.spec.name] for r in plain), key=lambda s: _or(s["modes"][mode]["worst_frame_mm"], -1.0))
+        out["worst"][mode] = {"sequence": row["name"], "frame": row["modes"][mode]["worst_frame"],
+                              "mm": row["modes"][mode]["worst_frame_mm"]}
+    return out
 
 
 def _sequence_result(run: SequenceRun, *, within_m: float, radius_m: float) -> dict:
@@ -204,7 +237,8 @@ def _sequence_result(run: SequenceRun, *, within_m: float, radius_m: float) -> d
     check = feature_check([e.extrema5 for e in first.estimates], run.end_effectors,
                           run.visible & run.counted[:, None], radius_m=radius_m)
     result = {"name": spec.name, "description": spec.description, "covers": list(spec.tags),
-              "clip": spec.clip, "camera": spec.camera, "actor": spec.actor.label,
+              "clip": spec.clip, "camera": spec.camera, "actor": spec.actor.label, "mesh": spec.actor.mesh,
+              "height_m": spec.actor.height_m, "own_body": spec.own_body,
               "heavy_noise": spec.heavy_noise, "turn_deg": spec.placement.turn_deg,
               "frames": run.n_frames, "counted_frames": int(run.counted.sum()),
               "fps": FPS, "loss": None, "modes": modes, "feature_check": check.to_dict()}
@@ -238,7 +272,7 @@ def _recovery(run: SequenceRun, *, within_m: float) -> dict:
     return out
 
 
-def _pooled(runs: Sequence[SequenceRun], modes: Sequence[str], *, within_m: float, radius_m: float) -> dict:
+def _pooled(runs: Sequence[SequenceRun], *, modes: Sequence[str], within_m: float, radius_m: float) -> dict:
     """Error summaries, voting split and feature check over the frames of several sequences."""
     counted = np.concatenate([r.counted for r in runs])
     out = {"sequences": [r.spec.name for r in runs], "frames": int(counted.sum()), "modes": {}}
@@ -263,6 +297,13 @@ def _rounded(shares: dict[str, float]) -> dict[str, float]:
 
 # ----------------------------------------------------------------------------- Markdown
 
+#: Headings of the kinds of body (the keys of the document's ``overall``).
+_BODY_TITLES = {"other": "other bodies than the tracking model's",
+                "own": f"the tracking model's own body ({TRACKING_MESH}: the inverse crime)",
+                "all": "every sequence"}
+#: Short names of the kinds of body, for table rows and the command's summary.
+BODY_SHORT = {"other": "other bodies", "own": "own body", "all": "every sequence"}
+
 #: Short joint names for the wide per-joint table.
 _SHORT = {"HipCenter": "HipC", "Spine": "Spine", "ShoulderCenter": "ShC", "Head": "Head",
           "ShoulderLeft": "ShL", "ElbowLeft": "ElL", "WristLeft": "WrL", "HandLeft": "HaL",
@@ -284,22 +325,35 @@ def markdown(results: dict, *, header: str = "") -> str:
               f"(threshold {db['threshold_m']:g} m), none of them in the suite. Errors are Euclidean "
               f"distances of the 20 joints to the actor's true joints; 'within 10 cm' is the share of "
               f"all joint estimates (frames x 20) within {100 * results['params']['within_m']:g} cm, a "
-              f"frame without a pose counting as 20 misses.", ""]
-    overall = results["overall"]
-    if overall is not None:
-        lines += [f"## Overall ({len(overall['sequences'])} sequences without an injected loss, "
-                  f"{overall['frames']} frames)", ""]
+              f"frame without a pose counting as 20 misses."]
+    overall = {kind: p for kind, p in results["overall"].items() if p is not None}
+    for kind, pooled in overall.items():
+        lines += ["", f"## Overall, {_BODY_TITLES[kind]} ({len(pooled['sequences'])} sequences without an "
+                  f"injected loss, {pooled['frames']} frames)", ""]
         rows = []
         for mode in modes:
-            m, w = overall["modes"][mode], overall["worst"][mode]
+            m, w = pooled["modes"][mode], pooled["worst"][mode]
             rows.append([mode, _mm(m["mean_mm"]), _mm(m["median_frame_mm"]), _pct(m["within_share"]),
                          str(m["frames_without_pose"]), f"{w['sequence']} #{w['frame']}: {_mm(w['mm'])}",
                          _votes(m["voting"])])
         lines += markdown_table(["mode", "mean (mm)", "median frame (mm)", "within 10 cm", "no pose", "worst frame (mm)",
                          "won by local / database"], rows)
+    if overall:
+        kinds = [k for k in BODIES if k in overall]
+        label = (lambda m, k: f"{m} ({k})") if len(kinds) > 1 else (lambda m, k: m)  # noqa: E731
         lines += ["", "Per joint, mean error (mm):", ""]
-        lines += markdown_table(["joint"] + modes, [[j] + [_mm(overall["modes"][m]["per_joint_mm"][j]) for m in modes]
-                                            for j in results["joint_names"]])
+        lines += markdown_table(["joint"] + [label(m, k) for k in kinds for m in modes],
+                                [[j] + [_mm(overall[k]["modes"][m]["per_joint_mm"][j]) for k in kinds for m in modes]
+                                 for j in results["joint_names"]])
+    if results["by_actor"]:
+        lines += ["", "## Per actor", "", "Sequences without an injected loss, pooled per mesh (statures and proportions "
+                  "as in the per-sequence table); the tracking model's own body apart.", ""]
+        lines += markdown_table(["actor", "sequences", "frames"] + [f"{m} (mm)" for m in modes]
+                                + [f"{m} <10 cm" for m in modes],
+                                [[key, str(len(p["sequences"])), str(p["frames"])]
+                                 + [_mm(p["modes"][m]["mean_mm"]) for m in modes]
+                                 + [_pct(p["modes"][m]["within_share"]) for m in modes]
+                                 for key, p in results["by_actor"].items()])
     failures = [f"{s['name']} ({m}): frame {e['frame']}: {e['note']}" for s in sequences for m in modes
                 for e in s["modes"][m]["tracker_errors"]]
     if failures:
@@ -331,10 +385,10 @@ def markdown(results: dict, *, header: str = "") -> str:
     rows = [[s["name"], str(s["feature_check"]["frames"])]
             + [_pct(s["feature_check"]["per_end_effector"][n]) for n in names]
             + [_pct(s["feature_check"]["all_five_share"])] for s in sequences]
-    if overall is not None:
-        fc = overall["feature_check"]
-        rows.append(["**overall**", str(fc["frames"])] + [_pct(fc["per_end_effector"][n]) for n in names]
-                    + [_pct(fc["all_five_share"])])
+    for kind, pooled in overall.items():
+        fc = pooled["feature_check"]
+        rows.append([f"**overall, {BODY_SHORT[kind]}**", str(fc["frames"])]
+                    + [_pct(fc["per_end_effector"][n]) for n in names] + [_pct(fc["all_five_share"])])
     lines += markdown_table(["sequence", "frames all 5 visible"] + names + ["all five"], rows)
     losses = [s for s in sequences if s["loss"] is not None]
     if losses:
@@ -354,11 +408,13 @@ def markdown(results: dict, *, header: str = "") -> str:
         lines += markdown_table(["sequence", "loss", "mode", "before (median mm)", "frames to <10 cm",
                          "frames to pre-loss level", "loss frame won by"], rows, left=3)
     lines += ["", "## By what the sequences cover", "", "Mean joint error (mm) over the frames of the sequences "
-              "with each tag (see `depthpose.bench.suite`).", ""]
-    rows = [[tag, str(len(c["sequences"])), str(c["frames"])] + [_mm(c["modes"][m]["mean_mm"]) for m in modes]
-            + [_pct(c["modes"][m]["within_share"]) for m in modes] for tag, c in results["by_cover"].items()]
-    lines += markdown_table(["covers", "sequences", "frames"] + [f"{m} (mm)" for m in modes]
-                    + [f"{m} <10 cm" for m in modes], rows)
+              "with each tag (see `depthpose.bench.suite`), on other bodies and on the tracking model's own "
+              "body apart.", ""]
+    rows = [[kind, tag, str(len(c["sequences"])), str(c["frames"])] + [_mm(c["modes"][m]["mean_mm"]) for m in modes]
+            + [_pct(c["modes"][m]["within_share"]) for m in modes]
+            for kind, tags in results["by_cover"].items() for tag, c in tags.items()]
+    lines += markdown_table(["bodies", "covers", "sequences", "frames"] + [f"{m} (mm)" for m in modes]
+                            + [f"{m} <10 cm" for m in modes], rows, left=2)
     return "\n".join(lines) + "\n"
 
 

@@ -49,14 +49,16 @@ def sequence_bars(results: dict, path: Path) -> Path:
         ax.axhline(within, color="black", linewidth=0.8, linestyle="--")
         ax.annotate(f" {within:.0f} mm", (1.0, within), xycoords=("axes fraction", "data"), va="center",
                     fontsize=8)
-        ax.set_xticks(x, [s["name"] + (" *" if s["loss"] else "") for s in row], rotation=50, ha="right",
-                      fontsize=8)
+        ax.set_xticks(x, [s["name"] + (" (own)" if s["own_body"] else "") + (" *" if s["loss"] else "")
+                          for s in row], rotation=50, ha="right", fontsize=8)
         ax.set_xlim(-0.6, slots - 0.4)
         ax.set_ylim(0, top)
         ax.set_ylabel("mean joint error (mm)")
         ax.grid(axis="y", alpha=0.3)
         start += len(row)
-    axes[0, 0].set_title(f"Mean joint error per sequence and mode ({results['suite']} suite; * injected loss)")
+    axes[0, 0].set_title(f"Mean joint error per sequence and mode ({results['suite']} suite; * injected loss"
+                         + (";\n(own): on the tracking model's own body" if any(s["own_body"] for s in sequences)
+                            else "") + ")")
     axes[0, 0].legend(ncols=len(modes), loc="upper right", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)

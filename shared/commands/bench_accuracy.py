@@ -11,6 +11,7 @@ import json
 import time
 from pathlib import Path
 
+from depthpose.bench import suite
 from depthpose.cli import CommandError, add_data_option
 from depthpose.commands.bench import add_output_option, machine_info, print_table
 
@@ -19,14 +20,21 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
         "accuracy", help="tracking accuracy on the evaluation suite, per mode (paper Sect. 4)",
         description="Simulate the evaluation suite (held-out CMU clips: walks, punches, swordplay, jumps, "
-                    "turns, every camera preset, other actors, heavy noise, injected losses; see "
-                    "depthpose.bench.suite) and track every sequence in the modes hybrid, local and db. "
-                    "Writes results.json, results.md (per sequence and overall: mean and per-joint error, "
-                    "share within 10 cm, worst frame, voting split; the feature check of the geodesic "
-                    "extrema; recovery after a loss) and PNG figures into --out.")
+                    "turns, every camera preset, heavy noise, injected losses; by default on bodies other "
+                    "than the tracking model's: the MakeHuman base mesh, female1605 and proxy741 at "
+                    "1.55-1.95 m with other proportions; see depthpose.bench.suite) and track every sequence "
+                    "in the modes hybrid, local and db. Writes results.json, results.md (per sequence, per "
+                    "actor and overall, other bodies and the model's own body apart: mean and per-joint "
+                    "error, share within 10 cm, worst frame, voting split; the feature check of the "
+                    "geodesic extrema; recovery after a loss) and PNG figures into --out.")
     parser.add_argument("--quick", action="store_true",
                         help="the quick suite (every kind of sequence, at most 2 s each; well under 3 minutes) "
                              "instead of the full one (about 4,800 frames)")
+    parser.add_argument("--actors", default="other", choices=suite.ACTOR_SETS,
+                        help="other: the suite on bodies other than the tracking model's (default); own: the "
+                             "own-body set, the suite as it was up to 2026-12-17 (33 sequences on the model's own "
+                             "body, 8 on other meshes and scales), to compare with figures measured before; "
+                             "all: both (twice the time)")
     parser.add_argument("--db", type=Path, metavar="DB",
                         help="pose database (default: the default database, built on first use from the "
                              "clips outside the evaluation split)")
@@ -60,11 +68,11 @@ def load_tracking_setup(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from depthpose.bench import accuracy, plots, suite
+    from depthpose.bench import accuracy, plots
 
     body, database = load_tracking_setup(args)
-    specs = suite.suite(quick=args.quick)
-    name = "quick" if args.quick else "full"
+    specs = suite.suite(quick=args.quick, actors=args.actors)
+    name = ("quick" if args.quick else "full") + {"other": "", "own": " own-body", "all": " all-actors"}[args.actors]
     try:
         suite.check_split(specs, database)
     except ValueError as exc:
@@ -78,8 +86,9 @@ def run(args: argparse.Namespace) -> int:
                                   progress=progress)
     results = accuracy.summarise(runs, suite_name=name, database=database)
     machine = machine_info()
-    command = "depthpose bench accuracy" + (" --quick" if args.quick else "") + f" --out {args.out}" + (
-        f" --db {args.db}" if args.db else "")
+    command = ("depthpose bench accuracy" + (" --quick" if args.quick else "")
+               + ("" if args.actors == "other" else f" --actors {args.actors}") + f" --out {args.out}"
+               + (f" --db {args.db}" if args.db else ""))
     elapsed = time.perf_counter() - t0
     header = (f"`{command}`, {machine['date']}, {elapsed / 60:.1f} min; {machine['cpu']} "
               f"({machine['cpu_count']} cores, load average {machine['load_average'][0]:.1f}), "
@@ -103,18 +112,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_summary(results: dict) -> None:
-    overall = results["overall"]
-    if overall is None:
-        return
-    rows = []
-    for mode in results["modes"]:
-        m = overall["modes"][mode]
-        rows.append({"mode": mode, "mean": m["mean_mm"] or float("nan"),
-                     "within": 100 * (m["within_share"] or 0.0), "local": 100 * m["voting"].get("local", 0.0),
-                     "database": 100 * m["voting"].get("database", 0.0)})
-    fc = overall["feature_check"]
-    print(f"{results['suite']} suite, {len(overall['sequences'])} sequences without a loss, {overall['frames']} "
-          f"frames (feature check: all five extrema on the end effectors in "
-          f"{100 * (fc['all_five_share'] or 0):.0f}% of {fc['frames']} frames)")
-    print_table(rows, [("mode", "mode", "s"), ("mean", "mean error (mm)", ".1f"), ("within", "within 10 cm (%)", ".1f"),
-                       ("local", "won by local (%)", ".0f"), ("database", "won by database (%)", ".0f")])
+    from depthpose.bench.accuracy import BODY_SHORT
+
+    for kind, overall in results["overall"].items():
+        if overall is None:
+            continue
+        rows = []
+        for mode in results["modes"]:
+            m = overall["modes"][mode]
+            rows.append({"mode": mode, "mean": m["mean_mm"] or float("nan"),
+                         "within": 100 * (m["within_share"] or 0.0), "local": 100 * m["voting"].get("local", 0.0),
+                         "database": 100 * m["voting"].get("database", 0.0)})
+        fc = overall["feature_check"]
+        print(f"{results['suite']} suite, {BODY_SHORT[kind]}: {len(overall['sequences'])} sequences without a loss, "
+              f"{overall['frames']} frames (feature check: all five extrema on the end effectors in "
+              f"{100 * (fc['all_five_share'] or 0):.0f}% of {fc['frames']} frames)")
+        print_table(rows, [("mode", "mode", "s"), ("mean", "mean error (mm)", ".1f"),
+                           ("within", "within 10 cm (%)", ".1f"), ("local", "won by local (%)", ".0f"),
+                           ("database", "won by database (%)", ".0f")])

@@ -7,7 +7,7 @@ import pytest
 
 from depthpose.bench import speed, suite
 from depthpose.bench.speed import scipy_geodesic_extrema
-from depthpose.bench.suite import Loss, SequenceSpec
+from depthpose.bench.suite import Actor, Loss, SequenceSpec
 from depthpose.body import load_body_model
 from depthpose.cli import main
 from depthpose.commands import bench_speed
@@ -15,11 +15,13 @@ from depthpose.tracker.database import build_database_from_clips
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import pixel_graph
 
-#: Two short sequences: one plain, one on the Kinect with a garbage frame.
+#: Two short sequences on the tracking model's own body: one plain, one on the Kinect with a garbage frame.
 TINY_SUITE = (
     SequenceSpec("tiny-punch", "02_05", 1.0, 0.2, ("arms",)),
     SequenceSpec("tiny-garbage", "02_08", 0.0, 0.3, ("recovery",), camera="kinect-half", loss=Loss("garbage", 0.1)),
 )
+#: One short sequence on another body: the base mesh, 1.9 m tall.
+TINY_OTHER_SUITE = (SequenceSpec("tiny-punch-base", "02_05", 1.0, 0.2, ("arms",), actor=Actor("base", 1.9)),)
 
 
 @pytest.fixture(scope="module")
@@ -32,14 +34,18 @@ def tiny_db(data_dir, tmp_path_factory):
 
 
 def test_bench_accuracy_writes_its_tables_and_figures(tiny_db, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(suite, "QUICK_SUITE", TINY_SUITE)
-    assert main(["bench", "accuracy", "--quick", "--db", str(tiny_db), "--out", str(tmp_path)]) == 0
+    monkeypatch.setattr(suite, "QUICK_SUITE", TINY_OTHER_SUITE)
+    monkeypatch.setattr(suite, "QUICK_OWN_BODY_SUITE", TINY_SUITE)
+    assert main(["bench", "accuracy", "--quick", "--actors", "all", "--db", str(tiny_db), "--out", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["benchmark"] == "accuracy" and "cpu" in doc["machine"]
+    assert doc["command"].startswith("depthpose bench accuracy --quick --actors all --out")
     results = doc["results"]
-    assert [s["name"] for s in results["sequences"]] == ["tiny-punch", "tiny-garbage"]
+    assert [s["name"] for s in results["sequences"]] == ["tiny-punch-base", "tiny-punch", "tiny-garbage"]
+    assert [s["own_body"] for s in results["sequences"]] == [False, True, True]
+    other, punch, garbage = results["sequences"]
+    assert other["actor"] == "base 1.90 m" and "own-body" in punch["covers"] and "actor" in other["covers"]
     assert results["modes"] == ["hybrid", "local", "db"] and results["database"]["clips"] == ["02_02"]
-    punch, garbage = results["sequences"]
     assert (punch["frames"], garbage["frames"], garbage["counted_frames"]) == (6, 9, 8)
     for mode in results["modes"]:
         m = punch["modes"][mode]
@@ -48,16 +54,22 @@ def test_bench_accuracy_writes_its_tables_and_figures(tiny_db, tmp_path, monkeyp
         assert sum(m["voting"].values()) == pytest.approx(1.0, abs=1e-3)
     assert punch["modes"]["db"]["voting"] == {"database": 1.0}
     assert garbage["loss"]["frame"] == 3 and set(garbage["loss"]["modes"]) == set(results["modes"])
-    # overall pools the sequences without a loss: here the punch alone
-    assert results["overall"]["sequences"] == ["tiny-punch"]
-    assert results["overall"]["modes"]["hybrid"]["mean_mm"] == pytest.approx(punch["modes"]["hybrid"]["mean_mm"],
-                                                                             abs=0.01)
-    assert results["overall"]["feature_check"]["frames"] <= 6 and results["hardest_sequence"] == "tiny-punch"
+    # overall pools the sequences without a loss, the own body apart: here one punch each
+    own = results["overall"]["own"]
+    assert own["sequences"] == ["tiny-punch"] and results["overall"]["other"]["sequences"] == ["tiny-punch-base"]
+    assert own["modes"]["hybrid"]["mean_mm"] == pytest.approx(punch["modes"]["hybrid"]["mean_mm"], abs=0.01)
+    assert results["overall"]["all"]["sequences"] == ["tiny-punch-base", "tiny-punch"]
+    assert list(results["by_actor"]) == ["base", "male1591 (own body)"]
+    assert own["feature_check"]["frames"] <= 6 and results["hardest_sequence"] == "tiny-punch-base"
     md = (tmp_path / "results.md").read_text()
     assert "## Feature check" in md and "## Recovery" in md and "| tiny-garbage |" in md
+    assert "## Overall, other bodies" in md and "## Overall, the tracking model's own body" in md
+    assert "## Per actor" in md and "| tiny-punch-base | 02_05 1-1.2 s, sr4000, base 1.90 m |" in md
     for png in ("fig5_sequences.png", "error_over_time.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "mean error (mm)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "mean error (mm)" in out and "quick all-actors suite, other bodies: 1 sequences" in out
+    assert "quick all-actors suite, own body:" in out and results["suite"] == "quick all-actors"
 
 
 def test_bench_accuracy_refuses_a_database_holding_a_suite_clip(data_dir, tmp_path, monkeypatch, capsys):
