@@ -346,8 +346,8 @@ def markdown(results: dict, *, header: str = "") -> str:
                                 [[j] + [_mm(overall[k]["modes"][m]["per_joint_mm"][j]) for k in kinds for m in modes]
                                  for j in results["joint_names"]])
     if results["by_actor"]:
-        lines += ["", "## Per actor", "", "Sequences without an injected loss, pooled per mesh (statures and proportions "
-                  "as in the per-sequence table); the tracking model's own body apart.", ""]
+        lines += ["", "## Per actor", "", "Sequences without an injected loss, pooled per mesh (statures and "
+                  "proportions as in the per-sequence table); the tracking model's own body apart.", ""]
         lines += markdown_table(["actor", "sequences", "frames"] + [f"{m} (mm)" for m in modes]
                                 + [f"{m} <10 cm" for m in modes],
                                 [[key, str(len(p["sequences"])), str(p["frames"])]

@@ -14,12 +14,13 @@ other than the tracking model (``male1591`` at its own 1.66 m).  Each is an :cla
 mesh (the MakeHuman base mesh itself, ``base``, 13,380 vertices; the proxies ``female1605`` and
 ``proxy741``), a stature (1.55-1.95 m) and per-bone proportions (arms, legs or torso 5-12 %
 longer or shorter), shown as e.g. ``base 1.62 m, arms x1.08``.  The suite is the own-body set
-(:data:`OWN_BODY_SUITE`, the suite as it was up to 2026-12-17, 41 sequences) with every sequence
-on another actor: the 33 on the model's own body take :data:`ACTORS` in turn (the three meshes
-in turn, statures and proportions spread), the 8 of other actors the extremes (1.55 and 1.86-1.95
-m, +-12 %); clip window, camera, noise, turn, room and loss stay, and so do the placements but
-where a taller actor needs more room (:func:`framing`).  ``bench accuracy --actors own`` runs the
-own-body set, ``all`` both; the results report the two kinds of body apart.
+(:data:`OWN_BODY_SUITE`, the suite as it was up to 2026-12-17, 41 sequences) with every
+sequence on another actor: the 33 on the model's own body take :data:`ACTORS` in turn (the
+three meshes in turn, statures and proportions spread), the 8 of other actors the extremes
+(statures from 1.55 to 1.95 m, proportions up to +-12 %).  Clip window, camera, noise, turn,
+room and loss stay, and so do the placements but where a taller actor needs more room
+(:func:`framing`).  ``bench accuracy --actors own`` runs the own-body set, ``all`` both; the
+results report the two kinds of body apart.
 
 What the sequences cover (the ``covers`` of each sequence and the body tag, :attr:`SequenceSpec.tags`):
 

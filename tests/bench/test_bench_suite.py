@@ -67,7 +67,8 @@ def test_no_default_sequence_is_on_the_tracking_models_own_body():
 
 def test_the_own_body_set_is_the_suite_as_it_was():
     """41 sequences, 4,767 frames, 33 on the model's own body: its names (hence seeds) and windows kept."""
-    assert sum(s.own_body for s in OWN_BODY_SUITE) == 33 and sum(round(30 * s.duration_s) for s in OWN_BODY_SUITE) == 4767
+    assert sum(s.own_body for s in OWN_BODY_SUITE) == 33
+    assert sum(round(30 * s.duration_s) for s in OWN_BODY_SUITE) == 4767
     assert [s.name for s in OWN_BODY_SUITE if not s.own_body] == [
         "punch-female", "sword-proxy741", "jump-female", "punch-proxy741-kinect-half", "punch-small", "jump-tall",
         "sword-long-arms", "walk-long-legs"]
@@ -119,7 +120,8 @@ def test_sequence_and_loss_definitions_are_checked():
     spec = SequenceSpec("x", "02_05", 0.0, 1.0, ("arms",), actor=Actor(bone_scales=(("HandLeft", 1.1),)),
                         heavy_noise=True)
     assert "HandLeft x1.1" in spec.description and "heavy noise" in spec.description
-    assert spec.tags == ("arms", "actor") and SequenceSpec("y", "02_05", 0.0, 1.0, ("arms",)).tags == ("arms", "own-body")
+    assert spec.tags == ("arms", "actor")
+    assert SequenceSpec("y", "02_05", 0.0, 1.0, ("arms",)).tags == ("arms", "own-body")
     assert ACTORS[0].label == "base 1.62 m, arms x1.08" and Actor("proxy741", 1.55).label == "proxy741 1.55 m"
     assert Actor().label == "male1591 (own body)"
 
