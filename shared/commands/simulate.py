@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from depthpose.body import MESHES, load_body_model
+from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
 from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
 from depthpose.motion.clip import MotionFormatError
@@ -32,10 +32,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
                         help="start time in the clip (default 0)")
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frame rate (default 30)")
-    parser.add_argument("--actor", default="male1591", choices=MESHES,
-                        help="the actor's mesh (default male1591, the tracking model's)")
+    parser.add_argument("--actor", default="male1591", choices=ACTOR_MESHES,
+                        help="the actor's mesh (default male1591, the tracking model's; base: the "
+                             "MakeHuman base mesh, 13,380 vertices)")
     parser.add_argument("--scale", type=positive_float, default=1.0, metavar="S",
                         help="scale of the actor's bones (default 1)")
+    parser.add_argument("--height", type=positive_float, metavar="M",
+                        help="the actor's height in metres, sole to the top of the head, after --scale "
+                             "(default: the mesh's own, 1.66 m, times --scale)")
     parser.add_argument("--turn", type=float, default=0.0, metavar="DEGREES",
                         help="turn the actor away from facing the camera (positive: to their left)")
     parser.add_argument("--distance", type=positive_float, default=Placement.distance_m, metavar="M",
@@ -56,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
               "off": SensorModel.off()}[args.noise]
     try:
         actor = load_body_model(args.data, args.actor)
-        if args.scale != 1.0:
-            actor = actor.scaled(args.scale)
+        if args.scale != 1.0 or args.height is not None:
+            actor = actor.scaled(args.scale, height_m=args.height)
         motion = load_motion(args.motion, actor.rest_joints, data_dir=args.data, fps=args.fps)
         if args.start or args.frames:
             duration = args.frames / args.fps if args.frames else motion.duration - args.start
