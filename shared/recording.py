@@ -16,7 +16,7 @@ key                dtype, shape     meaning
 ``joint_names``     str (20,)       with ``joints``: :data:`depthpose.skeleton.JOINT_NAMES`
 =================  ===============  =========================================================
 
-Importers of other data into this format live here too (:func:`read_skeltrack`).
+Importers of other data into this format live in :mod:`depthpose.datasets`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -32,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from depthpose.camera import KINECT, Intrinsics
+from depthpose.camera import Intrinsics
 from depthpose.skeleton import JOINT_NAMES, N_JOINTS
 
 log = logging.getLogger(__name__)
@@ -256,67 +255,3 @@ class Recording:
             log.debug("ignoring unknown array %r", key)
         return cls(depth=depth, timestamps=arrays["timestamps"], intrinsics=intrinsics,
                    background=arrays.get("background"), joints=joints, meta=meta)
-
-
-# ----------------------------------------------------------------------------- importers
-
-#: Skeltrack's test frames: ``depth-data-<number>``, raw little-endian uint16 millimetres.
-_SKELTRACK_NAME = re.compile(r"depth-data-(\d+)")
-SKELTRACK_SHAPE = (480, 640)
-
-
-def read_skeltrack(directory: str | os.PathLike, *, fps: float = 30.0) -> Recording:
-    """The real Kinect v1 frames of Skeltrack's test resources as a :class:`Recording`.
-
-    Parameters
-    ----------
-    directory : path
-        Holds ``depth-data-<number>`` files: 640x480 raw little-endian uint16
-        millimetres, no header, background already removed (0 = no data).
-    fps : float
-        Frame rate of the synthetic timestamps.
-
-    Returns
-    -------
-    Recording
-        Frames sorted by the number in their names (numerically), timestamps ``k / fps``,
-        intrinsics :data:`depthpose.camera.KINECT` (N. Burrus's calibration; the files
-        carry none), no background and no joints.
-
-    Notes
-    -----
-    The numbers in the names look like microsecond clock readings (sorted, seconds to
-    minutes apart, and ``82823944`` far from the others, from another session), so the
-    frames are independent snapshots, not a video: the timestamps are synthetic.
-    """
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"`fps` must be positive, got {fps!r}")
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise RecordingError(f"{directory}: no such directory")
-    found = sorted((int(m.group(1)), p) for p in directory.iterdir()
-                   if (m := _SKELTRACK_NAME.fullmatch(p.name)) and p.is_file())
-    if not found:
-        raise RecordingError(f"{directory}: no depth-data-<number> files")
-    expected = SKELTRACK_SHAPE[0] * SKELTRACK_SHAPE[1] * 2
-    frames = []
-    for _, path in found:
-        size = path.stat().st_size
-        if size != expected:
-            raise RecordingError(f"{path}: {size} bytes, expected {expected} "
-                                 f"({SKELTRACK_SHAPE[1]}x{SKELTRACK_SHAPE[0]} uint16)")
-        frames.append(np.fromfile(path, dtype="<u2").reshape(SKELTRACK_SHAPE))
-    meta = {
-        "source": "Skeltrack test resources (github.com/joaquimrocha/Skeltrack, tests/resources): "
-                  "real Microsoft Kinect v1 depth frames",
-        "licence": "LGPL-3.0",
-        "camera": "kinect",
-        "intrinsics": "N. Burrus's Kinect v1 calibration (depthpose.camera.KINECT); the files carry none",
-        "files": [p.name for _, p in found],
-        "frame_order": "by the number in the file name",
-        "timestamps": f"synthetic, 1/{fps:g} s apart: the frames are snapshots, not a video",
-        "background_removed": True,
-        "mirrored": "unknown",
-    }
-    return Recording(depth=np.stack(frames).astype(np.uint16), timestamps=np.arange(len(frames)) / fps,
-                     intrinsics=KINECT, meta=meta)

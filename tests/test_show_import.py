@@ -14,7 +14,8 @@ from depthpose import draw
 from depthpose.camera import KINECT, SR4000
 from depthpose.cli import CommandError
 from depthpose.commands import importer, show
-from depthpose.recording import Recording, RecordingError, read_skeltrack
+from depthpose.datasets.skeltrack import read_skeltrack
+from depthpose.recording import Recording, RecordingError
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES
 
 

@@ -1,6 +1,6 @@
 """``depthpose import FORMAT ...``: other depth data into the recording format.
 
-Each source format is a sub-command; the reading lives in :mod:`depthpose.recording`.
+Each source format is a sub-command; the reading lives in :mod:`depthpose.datasets`.
 """
 
 from __future__ import annotations
@@ -9,11 +9,14 @@ import argparse
 from pathlib import Path
 
 from depthpose.cli import CommandError
+from depthpose.datasets import utd_mhad
+from depthpose.datasets.skeltrack import read_skeltrack
 from depthpose.paths import resolve_data_dir
-from depthpose.recording import RecordingError, read_skeltrack
+from depthpose.recording import RecordingError
 
-#: Folder of the Skeltrack frames inside the data directory.
+#: Folders of the imported data sets inside the data directory.
 SKELTRACK_DIR = "skeltrack-kinect"
+UTD_MHAD_DIR = "utd-mhad"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,6 +37,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     skeltrack.add_argument("--fps", type=float, default=30.0, help="frame rate of the timestamps (default 30)")
     skeltrack.set_defaults(func=run_skeltrack)
 
+    utd = formats.add_parser(
+        "utd-mhad", help="real Kinect v1 sequences with the Kinect SDK's skeleton (UTD-MHAD)",
+        description="Import UTD-MHAD sequences: a aA_sS_tT_depth.mat file (its _skeleton.mat beside it, "
+                    "in ../Skeleton/, or given right after it) or a directory (every *_depth.mat below "
+                    "it). The depth is flipped to the camera's view (the files are stored mirrored); the "
+                    "Kinect SDK skeleton becomes the recording's joints, in depthpose's order and camera "
+                    "frame, marked in meta as a peer tracker's output, not ground truth. One sequence "
+                    "goes to --out REC.npz; several go to --out DIR, one aA_sS_tT.npz each.")
+    utd.add_argument("paths", metavar="PATH", type=Path, nargs="*",
+                     help=f"depth files, skeleton files, directories (default: {UTD_MHAD_DIR}/ in the "
+                          "data directory)")
+    utd.add_argument("--out", metavar="REC.npz|DIR", type=Path, required=True,
+                     help="the recording (one sequence) or a directory for several")
+    utd.add_argument("--action", type=int, action="append", metavar="A",
+                     help="only action A (1-27; repeat for several)")
+    utd.add_argument("--subject", type=int, action="append", metavar="S", help="only subject S (repeatable)")
+    utd.set_defaults(func=run_utd_mhad)
+
 
 def run_skeltrack(args: argparse.Namespace) -> int:
     directory = args.directory or resolve_data_dir(getattr(args, "data", None)) / SKELTRACK_DIR
@@ -45,4 +66,33 @@ def run_skeltrack(args: argparse.Namespace) -> int:
     except RecordingError as exc:
         raise CommandError(str(exc)) from None
     print(f"wrote {args.out}: {len(rec)} frames {rec.shape[1]}x{rec.shape[0]} from {directory}")
+    return 0
+
+
+def run_utd_mhad(args: argparse.Namespace) -> int:
+    paths = args.paths or [resolve_data_dir(getattr(args, "data", None)) / UTD_MHAD_DIR]
+    try:
+        sequences = utd_mhad.find_sequences(paths)
+    except RecordingError as exc:
+        raise CommandError(str(exc)) from None
+    sequences = [s for s in sequences if (not args.action or s.action in args.action)
+                 and (not args.subject or s.subject in args.subject)]
+    if not sequences:
+        raise CommandError("no UTD-MHAD sequence matches --action/--subject in "
+                           + ", ".join(str(p) for p in paths))
+    single = args.out.suffix == ".npz"
+    if single and len(sequences) > 1:
+        raise CommandError(f"{len(sequences)} sequences found ({sequences[0].name} ... {sequences[-1].name}): "
+                           f"give --out a directory, or pick one sequence")
+    if not single:
+        args.out.mkdir(parents=True, exist_ok=True)
+    for sequence in sequences:
+        out = args.out if single else args.out / f"{sequence.name}.npz"
+        try:
+            rec = utd_mhad.read_sequence(sequence)
+            rec.save(out)
+        except RecordingError as exc:
+            raise CommandError(str(exc)) from None
+        print(f"wrote {out}: {sequence.name} ({sequence.action_name}), {len(rec)} frames "
+              f"{rec.shape[1]}x{rec.shape[0]}")
     return 0
