@@ -28,7 +28,8 @@ def _package_folders() -> dict[str, Path]:
 
 
 def test_package_dir_maps_shared_and_services_into_depthpose():
-    assert SETUPTOOLS["package-dir"] == {"depthpose": "shared", "depthpose.services": "services"}
+    assert SETUPTOOLS["package-dir"] == {"depthpose": "shared/depthpose",
+                                         "depthpose.services": "services/depthpose/services"}
 
 
 def test_every_package_folder_is_listed():

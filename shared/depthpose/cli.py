@@ -1,6 +1,7 @@
 """The ``depthpose`` command line: one entry point, one module per command group.
 
-Each module in :data:`COMMAND_MODULES` (under :mod:`depthpose.commands`) exposes
+Each module in :data:`COMMAND_MODULES` (under :mod:`depthpose.commands`, or
+:mod:`depthpose.services.commands` for those that start services) exposes
 ``register(subparsers)``, which adds its sub-command(s) and sets ``func`` on the
 parser; ``func(args)`` returns the process exit code.  The commands are thin:
 the work lives in the library, so services and CLI share one code path.
@@ -16,16 +17,16 @@ import sys
 from depthpose import __version__
 
 COMMAND_MODULES: tuple[str, ...] = (
-    "data",
-    "simulate",
-    "show",
-    "importer",
-    "bench",
-    "db",
-    "track",
-    "services",
-    "osc",
-    "health",
+    "depthpose.commands.data",
+    "depthpose.commands.simulate",
+    "depthpose.commands.show",
+    "depthpose.commands.importer",
+    "depthpose.commands.bench",
+    "depthpose.commands.db",
+    "depthpose.commands.track",
+    "depthpose.services.commands.up",
+    "depthpose.commands.osc",
+    "depthpose.commands.health",
 )
 
 
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        importlib.import_module(f"depthpose.commands.{name}").register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-#: The repository root when running from a checkout (pyproject.toml beside shared/).
-_REPO_ROOT = Path(__file__).resolve().parent.parent
+#: The repository root when running from a checkout (pyproject.toml beside shared/depthpose/).
+_REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def user_data_dir() -> Path:

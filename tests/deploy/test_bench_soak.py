@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from depthpose.commands.bench_soak import Sample, drop_summary, memory_summary, rate_summary
+from depthpose.services.commands.bench_soak import Sample, drop_summary, memory_summary, rate_summary
 
 
 def samples(n: int = 31, period_s: float = 10.0, *, rss, late) -> list[Sample]:

@@ -1,7 +1,8 @@
 """``depthpose bench BENCHMARK``: measured figures, printed as a table and written as JSON.
 
 Each benchmark is a sub-command of ``bench``.  ``bench render`` is defined here; a
-benchmark defined elsewhere is a module ``depthpose.commands.<name>`` listed in
+benchmark defined elsewhere is a module (``depthpose.commands.<name>``, or
+``depthpose.services.commands.<name>`` for those that start services) listed in
 :data:`BENCH_MODULES` whose ``register(benchmarks)`` adds its sub-parser to the
 ``bench`` group (as :mod:`depthpose.cli` does for command groups) and which reuses
 the helpers below: :func:`time_calls`, :func:`timing_summary`, :func:`print_table`,
@@ -34,8 +35,10 @@ from depthpose.sim.scene import Scene, stand_in_body
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion
 
-#: Modules under depthpose.commands adding further benchmarks to the ``bench`` group.
-BENCH_MODULES: tuple[str, ...] = ("bench_accuracy", "bench_speed", "bench_pipeline", "bench_soak")
+#: Modules adding further benchmarks to the ``bench`` group.
+BENCH_MODULES: tuple[str, ...] = ("depthpose.commands.bench_accuracy", "depthpose.commands.bench_speed",
+                                  "depthpose.services.commands.bench_pipeline",
+                                  "depthpose.services.commands.bench_soak")
 
 #: Default output directory of the JSON reports.
 DEFAULT_OUT = Path("out") / "bench"
@@ -48,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     benchmarks = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     _register_render(benchmarks)
     for name in BENCH_MODULES:
-        importlib.import_module(f"depthpose.commands.{name}").register(benchmarks)
+        importlib.import_module(name).register(benchmarks)
 
 
 # ----------------------------------------------------------------------------- shared helpers

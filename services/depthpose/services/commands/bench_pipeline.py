@@ -32,7 +32,7 @@ import numpy as np
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.commands.bench import add_output_option, print_table, write_report
-from depthpose.commands.services import up_specs
+from depthpose.services.commands.up import up_specs
 from depthpose.messages import MessageError, PoseMessage, decode
 
 #: Counters that are drops, per service: (counter, label in the report).

@@ -29,8 +29,8 @@ import numpy as np
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.commands.bench import add_output_option, print_table, write_report
-from depthpose.commands.bench_pipeline import DROP_COUNTERS, FIRST_POSE_TIMEOUT_S, PoseLog, latency_summary
-from depthpose.commands.services import up_specs
+from depthpose.services.commands.bench_pipeline import DROP_COUNTERS, FIRST_POSE_TIMEOUT_S, PoseLog, latency_summary
+from depthpose.services.commands.up import up_specs
 
 CAMERA_ID = "soak"
 
