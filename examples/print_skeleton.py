@@ -8,21 +8,21 @@ Start the system (``depthpose up``), then::
 Each line gives the frame number, the capture-to-pose latency and where the hands and the
 head are (metres, camera frame: +X to the camera's left, +Y up, +Z away from the camera).
 Nothing here is depthpose-internal: a game would use :class:`depthpose.client.PoseSubscriber`
-and :class:`depthpose.client.Pose` the same way.
+and :class:`depthpose.client.SkeletonPose` the same way.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from depthpose.client import Pose, PoseSubscriber
+from depthpose.client import SkeletonPose, PoseSubscriber
 from depthpose.skeleton import BONES
 
 #: The text canvas of --draw (characters) and the metres it spans around the hips.
 COLUMNS, ROWS, HALF_WIDTH_M, HALF_HEIGHT_M = 41, 21, 1.0, 1.1
 
 
-def describe(pose: Pose) -> str:
+def describe(pose: SkeletonPose) -> str:
     """One line: frame, latency, hands and head."""
     if not pose.has_person:
         return f"{pose.camera} #{pose.seq}: nobody in view ({pose.note})"
@@ -37,7 +37,7 @@ def describe(pose: Pose) -> str:
     return f"{pose.camera} #{pose.seq} {pose.latency_ms:5.1f} ms {pose.winner:8s} " + "  ".join(parts)
 
 
-def draw(pose: Pose) -> str:
+def draw(pose: SkeletonPose) -> str:
     """The skeleton seen from the camera, as rows of text (``o`` joints, ``.`` bones)."""
     grid = [[" "] * COLUMNS for _ in range(ROWS)]
     hips = pose.joint("HipCenter").position

@@ -10,13 +10,18 @@
             if hand.position is not None:
                 x, y, z = hand.position          # metres, camera frame
 
-A :class:`Pose` is exactly what the gateway answers over HTTP and pushes over its WebSocket,
-as JSON: ``pose.model_dump_json()`` is one WebSocket message and
-``Pose.model_validate_json(text)`` reads one, so a client may use Zenoh (this module) or the
-gateway and handle the same type.  Positions are metres in the camera frame of the Kinect
-SDK (+X to the camera's left, +Y up, +Z forward, away from the camera), joints in the order
-of :data:`depthpose.skeleton.JOINT_NAMES`; ``docs/messages.md`` describes the msgpack
-message on the wire for clients in other languages.
+A :class:`SkeletonPose` (the 20 joints of one frame: positions and tracking states) is exactly
+what the gateway answers over HTTP and pushes over its WebSocket, as JSON:
+``pose.model_dump_json()`` is one WebSocket message and ``SkeletonPose.model_validate_json(text)``
+reads one, so a client may use Zenoh (this module) or the gateway and handle the same type.
+Positions are metres in the camera frame of the Kinect SDK (+X to the camera's left, +Y up, +Z
+forward, away from the camera), joints in the order of :data:`depthpose.skeleton.JOINT_NAMES`;
+``docs/messages.md`` describes the msgpack message on the wire for clients in other languages.
+(The tracker's own pose, root position and joint rotations, is
+:class:`depthpose.tracker.localopt.Pose`.)
+
+This module needs numpy, msgpack, zenoh and pydantic only (``pip install depthpose``): it
+imports nothing of the tracker.
 
 By default a subscriber is a zenoh *client* of the router on
 :data:`depthpose.bus.DEFAULT_ENDPOINT`; ``mode="peer"`` with ``connect`` (or ``listen``)
@@ -55,7 +60,7 @@ def _point(xyz) -> Point | None:
 
 
 class Joint(BaseModel):
-    """One joint of a :class:`Pose`."""
+    """One joint of a :class:`SkeletonPose`."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -66,7 +71,7 @@ class Joint(BaseModel):
     state: TrackingState = Field(description="tracked, inferred (occluded, estimated) or not_tracked")
 
 
-class Pose(BaseModel):
+class SkeletonPose(BaseModel):
     """The pose of one depth frame: what the gateway's JSON holds and game clients use.
 
     Built from the wire message by :meth:`from_message`; ``schema_version`` is the message
@@ -103,7 +108,7 @@ class Pose(BaseModel):
         return joints
 
     @classmethod
-    def from_message(cls, message: PoseMessage) -> Pose:
+    def from_message(cls, message: PoseMessage) -> SkeletonPose:
         """The pose of a decoded wire message; :class:`depthpose.messages.MessageError` (reason
         ``field``) when it names an invalid camera id."""
         joints = tuple(Joint(name=name, position=_point(xyz), state=state)
@@ -121,7 +126,7 @@ class Pose(BaseModel):
             raise MessageError("field", f"not a valid pose: {exc.errors()[0]['msg']}") from None
 
     @classmethod
-    def from_payload(cls, payload: bytes) -> Pose:
+    def from_payload(cls, payload: bytes) -> SkeletonPose:
         """The pose in a zenoh payload (msgpack); raises :class:`depthpose.messages.MessageError`."""
         return cls.from_message(decode(payload, PoseMessage))
 
@@ -167,7 +172,7 @@ class PoseSubscriber:
 
     def __init__(self, camera: str = "*", *, connect: Sequence[str] = (bus.DEFAULT_ENDPOINT,),
                  listen: Sequence[str] = (), mode: str = "client", session: zenoh.Session | None = None,
-                 callback: Callable[[Pose], None] | None = None, queue_size: int = 8) -> None:
+                 callback: Callable[[SkeletonPose], None] | None = None, queue_size: int = 8) -> None:
         self.key = bus.pose_key(camera)
         if mode not in ("client", "peer"):
             raise ValueError(f"`mode` must be 'client' or 'peer', got {mode!r}")
@@ -194,16 +199,16 @@ class PoseSubscriber:
             except Exception:            # a client's bug must not kill zenoh's thread
                 log.exception("the pose callback raised")
 
-    def _decode(self, payload: bytes) -> Pose | None:
+    def _decode(self, payload: bytes) -> SkeletonPose | None:
         try:
-            return Pose.from_payload(payload)
+            return SkeletonPose.from_payload(payload)
         except MessageError as exc:
             self._counters.add("pose_rejected")
             self._counters.reject(exc.reason)
             log.warning("rejected a pose message on %s: %s", self.key, exc)
             return None
 
-    def get(self, timeout: float | None = None) -> Pose | None:
+    def get(self, timeout: float | None = None) -> SkeletonPose | None:
         """The next valid pose, waiting up to ``timeout`` seconds (None: until one comes or
         the subscriber is closed); None when none came."""
         if self._inbox is None:
@@ -220,7 +225,7 @@ class PoseSubscriber:
                     return pose
         return None
 
-    def __iter__(self) -> Iterator[Pose]:
+    def __iter__(self) -> Iterator[SkeletonPose]:
         """The poses as they come, until the subscriber is closed."""
         while True:
             pose = self.get()

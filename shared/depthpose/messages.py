@@ -12,6 +12,11 @@ schema version, lacks a field, or holds an array of the wrong dtype, shape or si
 The pose message is the public one (game clients, the gateway): ``docs/messages.md``
 specifies every message field by field for clients in other languages.
 
+This module is the wire layer: its types are its own (plain frozen dataclasses of numpy
+arrays and numbers) and it imports nothing of the tracker, so that a game client needs only
+numpy, msgpack, zenoh and pydantic.  The library converts its results to and from these
+types at its edge (:mod:`depthpose.tracker.wire`).
+
 Frames of one capture run share a ``stream`` id (a new one when capture restarts) and
 carry increasing ``seq`` numbers; every downstream message repeats ``camera``, ``stream``,
 ``seq`` and ``t_capture_ns`` of the frame it derives from, so stages match them up.
@@ -28,8 +33,6 @@ import numpy as np
 
 from depthpose.camera import Intrinsics
 from depthpose.skeleton import N_JOINTS, TRACKING_STATES
-from depthpose.tracker.localopt import Pose
-from depthpose.tracker.tracker import N_VOTING_EXTREMA, FrameFeatures, PoseEstimate
 
 #: The version of this schema; a message with another is rejected (reason ``schema``).
 SCHEMA_VERSION = 1
@@ -46,6 +49,10 @@ MAX_MESSAGE_BYTES = 32 * 1024 * 1024
 
 #: Winners a pose message may name (the tracker's hypotheses, "none" without a person).
 WINNERS: tuple[str, ...] = ("local", "database", "none")
+
+#: At most this many geodesic extrema travel with a frame (the tracker's vote uses 20,
+#: ``depthpose.tracker.tracker.N_VOTING_EXTREMA``; a test checks that they agree).
+MAX_EXTREMA = 20
 
 _LIMITS = {"max_str_len": 1 << 16, "max_array_len": 1 << 12, "max_map_len": 1 << 10, "max_ext_len": 0}
 
@@ -154,14 +161,26 @@ def _intrinsics_from_wire(m: dict) -> Intrinsics:
         raise MessageError("field", f"`intrinsics`: {exc}") from None
 
 
-def _pose_to_wire(pose: Pose | None) -> dict | None:
+@dataclass(frozen=True, slots=True)
+class JointRotations:
+    """A full pose on the wire: the root position and the 20 joint rotations.
+
+    ``rotations[0]`` is the root's orientation in the camera frame, ``rotations[j]`` joint
+    ``j``'s local rotation of the bone from its parent (see :mod:`depthpose.skeleton`).
+    """
+
+    root_position: np.ndarray   # (3,) float64 metres, the HipCenter in the camera frame
+    rotations: np.ndarray       # (20, 3, 3) float64 rotation matrices
+
+
+def _pose_to_wire(pose: JointRotations | None) -> dict | None:
     if pose is None:
         return None
     return {"root_position": pack_array(pose.root_position, "<f8"),
             "rotations": pack_array(pose.rotations, "<f8")}
 
 
-def _pose_from_wire(m: dict, name: str, *, optional: bool) -> Pose | None:
+def _pose_from_wire(m: dict, name: str, *, optional: bool) -> JointRotations | None:
     wire = _get(m, name, (dict, type(None)) if optional else dict)
     if wire is None:
         return None
@@ -169,7 +188,7 @@ def _pose_from_wire(m: dict, name: str, *, optional: bool) -> Pose | None:
     rotations = unpack_array(wire.get("rotations"), f"{name}.rotations", "<f8", (N_JOINTS, 3, 3))
     if not (np.isfinite(root).all() and np.isfinite(rotations).all()):
         raise MessageError("field", f"`{name}` must be finite")
-    return Pose(root.copy(), rotations.copy())
+    return JointRotations(root.copy(), rotations.copy())
 
 
 # ----------------------------------------------------------------------------- messages
@@ -243,21 +262,28 @@ class FeaturesMessage(_Header):
 
     The cloud travels in the camera frame together with the normalising transform
     (``centroid``, ``view_angle``): the normalised cloud is that transform applied to it,
-    and the fusion stage works in the camera frame.
+    and the fusion stage works in the camera frame.  The fields are those of the tracker's
+    ``FrameFeatures`` (:mod:`depthpose.tracker.wire` converts).
     """
 
     TYPE: ClassVar[str] = "features"
 
-    features: FrameFeatures
+    has_person: bool
+    intrinsics: Intrinsics
+    cloud: np.ndarray                  # (n, 3) float32 metres, camera frame
+    depth_m: np.ndarray                # (H, W) float32 metres, the prepared depth image (0: none)
+    centroid: np.ndarray               # (3,) float64, the pivot of the normalisation
+    view_angle: float                  # smoothed viewing direction, radians (NaN: no person)
+    extrema: np.ndarray                # (<=20, 3) float64 geodesic extrema, camera frame
+    timings_ms: dict[str, float]       # "prep" and "extrema"
 
     def to_wire(self) -> dict:
-        f = self.features
-        return {**self._header(), "has_person": bool(f.has_person),
-                "intrinsics": _intrinsics_to_wire(f.intrinsics),
-                "cloud": pack_array(f.cloud, "<f4"), "depth_m": pack_array(f.depth_m, "<f4"),
-                "centroid": pack_array(f.centroid, "<f8"), "view_angle": float(f.view_angle),
-                "extrema": pack_array(f.extrema, "<f8"),
-                "timings_ms": {k: float(v) for k, v in f.timings_ms.items()}}
+        return {**self._header(), "has_person": bool(self.has_person),
+                "intrinsics": _intrinsics_to_wire(self.intrinsics),
+                "cloud": pack_array(self.cloud, "<f4"), "depth_m": pack_array(self.depth_m, "<f4"),
+                "centroid": pack_array(self.centroid, "<f8"), "view_angle": float(self.view_angle),
+                "extrema": pack_array(self.extrema, "<f8"),
+                "timings_ms": {k: float(v) for k, v in self.timings_ms.items()}}
 
     @classmethod
     def from_wire(cls, m: dict) -> FeaturesMessage:
@@ -269,18 +295,16 @@ class FeaturesMessage(_Header):
         view_angle = _float(m, "view_angle", finite=has_person)
         if len(cloud) > intrinsics.width * intrinsics.height:
             raise MessageError("array", f"`cloud` has {len(cloud)} points, more than the image's pixels")
-        if len(extrema) > N_VOTING_EXTREMA:
-            raise MessageError("array", f"`extrema` holds at most {N_VOTING_EXTREMA} points, got {len(extrema)}")
+        if len(extrema) > MAX_EXTREMA:
+            raise MessageError("array", f"`extrema` holds at most {MAX_EXTREMA} points, got {len(extrema)}")
         if has_person and not (np.isfinite(centroid).all() and np.isfinite(extrema).all()
                                and len(extrema) > 0 and np.isfinite(cloud).all()):
             raise MessageError("field", "with a person, `centroid`, `cloud` and `extrema` must be finite "
                                         "and `extrema` non-empty")
-        features = FrameFeatures(
-            has_person=has_person, cloud=cloud, intrinsics=intrinsics,
-            depth_m=unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape),
-            centroid=centroid, view_angle=view_angle, extrema=extrema,
-            timings_ms=_float_map(m, "timings_ms"))
-        return cls(**cls._header_from(m), features=features)
+        return cls(**cls._header_from(m), has_person=has_person, cloud=cloud, intrinsics=intrinsics,
+                   depth_m=unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape),
+                   centroid=centroid, view_angle=view_angle, extrema=extrema,
+                   timings_ms=_float_map(m, "timings_ms"))
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -289,7 +313,7 @@ class HypothesisMessage(_Header):
 
     TYPE: ClassVar[str] = "hypothesis"
 
-    pose: Pose                   # the chosen database pose in the camera frame, unrefined
+    pose: JointRotations         # the chosen database pose in the camera frame, unrefined
     previous_seq: int = -1       # seq of the final pose the lookup followed; -1: none
     lookup_ms: float = 0.0
 
@@ -321,23 +345,12 @@ class PoseMessage(_Header):
     winner: str                        # "local", "database" or "none"
     local_only: bool                   # no database hypothesis took part (`note` says why)
     carried: bool                      # `pose` is followed into the next frame (False: lost or no person)
-    pose: Pose | None                  # root position (3,) and rotations (20, 3, 3) of the final pose
+    pose: JointRotations | None        # root position (3,) and rotations (20, 3, 3) of the final pose
     view_angle: float                  # smoothed viewing direction, radians (NaN: no person)
     extrema: np.ndarray                # (<=20, 3) float64 geodesic extrema, camera frame
     scores: dict[str, tuple[float, float]] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     note: str = ""
-
-    @classmethod
-    def from_estimate(cls, header: _Header, estimate: PoseEstimate, *, carried: bool, local_only: bool,
-                      t_pose_ns: int, timings_ms: dict[str, float]) -> PoseMessage:
-        """The message of a tracker estimate, for the frame ``header`` names."""
-        return cls(**header._header(), t_pose_ns=t_pose_ns,
-                   latency_ms=(t_pose_ns - header.t_capture_ns) / 1e6, has_person=estimate.has_person,
-                   joints=estimate.joints, states=tuple(estimate.states), winner=estimate.winner,
-                   local_only=local_only, carried=carried, pose=estimate.pose,
-                   view_angle=estimate.view_angle, extrema=estimate.extrema20,
-                   scores=dict(estimate.scores), timings_ms=timings_ms, note=estimate.note)
 
     def to_wire(self) -> dict:
         return {**self._header(), "t_pose_ns": self.t_pose_ns, "latency_ms": float(self.latency_ms),
@@ -359,8 +372,8 @@ class PoseMessage(_Header):
                    for k, v in scores.items()):
             raise MessageError("field", "`scores` must map hypothesis names to two numbers")
         extrema = unpack_array(m.get("extrema"), "extrema", "<f8", (None, 3))
-        if len(extrema) > N_VOTING_EXTREMA:
-            raise MessageError("array", f"`extrema` holds at most {N_VOTING_EXTREMA} points, got {len(extrema)}")
+        if len(extrema) > MAX_EXTREMA:
+            raise MessageError("array", f"`extrema` holds at most {MAX_EXTREMA} points, got {len(extrema)}")
         return cls(**cls._header_from(m), t_pose_ns=_int(m, "t_pose_ns"), latency_ms=_float(m, "latency_ms"),
                    has_person=_get(m, "has_person", bool),
                    joints=unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3)),
@@ -372,7 +385,7 @@ class PoseMessage(_Header):
                    timings_ms=_float_map(m, "timings_ms"), note=_str(m, "note"))
 
     @property
-    def carried_pose(self) -> Pose | None:
+    def carried_pose(self) -> JointRotations | None:
         """The pose the tracker follows into the next frame (None: start from the database)."""
         return self.pose if self.carried else None
 

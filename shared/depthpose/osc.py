@@ -37,7 +37,7 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from depthpose.client import Pose
+from depthpose.client import SkeletonPose
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +146,7 @@ class OscBridge:
         """The user id of ``camera`` (a new one the first time)."""
         return self._users.setdefault(camera, len(self._users) + 1)
 
-    def packets(self, pose: Pose, now: float) -> list[bytes]:
+    def packets(self, pose: SkeletonPose, now: float) -> list[bytes]:
         """The datagrams a pose makes at time ``now``; updates who is tracked."""
         user = self.user(pose.camera)
         events: list[bytes] = []
@@ -167,7 +167,7 @@ class OscBridge:
             return events + joints
         return [encode_bundle([e]) for e in events] + ([encode_bundle(joints)] if joints else [])
 
-    def handle(self, pose: Pose, now: float) -> None:
+    def handle(self, pose: SkeletonPose, now: float) -> None:
         """Send what ``pose`` makes."""
         self._send(self.packets(pose, now))
 

@@ -1,4 +1,4 @@
-"""depthpose.client: the Pose type and the zenoh subscriber, through a router and as a peer."""
+"""depthpose.client: the SkeletonPose type and the zenoh subscriber, through a router and as a peer."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from depthpose import bus
-from depthpose.client import Joint, Pose, PoseSubscriber
+from depthpose.client import Joint, SkeletonPose, PoseSubscriber
 from depthpose.messages import MessageError, encode
 from depthpose.skeleton import JOINT_NAMES
 
@@ -33,15 +33,15 @@ def network(tmp_path_factory):
 
 def test_pose_from_a_message_keeps_every_field_and_round_trips_json():
     message = pose_message("cam0", 4)
-    pose = Pose.from_message(message)
+    pose = SkeletonPose.from_message(message)
     np.testing.assert_array_equal(pose.positions(), waving_joints(4))
     assert pose.joint("HandRight").position == tuple(waving_joints(4)[JOINT_NAMES.index("HandRight")])
     assert pose.joint("HandLeft").state == "inferred" and pose.joint("Head").state == "tracked"
     assert (pose.camera, pose.stream, pose.seq, pose.winner, pose.view_angle) == ("cam0", 7, 4, "local", 0.25)
     assert pose.timings_ms == message.timings_ms and len(pose.extrema) == 5
-    assert Pose.model_validate_json(pose.model_dump_json()) == pose
-    assert Pose.from_payload(encode(message)) == pose
-    empty = Pose.from_message(pose_message("cam0", 5, has_person=False))
+    assert SkeletonPose.model_validate_json(pose.model_dump_json()) == pose
+    assert SkeletonPose.from_payload(encode(message)) == pose
+    empty = SkeletonPose.from_message(pose_message("cam0", 5, has_person=False))
     assert np.isnan(empty.positions()).all() and empty.view_angle is None
     assert '"view_angle":null' in empty.model_dump_json() and "NaN" not in empty.model_dump_json()
     with pytest.raises(KeyError, match="no joint 'Hand'"):
@@ -49,17 +49,17 @@ def test_pose_from_a_message_keeps_every_field_and_round_trips_json():
 
 
 def test_pose_rejects_joints_that_are_not_the_twenty_in_order():
-    fields = Pose.from_message(pose_message("cam0", 0)).model_dump()
+    fields = SkeletonPose.from_message(pose_message("cam0", 0)).model_dump()
     fields["joints"] = fields["joints"][::-1]
     with pytest.raises(ValidationError, match="joints"):
-        Pose.model_validate(fields)
+        SkeletonPose.model_validate(fields)
     fields["joints"] = fields["joints"][:19]
     with pytest.raises(ValidationError, match="joints"):
-        Pose.model_validate(fields)
+        SkeletonPose.model_validate(fields)
     with pytest.raises(ValidationError):
         Joint(name="Head", position=(0.0, 1.0, 2.0), state="lost")
     with pytest.raises(MessageError, match="field: not a valid pose.*`camera`"):
-        Pose.from_message(pose_message("a.b", 0))                # not a camera id (msgpack allows it)
+        SkeletonPose.from_message(pose_message("a.b", 0))                # not a camera id (msgpack allows it)
 
 
 def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_ones(network):
@@ -77,7 +77,7 @@ def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_one
                 if pose.seq == 10:
                     break
             assert [p.seq for p in got] == list(range(11)) and {p.camera for p in got} == {"it"}
-            assert got[3] == Pose.from_message(pose_message("it", 3))
+            assert got[3] == SkeletonPose.from_message(pose_message("it", 3))
             assert poses.stats == {"received": 12, "dropped": 0, "rejected": 1}
             assert poses.get(timeout=0.05) is None
     finally:

@@ -13,7 +13,7 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
 from depthpose import bus
-from depthpose.client import Pose
+from depthpose.client import SkeletonPose
 from depthpose.messages import REASONS, encode
 from depthpose.skeleton import JOINT_NAMES
 
@@ -83,8 +83,8 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
         system.publishers.pose(pose_message("gw", seq))
     r = wait_for_seq(gw, "gw", 2)
     sent = pose_message("gw", 2)
-    pose = Pose.model_validate_json(r.text)          # the client library's type reads it
-    assert pose == Pose.from_message(sent)
+    pose = SkeletonPose.model_validate_json(r.text)          # the client library's type reads it
+    assert pose == SkeletonPose.from_message(sent)
     body = r.json()
     assert [j["name"] for j in body["joints"]] == list(JOINT_NAMES)
     np.testing.assert_allclose([j["position"] for j in body["joints"]], sent.joints, rtol=0, atol=1e-12)
@@ -112,7 +112,7 @@ def test_websocket_pushes_every_pose_of_its_camera_in_order(system):
         publishers.pose(pose_message("ws2", 0))
         got = [json.loads(one.recv(timeout=ARRIVAL_S)) for _ in range(BURST)]
         assert [p["seq"] for p in got] == list(range(BURST)) and {p["camera"] for p in got} == {"ws1"}
-        assert Pose.model_validate(got[5]) == Pose.from_message(pose_message("ws1", 5))
+        assert SkeletonPose.model_validate(got[5]) == SkeletonPose.from_message(pose_message("ws1", 5))
         assert json.loads(two.recv(timeout=ARRIVAL_S))["camera"] == "ws2"          # nothing of ws1 before it
         cameras = [json.loads(every.recv(timeout=ARRIVAL_S))["camera"] for _ in range(BURST + 1)]
         assert cameras.count("ws1") == BURST and cameras.count("ws2") == 1

@@ -19,6 +19,7 @@ from depthpose.messages import (
     FeaturesMessage,
     FrameMessage,
     HypothesisMessage,
+    JointRotations,
     MessageError,
     MetricsMessage,
     PoseMessage,
@@ -26,15 +27,13 @@ from depthpose.messages import (
     encode,
 )
 from depthpose.skeleton import N_JOINTS
-from depthpose.tracker.localopt import Pose
-from depthpose.tracker.tracker import FrameFeatures
 
 HEADER = {"camera": "cam0", "stream": 7, "seq": 41, "t_capture_ns": 1_765_000_000_123_456_789}
 rng = np.random.default_rng(0)
 
 
-def _pose() -> Pose:
-    return Pose(rng.normal(size=3), np.tile(np.eye(3), (N_JOINTS, 1, 1)) + rng.normal(scale=1e-3, size=(20, 3, 3)))
+def _pose() -> JointRotations:
+    return JointRotations(rng.normal(size=3), np.tile(np.eye(3), (N_JOINTS, 1, 1)) + rng.normal(scale=1e-3, size=(20, 3, 3)))
 
 
 def _frame() -> FrameMessage:
@@ -44,12 +43,12 @@ def _frame() -> FrameMessage:
 
 def _features(has_person: bool = True) -> FeaturesMessage:
     n = 500 if has_person else 3
-    f = FrameFeatures(has_person=has_person, cloud=rng.normal(size=(n, 3)).astype(np.float32),
-                      depth_m=rng.random(SR4000.shape).astype(np.float32), intrinsics=SR4000,
-                      centroid=rng.normal(size=3) if has_person else np.full(3, np.nan),
-                      view_angle=0.3 if has_person else math.nan,
-                      extrema=rng.normal(size=(20 if has_person else 0, 3)), timings_ms={"prep": 0.7, "extrema": 1.1})
-    return FeaturesMessage(**HEADER, features=f)
+    return FeaturesMessage(**HEADER, has_person=has_person, cloud=rng.normal(size=(n, 3)).astype(np.float32),
+                           depth_m=rng.random(SR4000.shape).astype(np.float32), intrinsics=SR4000,
+                           centroid=rng.normal(size=3) if has_person else np.full(3, np.nan),
+                           view_angle=0.3 if has_person else math.nan,
+                           extrema=rng.normal(size=(20 if has_person else 0, 3)),
+                           timings_ms={"prep": 0.7, "extrema": 1.1})
 
 
 def _pose_message(has_person: bool = True) -> PoseMessage:
@@ -76,11 +75,11 @@ def test_every_message_round_trips_exactly():
 
     for has_person in (True, False):
         sent = _features(has_person)
-        f = decode(encode(sent), FeaturesMessage).features
+        f = decode(encode(sent), FeaturesMessage)
         for name in ("cloud", "depth_m", "centroid", "extrema"):
-            np.testing.assert_array_equal(getattr(f, name), getattr(sent.features, name))
-            assert getattr(f, name).dtype == getattr(sent.features, name).dtype
-        assert f.has_person is has_person and f.timings_ms == sent.features.timings_ms
+            np.testing.assert_array_equal(getattr(f, name), getattr(sent, name))
+            assert getattr(f, name).dtype == getattr(sent, name).dtype
+        assert f.has_person is has_person and f.timings_ms == sent.timings_ms
         assert f.intrinsics == SR4000 and (f.view_angle == 0.3 or math.isnan(f.view_angle))
 
     pose = _pose()
@@ -173,7 +172,7 @@ def test_messages_that_make_no_sense_are_rejected():
         decode(_tamper(p, states=["seen"] * 20), PoseMessage)
     with pytest.raises(MessageError, match="winner"):
         decode(_tamper(p, winner="magic"), PoseMessage)
-    bad_pose = dataclasses.replace(p, pose=Pose(np.array([np.nan, 0, 0]), p.pose.rotations))
+    bad_pose = dataclasses.replace(p, pose=JointRotations(np.array([np.nan, 0, 0]), p.pose.rotations))
     with pytest.raises(MessageError, match="finite"):
         decode(encode(bad_pose), PoseMessage)
     with pytest.raises(MessageError, match="larger|more than"):

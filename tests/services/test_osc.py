@@ -11,7 +11,7 @@ from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_packet import OscPacket
 
-from depthpose.client import Pose
+from depthpose.client import SkeletonPose
 from depthpose.osc import OSCELETON_NAMES, OscBridge, OscSettings, encode_bundle, encode_message, osc_coordinates
 from depthpose.skeleton import JOINT_NAMES
 
@@ -64,18 +64,18 @@ def test_coordinates_follow_osceleton_and_the_depth_image():
 def test_bridge_events_and_joints_per_pose():
     bridge = OscBridge(("127.0.0.1", 9), settings=OscSettings(bundle=False))
     with bridge:
-        first = [messages(p)[0] for p in bridge.packets(Pose.from_message(pose_message("a", 0)), now=0.0)]
+        first = [messages(p)[0] for p in bridge.packets(SkeletonPose.from_message(pose_message("a", 0)), now=0.0)]
         assert first[:2] == [("/new_user", [1]), ("/new_skel", [1])]
         joints = first[2:]
         assert len(joints) == 20 and {a for a, _ in joints} == {"/joint"}         # tracked and inferred
         by_name = {args[0]: args[1:] for _, args in joints}
         assert by_name["r_hand"][0] == 1
         np.testing.assert_allclose(by_name["r_hand"][1:], osc_coordinates(waving_joints(0)[11]), rtol=1e-6)
-        second = [messages(p)[0] for p in bridge.packets(Pose.from_message(pose_message("b", 0)), now=0.1)]
+        second = [messages(p)[0] for p in bridge.packets(SkeletonPose.from_message(pose_message("b", 0)), now=0.1)]
         assert second[:2] == [("/new_user", [2]), ("/new_skel", [2])]               # camera b is user 2
-        again = bridge.packets(Pose.from_message(pose_message("a", 1)), now=0.2)
+        again = bridge.packets(SkeletonPose.from_message(pose_message("a", 1)), now=0.2)
         assert len(again) == 20                                                      # no new event
-        gone = bridge.packets(Pose.from_message(pose_message("a", 2, has_person=False)), now=0.3)
+        gone = bridge.packets(SkeletonPose.from_message(pose_message("a", 2, has_person=False)), now=0.3)
         assert [messages(p)[0] for p in gone] == [("/lost_user", [1])]
         assert bridge.user("b") == 2
 

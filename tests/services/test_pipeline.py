@@ -21,7 +21,7 @@ from depthpose.recording import Recording
 from depthpose.services.supervisor import depthpose_argv
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.evaluate import track_recording
-from depthpose.tracker.tracker import FrameFeatures, Tracker
+from depthpose.tracker.tracker import Tracker
 
 from service_harness import START_TIMEOUT_S, Network, PoseCollector, Processes, wait_until
 
@@ -120,10 +120,11 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
     wrong_version = msgpack.packb({**wire, "schema": 99})
     wrong_dtype = msgpack.packb({**wire, "depth": {**wire["depth"], "dtype": "<f4"}})
     other_camera = encode(dataclasses.replace(frame, camera="zz"))
-    features = encode(FeaturesMessage(camera="a", stream=1, seq=0, t_capture_ns=1, features=FrameFeatures(
+    features = encode(FeaturesMessage(
+        camera="a", stream=1, seq=0, t_capture_ns=1,
         has_person=False, cloud=np.zeros((0, 3), np.float32), depth_m=np.zeros(SR4000.shape, np.float32),
         intrinsics=SR4000, centroid=np.full(3, np.nan), view_angle=float("nan"), extrema=np.zeros((0, 3)),
-        timings_ms={"prep": 0.0, "extrema": 0.0})))
+        timings_ms={"prep": 0.0, "extrema": 0.0}))
     features_v2 = msgpack.packb({**msgpack.unpackb(features), "schema": 2})
     sends = [  # (key, payload, services that must reject it, reason)
         ("frame", b"\xc1 not msgpack", ["features"], "malformed"),

@@ -20,9 +20,10 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
-from depthpose.messages import BackgroundMessage, FeaturesMessage, FrameMessage, MessageError, decode, encode
+from depthpose.messages import BackgroundMessage, FrameMessage, MessageError, decode, encode
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import FeatureExtractor
+from depthpose.tracker.wire import features_to_message
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +86,8 @@ class FeaturesNode(bus.ServiceNode):
         t = time.perf_counter()
         features = extractor.extract(frame.depth, frame.intrinsics, background)
         self.timings.add("features", (time.perf_counter() - t) * 1e3)
-        self._features_pub.put(encode(FeaturesMessage(camera=self.camera, stream=frame.stream, seq=frame.seq,
-                                                      t_capture_ns=frame.t_capture_ns, features=features)))
+        self._features_pub.put(encode(features_to_message(features, camera=self.camera, stream=frame.stream,
+                                                          seq=frame.seq, t_capture_ns=frame.t_capture_ns)))
         self.counters.add("published")
 
     def _background_for(self, frame: FrameMessage) -> tuple[bool, np.ndarray | None]:

@@ -26,9 +26,10 @@ import zenoh
 
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
-from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
+from depthpose.messages import FeaturesMessage, HypothesisMessage, encode
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
+from depthpose.tracker.wire import estimate_to_message, features_from_message, pose_from_wire
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ class FusionNode(bus.ServiceNode):
             self._stream, self._previous = message.stream, None
             self._pending.clear()
         self._next_seq = message.seq + 1
-        features = message.features
+        features = features_from_message(message)
         lookup_ms = wait_ms = 0.0
         local_only = False
         if not features.has_person:
@@ -99,7 +100,7 @@ class FusionNode(bus.ServiceNode):
             wait_ms = (time.perf_counter() - t) * 1e3
             database_pose, note = None, ""
             if hypothesis is not None:
-                database_pose, lookup_ms = hypothesis.pose, hypothesis.lookup_ms
+                database_pose, lookup_ms = pose_from_wire(hypothesis.pose), hypothesis.lookup_ms
             else:
                 local_only, note = True, missing
                 self.counters.add("local_only")
@@ -113,8 +114,8 @@ class FusionNode(bus.ServiceNode):
         timings["total"] = sum(timings.values())
         timings["hypothesis_wait"] = wait_ms
         t_pose_ns = time.time_ns()
-        pose = PoseMessage.from_estimate(message, estimate, carried=carry is not None, local_only=local_only,
-                                         t_pose_ns=t_pose_ns, timings_ms=timings)
+        pose = estimate_to_message(message, estimate, carried=carry is not None, local_only=local_only,
+                                   t_pose_ns=t_pose_ns, timings_ms=timings)
         self._pose_pub.put(encode(pose))
         self.counters.add("published")
         self.timings.add("latency", pose.latency_ms)

@@ -1,6 +1,6 @@
 """The gateway's response schemas (it is read-only: there are no request bodies).
 
-The pose itself is :class:`depthpose.client.Pose`, shared with the client library.
+The pose itself is :class:`depthpose.client.SkeletonPose`, shared with the client library.
 """
 
 from __future__ import annotations

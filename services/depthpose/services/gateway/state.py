@@ -2,7 +2,7 @@
 
 Subscriptions (all callbacks, on zenoh's threads; everything they touch is behind one lock):
 
-- ``depthpose/*/pose``: the poses (as :class:`depthpose.client.Pose`, serialised to JSON
+- ``depthpose/*/pose``: the poses (as :class:`depthpose.client.SkeletonPose`, serialised to JSON
   once and handed to every WebSocket :class:`PoseListener` of that camera);
 - ``depthpose/*/metrics/*/*``: every service instance's metrics messages;
 - liveliness ``depthpose/@alive/**`` (with history): which service instances run;
@@ -28,7 +28,7 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
-from depthpose.client import Pose, PoseSubscriber
+from depthpose.client import SkeletonPose, PoseSubscriber
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, decode
 from depthpose.services.gateway import schemas
 from depthpose.services.gateway.service import PIPELINE
@@ -116,7 +116,7 @@ class _Camera:
 
     window: int
     poses: int = 0
-    latest: Pose | None = None
+    latest: SkeletonPose | None = None
     latest_json: str | None = None
     latest_at: float = 0.0
     arrivals: collections.deque = field(default_factory=lambda: collections.deque(maxlen=256))
@@ -131,7 +131,7 @@ class _Camera:
         self.latency = collections.deque(maxlen=self.window)
         self.stage_ms = {s: collections.deque(maxlen=self.window) for s in STAGE_TIMINGS}
 
-    def add(self, pose: Pose, text: str, now: float) -> None:
+    def add(self, pose: SkeletonPose, text: str, now: float) -> None:
         self.poses += 1
         self.latest, self.latest_json, self.latest_at = pose, text, now
         self.arrivals.append(now)
@@ -268,7 +268,7 @@ class GatewayState:
             found = self._cameras[camera] = _Camera(self.window)
         return found
 
-    def _on_pose(self, pose: Pose) -> None:
+    def _on_pose(self, pose: SkeletonPose) -> None:
         text = pose.model_dump_json()
         now = time.monotonic()
         with self._lock:
@@ -365,7 +365,7 @@ class GatewayState:
                 last_pose_age_s=now - entry.latest_at if latest else None,
                 has_person=latest.has_person if latest else None, depth=depth)
 
-    def latest_pose(self, camera: str) -> tuple[Pose | None, str | None]:
+    def latest_pose(self, camera: str) -> tuple[SkeletonPose | None, str | None]:
         """The newest pose of ``camera`` and its JSON (None, None before the first one)."""
         with self._lock:
             entry = self._cameras.get(camera)

@@ -25,6 +25,7 @@ from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, 
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import DatabaseLookup, TrackerParams
+from depthpose.tracker.wire import features_from_message, pose_from_wire, pose_to_wire
 
 log = logging.getLogger(__name__)
 
@@ -72,17 +73,17 @@ class LookupNode(bus.ServiceNode):
         message = self.decode(payload, FeaturesMessage, "features")
         if message is None:
             return
-        if not message.features.has_person:
+        if not message.has_person:
             self.counters.add("no_person")
             return
         previous, previous_seq = self._previous_for(message)
         t = time.perf_counter()
-        pose = self.lookup.hypothesis(message.features, previous)
+        pose = self.lookup.hypothesis(features_from_message(message), previous)
         lookup_ms = (time.perf_counter() - t) * 1e3
         self.timings.add("lookup", lookup_ms)
         self._hypothesis_pub.put(encode(HypothesisMessage(
             camera=self.camera, stream=message.stream, seq=message.seq, t_capture_ns=message.t_capture_ns,
-            pose=pose, previous_seq=previous_seq, lookup_ms=lookup_ms)))
+            pose=pose_to_wire(pose), previous_seq=previous_seq, lookup_ms=lookup_ms)))
         self.counters.add("published")
 
     def _follow(self) -> None:
@@ -102,7 +103,7 @@ class LookupNode(bus.ServiceNode):
             return None, -1
         if last.carried_pose is None:
             return None, -1
-        return last.carried_pose, last.seq
+        return pose_from_wire(last.carried_pose), last.seq
 
 
 def add_options(parser: argparse.ArgumentParser) -> None:

@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Path, Response
 from pydantic import AfterValidator
 
 from depthpose import bus
-from depthpose.client import Pose
+from depthpose.client import SkeletonPose
 from depthpose.services.gateway.app import StateDep
 from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse
 
@@ -46,7 +46,7 @@ def get_camera(camera: CameraId, state: StateDep) -> CameraInfo:
         raise _unknown(state, camera) from None
 
 
-@router.get("/{camera}/pose", response_model=Pose, summary="The latest pose of a camera",
+@router.get("/{camera}/pose", response_model=SkeletonPose, summary="The latest pose of a camera",
             responses={404: {"model": ErrorResponse, "description": "unknown camera"},
                        503: {"model": ErrorResponse, "description": "no pose yet (retry after Retry-After s)"}})
 def get_pose(camera: CameraId, state: StateDep) -> Response:

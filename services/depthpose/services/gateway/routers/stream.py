@@ -1,7 +1,7 @@
 """``WS /ws/pose?camera=ID``: every pose of a camera (or of all cameras) as it arrives.
 
 Each message is one pose as JSON text, the schema of ``GET /api/v1/cameras/{camera}/pose``
-(:class:`depthpose.client.Pose`).  The server only sends; a client that falls behind by more
+(:class:`depthpose.client.SkeletonPose`).  The server only sends; a client that falls behind by more
 than the gateway's WebSocket queue loses the oldest poses (counted in the metrics).  An
 invalid ``camera`` closes the handshake with 1008 (policy violation) before it opens.
 """
