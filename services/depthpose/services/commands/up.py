@@ -26,7 +26,7 @@ from depthpose.cli import CommandError, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
 from depthpose.messages import MessageError, PoseMessage, decode
 from depthpose.services import SERVICES
-from depthpose.services.gateway.service import GatewaySettings
+from depthpose.services.gateway.settings import GatewaySettings
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""The gateway's FastAPI application: :func:`create_app` and the dependencies of its routers.
+"""The gateway's FastAPI application: :func:`create_app` (its routers' dependencies: :mod:`.deps`).
 
 The lifespan owns the zenoh session: it builds the :class:`GatewayState`, opens the session
 on a thread (a client session waits for its router; HTTP answers meanwhile) and closes it
@@ -11,16 +11,14 @@ from __future__ import annotations
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import TYPE_CHECKING, Annotated
 
-from fastapi import Depends, FastAPI
-from starlette.requests import HTTPConnection
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
 
 from depthpose import __version__
+from depthpose.services.gateway.routers import cameras, health, metrics, skeleton, stream, viewer
+from depthpose.services.gateway.settings import GatewaySettings
 from depthpose.services.gateway.state import GatewayState
-
-if TYPE_CHECKING:
-    from depthpose.services.gateway.service import GatewaySettings
 
 DESCRIPTION = """Read-only HTTP and WebSocket access to the depthpose poses, metrics and services.
 
@@ -30,18 +28,8 @@ same JSON). Positions are metres in the camera frame (Kinect SDK axes: +X to the
 """
 
 
-def get_state(connection: HTTPConnection) -> GatewayState:
-    return connection.app.state.gateway
-
-
-StateDep = Annotated[GatewayState, Depends(get_state)]
-
-
 def create_app(settings: GatewaySettings) -> FastAPI:
     """The gateway app for ``settings`` (its zenoh session opens at start-up)."""
-    from fastapi.staticfiles import StaticFiles
-
-    from depthpose.services.gateway.routers import cameras, health, metrics, skeleton, stream, viewer
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -20,43 +20,16 @@ import logging
 import signal
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from depthpose import bus
+from depthpose.services.gateway.settings import PIPELINE, GatewaySettings
 
 log = logging.getLogger(__name__)
 
 NAME = "gateway"
-#: The pipeline's services, in the order the metrics list them; /health requires them all by default.
-PIPELINE: tuple[str, ...] = ("capture", "features", "lookup", "fusion")
 #: How often the gateway checks that its supervisor still runs (seconds).
 SUPERVISOR_CHECK_S = 0.5
-
-
-@dataclass(frozen=True)
-class GatewaySettings:
-    """Options of the gateway (flags of the same names)."""
-
-    node: bus.NodeSettings = bus.NodeSettings()     # zenoh, and the camera /health expects
-    host: str = "127.0.0.1"                         # loopback only by default
-    port: int = 8000
-    require: tuple[str, ...] = PIPELINE             # services /health needs per camera
-    depth_preview: bool = True                      # subscribe to the depth frames for depth.png
-    window: int = 300                               # poses the latency percentiles are taken over
-    websocket_queue: int = 64                       # poses a WebSocket client may fall behind by
-
-    def __post_init__(self) -> None:
-        if not self.host:
-            raise ValueError("`host` must be a host name or address, got ''")
-        if not 1 <= self.port <= 65535:
-            raise ValueError(f"`port` must be 1-65535, got {self.port}")
-        unknown = set(self.require) - set(PIPELINE)
-        if unknown:
-            raise ValueError(f"`require` takes {', '.join(PIPELINE)}, got {', '.join(sorted(unknown))}")
-        for name in ("window", "websocket_queue"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
 
 
 def add_options(parser: argparse.ArgumentParser) -> None:

@@ -31,7 +31,7 @@ from depthpose import bus
 from depthpose.client import SkeletonPose, PoseSubscriber
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, decode
 from depthpose.services.gateway import schemas
-from depthpose.services.gateway.service import PIPELINE
+from depthpose.services.gateway.settings import PIPELINE
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from pydantic import AfterValidator
 
 from depthpose import bus
 from depthpose.client import SkeletonPose
-from depthpose.services.gateway.app import StateDep
+from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from depthpose.services.gateway.app import StateDep
+from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.schemas import Health
 
 router = APIRouter(tags=["health"])

@@ -8,7 +8,7 @@ from fastapi import APIRouter
 from fastapi.responses import PlainTextResponse
 
 from depthpose.messages import REASONS
-from depthpose.services.gateway.app import StateDep
+from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.schemas import Health, MetricsReport, Percentiles
 
 router = APIRouter(tags=["metrics"])

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from pydantic import AfterValidator
 
 from depthpose import bus
-from depthpose.services.gateway.app import StateDep
+from depthpose.services.gateway.deps import StateDep
 
 router = APIRouter(tags=["stream"])
 

@@ -1,0 +1,39 @@
+"""The gateway's settings: :class:`GatewaySettings` and the pipeline services it watches.
+
+Apart from :mod:`.service` so that the app (:mod:`.app`), the state (:mod:`.state`) and the
+``depthpose up`` command read them without importing the service's entry point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from depthpose import bus
+
+#: The pipeline's services, in the order the metrics list them; /health requires them all by default.
+PIPELINE: tuple[str, ...] = ("capture", "features", "lookup", "fusion")
+
+
+@dataclass(frozen=True)
+class GatewaySettings:
+    """Options of the gateway (flags of the same names)."""
+
+    node: bus.NodeSettings = bus.NodeSettings()     # zenoh, and the camera /health expects
+    host: str = "127.0.0.1"                         # loopback only by default
+    port: int = 8000
+    require: tuple[str, ...] = PIPELINE             # services /health needs per camera
+    depth_preview: bool = True                      # subscribe to the depth frames for depth.png
+    window: int = 300                               # poses the latency percentiles are taken over
+    websocket_queue: int = 64                       # poses a WebSocket client may fall behind by
+
+    def __post_init__(self) -> None:
+        if not self.host:
+            raise ValueError("`host` must be a host name or address, got ''")
+        if not 1 <= self.port <= 65535:
+            raise ValueError(f"`port` must be 1-65535, got {self.port}")
+        unknown = set(self.require) - set(PIPELINE)
+        if unknown:
+            raise ValueError(f"`require` takes {', '.join(PIPELINE)}, got {', '.join(sorted(unknown))}")
+        for name in ("window", "websocket_queue"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
