@@ -3,7 +3,8 @@
 #   docker build -f deploy/Dockerfile -t depthpose .      (from the repository root)
 #   docker run --rm depthpose service capture --help
 #
-# Stage "build" installs depthpose and its dependencies (all binary wheels) into a virtual
+# Stage "build" installs depthpose[server] (the services: the tracker and the HTTP server; all
+# binary wheels) into a virtual
 # environment; the final stage is the slim Python image plus that environment, run as an
 # unprivileged user, with no compiler, no pip and no package lists.  The reference data is
 # not in the image: it lives in the volume /data, which the entry point fills with
@@ -21,7 +22,7 @@ COPY shared ./shared
 COPY services ./services
 # A regular (not editable) install: the final stage gets no source tree.  Then the installers
 # leave the environment: nothing installs anything at run time.
-RUN /opt/depthpose/bin/pip install . \
+RUN /opt/depthpose/bin/pip install '.[server]' \
  && /opt/depthpose/bin/pip uninstall --yes pip setuptools wheel
 
 FROM ${PYTHON_IMAGE}

@@ -3,10 +3,11 @@
 #
 #   bash deploy/run.sh up [ARGS...]     start the system        (depthpose up ARGS...)
 #   bash deploy/run.sh test [ARGS...]   run the test suite      (python -m pytest ARGS..., default -q)
+#   bash deploy/run.sh lint             ruff (lint + format), the import layers, mypy
 #   bash deploy/run.sh ARGS...          any other depthpose command, e.g. `data check`
 #
 # On every call: create .venv in the repository with python3 -m venv if it is missing or
-# broken, and install the project into it (pip install -e '.[test]') when pyproject.toml
+# broken, and install the project into it (pip install -e '.[test,lint]') when pyproject.toml
 # changed since the last install (a stamp file in .venv records it). Works from any
 # current directory. PYTHON=/path/to/python3.x picks the interpreter.
 set -euo pipefail
@@ -51,9 +52,30 @@ ensure_installed() {
         return
     fi
     echo "deploy/run.sh: installing depthpose and its dependencies into .venv (pyproject.toml changed)" >&2
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e '.[test]' \
-        || die "pip install -e '.[test]' failed (see the messages above; is the package index reachable?)"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e '.[test,lint]' \
+        || die "pip install -e '.[test,lint]' failed (see the messages above; is the package index reachable?)"
     printf '%s\n' "$want" > "$STAMP"
+}
+
+run_lint() {
+    # Every check runs and reports; the exit status is 1 when any failed.
+    local failed=0
+    echo "deploy/run.sh lint: ruff check" >&2
+    "$VENV/bin/ruff" check . || failed=1
+    echo "deploy/run.sh lint: ruff format --check" >&2
+    "$VENV/bin/ruff" format --check . || failed=1
+    # import-linter (grimp) finds a package's modules in its folder; installed, depthpose.services
+    # is a folder inside depthpose, in the checkout it is not: check a copy laid out as installed.
+    echo "deploy/run.sh lint: lint-imports (the layers)" >&2
+    local tree
+    tree=$(mktemp -d)
+    cp -r shared/depthpose "$tree/depthpose"
+    cp -r services/depthpose/services "$tree/depthpose/services"
+    (cd "$tree" && PYTHONPATH="$tree" "$VENV/bin/lint-imports" --config "$REPO/pyproject.toml") || failed=1
+    rm -rf -- "$tree"
+    echo "deploy/run.sh lint: mypy" >&2
+    "$VENV/bin/mypy" || failed=1
+    return "$failed"
 }
 
 ensure_venv
@@ -71,8 +93,12 @@ case "${1-}" in
         fi
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
+    lint)
+        shift
+        run_lint
+        ;;
     "")
-        sed -n '2,11s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"
+        sed -n '2,12s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"
         exit 2
         ;;
     *)

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from depthpose.camera import CAMERA_PRESETS
-from depthpose.cli import COMMAND_MODULES, build_parser, main
+from depthpose import cli
+from depthpose.cli import COMMANDS, build_parser, main
 
 
 def _sub_actions(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:
@@ -31,9 +32,26 @@ def test_help_lists_every_command(capsys):
     assert exit_info.value.code == 0
     out = capsys.readouterr().out
     top = [name for action in _sub_actions(build_parser()) for name in action.choices]
-    assert "data" in top and len(top) >= len(COMMAND_MODULES)
+    assert top == [name for command in COMMANDS for name in command.names]
     listed = {line.split()[0] for line in out.splitlines() if line.startswith("    ")}
     assert set(top) <= listed, f"missing from --help: {set(top) - listed}"
+
+
+def test_a_command_whose_extra_is_missing_names_the_extra_in_one_line(capsys, monkeypatch):
+    monkeypatch.setitem(cli.EXTRA_MODULES, "tracker", ("depthpose_no_such_module",))
+    monkeypatch.setitem(cli.EXTRA_MODULES, "server", ("depthpose_no_such_module",))
+    assert main(["track", "rec.npz", "--mode", "local"]) == 1
+    assert main(["service", "capture"]) == 1
+    assert main(["bench", "pipeline"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "depthpose: error: `depthpose track` needs the tracker extra: pip install 'depthpose[tracker]' "
+        "(missing: depthpose_no_such_module)",
+        "depthpose: error: `depthpose service` needs the server extra: pip install 'depthpose[server]' "
+        "(missing: depthpose_no_such_module)",
+        "depthpose: error: `depthpose bench` needs the tracker extra: pip install 'depthpose[tracker]' "
+        "(missing: depthpose_no_such_module)"]
+    assert "needs depthpose[tracker]" in build_parser().format_help()
 
 
 def test_no_command_prints_help_and_exits_2(capsys):
@@ -84,7 +102,7 @@ def test_bad_camera_name_is_a_clear_error():
 
 def test_installed_entry_point_runs():
     script = Path(sys.executable).with_name("depthpose")
-    assert script.exists(), "the console script is missing: pip install -e '.[test]'"
+    assert script.exists(), "the console script is missing: pip install -e '.[test,lint]'"
     run = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60,
                          stdin=subprocess.DEVNULL)
     assert run.returncode == 0, run.stderr

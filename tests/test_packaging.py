@@ -88,3 +88,43 @@ def test_test_module_names_are_unique():
     for path in sorted(Path(__file__).parent.rglob("test_*.py")):
         assert path.name not in names, f"{path} and {names[path.name]} share a module name"
         names[path.name] = path
+
+
+#: The import name of each distribution the extras name (where the two differ).
+_IMPORT_NAMES = {"opencv-python-headless": "cv2", "eclipse-zenoh": "zenoh"}
+
+
+def _requirement_names(requirements: list[str]) -> set[str]:
+    """Distribution names of requirement strings, the extras of depthpose[...] expanded."""
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    names: set[str] = set()
+    for requirement in requirements:
+        if requirement.startswith("depthpose["):
+            for extra in requirement[len("depthpose["):].rstrip("]").split(","):
+                names |= _requirement_names(extras[extra.strip()])
+        else:
+            names.add(requirement.split(";")[0].split("[")[0].split("<")[0].split(">")[0].split("=")[0].strip())
+    return names
+
+
+def test_the_base_install_is_the_client_and_each_extra_adds_what_the_cli_expects():
+    from depthpose.cli import EXTRA_MODULES
+
+    base = _requirement_names(PYPROJECT["project"]["dependencies"])
+    assert base == {"numpy", "eclipse-zenoh", "msgpack", "pydantic"}
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    assert extras["client"] == []
+    for extra, modules in EXTRA_MODULES.items():
+        added = _requirement_names(extras[extra]) - base
+        assert {_IMPORT_NAMES.get(name, name) for name in added} == set(modules), extra
+    assert _requirement_names(extras["server"]) >= _requirement_names(extras["tracker"])
+    assert _requirement_names(extras["test"]) >= _requirement_names(extras["server"])
+
+
+def test_the_wheel_declares_the_extras(wheel):
+    version = PYPROJECT["project"]["version"]
+    metadata = wheel.read(f"depthpose-{version}.dist-info/METADATA").decode()
+    for extra in ("client", "tracker", "server", "test"):
+        assert f"Provides-Extra: {extra}" in metadata
+    assert "Requires-Dist: numba>=0.59; extra == \"tracker\"" in metadata
+    assert not any(line.startswith("Requires-Dist: numba") and "extra" not in line for line in metadata.splitlines())

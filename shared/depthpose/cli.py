@@ -1,33 +1,63 @@
 """The ``depthpose`` command line: one entry point, one module per command group.
 
-Each module in :data:`COMMAND_MODULES` (under :mod:`depthpose.commands`, or
-:mod:`depthpose.services.commands` for those that start services) exposes
-``register(subparsers)``, which adds its sub-command(s) and sets ``func`` on the
-parser; ``func(args)`` returns the process exit code.  The commands are thin:
-the work lives in the library, so services and CLI share one code path.
+Each module in :data:`COMMANDS` exposes ``register(subparsers)``, which adds its
+sub-command(s) and sets ``func`` on the parser; ``func(args)`` returns the process exit
+code.  The commands are thin: the work lives in the library, so services and CLI share one
+code path.  The modules live in the layer of what they need: the client commands
+(``watch``, ``osc``, ``health``) in :mod:`depthpose.commands` with the wire layer, the
+tracker's in :mod:`depthpose.commands`, those that start services in
+:mod:`depthpose.services.commands`.  This module imports none of them by name: it imports
+each when the extra it needs is installed (:data:`EXTRA_MODULES`), and otherwise registers
+a stand-in that says, in one line, which extra to install.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import logging
+import signal
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 from depthpose import __version__
 
-COMMAND_MODULES: tuple[str, ...] = (
-    "depthpose.commands.data",
-    "depthpose.commands.simulate",
-    "depthpose.commands.show",
-    "depthpose.commands.importer",
-    "depthpose.commands.bench",
-    "depthpose.commands.db",
-    "depthpose.commands.track",
-    "depthpose.services.commands.up",
-    "depthpose.commands.osc",
-    "depthpose.commands.health",
+
+@dataclass(frozen=True)
+class Command:
+    """A module of commands: what it registers and the extra it needs beyond ``pip install depthpose``."""
+
+    module: str                   # the module, e.g. "depthpose.commands.track"
+    names: tuple[str, ...]        # the (sub-)commands it registers
+    extra: str | None = None      # None: the base install (the client) is enough
+    help: str = ""                # shown for its stand-in when the extra is missing
+
+
+#: The command modules, in the order of ``depthpose --help``.
+COMMANDS: tuple[Command, ...] = (
+    Command("depthpose.commands.data", ("data",), "tracker", "check or fetch the reference data"),
+    Command("depthpose.commands.simulate", ("simulate",), "tracker", "simulate a depth recording"),
+    Command("depthpose.commands.show", ("show",), "tracker", "draw a recording's frame as a PNG"),
+    Command("depthpose.commands.importer", ("import",), "tracker", "import real depth data as recordings"),
+    Command("depthpose.commands.bench", ("bench",), "tracker", "benchmarks"),
+    Command("depthpose.commands.db", ("db",), "tracker", "build or inspect a pose database"),
+    Command("depthpose.commands.track", ("track",), "tracker", "track a recording"),
+    Command("depthpose.services.commands.up", ("up", "service", "router"), "server",
+            "start the system, one service or a zenoh router"),
+    Command("depthpose.commands.watch", ("watch",)),
+    Command("depthpose.commands.osc", ("osc",)),
+    Command("depthpose.commands.health", ("health",)),
 )
+
+#: What each extra of pyproject.toml adds, as the top-level modules it makes importable
+#: (``tests/test_packaging.py`` checks them against pyproject's optional dependencies).
+#: ``server`` includes ``tracker``.
+EXTRA_MODULES: dict[str, tuple[str, ...]] = {
+    "tracker": ("scipy", "numba", "cv2", "matplotlib", "tqdm"),
+    "server": ("scipy", "numba", "cv2", "matplotlib", "tqdm", "fastapi", "uvicorn", "websockets"),
+}
 
 
 class CommandError(Exception):
@@ -36,6 +66,49 @@ class CommandError(Exception):
     def __init__(self, message: str, code: int = 1) -> None:
         super().__init__(message)
         self.code = code
+
+
+def missing_modules(extra: str | None) -> list[str]:
+    """The modules of ``extra`` (:data:`EXTRA_MODULES`) that are not installed."""
+    if extra is None:
+        return []
+    return [name for name in EXTRA_MODULES[extra] if importlib.util.find_spec(name) is None]
+
+
+def needs_extra_message(command: str, extra: str, missing: Sequence[str]) -> str:
+    """The one line that names what to install for ``command``."""
+    return (f"`depthpose {command}` needs the {extra} extra: pip install 'depthpose[{extra}]' "
+            f"(missing: {', '.join(missing)})")
+
+
+def register_commands(subparsers: argparse._SubParsersAction, commands: Sequence[Command]) -> None:
+    """Register each command module whose extra is installed; a stand-in for the others."""
+    for command in commands:
+        missing = missing_modules(command.extra)
+        if not missing:
+            try:
+                importlib.import_module(command.module).register(subparsers)
+                continue
+            except ModuleNotFoundError as exc:       # a dependency of the extra that find_spec did not see
+                if command.extra is None or (exc.name or "").split(".")[0] == "depthpose":
+                    raise
+                missing = [exc.name or "?"]
+        for name in command.names:
+            assert command.extra is not None
+            _register_stand_in(subparsers, name, command.extra, missing, command.help)
+
+
+def _register_stand_in(subparsers: argparse._SubParsersAction, name: str, extra: str,
+                       missing: Sequence[str], help_text: str) -> None:
+    message = needs_extra_message(name, extra, missing)
+    parser = subparsers.add_parser(name, help=f"{help_text} (needs depthpose[{extra}])".lstrip(),
+                                   description=message, add_help=False)
+    parser.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+    def refuse(args: argparse.Namespace) -> int:
+        raise CommandError(message)
+
+    parser.set_defaults(func=refuse)
 
 
 def add_data_option(parser: argparse.ArgumentParser) -> None:
@@ -69,6 +142,21 @@ def positive_int(text: str) -> int:
     return value
 
 
+class StopFlag:
+    """Set by SIGINT / SIGTERM (the handler only sets a flag); call it to ask whether it was."""
+
+    def __init__(self) -> None:
+        self.set = False
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.set = True
+
+    def __call__(self) -> bool:
+        return self.set
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="depthpose",
@@ -79,8 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "repository, then the user data directory)")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    register_commands(sub, COMMANDS)
     return parser
 
 

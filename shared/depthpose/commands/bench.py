@@ -3,9 +3,9 @@
 Each benchmark is a sub-command of ``bench``.  ``bench render`` is defined here; a
 benchmark defined elsewhere is a module (``depthpose.commands.<name>``, or
 ``depthpose.services.commands.<name>`` for those that start services) listed in
-:data:`BENCH_MODULES` whose ``register(benchmarks)`` adds its sub-parser to the
-``bench`` group (as :mod:`depthpose.cli` does for command groups) and which reuses
-the helpers below: :func:`time_calls`, :func:`timing_summary`, :func:`print_table`,
+:data:`BENCHMARKS` whose ``register(benchmarks)`` adds its sub-parser to the
+``bench`` group (as :mod:`depthpose.cli` does for command groups, with a stand-in when its
+extra is not installed) and which reuses the helpers below: :func:`time_calls`, :func:`timing_summary`, :func:`print_table`,
 :func:`write_report` and :func:`add_output_option`.
 """
 
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import importlib
 import json
 import os
 import platform
@@ -27,7 +26,7 @@ import numpy as np
 from depthpose import __version__
 from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
-from depthpose.cli import CommandError, add_data_option
+from depthpose.cli import Command, CommandError, add_data_option, register_commands
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.motion.files import load_motion
 from depthpose.sim.render import render_depth
@@ -36,9 +35,14 @@ from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion
 
 #: Modules adding further benchmarks to the ``bench`` group.
-BENCH_MODULES: tuple[str, ...] = ("depthpose.commands.bench_accuracy", "depthpose.commands.bench_speed",
-                                  "depthpose.services.commands.bench_pipeline",
-                                  "depthpose.services.commands.bench_soak")
+BENCHMARKS: tuple[Command, ...] = (
+    Command("depthpose.commands.bench_accuracy", ("accuracy",), "tracker"),
+    Command("depthpose.commands.bench_speed", ("speed",), "tracker"),
+    Command("depthpose.services.commands.bench_pipeline", ("pipeline",), "server",
+            "the services end to end: latency and fps"),
+    Command("depthpose.services.commands.bench_soak", ("soak",), "server",
+            "the services for minutes: memory, drops, poses per second"),
+)
 
 #: Default output directory of the JSON reports.
 DEFAULT_OUT = Path("out") / "bench"
@@ -50,8 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run a benchmark; each prints a table and writes a JSON report.")
     benchmarks = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     _register_render(benchmarks)
-    for name in BENCH_MODULES:
-        importlib.import_module(name).register(benchmarks)
+    register_commands(benchmarks, BENCHMARKS)
 
 
 # ----------------------------------------------------------------------------- shared helpers

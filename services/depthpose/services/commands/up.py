@@ -1,30 +1,23 @@
-"""``depthpose up | service NAME | router | watch``: the streaming system over Zenoh.
+"""``depthpose up | service NAME | router``: the streaming system over Zenoh.
 
 ``up`` starts a zenoh router and every service as its own process (see
 :mod:`depthpose.services.supervisor`); ``service NAME`` runs one service (deployments);
-``router`` runs a zenoh router (multi-machine set-ups without Docker); ``watch`` prints
-what arrives on the pose topics once a second.
+``router`` runs a zenoh router (multi-machine set-ups without Docker).  ``watch``, which
+prints what arrives on the pose topics, is a client command (:mod:`depthpose.commands.watch`).
 """
 
 from __future__ import annotations
 
 import argparse
-import collections
 import importlib
 import logging
-import math
-import signal
-import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
-from depthpose.cli import CommandError, positive_float
+from depthpose.cli import CommandError, StopFlag, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
-from depthpose.messages import MessageError, PoseMessage, decode
 from depthpose.services import SERVICES
 from depthpose.services.gateway.settings import GatewaySettings
 
@@ -35,7 +28,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_up(subparsers)
     _register_service(subparsers)
     _register_router(subparsers)
-    _register_watch(subparsers)
 
 
 def _add_config_option(parser: argparse.ArgumentParser) -> None:
@@ -43,21 +35,6 @@ def _add_config_option(parser: argparse.ArgumentParser) -> None:
                         help="TOML configuration file (default $DEPTHPOSE_CONFIG); flags win over it, "
                              "environment variables (DEPTHPOSE_ZENOH_MODE, _CONNECT, _LISTEN, "
                              "DEPTHPOSE_CAMERA_ID) in between")
-
-
-class _StopFlag:
-    """Set by SIGINT / SIGTERM (the handler only sets a flag)."""
-
-    def __init__(self) -> None:
-        self.set = False
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.set = True
-
-    def __call__(self) -> bool:
-        return self.set
 
 
 # ----------------------------------------------------------------------------- service
@@ -126,7 +103,7 @@ def run_router(args: argparse.Namespace) -> int:
         settings = bus.bus_settings(ns, router=True)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    stop = _StopFlag()
+    stop = StopFlag()
     with bus.open_session(settings) as session:
         token = session.liveliness().declare_token(bus.alive_key("router", bus.instance_id("router")))
         log.info("zenoh router listening on %s", ", ".join(settings.listen))
@@ -209,7 +186,7 @@ def run_up(args: argparse.Namespace) -> int:
     specs = up_specs(endpoint=args.endpoint, camera_id=args.camera_id, capture_args=capture_args, db=args.db,
                      config=args.config, data_dir=args.data, verbose=args.verbose, http_port=args.http_port)
     logging.getLogger("depthpose.services.supervisor").setLevel(logging.INFO)
-    stop = _StopFlag()
+    stop = StopFlag()
     cam = args.camera_id
     print(f"depthpose up: camera {cam}, {source} at {rate}\n"
           f"  router    {args.endpoint}  (zenoh; clients connect here in client mode)\n"
@@ -228,88 +205,4 @@ def run_up(args: argparse.Namespace) -> int:
     restarts = {k: v for k, v in supervisor.restarts.items() if v}
     print("depthpose up: stopped" + (f"; restarts: {', '.join(f'{k} {v}' for k, v in restarts.items())}"
                                      if restarts else ""), flush=True)
-    return 0
-
-
-# ----------------------------------------------------------------------------- watch
-
-
-def _register_watch(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "watch", help="print the poses arriving, once a second per camera",
-        description="Connect to the zenoh network as a client and print per camera and second: poses "
-                    "received, capture-to-pose latency, person found, winners, local-only share; "
-                    "and the live service instances at the start.")
-    parser.add_argument("--connect", nargs="+", default=[bus.DEFAULT_ENDPOINT], metavar="ENDPOINT",
-                        help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})")
-    parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
-    parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
-    parser.set_defaults(func=run_watch)
-
-
-class PoseStats:
-    """Poses per camera since the last :meth:`take` (fed from a zenoh callback)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._poses: dict[str, list[PoseMessage]] = collections.defaultdict(list)
-        self.rejected = 0
-
-    def add(self, payload: bytes) -> None:
-        try:
-            pose = decode(payload, PoseMessage)
-        except MessageError:
-            with self._lock:
-                self.rejected += 1
-            return
-        with self._lock:
-            self._poses[pose.camera].append(pose)
-
-    def take(self) -> dict[str, list[PoseMessage]]:
-        with self._lock:
-            poses, self._poses = self._poses, collections.defaultdict(list)
-        return poses
-
-
-def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
-    """One ``watch`` line for a camera's poses over ``seconds``."""
-    latency = np.array([p.latency_ms for p in poses])
-    winners = collections.Counter(p.winner for p in poses)
-    person = sum(p.has_person for p in poses)
-    local_only = sum(p.local_only for p in poses)
-    text = f"{camera}: {len(poses) / seconds:5.1f} poses/s"
-    if poses:
-        text += (f", latency p50 {np.percentile(latency, 50):5.1f} ms p99 {np.percentile(latency, 99):5.1f} ms"
-                 f", person {100 * person / len(poses):3.0f}%, winners "
-                 + " ".join(f"{w} {100 * n / len(poses):.0f}%" for w, n in sorted(winners.items()))
-                 + f", local-only {100 * local_only / len(poses):.0f}%")
-        notes = {p.note for p in poses if p.note}
-        if notes:
-            text += f" ({'; '.join(sorted(notes))[:120]})"
-    return text
-
-
-def run_watch(args: argparse.Namespace) -> int:
-    try:
-        settings = bus.BusSettings(mode="client", connect=tuple(args.connect))
-        key = bus.pose_key(args.camera_id)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
-    stop = _StopFlag()
-    stats = PoseStats()
-    end = math.inf if args.seconds is None else time.monotonic() + args.seconds
-    with bus.open_session(settings) as session:
-        alive = bus.alive_instances(session)
-        print("live: " + (", ".join(f"{s} {i}" for s, i in sorted(alive)) or "no depthpose service"), flush=True)
-        subscriber = session.declare_subscriber(key, lambda sample: stats.add(sample.payload.to_bytes()))
-        last = time.monotonic()
-        while not stop() and time.monotonic() < end:
-            time.sleep(min(1.0, max(0.0, end - time.monotonic())))   # the reporting interval
-            now = time.monotonic()
-            for camera, poses in sorted(stats.take().items()):
-                print(summary_line(camera, poses, now - last), flush=True)
-            last = now
-        subscriber.undeclare()
-    if stats.rejected:
-        print(f"rejected {stats.rejected} pose messages that did not validate")
     return 0

@@ -1,0 +1,100 @@
+"""``depthpose watch``: print the poses arriving over Zenoh, once a second per camera (a client)."""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import threading
+import time
+
+import numpy as np
+
+from depthpose import bus
+from depthpose.cli import CommandError, StopFlag, positive_float
+from depthpose.messages import MessageError, PoseMessage, decode
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    _register_watch(subparsers)
+
+
+def _register_watch(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "watch", help="print the poses arriving, once a second per camera",
+        description="Connect to the zenoh network as a client and print per camera and second: poses "
+                    "received, capture-to-pose latency, person found, winners, local-only share; "
+                    "and the live service instances at the start.")
+    parser.add_argument("--connect", nargs="+", default=[bus.DEFAULT_ENDPOINT], metavar="ENDPOINT",
+                        help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})")
+    parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
+    parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
+    parser.set_defaults(func=run_watch)
+
+
+class PoseStats:
+    """Poses per camera since the last :meth:`take` (fed from a zenoh callback)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._poses: dict[str, list[PoseMessage]] = collections.defaultdict(list)
+        self.rejected = 0
+
+    def add(self, payload: bytes) -> None:
+        try:
+            pose = decode(payload, PoseMessage)
+        except MessageError:
+            with self._lock:
+                self.rejected += 1
+            return
+        with self._lock:
+            self._poses[pose.camera].append(pose)
+
+    def take(self) -> dict[str, list[PoseMessage]]:
+        with self._lock:
+            poses, self._poses = self._poses, collections.defaultdict(list)
+        return poses
+
+
+def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
+    """One ``watch`` line for a camera's poses over ``seconds``."""
+    latency = np.array([p.latency_ms for p in poses])
+    winners = collections.Counter(p.winner for p in poses)
+    person = sum(p.has_person for p in poses)
+    local_only = sum(p.local_only for p in poses)
+    text = f"{camera}: {len(poses) / seconds:5.1f} poses/s"
+    if poses:
+        text += (f", latency p50 {np.percentile(latency, 50):5.1f} ms p99 {np.percentile(latency, 99):5.1f} ms"
+                 f", person {100 * person / len(poses):3.0f}%, winners "
+                 + " ".join(f"{w} {100 * n / len(poses):.0f}%" for w, n in sorted(winners.items()))
+                 + f", local-only {100 * local_only / len(poses):.0f}%")
+        notes = {p.note for p in poses if p.note}
+        if notes:
+            text += f" ({'; '.join(sorted(notes))[:120]})"
+    return text
+
+
+def run_watch(args: argparse.Namespace) -> int:
+    try:
+        settings = bus.BusSettings(mode="client", connect=tuple(args.connect))
+        key = bus.pose_key(args.camera_id)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    stop = StopFlag()
+    stats = PoseStats()
+    end = math.inf if args.seconds is None else time.monotonic() + args.seconds
+    with bus.open_session(settings) as session:
+        alive = bus.alive_instances(session)
+        print("live: " + (", ".join(f"{s} {i}" for s, i in sorted(alive)) or "no depthpose service"), flush=True)
+        subscriber = session.declare_subscriber(key, lambda sample: stats.add(sample.payload.to_bytes()))
+        last = time.monotonic()
+        while not stop() and time.monotonic() < end:
+            time.sleep(min(1.0, max(0.0, end - time.monotonic())))   # the reporting interval
+            now = time.monotonic()
+            for camera, poses in sorted(stats.take().items()):
+                print(summary_line(camera, poses, now - last), flush=True)
+            last = now
+        subscriber.undeclare()
+    if stats.rejected:
+        print(f"rejected {stats.rejected} pose messages that did not validate")
+    return 0
