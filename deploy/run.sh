@@ -71,7 +71,7 @@ run_lint() {
     tree=$(mktemp -d)
     cp -r shared/depthpose "$tree/depthpose"
     cp -r services/depthpose/services "$tree/depthpose/services"
-    (cd "$tree" && PYTHONPATH="$tree" "$VENV/bin/lint-imports" --config "$REPO/pyproject.toml") || failed=1
+    (cd "$tree" && PYTHONPATH="$tree" "$VENV/bin/lint-imports" "$REPO/pyproject.toml") || failed=1
     rm -rf -- "$tree"
     echo "deploy/run.sh lint: mypy" >&2
     "$VENV/bin/mypy" || failed=1
