@@ -1,4 +1,4 @@
-"""The pose database: normalisation, greedy sampling, kd-tree, file format (paper Sect. 2)."""
+"""The pose database (paper Sect. 2): normalisation, greedy sampling, the database and its file format."""
 
 from __future__ import annotations
 
@@ -12,10 +12,9 @@ from depthpose.geometry import rotation_about, rotvec_to_matrix
 from depthpose.kinematics import forward_kinematics
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS
 from depthpose.tracker import database as dbm
-from depthpose.tracker.database import (
-    DatabaseFormatError, PoseDatabase, build_database, facing_angle, greedy_sample,
-    greedy_sample_reference, nearest_poses, normalise_pose, pose_distance,
-)
+from depthpose.tracker.database import DatabaseFormatError, PoseDatabase, build_database
+from depthpose.tracker.normalise import facing_angle, normalise_pose, yaw_matrix
+from depthpose.tracker.sampling import greedy_sample, greedy_sample_reference, nearest_poses, pose_distance
 
 # A plausible rest pose in the model frame: +Y up, facing +Z, the body's left at +X (metres).
 REST = np.zeros((N_JOINTS, 3))
@@ -42,7 +41,7 @@ def random_poses(n: int, *, seed: int = 0, spread: float = 0.6):
     rotations[:, torso] = rotvec_to_matrix(rng.normal(scale=0.1, size=(n, len(torso), 3)))
     yaw = rng.uniform(-np.pi, np.pi, n)
     tilt = rotvec_to_matrix(rng.normal(scale=0.1, size=(n, 3)))
-    rotations[:, 0] = dbm.yaw_matrix(yaw) @ tilt
+    rotations[:, 0] = yaw_matrix(yaw) @ tilt
     root = rng.uniform(-2, 2, size=(n, 3))
     joints, _ = forward_kinematics(REST, root, rotations)
     return root, rotations, joints, yaw
@@ -52,7 +51,7 @@ def random_poses(n: int, *, seed: int = 0, spread: float = 0.6):
 
 def test_facing_angle_of_turned_rest_pose_is_the_turn():
     angles = np.linspace(-3.0, 3.0, 13)
-    joints = np.einsum("aij,nj->ani", dbm.yaw_matrix(angles), REST)
+    joints = np.einsum("aij,nj->ani", yaw_matrix(angles), REST)
     npt.assert_allclose(facing_angle(joints), angles, atol=1e-9)
 
 
@@ -61,7 +60,7 @@ def test_facing_angle_is_the_heading_of_a_leaning_torso_whatever_the_limbs():
     rng = np.random.default_rng(1)
     yaw = rng.uniform(-np.pi, np.pi, 200)
     pitch, roll = rng.uniform(-0.6, 0.6, 200), rng.uniform(-0.4, 0.4, 200)
-    rotations[:, 0] = dbm.yaw_matrix(yaw) @ np.array([rotation_about("x", p) @ rotation_about("z", r)
+    rotations[:, 0] = yaw_matrix(yaw) @ np.array([rotation_about("x", p) @ rotation_about("z", r)
                                                       for p, r in zip(pitch, roll)])
     torso = [JOINT_INDEX[j] for j in ("Spine", "ShoulderCenter", "ShoulderLeft", "ShoulderRight",
                                       "HipLeft", "HipRight")]
@@ -94,7 +93,7 @@ def test_normalised_pose_faces_the_camera_with_root_at_origin():
 
 def test_normalisation_removes_heading_and_position():
     root, rotations, joints, _ = random_poses(20, seed=3)
-    turn = dbm.yaw_matrix(1.234)
+    turn = yaw_matrix(1.234)
     moved_root = root @ turn.T + [0.5, 0.1, -2.0]
     moved_rot = rotations.copy()
     moved_rot[:, 0] = turn @ rotations[:, 0]

@@ -7,7 +7,8 @@ import numpy.testing as npt
 import pytest
 
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
-from depthpose.tracker.database import PoseDatabase, pose_distance
+from depthpose.tracker.database import PoseDatabase
+from depthpose.tracker.sampling import pose_distance
 from depthpose.tracker.lookup import (
     ALL_PERMUTATIONS, LookupParams, candidate_permutations, lookup, nearest_poses,
 )

@@ -108,7 +108,7 @@ def test_the_lookup_normalises_by_the_previous_pose_within_the_gap(body, turn_de
     """The lookup's viewing direction is the previous pose's facing when it lies within
     ``previous_facing_gap_deg`` (120) of the frame's plane fit, else the plane fit: seen in the
     rest-pose hypothesis (no database), which faces the normalisation's direction."""
-    from depthpose.tracker.database import facing_direction, yaw_matrix
+    from depthpose.tracker.normalise import facing_direction, yaw_matrix
     from depthpose.tracker.localopt import Pose
     from depthpose.tracker.tracker import DatabaseLookup, FeatureExtractor, TrackerParams
 

@@ -20,7 +20,7 @@ from depthpose.recording import Recording
 from depthpose.sim.render import render_depth
 from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import SensorModel
-from depthpose.tracker.database import facing_direction
+from depthpose.tracker.normalise import facing_direction
 
 #: The lowest point of the actor over a clip rests this far above the floor (metres):
 #: mocap feet markers float a little, and a sole exactly on the floor would merge with it.

@@ -2,16 +2,19 @@
 
 A database is built once per body model from retargeted motion capture:
 
-1. every input pose is *normalised* (:func:`normalise_pose`): the root (HipCenter) moves to
-   the origin and the pose turns about the vertical axis until the body faces the camera
-   (faces -Z in the camera frame: +Y up, +Z away from the camera, +X to the camera's left);
-2. a *greedy truncated sampling* (:func:`greedy_sample`) keeps a subset whose poses are
-   pairwise at least ``threshold`` apart and cover every input pose within ``threshold``;
+1. every input pose is *normalised* (:func:`depthpose.tracker.normalise.normalise_pose`): the
+   root (HipCenter) moves to the origin and the pose turns about the vertical axis until the
+   body faces the camera (faces -Z in the camera frame: +Y up, +Z away from the camera, +X to
+   the camera's left);
+2. a *greedy truncated sampling* (:func:`depthpose.tracker.sampling.greedy_sample`) keeps a
+   subset whose poses are pairwise at least ``threshold`` apart and cover every input pose
+   within ``threshold``;
 3. each kept pose gets its feature vector, the five end effectors (left hand, right hand,
    left foot, right foot, head) relative to the root, stacked to 15 numbers, indexed by a
    kd-tree (:class:`PoseDatabase`).
 
-Pose distance (paper Sect. 2) is the average Euclidean distance of corresponding joints.
+Pose distance (paper Sect. 2, :func:`depthpose.tracker.sampling.pose_distance`) is the average
+Euclidean distance of corresponding joints.
 """
 
 from __future__ import annotations
@@ -31,14 +34,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from depthpose._jit import njit
-from depthpose.geometry import cross
 from depthpose.motion import asf as motion_asf
 from depthpose.motion import clip as motion_clip
 from depthpose.motion import files as motion_files
 from depthpose.motion import retarget as motion_retarget
 from depthpose.paths import cache_dir, resolve_data_dir
-from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS
+from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
+from depthpose.tracker.normalise import check_joints, normalise_pose
+from depthpose.tracker.sampling import greedy_sample, nearest_poses
 
 if TYPE_CHECKING:
     from depthpose.body import BodyModel
@@ -48,304 +51,8 @@ log = logging.getLogger(__name__)
 #: Version of the ``.npz`` layout written by :meth:`PoseDatabase.save`; bumped on every change.
 FORMAT_VERSION = 1
 
-#: The joints whose least-squares plane is the torso (what the tracker's depth plane fit sees).
-TORSO_JOINTS: NDArray[np.intp] = np.array(
-    [JOINT_INDEX[n] for n in ("ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight",
-                              "Spine", "ShoulderCenter")], dtype=np.intp)
-
-#: When the torso normal is within ~12 degrees of vertical (its horizontal part shorter than
-#: this: the torso tilted by more than ~78 degrees, lying or bent over), the normal says little
-#: about the heading, which then comes from the left-right axis of shoulders and hips
-#: instead (0.04 % of the CMU frames).
-MIN_HORIZONTAL_NORMAL = 0.2
-
-_UP = np.array([0.0, 1.0, 0.0])
-_SL, _SR = JOINT_INDEX["ShoulderLeft"], JOINT_INDEX["ShoulderRight"]
-_HL, _HR = JOINT_INDEX["HipLeft"], JOINT_INDEX["HipRight"]
-_HC, _SC = JOINT_INDEX["HipCenter"], JOINT_INDEX["ShoulderCenter"]
-
-
 class DatabaseFormatError(ValueError):
     """A pose database file that is not a valid database of this format version."""
-
-
-# ---------------------------------------------------------------------------------------
-# Normalisation
-# ---------------------------------------------------------------------------------------
-
-def facing_direction(joints: NDArray) -> NDArray[np.float64]:
-    """Unit horizontal direction the body faces (paper Sect. 2, viewing direction).
-
-    The direction is the normal of the least-squares plane through the torso joints
-    (:data:`TORSO_JOINTS`), oriented to the front of the body (the side of
-    ``left x spine``, where ``left = (ShoulderLeft - ShoulderRight) + (HipLeft - HipRight)``
-    and ``spine = ShoulderCenter - HipCenter``) and projected on the horizontal plane. When
-    that projection is shorter than :data:`MIN_HORIZONTAL_NORMAL` (lying, bent over) the
-    heading is ``left x up`` instead.
-
-    Parameters
-    ----------
-    joints : (..., 20, 3) float
-        Joint positions, +Y up.
-
-    Returns
-    -------
-    direction : (..., 3) float64
-        Unit vectors with zero Y component.
-    """
-    joints = _check_joints(joints, "joints")
-    torso = joints[..., TORSO_JOINTS, :]
-    centred = torso - torso.mean(axis=-2, keepdims=True)
-    cov = np.einsum("...ni,...nj->...ij", centred, centred)
-    normal = np.linalg.eigh(cov)[1][..., :, 0]          # eigenvector of the smallest eigenvalue
-    left = (joints[..., _SL, :] - joints[..., _SR, :]) + (joints[..., _HL, :] - joints[..., _HR, :])
-    front = cross(left, joints[..., _SC, :] - joints[..., _HC, :])
-    normal = np.where((np.sum(normal * front, axis=-1) < 0.0)[..., None], -normal, normal)
-    horizontal = normal * np.array([1.0, 0.0, 1.0])
-    length = np.linalg.norm(horizontal, axis=-1)
-    fallback = cross(left, _UP)
-    use_fallback = (length < MIN_HORIZONTAL_NORMAL)[..., None]
-    direction = np.where(use_fallback, fallback, horizontal)
-    return direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
-
-
-def facing_angle(joints: NDArray) -> NDArray[np.float64]:
-    """Heading of the body about +Y, radians (paper Sect. 2).
-
-    The angle ``a`` such that the rotation by ``a`` about +Y takes +Z (the model's rest
-    facing) onto :func:`facing_direction`: ``a = atan2(d_x, d_z)``. A body facing the camera
-    (-Z) has ``a = +-pi``.
-
-    Parameters
-    ----------
-    joints : (..., 20, 3) float
-
-    Returns
-    -------
-    angle : (...) float64 in (-pi, pi]
-    """
-    d = facing_direction(joints)
-    return np.arctan2(d[..., 0], d[..., 2])
-
-
-def yaw_matrix(angle: NDArray | float) -> NDArray[np.float64]:
-    """(..., 3, 3) rotations by ``angle`` radians about +Y."""
-    angle = np.asarray(angle, dtype=np.float64)
-    c, s = np.cos(angle), np.sin(angle)
-    zero, one = np.zeros_like(c), np.ones_like(c)
-    return np.stack([c, zero, s, zero, one, zero, -s, zero, c], axis=-1).reshape(angle.shape + (3, 3))
-
-
-def normalise_pose(root_position: NDArray, rotations: NDArray,
-                   joints: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Move the root to the origin and turn the body to face the camera (paper Sect. 2).
-
-    The pose turns about +Y by ``pi - facing_angle(joints)``, so that it faces -Z: in the
-    camera frame (+X to the camera's left) its left side is then at -X. Both the joints and
-    the root orientation turn, so forward kinematics of the returned rotations with the root
-    at the origin reproduces the returned joints.
-
-    Parameters
-    ----------
-    root_position : (..., 3) float
-        Root (HipCenter) position of each pose.
-    rotations : (..., 20, 3, 3) float
-        ``rotations[..., 0, :, :]`` the global root orientation, the others local bone
-        rotations (see :mod:`depthpose.kinematics`).
-    joints : (..., 20, 3) float
-        The joint positions of the same poses (forward kinematics of the above).
-
-    Returns
-    -------
-    joints : (..., 20, 3) float64
-        Normalised joints, root at the origin.
-    rotations : (..., 20, 3, 3) float64
-        The rotations with the root orientation turned; the local rotations are unchanged.
-    """
-    joints = _check_joints(joints, "joints")
-    rotations = np.asarray(rotations, dtype=np.float64)
-    root_position = np.asarray(root_position, dtype=np.float64)
-    batch = joints.shape[:-2]
-    if rotations.shape != batch + (N_JOINTS, 3, 3):
-        raise ValueError(f"`rotations` must be {batch + (N_JOINTS, 3, 3)}, got {rotations.shape}")
-    if root_position.shape != batch + (3,):
-        raise ValueError(f"`root_position` must be {batch + (3,)}, got {root_position.shape}")
-    turn = yaw_matrix(np.pi - facing_angle(joints))                        # (..., 3, 3)
-    out_joints = np.einsum("...ij,...nj->...ni", turn, joints - root_position[..., None, :])
-    out_rotations = rotations.copy()
-    out_rotations[..., 0, :, :] = turn @ rotations[..., 0, :, :]
-    return out_joints, out_rotations
-
-
-# ---------------------------------------------------------------------------------------
-# Pose distance and greedy truncated sampling
-# ---------------------------------------------------------------------------------------
-
-def pose_distance(a: NDArray, b: NDArray) -> NDArray[np.float64]:
-    """Average Euclidean distance of corresponding joints (paper Sect. 2), metres.
-
-    Parameters
-    ----------
-    a, b : (..., 20, 3) float
-        Broadcastable batches of joint positions.
-
-    Returns
-    -------
-    distance : (...) float64
-    """
-    diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    return np.sqrt(np.sum(diff * diff, axis=-1)).mean(axis=-1)
-
-
-@njit(cache=True)
-def _sample_steps(poses, min_dist, selected, n_selected, nxt, threshold, max_steps):
-    """Add up to ``max_steps`` poses to the selection, farthest first.
-
-    Adds ``nxt``, updates every pose's distance to the selection, picks the farthest pose
-    as the next one; stops early when that distance is below ``threshold``.
-    Returns (n_selected, next index, its distance, done).
-    """
-    n, n_joints = poses.shape[0], poses.shape[1]
-    best_dist = np.inf
-    for _ in range(max_steps):
-        selected[n_selected] = nxt
-        n_selected += 1
-        best_dist = -1.0
-        best = -1
-        for i in range(n):
-            acc = 0.0
-            for j in range(n_joints):
-                dx = poses[i, j, 0] - poses[nxt, j, 0]
-                dy = poses[i, j, 1] - poses[nxt, j, 1]
-                dz = poses[i, j, 2] - poses[nxt, j, 2]
-                acc += np.sqrt(dx * dx + dy * dy + dz * dz)
-            d = acc / n_joints
-            if d < min_dist[i]:
-                min_dist[i] = d
-            if min_dist[i] > best_dist:
-                best_dist = min_dist[i]
-                best = i
-        nxt = best
-        if best_dist < threshold:
-            return n_selected, nxt, best_dist, True
-    return n_selected, nxt, best_dist, False
-
-
-def greedy_sample(joints: NDArray, *, threshold: float, start: int = 0,
-                  progress: Callable[[int, float], None] | None = None,
-                  chunk: int = 64) -> NDArray[np.int64]:
-    """Greedy truncated farthest-point sampling of poses (paper Sect. 2).
-
-    Starting from pose ``start``, repeatedly add the pose whose distance to the selected set
-    (minimum :func:`pose_distance` to a selected pose) is largest; stop as soon as that
-    distance falls below ``threshold``. Afterwards every input pose is within ``threshold``
-    of a selected pose and the selected poses are pairwise at least ``threshold`` apart.
-
-    Parameters
-    ----------
-    joints : (n, 20, 3) float
-        Normalised joint positions.
-    threshold : float
-        Truncation distance, metres (> 0).
-    start : int
-        The first selected pose.
-    progress : callable, optional
-        Called as ``progress(n_selected, distance)`` every ``chunk`` additions and at the end;
-        ``distance`` is the current largest distance of any pose to the selection.
-    chunk : int
-        Additions per call of the compiled kernel (between progress reports).
-
-    Returns
-    -------
-    indices : (m,) int64
-        The selected poses in the order they were added.
-    """
-    poses = np.ascontiguousarray(_check_joints(joints, "joints"), dtype=np.float32)
-    if poses.ndim != 3 or len(poses) == 0:
-        raise ValueError(f"`joints` must be (n, {N_JOINTS}, 3) with n > 0, got {poses.shape}")
-    if not threshold > 0.0:
-        raise ValueError(f"`threshold` must be > 0 metres, got {threshold!r}")
-    if not 0 <= start < len(poses):
-        raise ValueError(f"`start` must be in [0, {len(poses)}), got {start}")
-    if chunk < 1:
-        raise ValueError(f"`chunk` must be >= 1, got {chunk}")
-    min_dist = np.full(len(poses), np.inf)
-    selected = np.empty(len(poses), dtype=np.int64)
-    n_selected, nxt, done = 0, int(start), False
-    while not done:
-        n_selected, nxt, dist, done = _sample_steps(poses, min_dist, selected, n_selected, nxt,
-                                                    float(threshold), chunk)
-        if progress is not None:
-            progress(int(n_selected), float(dist))
-    return selected[:n_selected].copy()
-
-
-@njit(cache=True)
-def _nearest_poses(poses, queries, out_dist, out_index):
-    """For each query the nearest pose by mean joint distance (early exit on partial sums)."""
-    n, n_joints = poses.shape[0], poses.shape[1]
-    for q in range(queries.shape[0]):
-        best = np.inf
-        best_i = -1
-        for i in range(n):
-            limit = best * n_joints
-            acc = 0.0
-            for j in range(n_joints):
-                dx = poses[i, j, 0] - queries[q, j, 0]
-                dy = poses[i, j, 1] - queries[q, j, 1]
-                dz = poses[i, j, 2] - queries[q, j, 2]
-                acc += np.sqrt(dx * dx + dy * dy + dz * dz)
-                if acc >= limit:
-                    break
-            if acc < limit:
-                best = acc / n_joints
-                best_i = i
-        out_dist[q] = best
-        out_index[q] = best_i
-
-
-def nearest_poses(poses: NDArray, queries: NDArray) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """The nearest pose (by :func:`pose_distance`) of every query, by exhaustive search.
-
-    The database's coverage error: for held-out normalised poses, how far the nearest
-    database pose is (Sect. 2, used to choose the sampling threshold).
-
-    Parameters
-    ----------
-    poses : (n, 20, 3) float
-        Normalised joints, e.g. ``PoseDatabase.joints``.
-    queries : (m, 20, 3) float
-        Normalised joints.
-
-    Returns
-    -------
-    distance : (m,) float64
-        Mean joint distance to the nearest pose, metres.
-    index : (m,) int64
-        Its row in ``poses``.
-    """
-    poses = np.ascontiguousarray(_check_joints(poses, "poses"), dtype=np.float32)
-    queries = np.ascontiguousarray(_check_joints(queries, "queries"), dtype=np.float32)
-    if poses.ndim != 3 or len(poses) == 0 or queries.ndim != 3:
-        raise ValueError(f"`poses` must be (n > 0, {N_JOINTS}, 3) and `queries` (m, {N_JOINTS}, 3), "
-                         f"got {poses.shape}, {queries.shape}")
-    dist = np.empty(len(queries))
-    index = np.empty(len(queries), dtype=np.int64)
-    _nearest_poses(poses, queries, dist, index)
-    return dist, index
-
-
-def greedy_sample_reference(joints: NDArray, *, threshold: float, start: int = 0) -> NDArray[np.int64]:
-    """Slow, obviously right :func:`greedy_sample` (numpy, one pass over all poses per addition)."""
-    joints = np.asarray(joints, dtype=np.float32)
-    min_dist = np.full(len(joints), np.inf)
-    selected = [int(start)]
-    while True:
-        min_dist = np.minimum(min_dist, pose_distance(joints, joints[selected[-1]]))
-        far = int(np.argmax(min_dist))
-        if min_dist[far] < threshold:
-            return np.array(selected, dtype=np.int64)
-        selected.append(far)
 
 
 # ---------------------------------------------------------------------------------------
@@ -587,13 +294,6 @@ def build_database(joints: NDArray, rotations: NDArray, root_positions: NDArray,
                         frame_index=np.asarray(frame_index)[keep], clips=tuple(clips),
                         threshold=float(threshold), fps=float(fps), body_model=body_model,
                         rest_joints=rest_joints, inputs_key=inputs_key, n_input_frames=len(norm_joints))
-
-
-def _check_joints(joints: NDArray, name: str) -> NDArray[np.float64]:
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim < 2 or joints.shape[-2:] != (N_JOINTS, 3):
-        raise ValueError(f"`{name}` must be (..., {N_JOINTS}, 3), got {joints.shape}")
-    return joints
 
 
 # ---------------------------------------------------------------------------------------

@@ -43,7 +43,8 @@ from numpy.typing import NDArray
 
 from depthpose._jit import njit
 from depthpose.skeleton import END_EFFECTORS, N_JOINTS
-from depthpose.tracker.database import PoseDatabase, pose_distance
+from depthpose.tracker.database import PoseDatabase
+from depthpose.tracker.sampling import pose_distance
 
 N_EXTREMA = len(END_EFFECTORS)
 

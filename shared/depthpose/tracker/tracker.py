@@ -23,11 +23,12 @@ import numpy as np
 from depthpose.body import BodyModel
 from depthpose.camera import Intrinsics
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS, TRACKING_STATES
-from depthpose.tracker.database import PoseDatabase, facing_direction, normalise_pose
+from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.lookup import LookupParams, lookup
+from depthpose.tracker.normalise import facing_direction, normalise_pose
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
 from depthpose.tracker.viewdir import (NormalisingTransform, ViewDirectionSmoother, direction_angle,
                                       fit_view_direction, wrap_angle)
