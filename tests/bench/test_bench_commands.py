@@ -11,7 +11,7 @@ from depthpose.bench.suite import Actor, Loss, SequenceSpec
 from depthpose.body import load_body_model
 from depthpose.cli import main
 from depthpose.commands import bench_speed
-from depthpose.tracker.database import build_database_from_clips
+from depthpose.tracker.database_build import build_database_from_clips
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import pixel_graph
 

@@ -11,7 +11,7 @@ from depthpose.bench.suite import (ACTORS, FULL_SUITE, OWN_BODY_SUITE, QUICK_OWN
 from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.motion.files import load_motion
-from depthpose.tracker.database import EVALUATION_CLIPS, database_clips
+from depthpose.tracker.database_build import EVALUATION_CLIPS, database_clips
 
 
 def test_the_suites_use_only_held_out_clips_and_the_split_is_checked(database_claiming):

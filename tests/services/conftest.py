@@ -17,7 +17,7 @@ def body(data_dir):
 @pytest.fixture(scope="session")
 def small_db(body, data_dir, tmp_path_factory) -> Path:
     """A small pose database (one clip outside the evaluation split), as a file."""
-    from depthpose.tracker.database import build_database_from_clips
+    from depthpose.tracker.database_build import build_database_from_clips
 
     return build_database_from_clips(["02_02"], body, data_dir=data_dir).save(
         tmp_path_factory.mktemp("db") / "small.npz")

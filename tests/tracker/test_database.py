@@ -12,7 +12,9 @@ from depthpose.geometry import rotation_about, rotvec_to_matrix
 from depthpose.kinematics import forward_kinematics
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS
 from depthpose.tracker import database as dbm
-from depthpose.tracker.database import DatabaseFormatError, PoseDatabase, build_database
+from depthpose.tracker import database_build as build
+from depthpose.tracker.database import DatabaseFormatError, PoseDatabase
+from depthpose.tracker.database_build import build_database
 from depthpose.tracker.normalise import facing_angle, normalise_pose, yaw_matrix
 from depthpose.tracker.sampling import greedy_sample, greedy_sample_reference, nearest_poses, pose_distance
 
@@ -260,31 +262,31 @@ def body(data_dir):
 def test_database_clips_default_split(data_dir):
     from depthpose.motion.files import cmu_clip_names
     found = cmu_clip_names(data_dir)
-    assert set(dbm.EVALUATION_CLIPS) <= set(found)
-    assert dbm.database_clips(data_dir) == [c for c in found if c not in dbm.EVALUATION_CLIPS]
-    assert dbm.database_clips(data_dir, clips=["02_02", "02_01", "02_02"]) == ["02_02"]
-    assert dbm.database_clips(data_dir, clips=["02_01"], exclude=()) == ["02_01"]
+    assert set(build.EVALUATION_CLIPS) <= set(found)
+    assert build.database_clips(data_dir) == [c for c in found if c not in build.EVALUATION_CLIPS]
+    assert build.database_clips(data_dir, clips=["02_02", "02_01", "02_02"]) == ["02_02"]
+    assert build.database_clips(data_dir, clips=["02_01"], exclude=()) == ["02_01"]
 
 
 def test_database_clips_errors(data_dir, tmp_path):
     with pytest.raises(ValueError, match="unknown clip.*09_99"):
-        dbm.database_clips(data_dir, clips=["02_01", "09_99"])
+        build.database_clips(data_dir, clips=["02_01", "09_99"])
     with pytest.raises(ValueError, match="`exclude`: unknown clip.*2_01"):
-        dbm.database_clips(data_dir, exclude=["2_01"])
+        build.database_clips(data_dir, exclude=["2_01"])
     with pytest.raises(ValueError, match="no clips left"):
-        dbm.database_clips(data_dir, clips=["02_01"], exclude=["02_01"])
+        build.database_clips(data_dir, clips=["02_01"], exclude=["02_01"])
     with pytest.raises(FileNotFoundError, match="no CMU clips"):
-        dbm.database_clips(tmp_path / "missing")
+        build.database_clips(tmp_path / "missing")
 
 
 @pytest.fixture(scope="module")
 def walk_db(data_dir, body):
-    return dbm.build_database_from_clips(SHORT_CLIPS, body, data_dir=data_dir, threshold=0.03)
+    return build.build_database_from_clips(SHORT_CLIPS, body, data_dir=data_dir, threshold=0.03)
 
 
 def test_database_from_clips(walk_db, body):
     db = walk_db
-    assert db.clips == SHORT_CLIPS and db.fps == dbm.DEFAULT_FPS and db.body_model == body.name
+    assert db.clips == SHORT_CLIPS and db.fps == build.DEFAULT_FPS and db.body_model == body.name
     assert db.n_input_frames == 86 + 92                     # both clips at 30 fps
     assert 10 < len(db) < db.n_input_frames
     assert db.check_body_model(body.rest_joints)
@@ -297,33 +299,33 @@ def test_database_from_clips(walk_db, body):
 
 
 def test_coverage_error_of_a_training_clip_is_below_threshold(walk_db, data_dir):
-    errors = dbm.coverage_error(walk_db, ["02_01", "02_02"], data_dir=data_dir)
+    errors = build.coverage_error(walk_db, ["02_01", "02_02"], data_dir=data_dir)
     assert len(errors["02_01"]) == 86
     assert errors["02_01"].max() < walk_db.threshold        # its poses were sampled
     assert 0.005 < errors["02_02"].mean() < 0.10            # another walk: close, not identical
 
 
 def test_default_database_is_cached_and_rebuilt_when_inputs_change(data_dir, body, tmp_cache, monkeypatch):
-    monkeypatch.setattr(dbm, "database_clips", lambda data_dir=None: list(SHORT_CLIPS))
-    monkeypatch.setattr(dbm, "DEFAULT_THRESHOLD_M", 0.05)
-    built = dbm.load_or_build_default_database(body, data_dir=data_dir)
-    path = dbm.default_database_path(body.name)
+    monkeypatch.setattr(build, "database_clips", lambda data_dir=None: list(SHORT_CLIPS))
+    monkeypatch.setattr(build, "DEFAULT_THRESHOLD_M", 0.05)
+    built = build.load_or_build_default_database(body, data_dir=data_dir)
+    path = build.default_database_path(body.name)
     assert path.is_file() and path.is_relative_to(tmp_cache)
 
     def no_build(*args, **kwargs):
         raise AssertionError("rebuilt although the inputs did not change")
     with monkeypatch.context() as m:
-        m.setattr(dbm, "build_database_from_clips", no_build)
-        again = dbm.load_or_build_default_database(body, data_dir=data_dir)
+        m.setattr(build, "build_database_from_clips", no_build)
+        again = build.load_or_build_default_database(body, data_dir=data_dir)
     npt.assert_array_equal(again.joints, built.joints)
 
-    monkeypatch.setattr(dbm, "DEFAULT_THRESHOLD_M", 0.08)    # other inputs: rebuilt
-    coarser = dbm.load_or_build_default_database(body, data_dir=data_dir)
+    monkeypatch.setattr(build, "DEFAULT_THRESHOLD_M", 0.08)    # other inputs: rebuilt
+    coarser = build.load_or_build_default_database(body, data_dir=data_dir)
     assert coarser.threshold == 0.08 and len(coarser) < len(built)
     assert PoseDatabase.load(path).threshold == 0.08
 
     path.write_bytes(b"garbage")                              # unreadable: rebuilt
-    assert len(dbm.load_or_build_default_database(body, data_dir=data_dir)) == len(coarser)
+    assert len(build.load_or_build_default_database(body, data_dir=data_dir)) == len(coarser)
 
 
 def test_db_build_and_info_commands(data_dir, tmp_path, capsys):

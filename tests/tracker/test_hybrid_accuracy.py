@@ -13,7 +13,7 @@ from depthpose.camera import SR4000
 from depthpose.motion.files import load_motion
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import simulate_clip
-from depthpose.tracker.database import EVALUATION_CLIPS, load_or_build_default_database
+from depthpose.tracker.database_build import EVALUATION_CLIPS, load_or_build_default_database
 from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.tracker import Tracker
 

@@ -88,7 +88,7 @@ def test_joint_errors_on_a_hand_made_case():
 def test_a_frame_with_fewer_than_five_extrema_does_not_raise(body, data_dir):
     """A small speck of a body yields fewer extrema than the lookup labels: the database
     hypothesis falls back to the rest pose instead of raising (found by bench accuracy)."""
-    from depthpose.tracker.database import load_or_build_default_database
+    from depthpose.tracker.database_build import load_or_build_default_database
     from depthpose.tracker.tracker import DatabaseLookup, FeatureExtractor
 
     depth = np.zeros(SR4000.shape, np.uint16)

@@ -38,7 +38,8 @@ from depthpose.motion.files import load_motion
 from depthpose.recording import Recording
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import simulate_clip
-from depthpose.tracker.database import EVALUATION_CLIPS, PoseDatabase
+from depthpose.tracker.database import PoseDatabase
+from depthpose.tracker.database_build import EVALUATION_CLIPS
 from depthpose.tracker.extrema import geodesic_extrema, restarting_geodesic_extrema
 from depthpose.tracker.graph import DepthGraph, GraphParams, build_body_graph
 from depthpose.tracker.preprocess import PrepParams, prepare_frame

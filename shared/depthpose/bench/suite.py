@@ -65,7 +65,8 @@ from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion, simulate_clip
 from depthpose.skeleton import JOINT_NAMES
-from depthpose.tracker.database import EVALUATION_CLIPS, PoseDatabase
+from depthpose.tracker.database import PoseDatabase
+from depthpose.tracker.database_build import EVALUATION_CLIPS
 
 #: Frame rate of every sequence (the rate of the SR4000 recordings in the paper's benchmark).
 FPS = 30.0

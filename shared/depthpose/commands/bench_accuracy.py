@@ -49,6 +49,7 @@ def load_tracking_setup(args: argparse.Namespace):
 
     from depthpose.body import load_body_model
     from depthpose.tracker import database as dbm
+    from depthpose.tracker import database_build
 
     data = getattr(args, "data", None)
     try:
@@ -57,7 +58,7 @@ def load_tracking_setup(args: argparse.Namespace):
             return body, dbm.PoseDatabase.load(args.db)
         with tqdm(desc="pose database: load clips", unit="clip", disable=None, leave=False) as load_bar, \
                 tqdm(desc="pose database: sample poses", unit="pose", disable=None, leave=False) as sample_bar:
-            database = dbm.load_or_build_default_database(
+            database = database_build.load_or_build_default_database(
                 body, data_dir=data, load_progress=lambda name, n: load_bar.update(),
                 sample_progress=lambda n, d: sample_bar.update(n - sample_bar.n))
         return body, database

@@ -10,6 +10,7 @@ import numpy as np
 
 from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.tracker import database as dbm
+from depthpose.tracker import database_build as dbb
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,18 +27,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "<data>/cmu-asfamc/02_01.amc with the skeleton 02.asf.")
     build.add_argument("--clips", nargs="+", metavar="NAME",
                        help="clips to use (default: all clips found)")
-    build.add_argument("--exclude", nargs="*", metavar="NAME", default=list(dbm.EVALUATION_CLIPS),
+    build.add_argument("--exclude", nargs="*", metavar="NAME", default=list(dbb.EVALUATION_CLIPS),
                        help="clips to leave out (default: the evaluation clips "
-                            f"{' '.join(dbm.EVALUATION_CLIPS)}; give --exclude alone for none)")
-    build.add_argument("--threshold", type=positive_float, metavar="M", default=dbm.DEFAULT_THRESHOLD_M,
-                       help=f"sampling threshold, metres (default {dbm.DEFAULT_THRESHOLD_M:g})")
-    build.add_argument("--fps", type=positive_float, metavar="F", default=dbm.DEFAULT_FPS,
-                       help=f"resample the clips to this frame rate first (default {dbm.DEFAULT_FPS:g})")
+                            f"{' '.join(dbb.EVALUATION_CLIPS)}; give --exclude alone for none)")
+    build.add_argument("--threshold", type=positive_float, metavar="M", default=dbb.DEFAULT_THRESHOLD_M,
+                       help=f"sampling threshold, metres (default {dbb.DEFAULT_THRESHOLD_M:g})")
+    build.add_argument("--fps", type=positive_float, metavar="F", default=dbb.DEFAULT_FPS,
+                       help=f"resample the clips to this frame rate first (default {dbb.DEFAULT_FPS:g})")
     build.add_argument("--mesh", metavar="NAME", default="male1591",
                        help="body model whose proportions the poses get (default male1591)")
     build.add_argument("--out", type=Path, metavar="DB",
                        help="output file (default: the default database of the body model, "
-                            f"{dbm.default_database_path('<mesh>')}, which the tracker uses)")
+                            f"{dbb.default_database_path('<mesh>')}, which the tracker uses)")
     add_data_option(build)
     build.set_defaults(func=run_build)
 
@@ -67,11 +68,11 @@ def run_build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     try:
-        clips = dbm.database_clips(args.data, clips=args.clips, exclude=args.exclude)
+        clips = dbb.database_clips(args.data, clips=args.clips, exclude=args.exclude)
     except (FileNotFoundError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     body = _load_body(args.mesh, args.data)
-    out = args.out or dbm.default_database_path(body.name)
+    out = args.out or dbb.default_database_path(body.name)
     t0 = time.perf_counter()
     with tqdm(total=len(clips), desc="load clips", unit="clip", disable=None) as load_bar, \
             tqdm(desc="sample poses", unit="pose", disable=None) as sample_bar:
@@ -83,7 +84,7 @@ def run_build(args: argparse.Namespace) -> int:
             sample_bar.update(n_selected - sample_bar.n)
             sample_bar.set_postfix_str(f"farthest {distance * 100:.1f} cm")
 
-        db = dbm.build_database_from_clips(clips, body, data_dir=args.data, threshold=args.threshold,
+        db = dbb.build_database_from_clips(clips, body, data_dir=args.data, threshold=args.threshold,
                                            fps=args.fps, load_progress=loaded, sample_progress=sampled)
     db.save(out)
     print(f"clips: {len(clips)} ({' '.join(clips)})")
@@ -96,7 +97,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    path = args.db or dbm.default_database_path()
+    path = args.db or dbb.default_database_path()
     t0 = time.perf_counter()
     try:
         db = dbm.PoseDatabase.load(path)
@@ -112,10 +113,10 @@ def run_info(args: argparse.Namespace) -> int:
     per_clip = np.bincount(db.clip_index, minlength=len(db.clips))
     print("poses per clip: " + " ".join(f"{c}:{n}" for c, n in zip(db.clips, per_clip)))
     if args.coverage is not None:
-        names = args.coverage or [c for c in dbm.EVALUATION_CLIPS if c not in db.clips]
+        names = args.coverage or [c for c in dbb.EVALUATION_CLIPS if c not in db.clips]
         try:
-            dbm.database_clips(args.data, clips=names, exclude=())
-            errors = dbm.coverage_error(db, names, data_dir=args.data)
+            dbb.database_clips(args.data, clips=names, exclude=())
+            errors = dbb.coverage_error(db, names, data_dir=args.data)
         except (FileNotFoundError, ValueError) as exc:
             raise CommandError(str(exc)) from None
         every = np.concatenate(list(errors.values()))

@@ -13,7 +13,8 @@ from depthpose.body import load_body_model
 from depthpose.cli import CommandError, add_data_option
 from depthpose.recording import Recording, RecordingError
 from depthpose.skeleton import JOINT_NAMES
-from depthpose.tracker.database import DatabaseFormatError, PoseDatabase, load_or_build_default_database
+from depthpose.tracker.database import DatabaseFormatError, PoseDatabase
+from depthpose.tracker.database_build import load_or_build_default_database
 from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import MODES, Tracker, TrackerParams

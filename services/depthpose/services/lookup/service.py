@@ -123,7 +123,7 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Lo
 
 def load_database(path: Path | None, body: BodyModel, data_dir: Path | None) -> PoseDatabase:
     """The database at ``path``, or the default one of ``body`` (built and cached when missing)."""
-    from depthpose.tracker.database import load_or_build_default_database
+    from depthpose.tracker.database_build import load_or_build_default_database
 
     if path is not None:
         return PoseDatabase.load(path)
