@@ -16,7 +16,7 @@ from depthpose.tracker import database_build as build
 from depthpose.tracker.database import DatabaseFormatError, PoseDatabase
 from depthpose.tracker.database_build import build_database
 from depthpose.tracker.normalise import facing_angle, normalise_pose, yaw_matrix
-from depthpose.tracker.sampling import greedy_sample, greedy_sample_reference, nearest_poses, pose_distance
+from depthpose.tracker.sampling import greedy_sample, greedy_sample_reference, nearest_by_pose_distance, pose_distance
 
 # A plausible rest pose in the model frame: +Y up, facing +Z, the body's left at +X (metres).
 REST = np.zeros((N_JOINTS, 3))
@@ -154,9 +154,9 @@ def test_greedy_sample_reports_progress(cloud):
     assert all(d >= 0.2 for _, d in calls[:-1])
 
 
-def test_nearest_poses_match_brute_force(cloud):
+def test_nearest_by_pose_distance_matches_brute_force(cloud):
     poses, queries = cloud[:300], cloud[300:] + 0.01
-    dist, index = nearest_poses(poses, queries)
+    dist, index = nearest_by_pose_distance(poses, queries)
     brute = pose_distance(queries[:, None], poses[None])
     npt.assert_array_equal(index, np.argmin(brute, axis=1))
     npt.assert_allclose(dist, brute.min(axis=1), rtol=1e-6)
@@ -192,17 +192,6 @@ def test_built_database_is_consistent(database):
     assert clip in ("a_01", "b_02") and 0 <= frame < 300
 
 
-def test_kdtree_answers_equal_brute_force(database):
-    db = database
-    rng = np.random.default_rng(6)
-    queries = db.features[rng.integers(len(db), size=50)] + rng.normal(scale=0.1, size=(50, 15))
-    dist, idx = db.tree.query(queries, k=5)
-    brute = np.linalg.norm(queries[:, None] - db.features[None], axis=-1)
-    order = np.argsort(brute, axis=1)[:, :5]
-    npt.assert_array_equal(idx, order)
-    npt.assert_allclose(dist, np.take_along_axis(brute, order, axis=1), rtol=1e-5)
-
-
 def test_save_load_round_trip(database, tmp_path):
     path = database.save(tmp_path / "sub" / "poses.npz")
     assert path.exists() and not list(path.parent.glob("*.tmp"))
@@ -211,7 +200,6 @@ def test_save_load_round_trip(database, tmp_path):
         npt.assert_array_equal(getattr(back, name), getattr(database, name))
     assert (back.clips, back.threshold, back.fps, back.body_model, back.inputs_key) == \
         (database.clips, database.threshold, database.fps, database.body_model, database.inputs_key)
-    npt.assert_array_equal(back.tree.query(database.features[:4])[1], [0, 1, 2, 3])
 
 
 def test_load_missing_file(tmp_path):

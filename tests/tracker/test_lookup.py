@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import numpy.testing as npt
 import pytest
+from scipy.spatial import cKDTree
 
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
 from depthpose.tracker.database import PoseDatabase
-from depthpose.tracker.sampling import pose_distance
 from depthpose.tracker.lookup import (
     ALL_PERMUTATIONS, LookupParams, candidate_permutations, lookup, nearest_poses,
 )
+from depthpose.tracker.sampling import pose_distance
 
 # End effectors of a person standing with the feet apart, in the normalised frame (root at
 # the origin, facing -Z, the body's left at -X): left hand, right hand, left foot, right foot,
@@ -190,7 +191,7 @@ def test_pruning_gives_the_result_of_scoring_all_k_nearest(random_db):
         prev_ee = db.joints[a, END_EFFECTOR_INDEX] if trial % 4 < 2 else None
         extrema = db.joints[b, END_EFFECTOR_INDEX] + rng.normal(scale=0.1, size=(5, 3))
         perms, _ = candidate_permutations(extrema, prev_ee)
-        _, idx = db.tree.query(extrema[perms].reshape(-1, 15), k=10)
+        _, idx = cKDTree(db.features).query(extrema[perms].reshape(-1, 15), k=10)
         feat = np.linalg.norm(db.features[idx].reshape(len(perms), 10, 5, 3) - extrema[perms][:, None],
                               axis=-1).mean(axis=-1)
         cost = feat if prev_joints is None else feat + 0.5 * pose_distance(db.joints[idx], prev_joints)
@@ -223,7 +224,7 @@ def test_candidate_scores_match_reference(random_db):
 
 
 def test_nearest_poses_answer_as_the_kd_tree(random_db):
-    """The exhaustive scan against ``db.tree`` (the reference), near and far, bounded or not."""
+    """The exhaustive scan against scipy's kd-tree (the reference), near and far, bounded or not."""
     db = random_db
     rng = np.random.default_rng(5)
     near = db.features[rng.integers(len(db), size=20)] + rng.normal(scale=0.05, size=(20, 15))
@@ -231,7 +232,7 @@ def test_nearest_poses_answer_as_the_kd_tree(random_db):
     queries = np.concatenate([near, far])
     for k, bound in [(10, np.inf), (10, 2.0), (1, 1.0), (37, 3.0), (len(db), np.inf)]:
         dist, idx = nearest_poses(db, queries, k=k, distance_upper_bound=bound)
-        want_dist, want_idx = db.tree.query(queries, k=k, distance_upper_bound=bound)
+        want_dist, want_idx = cKDTree(db.features).query(queries, k=k, distance_upper_bound=bound)
         want_dist, want_idx = want_dist.reshape(len(queries), k), want_idx.reshape(len(queries), k)
         npt.assert_array_equal(idx, want_idx)
         npt.assert_array_equal(np.isinf(dist), np.isinf(want_dist))

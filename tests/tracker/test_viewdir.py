@@ -12,7 +12,7 @@ import pytest
 from depthpose.camera import SR4000
 from depthpose.tracker.preprocess import prepare_frame
 from depthpose.tracker.viewdir import (NormalisingTransform, PlaneFit, ViewDirectionSmoother, ViewDirParams,
-                                       facing_direction, fit_view_direction, normalise_cloud, wrap_angle)
+                                       angle_direction, fit_view_direction, normalise_cloud, wrap_angle)
 
 CENTRE = np.array([0.1, 0.05, 2.8])
 
@@ -86,7 +86,7 @@ def test_a_turned_plate_gives_its_angle(deg):
     # oriented towards the camera, and the sign convention: d(phi) is the plate's front normal
     assert fit.normal @ (-fit.centre) > 0
     front = rot_y(math.radians(deg)) @ [0, 0, -1]
-    npt.assert_allclose(facing_direction(fit.phi), front, atol=0.02)
+    npt.assert_allclose(angle_direction(fit.phi), front, atol=0.02)
     assert fit.weight > 0.9
 
 
@@ -201,7 +201,7 @@ def test_normalising_turns_the_actor_to_face_the_camera(deg):
     t = NormalisingTransform(pivot, phi)
     normalised = t.apply(plate)
     npt.assert_allclose(t.apply(pivot), pivot, atol=1e-12)                         # the pivot stays
-    npt.assert_allclose(t.apply(pivot + facing_direction(phi)) - pivot, [0, 0, -1], atol=1e-12)
+    npt.assert_allclose(t.apply(pivot + angle_direction(phi)) - pivot, [0, 0, -1], atol=1e-12)
     npt.assert_allclose(t.invert(normalised), plate, atol=1e-6)
     npt.assert_allclose(normalise_cloud(plate, pivot, phi), normalised)
     npt.assert_allclose(normalised[:, 1], plate[:, 1], atol=1e-6)                  # about the vertical

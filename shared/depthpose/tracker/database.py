@@ -11,8 +11,9 @@ A database is built once per body model from retargeted motion capture
    subset whose poses are pairwise at least ``threshold`` apart and cover every input pose
    within ``threshold``;
 3. each kept pose gets its feature vector, the five end effectors (left hand, right hand,
-   left foot, right foot, head) relative to the root, stacked to 15 numbers, indexed by a
-   kd-tree (:class:`PoseDatabase`).
+   left foot, right foot, head) relative to the root, stacked to 15 numbers
+   (:class:`PoseDatabase`); the lookup scans them (:func:`depthpose.tracker.lookup.nearest_poses`:
+   exhaustive, faster here than a kd-tree in 15-D).
 
 Pose distance (paper Sect. 2, :func:`depthpose.tracker.sampling.pose_distance`) is the average
 Euclidean distance of corresponding joints.  This module holds :class:`PoseDatabase` and its
@@ -32,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
 
@@ -77,18 +77,12 @@ def rest_joints_hash(rest_joints: NDArray) -> str:
 REST_JOINTS_TOLERANCE_M = 5e-4
 
 
-# kd-tree construction, measured on the lookup along the held-out clips (median per frame,
-# K = 10): compact nodes matter (no compact nodes: up to 1.5x slower at N = 20k-40k); the
-# median split (balanced_tree) is as fast as sliding midpoint at the default N = 7.8k
-# (0.29-0.35 vs 0.34-0.37 ms over two runs) and ~15 % slower at N = 40k, building in 2.4 ms.
-_TREE_OPTIONS = {"balanced_tree": True, "compact_nodes": True}
-
 _ARRAYS = ("joints", "rotations", "clip_index", "frame_index", "rest_joints")
 
 
 @dataclass(frozen=True, eq=False)
 class PoseDatabase:
-    """Normalised poses with their end-effector features and a kd-tree (paper Sect. 2).
+    """Normalised poses with their end-effector features (paper Sect. 2).
 
     Attributes
     ----------
@@ -117,8 +111,6 @@ class PoseDatabase:
         Derived: :func:`end_effector_features` of ``joints``.
     mean_end_effectors : (5, 3) float64
         Derived: the mean of ``features``, a typical labelling of the end effectors.
-    tree : scipy.spatial.cKDTree
-        Derived: kd-tree on ``features``.
     """
 
     joints: NDArray[np.float32]
@@ -134,7 +126,6 @@ class PoseDatabase:
     n_input_frames: int = 0
     features: NDArray[np.float32] = field(init=False, repr=False)
     mean_end_effectors: NDArray[np.float64] = field(init=False, repr=False)
-    tree: cKDTree = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.joints)
@@ -158,7 +149,6 @@ class PoseDatabase:
         features.setflags(write=False)
         object.__setattr__(self, "features", features)
         object.__setattr__(self, "mean_end_effectors", features.mean(axis=0, dtype=np.float64).reshape(5, 3))
-        object.__setattr__(self, "tree", cKDTree(features, **_TREE_OPTIONS))
 
     def __len__(self) -> int:
         return len(self.joints)
@@ -198,7 +188,7 @@ class PoseDatabase:
     def save(self, path: str | Path) -> Path:
         """Write the database as an uncompressed ``.npz`` (no pickled objects); returns the path.
 
-        The kd-tree is not stored; :meth:`load` rebuilds it.
+        The derived features are not stored; :meth:`load` computes them again.
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

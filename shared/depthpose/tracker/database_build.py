@@ -31,7 +31,7 @@ from depthpose.tracker import normalise as normalise_module
 from depthpose.tracker import sampling as sampling_module
 from depthpose.tracker.database import FORMAT_VERSION, DatabaseFormatError, PoseDatabase, rest_joints_hash
 from depthpose.tracker.normalise import normalise_pose
-from depthpose.tracker.sampling import greedy_sample, nearest_poses
+from depthpose.tracker.sampling import greedy_sample, nearest_by_pose_distance
 
 if TYPE_CHECKING:
     from depthpose.body import BodyModel
@@ -227,11 +227,11 @@ def coverage_error(db: PoseDatabase, clips: Sequence[str], *,
     """Per clip, the distance of each of its poses to the nearest database pose, metres.
 
     The clips are retargeted onto the database's rest joints and resampled at its frame rate,
-    then normalised like the database poses (:func:`nearest_poses`).
+    then normalised like the database poses (:func:`~depthpose.tracker.sampling.nearest_by_pose_distance`).
     """
     poses = load_clip_poses(clips, db.rest_joints, data_dir=data_dir, fps=db.fps)
     joints, _ = normalise_pose(poses["root_positions"], poses["rotations"], poses["joints"])
-    dist, _ = nearest_poses(db.joints, joints)
+    dist, _ = nearest_by_pose_distance(db.joints, joints)
     return {name: dist[poses["clip_index"] == i] for i, name in enumerate(clips)}
 
 

@@ -3,8 +3,8 @@
 The pose database keeps a subset of the normalised mocap poses whose poses are pairwise at
 least ``threshold`` apart and cover every input pose within ``threshold``
 (:func:`greedy_sample`); pose distance (:func:`pose_distance`) is the average Euclidean
-distance of corresponding joints.  :func:`nearest_poses` measures how well a database covers
-held-out poses.
+distance of corresponding joints.  :func:`nearest_by_pose_distance` measures how well a
+database covers held-out poses.
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def greedy_sample(joints: NDArray, *, threshold: float, start: int = 0,
 
 
 @njit(cache=True)
-def _nearest_poses(poses, queries, out_dist, out_index):
+def _nearest_by_pose_distance(poses, queries, out_dist, out_index):
     """For each query the nearest pose by mean joint distance (early exit on partial sums)."""
     n, n_joints = poses.shape[0], poses.shape[1]
     for q in range(queries.shape[0]):
@@ -141,8 +141,11 @@ def _nearest_poses(poses, queries, out_dist, out_index):
         out_index[q] = best_i
 
 
-def nearest_poses(poses: NDArray, queries: NDArray) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """The nearest pose (by :func:`pose_distance`) of every query, by exhaustive search.
+def nearest_by_pose_distance(poses: NDArray, queries: NDArray) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The nearest pose (by :func:`pose_distance`, all 20 joints) of every query, by exhaustive search.
+
+    Not the lookup's search, which is by end-effector features:
+    :func:`depthpose.tracker.lookup.nearest_poses`.
 
     The database's coverage error: for held-out normalised poses, how far the nearest
     database pose is (Sect. 2, used to choose the sampling threshold).
@@ -168,7 +171,7 @@ def nearest_poses(poses: NDArray, queries: NDArray) -> tuple[NDArray[np.float64]
                          f"got {poses.shape}, {queries.shape}")
     dist = np.empty(len(queries))
     index = np.empty(len(queries), dtype=np.int64)
-    _nearest_poses(poses, queries, dist, index)
+    _nearest_by_pose_distance(poses, queries, dist, index)
     return dist, index
 
 

@@ -117,14 +117,17 @@ def wrap_angle(angle):
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
-def facing_direction(phi: float) -> np.ndarray:
-    """(3,) the horizontal unit viewing direction ``(-sin(phi), 0, -cos(phi))`` of ``phi``."""
+def angle_direction(phi: float) -> np.ndarray:
+    """(3,) the horizontal unit viewing direction ``(-sin(phi), 0, -cos(phi))`` of ``phi``.
+
+    (The direction a pose's joints face is :func:`depthpose.tracker.normalise.facing_direction`.)
+    """
     return np.array([-math.sin(phi), 0.0, -math.cos(phi)])
 
 
 def direction_angle(direction: np.ndarray) -> float:
     """``phi`` of a horizontal viewing direction ``d``: ``atan2(-d_x, -d_z)`` (the inverse of
-    :func:`facing_direction`)."""
+    :func:`angle_direction`)."""
     return math.atan2(-direction[0], -direction[2])
 
 
