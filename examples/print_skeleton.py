@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from depthpose.client import SkeletonPose, PoseSubscriber
+from depthpose.client import PoseSubscriber, SkeletonPose
 from depthpose.skeleton import BONES
 
 #: The text canvas of --draw (characters) and the metres it spans around the hips.

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from depthpose.camera import CAMERA_PRESETS
 from depthpose import cli
+from depthpose.camera import CAMERA_PRESETS
 from depthpose.cli import COMMANDS, build_parser, main
 
 

@@ -37,12 +37,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from types import FrameType
+from typing import Any, Self, TypeVar
 
 import numpy as np
 import zenoh
 
-from depthpose.messages import MessageError, MetricsMessage, decode, encode
+from depthpose.messages import Message, MessageError, MetricsMessage, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +156,7 @@ class BusSettings:
             raise ValueError("a client needs at least one `connect` endpoint (the router)")
 
     @classmethod
-    def router(cls, listen: tuple[str, ...] = (DEFAULT_ENDPOINT,), **kwargs) -> BusSettings:
+    def router(cls, listen: tuple[str, ...] = (DEFAULT_ENDPOINT,), **kwargs: Any) -> BusSettings:
         return cls(mode="router", connect=(), listen=listen, **kwargs)
 
 
@@ -343,7 +344,9 @@ def supervisor_gone() -> bool:
     return pid.isdigit() and os.getppid() != int(pid)
 
 
-M = TypeVar("M")
+M = TypeVar("M", bound=Message)
+#: A zenoh entity kept by a node (subscriber, publisher, queryable, token).
+E = TypeVar("E")
 
 
 class ServiceNode:
@@ -381,7 +384,7 @@ class ServiceNode:
 
     # --- declarations
 
-    def declare(self, entity):
+    def declare(self, entity: E) -> E:
         """Keep a zenoh entity until the node closes (then it is undeclared)."""
         self._declared.append(entity)
         return entity
@@ -465,10 +468,10 @@ class ServiceNode:
                 pass
         self._declared.clear()
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -481,7 +484,7 @@ def run_node(make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings
     with open_session(bus) as session:
         node = make_node(session)
         with node:
-            def handle(signum, frame):
+            def handle(signum: int, frame: FrameType | None) -> None:
                 node.stop()
 
             previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -540,7 +543,7 @@ class AliveSet:
     def wait(self, timeout: float) -> bool:
         """Whether an instance is (or comes) up within ``timeout`` seconds."""
         with self._changed_cond:
-            return self._changed_cond.wait_for(lambda: self.instances, timeout)
+            return bool(self._changed_cond.wait_for(lambda: self.instances, timeout))
 
     def __bool__(self) -> bool:
         with self._changed_cond:

@@ -15,6 +15,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,14 +52,14 @@ class Intrinsics:
         return asdict(self)
 
     @classmethod
-    def from_array(cls, values, width: int, height: int) -> "Intrinsics":
+    def from_array(cls, values: ArrayLike, width: int, height: int) -> Intrinsics:
         values = np.asarray(values, dtype=np.float64).reshape(-1)
         if values.shape != (4,):
             raise ValueError(f"`intrinsics` must hold 4 values (fx, fy, cx, cy), got {values.shape}")
         return cls(float(values[0]), float(values[1]), float(values[2]), float(values[3]),
                    int(width), int(height))
 
-    def scaled(self, factor: float) -> "Intrinsics":
+    def scaled(self, factor: float) -> Intrinsics:
         """The same camera at another resolution (``factor`` 0.5 halves it)."""
         return Intrinsics(self.fx * factor, self.fy * factor,
                           (self.cx + 0.5) * factor - 0.5, (self.cy + 0.5) * factor - 0.5,

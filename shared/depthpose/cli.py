@@ -21,6 +21,7 @@ import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import FrameType
 
 from depthpose import __version__
 
@@ -150,7 +151,7 @@ class StopFlag:
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._handle)
 
-    def _handle(self, signum, frame) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.set = True
 
     def __call__(self) -> bool:

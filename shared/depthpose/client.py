@@ -33,8 +33,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Iterator, Sequence
-from typing import Annotated, Literal
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Annotated, Literal, cast
 
 import numpy as np
 import zenoh
@@ -47,13 +47,14 @@ from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES
 log = logging.getLogger(__name__)
 
 TrackingState = Literal["not_tracked", "inferred", "tracked"]
+Winner = Literal["local", "database", "none"]
 Point = tuple[float, float, float]
 
 #: How often a waiting :meth:`PoseSubscriber.get` checks whether the subscriber was closed (s).
 _CLOSE_POLL_S = 0.2
 
 
-def _point(xyz) -> Point | None:
+def _point(xyz: Iterable[float]) -> Point | None:
     """A finite 3-vector as a tuple of floats; None when any coordinate is NaN or infinite."""
     x, y, z = (float(v) for v in xyz)
     return (x, y, z) if math.isfinite(x) and math.isfinite(y) and math.isfinite(z) else None
@@ -89,7 +90,7 @@ class SkeletonPose(BaseModel):
     latency_ms: float = Field(description="capture to pose, milliseconds")
     has_person: bool
     joints: tuple[Joint, ...] = Field(description="20 joints in the order of JOINT_NAMES")
-    winner: Literal["local", "database", "none"] = Field(
+    winner: Winner = Field(
         description="the hypothesis chosen: local optimisation, database lookup, none (no person)")
     local_only: bool = Field(description="no database hypothesis took part (note says why)")
     carried: bool = Field(description="the pose is followed into the next frame")
@@ -111,14 +112,14 @@ class SkeletonPose(BaseModel):
     def from_message(cls, message: PoseMessage) -> SkeletonPose:
         """The pose of a decoded wire message; :class:`depthpose.messages.MessageError` (reason
         ``field``) when it names an invalid camera id."""
-        joints = tuple(Joint(name=name, position=_point(xyz), state=state)
+        joints = tuple(Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
                        for name, xyz, state in zip(JOINT_NAMES, message.joints, message.states))
         view_angle = float(message.view_angle)
         try:
             return cls(schema_version=SCHEMA_VERSION, camera=message.camera, stream=message.stream,
                        seq=message.seq, t_capture_ns=message.t_capture_ns, t_pose_ns=message.t_pose_ns,
                        latency_ms=message.latency_ms, has_person=message.has_person, joints=joints,
-                       winner=message.winner, local_only=message.local_only, carried=message.carried,
+                       winner=cast(Winner, message.winner), local_only=message.local_only, carried=message.carried,
                        view_angle=view_angle if math.isfinite(view_angle) else None,
                        extrema=tuple(p for p in map(_point, message.extrema) if p is not None),
                        timings_ms=dict(message.timings_ms), note=message.note)
@@ -193,7 +194,7 @@ class PoseSubscriber:
             return
         self._counters.add("pose_received")
         pose = self._decode(payload)
-        if pose is not None:
+        if pose is not None and self._callback is not None:
             try:
                 self._callback(pose)
             except Exception:            # a client's bug must not kill zenoh's thread
@@ -254,6 +255,6 @@ class PoseSubscriber:
     def __enter__(self) -> PoseSubscriber:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 

@@ -24,6 +24,7 @@ import os
 import tomllib
 from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
+from typing import NoReturn
 
 #: The configuration file, when ``--config`` is not given.
 CONFIG_ENV = "DEPTHPOSE_CONFIG"
@@ -43,7 +44,7 @@ class ConfigError(ValueError):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):           # raise instead of exiting the process
+    def error(self, message: str) -> NoReturn:   # raise instead of exiting the process
         raise ConfigError(f"{self.prog}: {message}")
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Protocol, Self, TypeVar
 
 import msgpack
 import numpy as np
@@ -54,7 +54,7 @@ WINNERS: tuple[str, ...] = ("local", "database", "none")
 #: ``depthpose.tracker.tracker.N_VOTING_EXTREMA``; a test checks that they agree).
 MAX_EXTREMA = 20
 
-_LIMITS = {"max_str_len": 1 << 16, "max_array_len": 1 << 12, "max_map_len": 1 << 10, "max_ext_len": 0}
+_LIMITS: dict[str, Any] = {"max_str_len": 1 << 16, "max_array_len": 1 << 12, "max_map_len": 1 << 10, "max_ext_len": 0}
 
 
 class MessageError(ValueError):
@@ -113,7 +113,7 @@ def _get(m: dict, name: str, kinds: type | tuple[type, ...]) -> Any:
     return value
 
 
-def _as_tuple(kinds) -> tuple[type, ...]:
+def _as_tuple(kinds: type | tuple[type, ...]) -> tuple[type, ...]:
     return kinds if isinstance(kinds, tuple) else (kinds,)
 
 
@@ -153,8 +153,8 @@ def _intrinsics_to_wire(intrinsics: Intrinsics) -> dict:
 def _intrinsics_from_wire(m: dict) -> Intrinsics:
     wire = _get(m, "intrinsics", dict)
     try:
-        return Intrinsics(*(_float(wire, k) for k in ("fx", "fy", "cx", "cy")),
-                          _int(wire, "width", minimum=1), _int(wire, "height", minimum=1))
+        return Intrinsics(fx=_float(wire, "fx"), fy=_float(wire, "fy"), cx=_float(wire, "cx"), cy=_float(wire, "cy"),
+                          width=_int(wire, "width", minimum=1), height=_int(wire, "height", minimum=1))
     except ValueError as exc:
         if isinstance(exc, MessageError):
             raise MessageError(exc.reason, f"`intrinsics`: {exc.detail}") from None
@@ -180,10 +180,12 @@ def _pose_to_wire(pose: JointRotations | None) -> dict | None:
             "rotations": pack_array(pose.rotations, "<f8")}
 
 
-def _pose_from_wire(m: dict, name: str, *, optional: bool) -> JointRotations | None:
-    wire = _get(m, name, (dict, type(None)) if optional else dict)
-    if wire is None:
-        return None
+def _optional_pose_from_wire(m: dict, name: str) -> JointRotations | None:
+    return None if _get(m, name, (dict, type(None))) is None else _pose_from_wire(m, name)
+
+
+def _pose_from_wire(m: dict, name: str) -> JointRotations:
+    wire = _get(m, name, dict)
     root = unpack_array(wire.get("root_position"), f"{name}.root_position", "<f8", (3,))
     rotations = unpack_array(wire.get("rotations"), f"{name}.rotations", "<f8", (N_JOINTS, 3, 3))
     if not (np.isfinite(root).all() and np.isfinite(rotations).all()):
@@ -323,7 +325,7 @@ class HypothesisMessage(_Header):
 
     @classmethod
     def from_wire(cls, m: dict) -> HypothesisMessage:
-        return cls(**cls._header_from(m), pose=_pose_from_wire(m, "pose", optional=False),
+        return cls(**cls._header_from(m), pose=_pose_from_wire(m, "pose"),
                    previous_seq=_int(m, "previous_seq", minimum=-1), lookup_ms=_float(m, "lookup_ms"))
 
 
@@ -379,7 +381,7 @@ class PoseMessage(_Header):
                    joints=unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3)),
                    states=tuple(states), winner=_str(m, "winner", WINNERS),
                    local_only=_get(m, "local_only", bool), carried=_get(m, "carried", bool),
-                   pose=_pose_from_wire(m, "pose", optional=True),
+                   pose=_optional_pose_from_wire(m, "pose"),
                    view_angle=_float(m, "view_angle", finite=False), extrema=extrema,
                    scores={k: (float(a), float(b)) for k, (a, b) in scores.items()},
                    timings_ms=_float_map(m, "timings_ms"), note=_str(m, "note"))
@@ -429,10 +431,21 @@ class MetricsMessage:
 MESSAGE_TYPES: dict[str, type] = {cls.TYPE: cls for cls in (FrameMessage, BackgroundMessage, FeaturesMessage,
                                                            HypothesisMessage, PoseMessage, MetricsMessage)}
 
-M = TypeVar("M")
+class Message(Protocol):
+    """What every message type of :data:`MESSAGE_TYPES` has."""
+
+    TYPE: ClassVar[str]
+
+    def to_wire(self) -> dict: ...
+
+    @classmethod
+    def from_wire(cls, m: dict) -> Self: ...
 
 
-def encode(message) -> bytes:
+M = TypeVar("M", bound=Message)
+
+
+def encode(message: Message) -> bytes:
     """The msgpack bytes of a message (one of :data:`MESSAGE_TYPES`)."""
     if not isinstance(message, tuple(MESSAGE_TYPES.values())):
         raise TypeError(f"not a message: {type(message).__name__}")

@@ -194,7 +194,7 @@ class OscBridge:
     def __enter__(self) -> OscBridge:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

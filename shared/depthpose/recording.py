@@ -28,6 +28,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +166,7 @@ class Recording:
         empty or constant areas shrink several-fold.  Returns the path.
         """
         path = Path(path)
-        arrays = {
+        arrays: dict[str, Any] = {
             "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
             "depth": self.depth,
             "timestamps": self.timestamps,
@@ -188,7 +189,7 @@ class Recording:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Recording":
+    def load(cls, path: str | os.PathLike) -> Recording:
         """Read a recording; every problem raises :class:`RecordingError` naming the file.
 
         Checks: the file exists and is an ``.npz`` (zip) archive holding no pickled
@@ -211,7 +212,7 @@ class Recording:
             raise RecordingError(f"{path}: {exc}") from None
 
     @classmethod
-    def _from_arrays(cls, arrays: dict[str, np.ndarray]) -> "Recording":
+    def _from_arrays(cls, arrays: dict[str, np.ndarray]) -> Recording:
         missing = [key for key in _REQUIRED if key not in arrays]
         if missing:
             raise RecordingError(f"missing {', '.join(missing)} (has {', '.join(sorted(arrays)) or 'nothing'})")

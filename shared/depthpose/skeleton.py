@@ -34,7 +34,7 @@ _PARENT_NAMES: dict[str, str | None] = {
 }
 #: Parent index of every joint, -1 for the root; parents come before children.
 PARENTS: np.ndarray = np.array(
-    [-1 if _PARENT_NAMES[n] is None else JOINT_INDEX[_PARENT_NAMES[n]] for n in JOINT_NAMES],
+    [-1 if (p := _PARENT_NAMES[n]) is None else JOINT_INDEX[p] for n in JOINT_NAMES],
     dtype=np.int64,
 )
 

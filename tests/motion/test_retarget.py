@@ -13,7 +13,12 @@ from depthpose.kinematics import forward_kinematics
 from depthpose.motion.asf import asf_amc_motion, load_asf_amc
 from depthpose.motion.clip import MotionFormatError
 from depthpose.motion.retarget import (
-    OWN_DIRECTION_JOINTS, hip_height, map_joints, retarget, rotations_between, source_joints,
+    OWN_DIRECTION_JOINTS,
+    hip_height,
+    map_joints,
+    retarget,
+    rotations_between,
+    source_joints,
     source_rest_joints,
 )
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS, PARENTS, descendants_mask

@@ -12,13 +12,12 @@ import math
 import httpx
 import numpy as np
 import zenoh
+from service_harness import START_TIMEOUT_S, Network, Processes, free_port, wait_until
 
 from depthpose import bus
 from depthpose.camera import Intrinsics
 from depthpose.messages import FrameMessage, MetricsMessage, PoseMessage, encode
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS
-
-from service_harness import START_TIMEOUT_S, Network, Processes, free_port, wait_until
 
 #: The stick figure at rest: metres, camera frame (+X to the camera's left), facing the camera
 #: 2.5 m away, so the person's left side has negative X.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from depthpose.services.commands.bench_pipeline import stage_drops, latency_summary
+from depthpose.services.commands.bench_pipeline import latency_summary, stage_drops
 
 
 def test_latency_figures_of_a_phase():

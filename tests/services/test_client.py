@@ -6,15 +6,14 @@ import threading
 
 import numpy as np
 import pytest
+from gateway_harness import Publishers, pose_message, waving_joints
 from pydantic import ValidationError
+from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose import bus
-from depthpose.client import Joint, SkeletonPose, PoseSubscriber
+from depthpose.client import Joint, PoseSubscriber, SkeletonPose
 from depthpose.messages import MessageError, encode
 from depthpose.skeleton import JOINT_NAMES
-
-from gateway_harness import Publishers, pose_message, waving_joints
-from service_harness import Network, Processes, free_port, wait_until
 
 #: How long a pose may take from the publisher to the subscriber (seconds).
 ARRIVAL_S = 10.0

@@ -31,10 +31,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from service_harness import START_TIMEOUT_S, Processes, free_port
 
 from depthpose.services.supervisor import depthpose_argv
-
-from service_harness import START_TIMEOUT_S, Processes, free_port
 
 ZENOH_DIR = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 PROBE = Path(__file__).resolve().parent / "netns_probe.py"

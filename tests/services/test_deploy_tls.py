@@ -20,11 +20,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from service_harness import START_TIMEOUT_S, PoseCollector, Processes, free_port, wait_until
 
 from depthpose import bus
 from depthpose.services.supervisor import depthpose_argv
-
-from service_harness import START_TIMEOUT_S, PoseCollector, Processes, free_port, wait_until
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 ZENOH_DIR = DEPLOY / "zenoh"

@@ -8,7 +8,9 @@ import types
 
 import numpy as np
 import pytest
+from gateway_harness import frame_message, metrics_message, pose_message, start_network_and_gateway, stop
 from prometheus_client.parser import text_string_to_metric_families
+from service_harness import wait_until
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
@@ -16,9 +18,6 @@ from depthpose import bus
 from depthpose.client import SkeletonPose
 from depthpose.messages import REASONS, encode
 from depthpose.skeleton import JOINT_NAMES
-
-from gateway_harness import frame_message, metrics_message, pose_message, start_network_and_gateway, stop
-from service_harness import wait_until
 
 #: How long a message may take from the test's publisher to the gateway's answers (s).
 ARRIVAL_S = 10.0

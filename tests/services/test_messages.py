@@ -33,7 +33,8 @@ rng = np.random.default_rng(0)
 
 
 def _pose() -> JointRotations:
-    return JointRotations(rng.normal(size=3), np.tile(np.eye(3), (N_JOINTS, 1, 1)) + rng.normal(scale=1e-3, size=(20, 3, 3)))
+    root = rng.normal(size=3)
+    return JointRotations(root, np.tile(np.eye(3), (N_JOINTS, 1, 1)) + rng.normal(scale=1e-3, size=(20, 3, 3)))
 
 
 def _frame() -> FrameMessage:

@@ -7,16 +7,15 @@ import socket
 
 import numpy as np
 import pytest
+from gateway_harness import Publishers, pose_message, waving_joints
 from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_packet import OscPacket
+from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose.client import SkeletonPose
 from depthpose.osc import OSCELETON_NAMES, OscBridge, OscSettings, encode_bundle, encode_message, osc_coordinates
 from depthpose.skeleton import JOINT_NAMES
-
-from gateway_harness import Publishers, pose_message, waving_joints
-from service_harness import Network, Processes, free_port, wait_until
 
 #: How long a test waits for a datagram (seconds).
 RECEIVE_S = 10.0

@@ -14,6 +14,7 @@ import subprocess
 import msgpack
 import numpy as np
 import pytest
+from service_harness import START_TIMEOUT_S, Network, PoseCollector, Processes, wait_until
 
 from depthpose.camera import SR4000, Intrinsics
 from depthpose.messages import FeaturesMessage, FrameMessage, encode
@@ -22,8 +23,6 @@ from depthpose.services.supervisor import depthpose_argv
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.tracker import Tracker
-
-from service_harness import START_TIMEOUT_S, Network, PoseCollector, Processes, wait_until
 
 #: Poses through the services equal the in-process tracker's to this (metres): both run the
 #: same floating-point operations on the same inputs (arrays travel as raw bytes, float64

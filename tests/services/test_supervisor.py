@@ -8,11 +8,10 @@ import signal
 import sys
 
 import pytest
+from service_harness import wait_until
 
 from depthpose.bus import SUPERVISOR_ENV
 from depthpose.services.supervisor import Backoff, ServiceSpec, Supervisor
-
-from service_harness import wait_until
 
 #: A child that runs until told to stop, checks whose child it is, and appends its pid to
 #: the file named by its argument once its SIGTERM handler is in place.
@@ -55,7 +54,7 @@ def test_a_killed_child_is_restarted_after_its_backoff_and_counted(caplog, tmp_p
         os.kill(supervisor.pids()["a"], signal.SIGKILL)   # a second failure in a row: a longer delay
         wait_until(lambda: supervisor.poll() or supervisor.restarts["a"] == 2, 10.0, "a second restart")
         pids = supervisor.pids()
-    assert "a (pid %d) exited with signal 9" % first["a"] in caplog.text
+    assert f"a (pid {first['a']}) exited with signal 9" in caplog.text
     assert "restart 1 in 0.2 s" in caplog.text and "restart 2 in 0.4 s" in caplog.text
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):

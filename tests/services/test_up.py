@@ -8,10 +8,10 @@ import socket
 import subprocess
 import time
 
+from service_harness import START_TIMEOUT_S, PoseCollector, free_port, wait_until
+
 from depthpose import bus
 from depthpose.services.supervisor import depthpose_argv
-
-from service_harness import START_TIMEOUT_S, PoseCollector, free_port, wait_until
 
 #: Poses must be back this soon after the features service was killed (seconds): the
 #: back-off's first delay (0.5 s) plus a start of the service on a busy 2-core machine.

@@ -22,10 +22,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from websockets.sync.client import connect as ws_connect
-
 from gateway_harness import metrics_message, person_frame, pose_message, start_network_and_gateway, stop
 from service_harness import START_TIMEOUT_S, wait_until
+from websockets.sync.client import connect as ws_connect
 
 CHROMIUM = shutil.which("chromium")
 if CHROMIUM is None and not os.environ.get("CI"):

@@ -12,8 +12,12 @@ import pytest
 from depthpose.camera import KINECT, SR4000, Intrinsics
 from depthpose.paths import resolve_data_dir
 from depthpose.tracker import extrema as extrema_module
-from depthpose.tracker.extrema import (geodesic_extrema, multi_source_dijkstra_reference, nearest_node,
-                                       restarting_geodesic_extrema)
+from depthpose.tracker.extrema import (
+    geodesic_extrema,
+    multi_source_dijkstra_reference,
+    nearest_node,
+    restarting_geodesic_extrema,
+)
 from depthpose.tracker.graph import DepthGraph, GraphParams, build_body_graph, pixel_graph
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
 

@@ -11,8 +11,15 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as scipy_components
 
 from depthpose.camera import SR4000
-from depthpose.tracker.graph import (DEFAULT_MAX_EDGE_M, BodyGraph, DepthGraph, GraphParams, build_body_graph,
-                                     connected_components, pixel_graph)
+from depthpose.tracker.graph import (
+    DEFAULT_MAX_EDGE_M,
+    BodyGraph,
+    DepthGraph,
+    GraphParams,
+    build_body_graph,
+    connected_components,
+    pixel_graph,
+)
 
 
 def flat_points(shape, *, z=2.0, spacing=0.01):

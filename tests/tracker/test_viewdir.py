@@ -11,8 +11,16 @@ import pytest
 
 from depthpose.camera import SR4000
 from depthpose.tracker.preprocess import prepare_frame
-from depthpose.tracker.viewdir import (NormalisingTransform, PlaneFit, ViewDirectionSmoother, ViewDirParams,
-                                       angle_direction, fit_view_direction, normalise_cloud, wrap_angle)
+from depthpose.tracker.viewdir import (
+    NormalisingTransform,
+    PlaneFit,
+    ViewDirectionSmoother,
+    ViewDirParams,
+    angle_direction,
+    fit_view_direction,
+    normalise_cloud,
+    wrap_angle,
+)
 
 CENTRE = np.array([0.1, 0.05, 2.8])
 

@@ -11,8 +11,13 @@ from depthpose.messages import MAX_EXTREMA, FeaturesMessage, PoseMessage, decode
 from depthpose.skeleton import N_JOINTS
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import N_VOTING_EXTREMA, FrameFeatures, PoseEstimate
-from depthpose.tracker.wire import (estimate_to_message, features_from_message, features_to_message,
-                                    pose_from_wire, pose_to_wire)
+from depthpose.tracker.wire import (
+    estimate_to_message,
+    features_from_message,
+    features_to_message,
+    pose_from_wire,
+    pose_to_wire,
+)
 
 rng = np.random.default_rng(3)
 HEADER = {"camera": "cam0", "stream": 2, "seq": 9, "t_capture_ns": 1_765_000_000_000_000_000}

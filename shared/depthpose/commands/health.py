@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import socket
+from collections.abc import Iterable
 from pathlib import Path
 
 import zenoh
@@ -59,7 +60,8 @@ def host_chunk() -> str:
     return bus.instance_id(bus.DEFAULT_CAMERA, pid=0).split(".")[1]
 
 
-def live_services(session, services, camera: str, *, this_host: bool, timeout: float) -> dict[str, list[str]]:
+def live_services(session: zenoh.Session, services: Iterable[str], camera: str, *, this_host: bool,
+                  timeout: float) -> dict[str, list[str]]:
     """The live instances of each of ``services`` for ``camera`` (on this host with ``this_host``)."""
     found: dict[str, list[str]] = {service: [] for service in services}
     host = host_chunk()

@@ -281,7 +281,7 @@ def _parse_hierarchy(lines: _Lines) -> list[tuple[int, list[str]]]:
     lineno, tokens = lines.next(":hierarchy")
     if tokens != ["begin"]:
         raise lines.error(lineno, f":hierarchy must start with 'begin', got {' '.join(tokens)!r}")
-    rows = []
+    rows: list[tuple[int, list[str]]] = []
     while True:
         lineno, tokens = lines.next(":hierarchy")
         if tokens == ["end"]:

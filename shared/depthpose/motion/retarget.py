@@ -110,8 +110,9 @@ ROLE_ALIASES: dict[str, tuple[str, ...]] = {
 
 _FEET = np.array([JOINT_INDEX[n] for n in ("AnkleLeft", "AnkleRight", "FootLeft", "FootRight")])
 #: Bones that keep OUR rest direction and only turn, relative to their parent, as their
-#: source bone turns relative to its parent (no alignment ``A``, no correction ``Delta``).  These are the short offsets whose
-#: rest direction depends on the skeleton's proportions rather than on the pose: CMU's root
+#: source bone turns relative to its parent (no alignment ``A``, no correction ``Delta``).
+#: These are the short offsets whose rest direction depends on the skeleton's proportions
+#: rather than on the pose: CMU's root
 #: sits ~10 cm higher above the hip joints than MakeHuman's pelvis, and its neck base higher
 #: above the shoulders, so matching the source's direction tilts our pelvis sides by ~35
 #: degrees and drops our shoulders by ~40 degrees in every frame: a deformed body that also

@@ -94,11 +94,11 @@ class SensorModel:
             raise ValueError(f"sensor {self.name!r}: projector shadow and grazing dropout need `camera`")
 
     @classmethod
-    def off(cls) -> "SensorModel":
+    def off(cls) -> SensorModel:
         """The noiseless sensor: exact rounding to millimetres, nothing else."""
         return cls(name="off")
 
-    def heavy(self, factor: float = 3.0) -> "SensorModel":
+    def heavy(self, factor: float = 3.0) -> SensorModel:
         """The same sensor with ``factor`` times the noise and the flying/dropout chances."""
         if not (math.isfinite(factor) and factor >= 0):
             raise ValueError(f"`factor` must be finite and >= 0, got {factor!r}")

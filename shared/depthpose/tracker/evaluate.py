@@ -52,7 +52,7 @@ class TrackRun:
 
 
 def track_recording(tracker: Tracker, recording: Recording, *,
-                    progress: Callable[[int], None] | None = None) -> TrackRun:
+                    progress: Callable[[int], object] | None = None) -> TrackRun:
     """Track every frame of ``recording`` in order (the tracker is reset first)."""
     tracker.reset()
     estimates = []
@@ -61,6 +61,6 @@ def track_recording(tracker: Tracker, recording: Recording, *,
         if progress is not None:
             progress(frame.index + 1)
     errors = None
-    if recording.has_joints:
+    if recording.joints is not None:
         errors = joint_errors(np.stack([e.joints for e in estimates]), recording.joints)
     return TrackRun(estimates=estimates, errors=errors)

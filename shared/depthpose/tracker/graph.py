@@ -31,7 +31,6 @@ import numpy as np
 from depthpose._jit import njit
 from depthpose.camera import Intrinsics
 
-
 #: The default edge threshold (metres), see :attr:`GraphParams.max_edge_m`.
 DEFAULT_MAX_EDGE_M = 0.06
 
@@ -71,7 +70,7 @@ class GraphParams:
 
     @classmethod
     def for_camera(cls, intrinsics: Intrinsics, *, distance_m: float = 3.0,
-                   pixels: float = 3.0, **overrides) -> "GraphParams":
+                   pixels: float = 3.0, **overrides) -> GraphParams:
         """Parameters whose edge threshold suits the camera's resolution.
 
         ``max_edge_m = max(0.06, pixels * diagonal pixel footprint at distance_m)``: at

@@ -40,6 +40,7 @@ import numpy as np
 
 from depthpose._jit import njit
 
+
 @dataclass(frozen=True, slots=True)
 class ViewDirParams:
     """Parameters of the plane fit and of the smoothing, all in one place.

@@ -17,7 +17,6 @@ import numpy as np
 
 from depthpose._jit import njit
 
-
 TRUNCATE_M = 0.3  # a distance counts at most this much (metres)
 
 

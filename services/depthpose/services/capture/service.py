@@ -29,7 +29,13 @@ import zenoh
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.messages import BackgroundMessage, FrameMessage, PoseMessage, encode
-from depthpose.services.capture.sources import FrameSource, RecordingSource, plugin_source, simulated_source
+from depthpose.services.capture.sources import (
+    FrameSource,
+    RecordingSource,
+    SourceFrame,
+    plugin_source,
+    simulated_source,
+)
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +116,7 @@ class CaptureNode(bus.ServiceNode):
         self._poses = self.inbox(bus.pose_key(self.camera), "pose") if settings.pace == "max" else None
         self._awaiting: tuple[int, float] | None = None      # max: (seq, deadline) of the frame in flight
         self._start: float | None = None                     # monotonic time of the stream's start
-        self._next = None                                    # the frame waiting for its due time
+        self._next: SourceFrame | None = None                # the frame waiting for its due time
 
     def _serve_background(self, query: zenoh.Query) -> None:
         query.reply(bus.background_key(self.camera), self._background_payload)
@@ -170,6 +176,7 @@ class CaptureNode(bus.ServiceNode):
 
     def _pose_returned(self, timeout: float) -> bool:
         """Whether the pose of the frame in flight came back (or its time is up)."""
+        assert self._awaiting is not None and self._poses is not None   # a frame is in flight
         seq, deadline = self._awaiting
         payload = self._poses.take(min(timeout, max(0.0, deadline - time.monotonic())))
         if payload is not None:

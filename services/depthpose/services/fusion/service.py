@@ -137,9 +137,9 @@ class FusionNode(bus.ServiceNode):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 break
-            payload = self._hypotheses.take(remaining)
-            if payload is not None:
-                self._keep(payload, message.seq)
+            waited = self._hypotheses.take(remaining)
+            if waited is not None:
+                self._keep(waited, message.seq)
         for seq in [s for s in self._pending if s < message.seq]:
             del self._pending[seq]
             self.counters.add("hypothesis_stale")

@@ -28,7 +28,7 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
-from depthpose.client import SkeletonPose, PoseSubscriber
+from depthpose.client import PoseSubscriber, SkeletonPose
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, decode
 from depthpose.services.gateway import schemas
 from depthpose.services.gateway.settings import PIPELINE
