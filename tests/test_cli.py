@@ -50,7 +50,8 @@ def test_a_command_whose_extra_is_missing_names_the_extra_in_one_line(capsys, mo
         "depthpose: error: `depthpose service` needs the server extra: pip install 'depthpose[server]' "
         "(missing: depthpose_no_such_module)",
         "depthpose: error: `depthpose bench` needs the tracker extra: pip install 'depthpose[tracker]' "
-        "(missing: depthpose_no_such_module)"]
+        "(missing: depthpose_no_such_module)",
+    ]
     assert "needs depthpose[tracker]" in build_parser().format_help()
 
 
@@ -88,13 +89,21 @@ def test_fetch_rejects_an_unknown_group(capsys):
 
 def test_bad_camera_name_is_a_clear_error():
     """Every command that takes --camera names the bad value and the valid presets."""
-    with_camera = [argv for argv, parser in _commands(build_parser())
-                   if any("--camera" in a.option_strings for a in parser._actions)]
+    with_camera = [
+        argv
+        for argv, parser in _commands(build_parser())
+        if any("--camera" in a.option_strings for a in parser._actions)
+    ]
     if not with_camera:
         pytest.skip("no command takes --camera yet")
     for argv in with_camera:
-        run = subprocess.run([sys.executable, "-m", "depthpose.cli", *argv, "--camera", "nosuchcam"],
-                             capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        run = subprocess.run(
+            [sys.executable, "-m", "depthpose.cli", *argv, "--camera", "nosuchcam"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            stdin=subprocess.DEVNULL,
+        )
         assert run.returncode != 0, argv
         assert "nosuchcam" in run.stderr, (argv, run.stderr)
         assert all(name in run.stderr for name in CAMERA_PRESETS), (argv, run.stderr)
@@ -103,7 +112,6 @@ def test_bad_camera_name_is_a_clear_error():
 def test_installed_entry_point_runs():
     script = Path(sys.executable).with_name("depthpose")
     assert script.exists(), "the console script is missing: pip install -e '.[test,lint]'"
-    run = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL)
+    run = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     assert run.returncode == 0, run.stderr
     assert "data" in run.stdout and "usage: depthpose" in run.stdout

@@ -53,16 +53,13 @@ class _Handler(SimpleHTTPRequestHandler):
 
 
 @contextlib.contextmanager
-def serve(directory: Path, *, fail_first: int = 0,
-          stall: threading.Event | None = None) -> Iterator[tuple[str, dict]]:
+def serve(directory: Path, *, fail_first: int = 0, stall: threading.Event | None = None) -> Iterator[tuple[str, dict]]:
     """An HTTP server on 127.0.0.1 serving `directory`; yields (base URL, state)."""
-    state = {"requests": Counter(), "lock": threading.Lock(), "fail_first": fail_first,
-             "stall": stall}
+    state = {"requests": Counter(), "lock": threading.Lock(), "fail_first": fail_first, "stall": stall}
     handler = functools.partial(_Handler, directory=str(directory), server_state=state)
     server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
     server.daemon_threads = True
-    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02},
-                              daemon=True)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
     thread.start()
     try:
         yield f"http://127.0.0.1:{server.server_address[1]}", state
@@ -109,11 +106,18 @@ _FIXED_URLS = (
 
 # ------------------------------------------------------------------------- manifest
 
+
 def test_manifest_groups_and_entries():
     groups = {g.name: g for g in data.manifest()}
     assert {n: g.required for n, g in groups.items()} == {
-        "body": True, "mocap": True, "mocap-bvh": True, "kinect": False, "utd-mhad": False,
-        "pcl-people": False, "azure-kinect": False}
+        "body": True,
+        "mocap": True,
+        "mocap-bvh": True,
+        "kinect": False,
+        "utd-mhad": False,
+        "pcl-people": False,
+        "azure-kinect": False,
+    }
     files = [f for g in groups.values() for f in g.files]
     assert len({f.path for f in files}) == len(files) == 10 + 31 + 70 + 13 + 431 + 2 + 2
     assert len(groups["mocap"].files) == 3 + 28
@@ -138,10 +142,8 @@ def test_manifest_groups_and_entries():
 
 def test_manifest_matches_the_data_directory(data_dir):
     report = data.check_data_dir(data_dir)
-    assert [(g.group.name, g.problems) for g in report.groups] == [
-        (name, ()) for name in data.group_names()]
-    on_disk = {p.relative_to(data_dir).as_posix() for p in data_dir.rglob("*")
-               if p.is_file() and p.name != "README.md"}
+    assert [(g.group.name, g.problems) for g in report.groups] == [(name, ()) for name in data.group_names()]
+    on_disk = {p.relative_to(data_dir).as_posix() for p in data_dir.rglob("*") if p.is_file() and p.name != "README.md"}
     assert on_disk == {f.path for g in data.manifest() for f in g.files}
 
 
@@ -150,17 +152,17 @@ def test_every_origin_is_pinned():
     for group in data.manifest():
         for file in group.files:
             for url in file.urls:
-                assert (_COMMIT_URL.fullmatch(url)
-                        or any(rule.fullmatch(url) for rule in _FIXED_URLS)), (file.path, url)
+                assert _COMMIT_URL.fullmatch(url) or any(rule.fullmatch(url) for rule in _FIXED_URLS), (file.path, url)
                 assert not re.search(r"/(master|main|HEAD)/", url), (file.path, url)
     cc0 = next(f for f in data.select_groups(["body"])[0].files if f.path.endswith("CC0.txt"))
-    assert cc0.urls[1].endswith("/makehuman-assets/8cf9645b975a98eea056b140df11a1d278da0d10/"
-                                "LICENSE.txt")
+    assert cc0.urls[1].endswith("/makehuman-assets/8cf9645b975a98eea056b140df11a1d278da0d10/LICENSE.txt")
 
 
 def test_unknown_group_is_named():
-    with pytest.raises(ValueError, match="unknown data group.*nosuch.*body, mocap, mocap-bvh, "
-                                         "kinect, utd-mhad, pcl-people, azure-kinect"):
+    with pytest.raises(
+        ValueError,
+        match="unknown data group.*nosuch.*body, mocap, mocap-bvh, kinect, utd-mhad, pcl-people, azure-kinect",
+    ):
         data.select_groups(["body", "nosuch"])
 
 
@@ -172,10 +174,19 @@ def test_describe_files_makes_manifest_entries(tmp_path):
     (tmp_path / "set" / "sub" / ".x.part").write_bytes(b"x")
     entries = data.describe_files(tmp_path, "set", lambda name: [f"https://example.org/{name}"])
     assert entries == [
-        {"path": "set/b.txt", "size": 3, "sha256": hashlib.sha256(b"bee").hexdigest(),
-         "urls": ["https://example.org/b.txt"]},
-        {"path": "set/sub/a.txt", "size": 0, "sha256": hashlib.sha256(b"").hexdigest(),
-         "urls": ["https://example.org/sub/a.txt"]}]
+        {
+            "path": "set/b.txt",
+            "size": 3,
+            "sha256": hashlib.sha256(b"bee").hexdigest(),
+            "urls": ["https://example.org/b.txt"],
+        },
+        {
+            "path": "set/sub/a.txt",
+            "size": 0,
+            "sha256": hashlib.sha256(b"").hexdigest(),
+            "urls": ["https://example.org/sub/a.txt"],
+        },
+    ]
     with pytest.raises(FileNotFoundError, match="no directory .*nosuch"):
         data.describe_files(tmp_path, "nosuch", lambda name: [])
 
@@ -184,11 +195,11 @@ def test_describe_files_reproduces_a_manifest_group(data_dir):
     group = data.select_groups(["mocap-bvh"])[0]
     origin = group.files[0].urls[0].removesuffix("/data/05/05_01.bvh")
     entries = data.describe_files(data_dir, "cmu-bvh", lambda name: [f"{origin}/data/{name}"])
-    assert entries == [{"path": f.path, "size": f.size, "sha256": f.sha256, "urls": list(f.urls)}
-                       for f in group.files]
+    assert entries == [{"path": f.path, "size": f.size, "sha256": f.sha256, "urls": list(f.urls)} for f in group.files]
 
 
 # ------------------------------------------------------------------------- data directory
+
 
 def test_explicit_directory_wins_even_when_absent(tmp_path, monkeypatch):
     monkeypatch.setenv("DEPTHPOSE_DATA", str(tmp_path / "env"))
@@ -217,6 +228,7 @@ def test_beside_repository_then_user_directory(tmp_path, monkeypatch, beside_exi
 
 # ------------------------------------------------------------------------- check
 
+
 def test_check_missing_directory_exits_1_naming_files(tmp_path, capsys):
     missing = tmp_path / "nowhere"
     assert main(["data", "check", "--data", str(missing)]) == 1
@@ -227,9 +239,11 @@ def test_check_missing_directory_exits_1_naming_files(tmp_path, capsys):
     assert "real Kinect frames [kinect, optional]: 0/13 files ok" in out
     assert "[utd-mhad, optional]: 0/431 files ok" in out
     assert "    missing: all 70 files under cmu-bvh/\n" in out
-    assert err.startswith("depthpose: error: the body model, motion capture and BVH motion "
-                          f"capture data in {missing} is incomplete; missing or damaged: "
-                          "111 files (see above)")
+    assert err.startswith(
+        "depthpose: error: the body model, motion capture and BVH motion "
+        f"capture data in {missing} is incomplete; missing or damaged: "
+        "111 files (see above)"
+    )
     assert "utd-mhad" not in err and "skeltrack-kinect" not in err
     assert "depthpose data fetch" in err
 
@@ -241,8 +255,10 @@ def test_check_names_the_files_when_few_are_missing(data_dir, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert "body model [body, required]: 9/10 files ok" in out
     assert "    missing: makehuman/weights.cmu_mb.json\n" in out
-    assert err.startswith(f"depthpose: error: the body model data in {tmp_path} is incomplete; "
-                          "missing or damaged: makehuman/weights.cmu_mb.json. Run")
+    assert err.startswith(
+        f"depthpose: error: the body model data in {tmp_path} is incomplete; "
+        "missing or damaged: makehuman/weights.cmu_mb.json. Run"
+    )
 
 
 def test_check_passes_without_optional_group(data_dir, tmp_path, capsys):
@@ -253,17 +269,21 @@ def test_check_passes_without_optional_group(data_dir, tmp_path, capsys):
     assert "BVH motion capture [mocap-bvh, required]: 70/70 files ok" in out
     assert "real Kinect frames [kinect, optional]: 0/13 files ok" in out
     assert "[pcl-people, optional]: 2/2 files ok" in out
-    assert ("optional data incomplete (kinect, utd-mhad): what uses it will be skipped; "
-            "`depthpose data fetch --only kinect --only utd-mhad` gets it") in out
+    assert (
+        "optional data incomplete (kinect, utd-mhad): what uses it will be skipped; "
+        "`depthpose data fetch --only kinect --only utd-mhad` gets it"
+    ) in out
     assert out.rstrip().endswith("data ok")
 
 
-@pytest.mark.parametrize("group, victim, code", [
-    ("mocap-bvh", "cmu-bvh/07/07_05.bvh", 1),
-    ("utd-mhad", "utd-mhad/Skeleton/a27_s2_t4_skeleton.mat", 0),
-])
-def test_check_fails_only_for_a_missing_required_file(data_dir, tmp_path, capsys, group,
-                                                      victim, code):
+@pytest.mark.parametrize(
+    "group, victim, code",
+    [
+        ("mocap-bvh", "cmu-bvh/07/07_05.bvh", 1),
+        ("utd-mhad", "utd-mhad/Skeleton/a27_s2_t4_skeleton.mat", 0),
+    ],
+)
+def test_check_fails_only_for_a_missing_required_file(data_dir, tmp_path, capsys, group, victim, code):
     """A BVH clip is required (the default pose database uses them); UTD-MHAD is optional."""
     link_groups(data_dir, tmp_path, list(data.group_names()))
     (tmp_path / victim).unlink()
@@ -302,6 +322,7 @@ def test_check_finds_damaged_required_file(data_dir, tmp_path, capsys, damage):
 
 # ------------------------------------------------------------------------- fetch
 
+
 def test_fetch_from_mirror_then_check_passes(data_dir, tmp_path, capsys, small_manifest):
     dest = tmp_path / "fetched"
     n = sum(len(g.files) for g in small_manifest)
@@ -326,11 +347,28 @@ def test_fetch_from_mirror_then_check_passes(data_dir, tmp_path, capsys, small_m
 def test_fetch_gets_the_new_groups(data_dir, tmp_path, capsys, small_manifest):
     dest = tmp_path / "dest"
     with serve(data_dir) as (url, state):
-        assert main(["data", "fetch", "--only", "mocap-bvh", "--only", "utd-mhad",
-                     "--mirror", url, "--dest", str(dest), "--no-progress"]) == 0
+        assert (
+            main(
+                [
+                    "data",
+                    "fetch",
+                    "--only",
+                    "mocap-bvh",
+                    "--only",
+                    "utd-mhad",
+                    "--mirror",
+                    url,
+                    "--dest",
+                    str(dest),
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
     assert "downloaded 6 files" in capsys.readouterr()[0]
     assert sorted(state["requests"]) == sorted(
-        "/" + f.path for g in small_manifest if g.name in ("mocap-bvh", "utd-mhad") for f in g.files)
+        "/" + f.path for g in small_manifest if g.name in ("mocap-bvh", "utd-mhad") for f in g.files
+    )
     report = data.check_data_dir(dest, groups=["mocap-bvh", "utd-mhad"])
     assert all(g.complete for g in report.groups)
     assert (dest / "cmu-bvh" / "05" / "05_01.bvh").read_bytes().startswith(b"HIERARCHY\nROOT Hips")
@@ -378,10 +416,8 @@ def test_download_file_raises_checksum_error(data_dir, tmp_path):
     served.parent.mkdir(parents=True)
     served.write_bytes(b"x" * file.size)
     with serve(tmp_path / "served") as (url, _):
-        with pytest.raises(data.ChecksumError, match=f"{file.path}: checksum mismatch .*"
-                                                     f"expected {file.sha256}"):
-            data.download_file(file, tmp_path / "dest",
-                               urls=data.file_urls(file, mirror=url), options=FAST)
+        with pytest.raises(data.ChecksumError, match=f"{file.path}: checksum mismatch .*expected {file.sha256}"):
+            data.download_file(file, tmp_path / "dest", urls=data.file_urls(file, mirror=url), options=FAST)
     assert not any((tmp_path / "dest").rglob("*.*"))
 
 
@@ -389,13 +425,11 @@ def test_fetch_404_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     dest = tmp_path / "dest"
     with serve(tmp_path / "empty") as (url, state):
-        assert main(["data", "fetch", "--only", "kinect", "--mirror", url,
-                     "--dest", str(dest), "--attempts", "3"]) == 1
-        assert set(state["requests"].values()) == {1}   # a 404 is not retried
+        assert main(["data", "fetch", "--only", "kinect", "--mirror", url, "--dest", str(dest), "--attempts", "3"]) == 1
+        assert set(state["requests"].values()) == {1}  # a 404 is not retried
     _, err = capsys.readouterr()
     assert "13 file(s) could not be fetched" in err
-    assert (f"could not fetch skeltrack-kinect/COPYING:\n  {url}/skeltrack-kinect/COPYING: "
-            "HTTP 404") in err
+    assert (f"could not fetch skeltrack-kinect/COPYING:\n  {url}/skeltrack-kinect/COPYING: HTTP 404") in err
     assert not [p for p in dest.rglob("*") if p.is_file()]
 
 
@@ -416,8 +450,7 @@ def test_fetch_times_out(tmp_path):
     with serve(tmp_path, stall=threading.Event()) as (url, _):
         options = data.FetchOptions(timeout_s=0.2, attempts=1, backoff_s=0.0)
         with pytest.raises(data.FetchError, match=f"(?s)could not fetch {file.path}:.*timed out after 0.2 s"):
-            data.download_file(file, tmp_path / "dest", urls=data.file_urls(file, mirror=url),
-                               options=options)
+            data.download_file(file, tmp_path / "dest", urls=data.file_urls(file, mirror=url), options=options)
     assert not leftovers(tmp_path / "dest")
 
 

@@ -51,7 +51,7 @@ def imports_of(module: str, path: Path, modules: set[str]) -> set[str]:
                 base = f"{package}.{node.module}" if node.module else package
             else:
                 base = node.module or ""
-            for alias in node.names:                 # `from depthpose import bus` imports a module
+            for alias in node.names:  # `from depthpose import bus` imports a module
                 found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base)
     resolved = set()
     for name in found:
@@ -73,8 +73,9 @@ def _layer_entries() -> list[list[str]]:
     """The layers of the contract, highest first, each a list of full module names."""
     contract = CONTRACTS["layers"]
     (container,) = contract["containers"]
-    return [[f"{container}.{tail.strip()}" for tail in layer.replace("|", ":").split(":")]
-            for layer in contract["layers"]]
+    return [
+        [f"{container}.{tail.strip()}" for tail in layer.replace("|", ":").split(":")] for layer in contract["layers"]
+    ]
 
 
 def layer_of(module: str, layers: list[list[str]]) -> int | None:
@@ -171,11 +172,25 @@ def test_no_two_files_import_each_other():
 
 def test_importing_the_client_loads_no_tracker_and_no_server():
     """In a fresh interpreter: what ``import depthpose.client`` brings into sys.modules."""
-    heavy = ("numba", "scipy", "cv2", "fastapi", "matplotlib", "starlette", "uvicorn", "tqdm",
-             "depthpose.tracker", "depthpose.body", "depthpose.services")
-    code = (f"import sys, depthpose.client, depthpose.commands.watch; "
-            f"print(' '.join(m for m in {heavy!r} if m in sys.modules))")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         stdin=subprocess.DEVNULL)
+    heavy = (
+        "numba",
+        "scipy",
+        "cv2",
+        "fastapi",
+        "matplotlib",
+        "starlette",
+        "uvicorn",
+        "tqdm",
+        "depthpose.tracker",
+        "depthpose.body",
+        "depthpose.services",
+    )
+    code = (
+        f"import sys, depthpose.client, depthpose.commands.watch; "
+        f"print(' '.join(m for m in {heavy!r} if m in sys.modules))"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == []

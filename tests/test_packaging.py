@@ -28,8 +28,10 @@ def _package_folders() -> dict[str, Path]:
 
 
 def test_package_dir_maps_shared_and_services_into_depthpose():
-    assert SETUPTOOLS["package-dir"] == {"depthpose": "shared/depthpose",
-                                         "depthpose.services": "services/depthpose/services"}
+    assert SETUPTOOLS["package-dir"] == {
+        "depthpose": "shared/depthpose",
+        "depthpose.services": "services/depthpose/services",
+    }
 
 
 def test_every_package_folder_is_listed():
@@ -55,9 +57,25 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
         shutil.copytree(REPO / folder, src / folder, ignore=ignore)
     out = tmp / "dist"
     run = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
-         "--disable-pip-version-check", "-q", "-w", str(out), str(src)],
-        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--disable-pip-version-check",
+            "-q",
+            "-w",
+            str(out),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
     assert run.returncode == 0, run.stdout + run.stderr
     wheels = list(out.glob("depthpose-*.whl"))
     assert len(wheels) == 1, wheels
@@ -100,7 +118,7 @@ def _requirement_names(requirements: list[str]) -> set[str]:
     names: set[str] = set()
     for requirement in requirements:
         if requirement.startswith("depthpose["):
-            for extra in requirement[len("depthpose["):].rstrip("]").split(","):
+            for extra in requirement[len("depthpose[") :].rstrip("]").split(","):
                 names |= _requirement_names(extras[extra.strip()])
         else:
             names.add(requirement.split(";")[0].split("[")[0].split("<")[0].split(">")[0].split("=")[0].strip())
@@ -126,5 +144,5 @@ def test_the_wheel_declares_the_extras(wheel):
     metadata = wheel.read(f"depthpose-{version}.dist-info/METADATA").decode()
     for extra in ("client", "tracker", "server", "test"):
         assert f"Provides-Extra: {extra}" in metadata
-    assert "Requires-Dist: numba>=0.59; extra == \"tracker\"" in metadata
+    assert 'Requires-Dist: numba>=0.59; extra == "tracker"' in metadata
     assert not any(line.startswith("Requires-Dist: numba") and "extra" not in line for line in metadata.splitlines())

@@ -65,8 +65,16 @@ def test_round_trip_keeps_every_field(tmp_path, background, joints):
 
 def test_file_layout_is_the_documented_one(tmp_path):
     arrays = arrays_of(make_recording(), tmp_path / "rec.npz")
-    assert set(arrays) == {"format_version", "depth", "timestamps", "intrinsics", "meta",
-                           "background", "joints", "joint_names"}
+    assert set(arrays) == {
+        "format_version",
+        "depth",
+        "timestamps",
+        "intrinsics",
+        "meta",
+        "background",
+        "joints",
+        "joint_names",
+    }
     assert arrays["format_version"].shape == () and int(arrays["format_version"]) == FORMAT_VERSION
     assert arrays["timestamps"].dtype == np.float64 and arrays["intrinsics"].dtype == np.float64
     npt.assert_array_equal(arrays["intrinsics"], [60.0, 60.0, 31.5, 23.5])
@@ -100,23 +108,27 @@ def test_frames_by_index_and_iteration():
 
 
 def test_constructor_converts_lossless_dtypes():
-    rec = Recording(depth=np.zeros((2, 48, 64), np.uint16), timestamps=[0, 1], intrinsics=SMALL,
-                    joints=np.zeros((2, 20, 3)))
+    rec = Recording(
+        depth=np.zeros((2, 48, 64), np.uint16), timestamps=[0, 1], intrinsics=SMALL, joints=np.zeros((2, 20, 3))
+    )
     assert rec.timestamps.dtype == np.float64 and rec.joints.dtype == np.float32
 
 
-@pytest.mark.parametrize("change, match", [
-    ({"depth": np.zeros((2, 48, 64), np.float32)}, "`depth` must be"),
-    ({"depth": np.zeros((0, 48, 64), np.uint16)}, "T >= 1"),
-    ({"timestamps": [0.0, 0.0]}, "`timestamps` must increase: frame 1 at 0.0 s follows 0.0 s"),
-    ({"timestamps": [0.0, 1.0, 2.0]}, r"`timestamps` must be \(2,\)"),
-    ({"timestamps": [0.0, np.nan]}, "finite"),
-    ({"intrinsics": SR4000}, "176x144 images, the depth is 64x48"),
-    ({"background": np.zeros((48, 64), np.int32)}, "`background` must be"),
-    ({"joints": np.zeros((2, 15, 3))}, "`joints` must be"),
-    ({"meta": {"x": object()}}, "JSON-serialisable"),
-    ({"meta": {"x": float("inf")}}, "no NaN or infinity"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"depth": np.zeros((2, 48, 64), np.float32)}, "`depth` must be"),
+        ({"depth": np.zeros((0, 48, 64), np.uint16)}, "T >= 1"),
+        ({"timestamps": [0.0, 0.0]}, "`timestamps` must increase: frame 1 at 0.0 s follows 0.0 s"),
+        ({"timestamps": [0.0, 1.0, 2.0]}, r"`timestamps` must be \(2,\)"),
+        ({"timestamps": [0.0, np.nan]}, "finite"),
+        ({"intrinsics": SR4000}, "176x144 images, the depth is 64x48"),
+        ({"background": np.zeros((48, 64), np.int32)}, "`background` must be"),
+        ({"joints": np.zeros((2, 15, 3))}, "`joints` must be"),
+        ({"meta": {"x": object()}}, "JSON-serialisable"),
+        ({"meta": {"x": float("inf")}}, "no NaN or infinity"),
+    ],
+)
 def test_constructor_rejects_bad_fields(change, match):
     fields = dict(depth=np.zeros((2, 48, 64), np.uint16), timestamps=[0.0, 1.0], intrinsics=SMALL)
     fields.update(change)
@@ -159,23 +171,26 @@ def test_missing_key(tmp_path, key):
         Recording.load(tmp_path / "bad.npz")
 
 
-@pytest.mark.parametrize("key, value, match", [
-    ("format_version", np.array(2), "unknown format version 2 .this depthpose reads version 1"),
-    ("format_version", np.array(1.0), "format_version must be an integer"),
-    ("depth", np.zeros((5, 48, 64), np.int32), "depth must be uint16, got int32"),
-    ("depth", np.zeros((48, 64), np.uint16), r"depth must be \(T, H, W\)"),
-    ("timestamps", np.arange(5, dtype=np.float32), "timestamps must be float64, got float32"),
-    ("timestamps", np.array([0.0, 1.0, 0.5, 2.0, 3.0]), "timestamps` must increase: frame 2"),
-    ("timestamps", np.arange(4.0), r"`timestamps` must be \(5,\)"),
-    ("intrinsics", np.zeros(3), r"intrinsics must be \(4,\)"),
-    ("intrinsics", np.array([-60.0, 60.0, 31.5, 23.5]), "focal lengths must be positive"),
-    ("background", np.zeros((48, 63), np.uint16), "`background` must be"),
-    ("joints", np.zeros((5, 20, 3), np.float64), "joints must be float32"),
-    ("joints", np.zeros((5, 20, 2), np.float32), "`joints` must be"),
-    ("joint_names", np.array(list(JOINT_NAMES[::-1])), "joint_names must be depthpose.skeleton.JOINT_NAMES"),
-    ("meta", np.array("{not json"), "meta is not valid JSON"),
-    ("meta", np.array("[1, 2]"), "meta must be a JSON object"),
-])
+@pytest.mark.parametrize(
+    "key, value, match",
+    [
+        ("format_version", np.array(2), "unknown format version 2 .this depthpose reads version 1"),
+        ("format_version", np.array(1.0), "format_version must be an integer"),
+        ("depth", np.zeros((5, 48, 64), np.int32), "depth must be uint16, got int32"),
+        ("depth", np.zeros((48, 64), np.uint16), r"depth must be \(T, H, W\)"),
+        ("timestamps", np.arange(5, dtype=np.float32), "timestamps must be float64, got float32"),
+        ("timestamps", np.array([0.0, 1.0, 0.5, 2.0, 3.0]), "timestamps` must increase: frame 2"),
+        ("timestamps", np.arange(4.0), r"`timestamps` must be \(5,\)"),
+        ("intrinsics", np.zeros(3), r"intrinsics must be \(4,\)"),
+        ("intrinsics", np.array([-60.0, 60.0, 31.5, 23.5]), "focal lengths must be positive"),
+        ("background", np.zeros((48, 63), np.uint16), "`background` must be"),
+        ("joints", np.zeros((5, 20, 3), np.float64), "joints must be float32"),
+        ("joints", np.zeros((5, 20, 2), np.float32), "`joints` must be"),
+        ("joint_names", np.array(list(JOINT_NAMES[::-1])), "joint_names must be depthpose.skeleton.JOINT_NAMES"),
+        ("meta", np.array("{not json"), "meta is not valid JSON"),
+        ("meta", np.array("[1, 2]"), "meta must be a JSON object"),
+    ],
+)
 def test_bad_array(tmp_path, key, value, match):
     arrays = arrays_of(make_recording(), tmp_path / "rec.npz")
     arrays[key] = value

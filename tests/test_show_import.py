@@ -38,11 +38,30 @@ def standing_joints(distance_m=3.0) -> np.ndarray:
 
     Facing the camera, the person's left side is on the camera's right (-X).
     """
-    y = {"HipCenter": 0.0, "Spine": 0.2, "ShoulderCenter": 0.5, "Head": 0.7,
-         "Shoulder": 0.45, "Elbow": 0.45, "Wrist": 0.45, "Hand": 0.45,
-         "Hip": -0.05, "Knee": -0.45, "Ankle": -0.8, "Foot": -0.95}
-    x = {"Shoulder": 0.2, "Elbow": 0.45, "Wrist": 0.65, "Hand": 0.8,
-         "Hip": 0.1, "Knee": 0.12, "Ankle": 0.12, "Foot": 0.25}
+    y = {
+        "HipCenter": 0.0,
+        "Spine": 0.2,
+        "ShoulderCenter": 0.5,
+        "Head": 0.7,
+        "Shoulder": 0.45,
+        "Elbow": 0.45,
+        "Wrist": 0.45,
+        "Hand": 0.45,
+        "Hip": -0.05,
+        "Knee": -0.45,
+        "Ankle": -0.8,
+        "Foot": -0.95,
+    }
+    x = {
+        "Shoulder": 0.2,
+        "Elbow": 0.45,
+        "Wrist": 0.65,
+        "Hand": 0.8,
+        "Hip": 0.1,
+        "Knee": 0.12,
+        "Ankle": 0.12,
+        "Foot": 0.25,
+    }
     joints = np.zeros((20, 3))
     for j, name in enumerate(JOINT_NAMES):
         base = name.removesuffix("Left").removesuffix("Right")
@@ -56,8 +75,9 @@ def synthetic_recording(n=3, joints=True) -> Recording:
     depth = rng.integers(2000, 4000, size=(n,) + SR4000.shape, dtype=np.uint16)
     depth[:, :10] = 0
     truth = np.repeat(standing_joints()[None], n, axis=0).astype(np.float32) if joints else None
-    return Recording(depth=depth, timestamps=np.arange(n) / 30.0, intrinsics=SR4000, joints=truth,
-                     meta={"camera": "sr4000"})
+    return Recording(
+        depth=depth, timestamps=np.arange(n) / 30.0, intrinsics=SR4000, joints=truth, meta={"camera": "sr4000"}
+    )
 
 
 def colour_count(image, color) -> int:
@@ -75,8 +95,7 @@ def test_depth_colours_near_red_far_blue_missing_black():
     near, far = rgb[0, 1].astype(int), rgb[0, 3].astype(int)
     assert near[0] > near[2] + 50 and far[2] > far[0] + 20  # red vs blue end of turbo
     # Defaults: the percentiles of the valid readings, so a depth shift keeps the colours.
-    npt.assert_array_equal(draw.depth_to_rgb(depth + np.uint16(500) * (depth > 0)),
-                           draw.depth_to_rgb(depth))
+    npt.assert_array_equal(draw.depth_to_rgb(depth + np.uint16(500) * (depth > 0)), draw.depth_to_rgb(depth))
     with pytest.raises(ValueError, match="`depth_mm` must be"):
         draw.depth_to_rgb(depth.astype(np.float32))
 
@@ -113,15 +132,16 @@ def test_hidden_and_unknown_joints_are_not_drawn():
     draw.draw_skeleton(image, joints_px, visible=visible, radius=2, thickness=1)
     for name in ("HandRight", "FootLeft"):
         u, v = np.rint(SR4000.project(standing_joints())[JOINT_INDEX[name]]).astype(int)
-        assert image[v - 1:v + 2, u - 1:u + 2].max() < 40, name  # at most anti-aliasing
+        assert image[v - 1 : v + 2, u - 1 : u + 2].max() < 40, name  # at most anti-aliasing
     with pytest.raises(ValueError, match="`joints_px` must be"):
         draw.draw_skeleton(image, joints_px[:5])
 
 
 def test_labelled_points():
     image = np.zeros((100, 100, 3), dtype=np.uint8)
-    draw.draw_points(image, [[20.0, 20.0], [70.0, 60.0], [np.nan, 5.0]], labels=["e1", "e2", "e3"],
-                     color=(255, 255, 0), radius=5)
+    draw.draw_points(
+        image, [[20.0, 20.0], [70.0, 60.0], [np.nan, 5.0]], labels=["e1", "e2", "e3"], color=(255, 255, 0), radius=5
+    )
     ring = image[15:26, 15:26]
     assert colour_count(ring, (255, 255, 0)) > 10
     assert colour_count(image[60:90, 60:100], (255, 255, 0)) > 20  # marker and label
@@ -148,8 +168,7 @@ def test_show_writes_an_enlarged_frame_with_the_skeleton(tmp_path, capsys):
     assert colour_count(image, draw.LEFT_COLOR) > 100 and colour_count(image, draw.RIGHT_COLOR) > 100
     assert "528x432, frame 1, with skeleton" in capsys.readouterr().out
     plain = tmp_path / "plain.png"
-    run_command(show, ["show", str(rec_path), "--frame", "-1", "--out", str(plain), "--no-skeleton",
-                       "--scale", "2"])
+    run_command(show, ["show", str(rec_path), "--frame", "-1", "--out", str(plain), "--no-skeleton", "--scale", "2"])
     image = read_png(plain)
     assert image.shape == (288, 352, 3) and colour_count(image, draw.LEFT_COLOR) == 0
 
@@ -244,8 +263,12 @@ def test_read_skeltrack_sorts_by_number(tmp_path):
 def test_bench_render_reports_every_stage(tmp_path, capsys):
     from depthpose.commands import bench
 
-    assert run_command(bench, ["bench", "render", "--frames", "2", "--presets", "sr4000", "--stand-in",
-                               "--out", str(tmp_path)]) == 0
+    assert (
+        run_command(
+            bench, ["bench", "render", "--frames", "2", "--presets", "sr4000", "--stand-in", "--out", str(tmp_path)]
+        )
+        == 0
+    )
     assert "sr4000" in capsys.readouterr().out
     report = json.loads((tmp_path / "render.json").read_text())
     assert report["benchmark"] == "render" and report["machine"]["cpu_count"] >= 1
@@ -261,8 +284,24 @@ def test_bench_render_reports_every_stage(tmp_path, capsys):
 def test_bench_render_poses_the_body_model(tmp_path, data_dir, capsys):
     from depthpose.commands import bench
 
-    assert run_command(bench, ["bench", "render", "--frames", "2", "--presets", "sr4000", "--data", str(data_dir),
-                               "--out", str(tmp_path)]) == 0
+    assert (
+        run_command(
+            bench,
+            [
+                "bench",
+                "render",
+                "--frames",
+                "2",
+                "--presets",
+                "sr4000",
+                "--data",
+                str(data_dir),
+                "--out",
+                str(tmp_path),
+            ],
+        )
+        == 0
+    )
     assert "skinning (1591 vertices)" in capsys.readouterr().out
     report = json.loads((tmp_path / "render.json").read_text())
     (row,) = report["results"]["presets"]

@@ -41,8 +41,12 @@ def on_body_share(rec: Recording) -> float:
     """Share of the in-image joints that project onto a pixel with a reading."""
     uv = np.rint(rec.intrinsics.project(rec.joints)).astype(int)
     t = np.broadcast_to(np.arange(len(rec))[:, None], uv.shape[:2])
-    inside = (uv[..., 0] >= 0) & (uv[..., 0] < rec.intrinsics.width) & (uv[..., 1] >= 0) \
+    inside = (
+        (uv[..., 0] >= 0)
+        & (uv[..., 0] < rec.intrinsics.width)
+        & (uv[..., 1] >= 0)
         & (uv[..., 1] < rec.intrinsics.height)
+    )
     return float(np.mean(rec.depth[t[inside], uv[..., 1][inside], uv[..., 0][inside]] > 0))
 
 
@@ -50,8 +54,13 @@ def test_joints_land_on_the_body_after_the_flip(throw):
     assert throw.depth.shape == (68, 240, 320) and throw.depth.dtype == np.uint16
     assert on_body_share(throw) >= 0.90
     # Without the flip the same joints miss the body: the test can tell the two apart.
-    mirrored = Recording(depth=throw.depth[:, :, ::-1].copy(), timestamps=throw.timestamps,
-                         intrinsics=throw.intrinsics, joints=throw.joints, meta=throw.meta)
+    mirrored = Recording(
+        depth=throw.depth[:, :, ::-1].copy(),
+        timestamps=throw.timestamps,
+        intrinsics=throw.intrinsics,
+        joints=throw.joints,
+        meta=throw.meta,
+    )
     assert on_body_share(mirrored) < 0.6
 
 
@@ -132,7 +141,7 @@ def test_not_a_mat_file_and_a_wrong_variable(tmp_path):
 def test_untracked_skeleton_frames_become_unknown(tmp_path):
     depth = tmp_path / "a2_s3_t1_depth.mat"
     skel = np.ones((20, 3, 3))
-    skel[:, :, 1] = 0.0                       # the SDK lost the person in frame 1
+    skel[:, :, 1] = 0.0  # the SDK lost the person in frame 1
     scipy.io.savemat(depth, {"d_depth": np.full((240, 320, 3), 2000, dtype=np.uint16)})
     scipy.io.savemat(tmp_path / "a2_s3_t1_skeleton.mat", {"d_skel": skel})
     rec = utd_mhad.read_sequence(utd_mhad.sequence_of(depth))

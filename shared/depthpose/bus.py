@@ -174,12 +174,14 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
             raise ValueError(f"cannot read the zenoh config {settings.zenoh_config}: {exc}") from None
     else:
         config = zenoh.Config()
-    values = {"mode": settings.mode,
-              "connect/endpoints": list(settings.connect),
-              "listen/endpoints": list(settings.listen),
-              "scouting/multicast/enabled": settings.multicast_scouting,
-              "scouting/gossip/enabled": settings.gossip,
-              "transport/shared_memory/enabled": settings.shared_memory}
+    values = {
+        "mode": settings.mode,
+        "connect/endpoints": list(settings.connect),
+        "listen/endpoints": list(settings.listen),
+        "scouting/multicast/enabled": settings.multicast_scouting,
+        "scouting/gossip/enabled": settings.gossip,
+        "transport/shared_memory/enabled": settings.shared_memory,
+    }
     if settings.mode != "router" and settings.connect:
         values["connect/timeout_ms"] = -1
         values["connect/retry"] = _RETRY
@@ -198,26 +200,56 @@ def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) ->
     """The zenoh options of every service (and of the router with ``router``)."""
     group = parser.add_argument_group("zenoh")
     if not router:
-        group.add_argument("--mode", choices=MODES[:2], default="client",
-                           help="zenoh mode (default client: through a router)")
-        group.add_argument("--connect", nargs="+", metavar="ENDPOINT", default=[DEFAULT_ENDPOINT],
-                           help=f"endpoints to connect to (default {DEFAULT_ENDPOINT})")
-    group.add_argument("--listen", nargs="+", metavar="ENDPOINT", default=[DEFAULT_ENDPOINT] if router else [],
-                       help=f"endpoints to listen on (default {DEFAULT_ENDPOINT if router else 'none'})")
-    group.add_argument("--multicast-scouting", action=argparse.BooleanOptionalAction, default=False,
-                       help="zenoh multicast scouting (default off)")
-    group.add_argument("--gossip", action=argparse.BooleanOptionalAction, default=False,
-                       help="zenoh gossip scouting (default off)")
-    group.add_argument("--shared-memory", action=argparse.BooleanOptionalAction, default=True,
-                       help="zenoh shared-memory transport on one host (default on)")
-    group.add_argument("--zenoh-config", type=Path, metavar="FILE", default=None,
-                       help="a zenoh JSON5 config file for everything else (TLS, access control)")
+        group.add_argument(
+            "--mode", choices=MODES[:2], default="client", help="zenoh mode (default client: through a router)"
+        )
+        group.add_argument(
+            "--connect",
+            nargs="+",
+            metavar="ENDPOINT",
+            default=[DEFAULT_ENDPOINT],
+            help=f"endpoints to connect to (default {DEFAULT_ENDPOINT})",
+        )
+    group.add_argument(
+        "--listen",
+        nargs="+",
+        metavar="ENDPOINT",
+        default=[DEFAULT_ENDPOINT] if router else [],
+        help=f"endpoints to listen on (default {DEFAULT_ENDPOINT if router else 'none'})",
+    )
+    group.add_argument(
+        "--multicast-scouting",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="zenoh multicast scouting (default off)",
+    )
+    group.add_argument(
+        "--gossip", action=argparse.BooleanOptionalAction, default=False, help="zenoh gossip scouting (default off)"
+    )
+    group.add_argument(
+        "--shared-memory",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="zenoh shared-memory transport on one host (default on)",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="a zenoh JSON5 config file for everything else (TLS, access control)",
+    )
 
 
 def bus_settings(ns: argparse.Namespace, *, router: bool = False) -> BusSettings:
     """The :class:`BusSettings` of options added by :func:`add_bus_options`."""
-    common = {"listen": tuple(ns.listen), "multicast_scouting": ns.multicast_scouting, "gossip": ns.gossip,
-              "shared_memory": ns.shared_memory, "zenoh_config": ns.zenoh_config}
+    common = {
+        "listen": tuple(ns.listen),
+        "multicast_scouting": ns.multicast_scouting,
+        "gossip": ns.gossip,
+        "shared_memory": ns.shared_memory,
+        "zenoh_config": ns.zenoh_config,
+    }
     if router:
         return BusSettings(mode="router", connect=(), **common)
     return BusSettings(mode=ns.mode, connect=tuple(ns.connect), **common)
@@ -240,10 +272,15 @@ class NodeSettings:
 
 def add_node_options(parser: argparse.ArgumentParser) -> None:
     """The options of :class:`NodeSettings` (zenoh options included)."""
-    parser.add_argument("--camera-id", default=DEFAULT_CAMERA, metavar="ID",
-                        help=f"the camera this instance serves (default {DEFAULT_CAMERA})")
-    parser.add_argument("--metrics-period", type=float, default=1.0, metavar="S",
-                        help="publish the metrics every S seconds (default 1)")
+    parser.add_argument(
+        "--camera-id",
+        default=DEFAULT_CAMERA,
+        metavar="ID",
+        help=f"the camera this instance serves (default {DEFAULT_CAMERA})",
+    )
+    parser.add_argument(
+        "--metrics-period", type=float, default=1.0, metavar="S", help="publish the metrics every S seconds (default 1)"
+    )
     add_bus_options(parser)
 
 
@@ -280,8 +317,7 @@ class Timings:
 
     def __init__(self, window: int = 300) -> None:
         self._lock = threading.Lock()
-        self._values: dict[str, collections.deque] = collections.defaultdict(
-            lambda: collections.deque(maxlen=window))
+        self._values: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=window))
 
     def add(self, name: str, ms: float) -> None:
         with self._lock:
@@ -290,8 +326,10 @@ class Timings:
     def summary(self) -> dict[str, dict[str, float]]:
         with self._lock:
             values = {k: np.array(v) for k, v in self._values.items() if v}
-        return {k: {"n": float(len(v)), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99))}
-                for k, v in values.items()}
+        return {
+            k: {"n": float(len(v)), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99))}
+            for k, v in values.items()
+        }
 
 
 class Inbox:
@@ -378,8 +416,11 @@ class ServiceNode:
         self._stopping = False
         self._started = time.monotonic()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
-        self._metrics_pub = self.declare(session.declare_publisher(
-            self._metrics_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW))
+        self._metrics_pub = self.declare(
+            session.declare_publisher(
+                self._metrics_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW
+            )
+        )
         self.declare(session.declare_queryable(self._metrics_key, self._serve_metrics))
 
     # --- declarations
@@ -398,9 +439,11 @@ class ServiceNode:
     def publisher(self, key: str) -> zenoh.Publisher:
         """A publisher of pipeline data: reliable, BLOCK congestion control (large messages
         are not lost whole under load; the subscribers' inboxes drop instead), express."""
-        return self.declare(self.session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA_HIGH,
-            express=True))
+        return self.declare(
+            self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA_HIGH, express=True
+            )
+        )
 
     def decode(self, payload: bytes, kind: type[M], source: str) -> M | None:
         """The message in ``payload``, or None after counting and logging why it was rejected.
@@ -443,7 +486,7 @@ class ServiceNode:
                 break
             try:
                 self.step(self.step_timeout_s)
-            except ValueError as exc:   # the library refused a valid message's content: skip it
+            except ValueError as exc:  # the library refused a valid message's content: skip it
                 self.counters.add("errors")
                 log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
             if time.monotonic() >= next_metrics:
@@ -453,9 +496,16 @@ class ServiceNode:
 
     def metrics(self) -> MetricsMessage:
         counts, rejected = self.counters.snapshot()
-        return MetricsMessage(service=self.service, instance=self.instance, camera=self.camera, pid=os.getpid(),
-                              uptime_s=time.monotonic() - self._started, counters=counts, rejected=rejected,
-                              timings_ms=self.timings.summary())
+        return MetricsMessage(
+            service=self.service,
+            instance=self.instance,
+            camera=self.camera,
+            pid=os.getpid(),
+            uptime_s=time.monotonic() - self._started,
+            counters=counts,
+            rejected=rejected,
+            timings_ms=self.timings.summary(),
+        )
 
     def _serve_metrics(self, query: zenoh.Query) -> None:
         query.reply(self._metrics_key, encode(self.metrics()))
@@ -464,7 +514,7 @@ class ServiceNode:
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()
-            except zenoh.ZError:        # the session is closed already
+            except zenoh.ZError:  # the session is closed already
                 pass
         self._declared.clear()
 
@@ -484,6 +534,7 @@ def run_node(make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings
     with open_session(bus) as session:
         node = make_node(session)
         with node:
+
             def handle(signum: int, frame: FrameType | None) -> None:
                 node.stop()
 
@@ -495,8 +546,9 @@ def run_node(make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings
                     signal.signal(s, h)
 
 
-def query_metrics(session: zenoh.Session, camera: str = "*", service: str = "*", *,
-                  timeout: float = 2.0) -> list[MetricsMessage]:
+def query_metrics(
+    session: zenoh.Session, camera: str = "*", service: str = "*", *, timeout: float = 2.0
+) -> list[MetricsMessage]:
     """The current metrics of every matching service instance (those that answer in time)."""
     found = []
     for reply in session.get(metrics_key(camera, service), timeout=timeout):
@@ -508,8 +560,9 @@ def query_metrics(session: zenoh.Session, camera: str = "*", service: str = "*",
     return found
 
 
-def alive_instances(session: zenoh.Session, service: str = "*", *, camera: str | None = None,
-                    timeout: float = 1.0) -> list[tuple[str, str]]:
+def alive_instances(
+    session: zenoh.Session, service: str = "*", *, camera: str | None = None, timeout: float = 1.0
+) -> list[tuple[str, str]]:
     """(service, instance) of every liveliness token present (of one camera's instances)."""
     found = []
     instances = "*" if camera is None else camera_instances(camera)
@@ -529,8 +582,11 @@ class AliveSet:
         self.camera = camera
         self.instances: set[str] = set()
         self._changed_cond = threading.Condition()
-        node.declare(node.session.liveliness().declare_subscriber(
-            alive_key(service, camera_instances(camera)), self._changed, history=True))
+        node.declare(
+            node.session.liveliness().declare_subscriber(
+                alive_key(service, camera_instances(camera)), self._changed, history=True
+            )
+        )
 
     def _changed(self, sample: zenoh.Sample) -> None:
         instance = str(sample.key_expr).rsplit("/", 1)[-1]

@@ -56,14 +56,18 @@ class Intrinsics:
         values = np.asarray(values, dtype=np.float64).reshape(-1)
         if values.shape != (4,):
             raise ValueError(f"`intrinsics` must hold 4 values (fx, fy, cx, cy), got {values.shape}")
-        return cls(float(values[0]), float(values[1]), float(values[2]), float(values[3]),
-                   int(width), int(height))
+        return cls(float(values[0]), float(values[1]), float(values[2]), float(values[3]), int(width), int(height))
 
     def scaled(self, factor: float) -> Intrinsics:
         """The same camera at another resolution (``factor`` 0.5 halves it)."""
-        return Intrinsics(self.fx * factor, self.fy * factor,
-                          (self.cx + 0.5) * factor - 0.5, (self.cy + 0.5) * factor - 0.5,
-                          int(round(self.width * factor)), int(round(self.height * factor)))
+        return Intrinsics(
+            self.fx * factor,
+            self.fy * factor,
+            (self.cx + 0.5) * factor - 0.5,
+            (self.cy + 0.5) * factor - 0.5,
+            int(round(self.width * factor)),
+            int(round(self.height * factor)),
+        )
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) camera-frame points -> (..., 2) pixel coordinates (u, v)."""
@@ -101,5 +105,4 @@ def camera_preset(name: str) -> Intrinsics:
     try:
         return CAMERA_PRESETS[name]
     except KeyError:
-        raise ValueError(
-            f"unknown camera {name!r}; choose one of {', '.join(CAMERA_PRESETS)}") from None
+        raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERA_PRESETS)}") from None

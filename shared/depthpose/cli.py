@@ -30,10 +30,10 @@ from depthpose import __version__
 class Command:
     """A module of commands: what it registers and the extra it needs beyond ``pip install depthpose``."""
 
-    module: str                   # the module, e.g. "depthpose.commands.track"
-    names: tuple[str, ...]        # the (sub-)commands it registers
-    extra: str | None = None      # None: the base install (the client) is enough
-    help: str = ""                # shown for its stand-in when the extra is missing
+    module: str  # the module, e.g. "depthpose.commands.track"
+    names: tuple[str, ...]  # the (sub-)commands it registers
+    extra: str | None = None  # None: the base install (the client) is enough
+    help: str = ""  # shown for its stand-in when the extra is missing
 
 
 #: The command modules, in the order of ``depthpose --help``.
@@ -45,8 +45,12 @@ COMMANDS: tuple[Command, ...] = (
     Command("depthpose.commands.bench", ("bench",), "tracker", "benchmarks"),
     Command("depthpose.commands.db", ("db",), "tracker", "build or inspect a pose database"),
     Command("depthpose.commands.track", ("track",), "tracker", "track a recording"),
-    Command("depthpose.services.commands.up", ("up", "service", "router"), "server",
-            "start the system, one service or a zenoh router"),
+    Command(
+        "depthpose.services.commands.up",
+        ("up", "service", "router"),
+        "server",
+        "start the system, one service or a zenoh router",
+    ),
     Command("depthpose.commands.watch", ("watch",)),
     Command("depthpose.commands.osc", ("osc",)),
     Command("depthpose.commands.health", ("health",)),
@@ -78,8 +82,10 @@ def missing_modules(extra: str | None) -> list[str]:
 
 def needs_extra_message(command: str, extra: str, missing: Sequence[str]) -> str:
     """The one line that names what to install for ``command``."""
-    return (f"`depthpose {command}` needs the {extra} extra: pip install 'depthpose[{extra}]' "
-            f"(missing: {', '.join(missing)})")
+    return (
+        f"`depthpose {command}` needs the {extra} extra: pip install 'depthpose[{extra}]' "
+        f"(missing: {', '.join(missing)})"
+    )
 
 
 def register_commands(subparsers: argparse._SubParsersAction, commands: Sequence[Command]) -> None:
@@ -90,7 +96,7 @@ def register_commands(subparsers: argparse._SubParsersAction, commands: Sequence
             try:
                 importlib.import_module(command.module).register(subparsers)
                 continue
-            except ModuleNotFoundError as exc:       # a dependency of the extra that find_spec did not see
+            except ModuleNotFoundError as exc:  # a dependency of the extra that find_spec did not see
                 if command.extra is None or (exc.name or "").split(".")[0] == "depthpose":
                     raise
                 missing = [exc.name or "?"]
@@ -99,11 +105,13 @@ def register_commands(subparsers: argparse._SubParsersAction, commands: Sequence
             _register_stand_in(subparsers, name, command.extra, missing, command.help)
 
 
-def _register_stand_in(subparsers: argparse._SubParsersAction, name: str, extra: str,
-                       missing: Sequence[str], help_text: str) -> None:
+def _register_stand_in(
+    subparsers: argparse._SubParsersAction, name: str, extra: str, missing: Sequence[str], help_text: str
+) -> None:
     message = needs_extra_message(name, extra, missing)
-    parser = subparsers.add_parser(name, help=f"{help_text} (needs depthpose[{extra}])".lstrip(),
-                                   description=message, add_help=False)
+    parser = subparsers.add_parser(
+        name, help=f"{help_text} (needs depthpose[{extra}])".lstrip(), description=message, add_help=False
+    )
     parser.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
 
     def refuse(args: argparse.Namespace) -> int:
@@ -117,8 +125,9 @@ def add_data_option(parser: argparse.ArgumentParser) -> None:
 
     SUPPRESS as default: when absent there, the value parsed before the command stands.
     """
-    parser.add_argument("--data", metavar="DIR", default=argparse.SUPPRESS,
-                        help="data directory (same as the global --data)")
+    parser.add_argument(
+        "--data", metavar="DIR", default=argparse.SUPPRESS, help="data directory (same as the global --data)"
+    )
 
 
 def positive_float(text: str) -> float:
@@ -161,11 +170,15 @@ class StopFlag:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="depthpose",
-        description="Real-time full-body pose tracking from one depth camera (Baak et al., ICCV 2011).")
+        description="Real-time full-body pose tracking from one depth camera (Baak et al., ICCV 2011).",
+    )
     parser.add_argument("--version", action="version", version=f"depthpose {__version__}")
-    parser.add_argument("--data", metavar="DIR",
-                        help="data directory (default: $DEPTHPOSE_DATA, ../shared/data beside the "
-                             "repository, then the user data directory)")
+    parser.add_argument(
+        "--data",
+        metavar="DIR",
+        help="data directory (default: $DEPTHPOSE_DATA, ../shared/data beside the "
+        "repository, then the user data directory)",
+    )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     register_commands(sub, COMMANDS)
@@ -175,8 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

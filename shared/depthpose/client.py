@@ -68,7 +68,8 @@ class Joint(BaseModel):
     name: str = Field(description="Kinect SDK joint name (depthpose.skeleton.JOINT_NAMES)")
     position: Point | None = Field(
         description="metres in the camera frame (+X to the camera's left, +Y up, +Z forward); "
-                    "null when not estimated (no person)")
+        "null when not estimated (no person)"
+    )
     state: TrackingState = Field(description="tracked, inferred (occluded, estimated) or not_tracked")
 
 
@@ -90,8 +91,7 @@ class SkeletonPose(BaseModel):
     latency_ms: float = Field(description="capture to pose, milliseconds")
     has_person: bool
     joints: tuple[Joint, ...] = Field(description="20 joints in the order of JOINT_NAMES")
-    winner: Winner = Field(
-        description="the hypothesis chosen: local optimisation, database lookup, none (no person)")
+    winner: Winner = Field(description="the hypothesis chosen: local optimisation, database lookup, none (no person)")
     local_only: bool = Field(description="no database hypothesis took part (note says why)")
     carried: bool = Field(description="the pose is followed into the next frame")
     view_angle: float | None = Field(description="smoothed viewing direction, radians; null without a person")
@@ -104,25 +104,40 @@ class SkeletonPose(BaseModel):
     def _twenty_named_joints(cls, joints: tuple[Joint, ...]) -> tuple[Joint, ...]:
         names = tuple(j.name for j in joints)
         if names != JOINT_NAMES:
-            raise ValueError(f"`joints` must be the {len(JOINT_NAMES)} joints {', '.join(JOINT_NAMES)} in order, "
-                             f"got {', '.join(names) or 'none'}")
+            raise ValueError(
+                f"`joints` must be the {len(JOINT_NAMES)} joints {', '.join(JOINT_NAMES)} in order, "
+                f"got {', '.join(names) or 'none'}"
+            )
         return joints
 
     @classmethod
     def from_message(cls, message: PoseMessage) -> SkeletonPose:
         """The pose of a decoded wire message; :class:`depthpose.messages.MessageError` (reason
         ``field``) when it names an invalid camera id."""
-        joints = tuple(Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
-                       for name, xyz, state in zip(JOINT_NAMES, message.joints, message.states))
+        joints = tuple(
+            Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
+            for name, xyz, state in zip(JOINT_NAMES, message.joints, message.states)
+        )
         view_angle = float(message.view_angle)
         try:
-            return cls(schema_version=SCHEMA_VERSION, camera=message.camera, stream=message.stream,
-                       seq=message.seq, t_capture_ns=message.t_capture_ns, t_pose_ns=message.t_pose_ns,
-                       latency_ms=message.latency_ms, has_person=message.has_person, joints=joints,
-                       winner=cast(Winner, message.winner), local_only=message.local_only, carried=message.carried,
-                       view_angle=view_angle if math.isfinite(view_angle) else None,
-                       extrema=tuple(p for p in map(_point, message.extrema) if p is not None),
-                       timings_ms=dict(message.timings_ms), note=message.note)
+            return cls(
+                schema_version=SCHEMA_VERSION,
+                camera=message.camera,
+                stream=message.stream,
+                seq=message.seq,
+                t_capture_ns=message.t_capture_ns,
+                t_pose_ns=message.t_pose_ns,
+                latency_ms=message.latency_ms,
+                has_person=message.has_person,
+                joints=joints,
+                winner=cast(Winner, message.winner),
+                local_only=message.local_only,
+                carried=message.carried,
+                view_angle=view_angle if math.isfinite(view_angle) else None,
+                extrema=tuple(p for p in map(_point, message.extrema) if p is not None),
+                timings_ms=dict(message.timings_ms),
+                note=message.note,
+            )
         except ValidationError as exc:
             raise MessageError("field", f"not a valid pose: {exc.errors()[0]['msg']}") from None
 
@@ -140,8 +155,9 @@ class SkeletonPose(BaseModel):
 
     def positions(self) -> np.ndarray:
         """(20, 3) float64 metres, camera frame, NaN where a joint has no position."""
-        return np.array([j.position if j.position is not None else (np.nan,) * 3 for j in self.joints],
-                        dtype=np.float64)
+        return np.array(
+            [j.position if j.position is not None else (np.nan,) * 3 for j in self.joints], dtype=np.float64
+        )
 
 
 class PoseSubscriber:
@@ -171,9 +187,17 @@ class PoseSubscriber:
     until the router is reachable.
     """
 
-    def __init__(self, camera: str = "*", *, connect: Sequence[str] = (bus.DEFAULT_ENDPOINT,),
-                 listen: Sequence[str] = (), mode: str = "client", session: zenoh.Session | None = None,
-                 callback: Callable[[SkeletonPose], None] | None = None, queue_size: int = 8) -> None:
+    def __init__(
+        self,
+        camera: str = "*",
+        *,
+        connect: Sequence[str] = (bus.DEFAULT_ENDPOINT,),
+        listen: Sequence[str] = (),
+        mode: str = "client",
+        session: zenoh.Session | None = None,
+        callback: Callable[[SkeletonPose], None] | None = None,
+        queue_size: int = 8,
+    ) -> None:
         self.key = bus.pose_key(camera)
         if mode not in ("client", "peer"):
             raise ValueError(f"`mode` must be 'client' or 'peer', got {mode!r}")
@@ -197,7 +221,7 @@ class PoseSubscriber:
         if pose is not None and self._callback is not None:
             try:
                 self._callback(pose)
-            except Exception:            # a client's bug must not kill zenoh's thread
+            except Exception:  # a client's bug must not kill zenoh's thread
                 log.exception("the pose callback raised")
 
     def _decode(self, payload: bytes) -> SkeletonPose | None:
@@ -247,7 +271,7 @@ class PoseSubscriber:
         self._closed = True
         try:
             self._subscriber.undeclare()
-        except zenoh.ZError:             # the caller's session is closed already
+        except zenoh.ZError:  # the caller's session is closed already
             pass
         if self._owns_session:
             self._session.close()
@@ -257,4 +281,3 @@ class PoseSubscriber:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-

@@ -44,7 +44,7 @@ class ConfigError(ValueError):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:   # raise instead of exiting the process
+    def error(self, message: str) -> NoReturn:  # raise instead of exiting the process
         raise ConfigError(f"{self.prog}: {message}")
 
 
@@ -88,11 +88,16 @@ def _argv(values: Mapping[str, object], options: dict[str, argparse.Action], sou
     return argv
 
 
-def resolve_options(add_options: Callable[[argparse.ArgumentParser], None], explicit: argparse.Namespace, *,
-                    section: str, config_file: str | os.PathLike | None = None,
-                    environ: Mapping[str, str] | None = None,
-                    shared_options: Callable[[argparse.ArgumentParser], None] | None = None,
-                    sections: Collection[str] = ()) -> argparse.Namespace:
+def resolve_options(
+    add_options: Callable[[argparse.ArgumentParser], None],
+    explicit: argparse.Namespace,
+    *,
+    section: str,
+    config_file: str | os.PathLike | None = None,
+    environ: Mapping[str, str] | None = None,
+    shared_options: Callable[[argparse.ArgumentParser], None] | None = None,
+    sections: Collection[str] = (),
+) -> argparse.Namespace:
     """The options of one service: defaults, then the file, the environment, the flags.
 
     Parameters
@@ -130,8 +135,9 @@ def resolve_options(add_options: Callable[[argparse.ArgumentParser], None], expl
         tables = load_config_file(config_file)
         unknown = [k for k, v in tables.items() if isinstance(v, dict) and k != ZENOH_TABLE and k not in sections]
         if sections and unknown:
-            raise ConfigError(f"{config_file}: unknown table [{unknown[0]}] (tables: {ZENOH_TABLE}, "
-                              f"{', '.join(sections)})")
+            raise ConfigError(
+                f"{config_file}: unknown table [{unknown[0]}] (tables: {ZENOH_TABLE}, {', '.join(sections)})"
+            )
         zenoh_table = tables.get(ZENOH_TABLE, {})
         top = {k: v for k, v in tables.items() if not isinstance(v, dict)}
         for values, where in ((top, "top level"), (zenoh_table, f"[{ZENOH_TABLE}]")):

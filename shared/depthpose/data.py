@@ -57,10 +57,10 @@ MANIFEST_SCHEMA = 1
 class DataFile:
     """One file of the reference data."""
 
-    path: str                 # relative to the data directory, '/'-separated
-    size: int                 # bytes
-    sha256: str               # hex digest
-    urls: tuple[str, ...]     # public origins, tried in order
+    path: str  # relative to the data directory, '/'-separated
+    size: int  # bytes
+    sha256: str  # hex digest
+    urls: tuple[str, ...]  # public origins, tried in order
     group: str
 
 
@@ -83,12 +83,19 @@ def manifest() -> tuple[DataGroup, ...]:
     if raw.get("schema") != MANIFEST_SCHEMA:
         raise RuntimeError(f"data manifest has schema {raw.get('schema')!r}, expected {MANIFEST_SCHEMA}")
     return tuple(
-        DataGroup(name=g["name"], title=g["title"], required=g["required"], what=g["what"],
-                  licence=g["licence"],
-                  files=tuple(DataFile(path=f["path"], size=f["size"], sha256=f["sha256"],
-                                       urls=tuple(f["urls"]), group=g["name"])
-                              for f in g["files"]))
-        for g in raw["groups"])
+        DataGroup(
+            name=g["name"],
+            title=g["title"],
+            required=g["required"],
+            what=g["what"],
+            licence=g["licence"],
+            files=tuple(
+                DataFile(path=f["path"], size=f["size"], sha256=f["sha256"], urls=tuple(f["urls"]), group=g["name"])
+                for f in g["files"]
+            ),
+        )
+        for g in raw["groups"]
+    )
 
 
 def group_names() -> tuple[str, ...]:
@@ -103,12 +110,12 @@ def select_groups(names: Iterable[str] | None = None) -> tuple[DataGroup, ...]:
     wanted = set(names)
     unknown = wanted - set(group_names())
     if unknown:
-        raise ValueError(f"unknown data group(s) {', '.join(sorted(unknown))}; "
-                         f"choose from {', '.join(group_names())}")
+        raise ValueError(f"unknown data group(s) {', '.join(sorted(unknown))}; choose from {', '.join(group_names())}")
     return tuple(g for g in groups if g.name in wanted)
 
 
 # --------------------------------------------------------------------------- check
+
 
 class FileState(enum.Enum):
     OK = "ok"
@@ -121,7 +128,7 @@ class FileState(enum.Enum):
 class FileStatus:
     file: DataFile
     state: FileState
-    detail: str = ""          # e.g. the size or digest found
+    detail: str = ""  # e.g. the size or digest found
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,13 +184,11 @@ def check_file(root: str | os.PathLike, file: DataFile, *, verify: bool = True) 
     if verify:
         digest = sha256_file(path)
         if digest != file.sha256:
-            return FileStatus(file, FileState.WRONG_CHECKSUM,
-                              f"sha256 {digest}, expected {file.sha256}")
+            return FileStatus(file, FileState.WRONG_CHECKSUM, f"sha256 {digest}, expected {file.sha256}")
     return FileStatus(file, FileState.OK)
 
 
-def check_data_dir(root: str | os.PathLike, *, groups: Iterable[str] | None = None,
-                   verify: bool = True) -> DataReport:
+def check_data_dir(root: str | os.PathLike, *, groups: Iterable[str] | None = None, verify: bool = True) -> DataReport:
     """Check every manifest file of `groups` (all by default) in the directory `root`.
 
     With ``verify`` (the default) each present file is hashed, on one thread per CPU
@@ -195,12 +200,10 @@ def check_data_dir(root: str | os.PathLike, *, groups: Iterable[str] | None = No
     files = [f for g in selected for f in g.files]
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         found = dict(zip(files, pool.map(lambda f: check_file(root, f, verify=verify), files)))
-    return DataReport(root, tuple(GroupStatus(g, tuple(found[f] for f in g.files))
-                                  for g in selected))
+    return DataReport(root, tuple(GroupStatus(g, tuple(found[f] for f in g.files)) for g in selected))
 
 
-def describe_files(root: str | os.PathLike, folder: str,
-                   urls: Callable[[str], Sequence[str]]) -> list[dict]:
+def describe_files(root: str | os.PathLike, folder: str, urls: Callable[[str], Sequence[str]]) -> list[dict]:
     """Manifest ``files`` entries for every file under ``root/folder``, sorted by path.
 
     ``urls(name)`` gives a file's origins from its path relative to `folder`; hidden
@@ -209,24 +212,33 @@ def describe_files(root: str | os.PathLike, folder: str,
     base = Path(root) / folder
     if not base.is_dir():
         raise FileNotFoundError(f"no directory {base}")
-    paths = sorted(p for p in base.rglob("*")
-                   if p.is_file() and not any(part.startswith(".")
-                                              for part in p.relative_to(base).parts))
-    return [{"path": p.relative_to(root).as_posix(), "size": p.stat().st_size,
-             "sha256": sha256_file(p), "urls": list(urls(p.relative_to(base).as_posix()))}
-            for p in paths]
+    paths = sorted(
+        p
+        for p in base.rglob("*")
+        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(base).parts)
+    )
+    return [
+        {
+            "path": p.relative_to(root).as_posix(),
+            "size": p.stat().st_size,
+            "sha256": sha256_file(p),
+            "urls": list(urls(p.relative_to(base).as_posix())),
+        }
+        for p in paths
+    ]
 
 
 # --------------------------------------------------------------------------- fetch
+
 
 @dataclass(frozen=True, slots=True)
 class FetchOptions:
     """How :func:`fetch` talks to the network."""
 
-    timeout_s: float = 30.0       # per connection attempt and per read that stalls
-    attempts: int = 3             # per URL, for transient failures (timeouts, HTTP 5xx/429)
-    backoff_s: float = 1.0        # wait before retry k is backoff_s * 2**(k-1)
-    chunk_size: int = 1 << 16     # bytes read per call while streaming
+    timeout_s: float = 30.0  # per connection attempt and per read that stalls
+    attempts: int = 3  # per URL, for transient failures (timeouts, HTTP 5xx/429)
+    backoff_s: float = 1.0  # wait before retry k is backoff_s * 2**(k-1)
+    chunk_size: int = 1 << 16  # bytes read per call while streaming
     user_agent: str = f"depthpose/{__version__} (data fetch; python-urllib)"
 
     def __post_init__(self) -> None:
@@ -256,7 +268,7 @@ class _TransientError(Exception):
 class FetchReport:
     dest: Path
     downloaded: list[DataFile] = field(default_factory=list)
-    skipped: list[DataFile] = field(default_factory=list)     # already present and valid
+    skipped: list[DataFile] = field(default_factory=list)  # already present and valid
     failed: list[tuple[DataFile, str]] = field(default_factory=list)
 
     @property
@@ -271,9 +283,14 @@ def file_urls(file: DataFile, *, mirror: str | None = None) -> tuple[str, ...]:
     return (mirror.rstrip("/") + "/" + urllib.parse.quote(file.path),)
 
 
-def fetch(dest: str | os.PathLike, *, groups: Iterable[str] | None = None,
-          mirror: str | None = None, options: FetchOptions = FetchOptions(),
-          progress: bool | None = None) -> FetchReport:
+def fetch(
+    dest: str | os.PathLike,
+    *,
+    groups: Iterable[str] | None = None,
+    mirror: str | None = None,
+    options: FetchOptions = FetchOptions(),
+    progress: bool | None = None,
+) -> FetchReport:
     """Download the manifest's files of `groups` (all by default) into `dest`.
 
     Files already present with the right digest are skipped.  Each download is streamed
@@ -305,18 +322,23 @@ def fetch(dest: str | os.PathLike, *, groups: Iterable[str] | None = None,
                 todo.append(file)
     if not todo:
         return report
-    with tqdm(total=sum(f.size for f in todo), unit="B", unit_scale=True, unit_divisor=1024,
-              desc="fetching", disable=None if progress is None else not progress) as bar:
+    with tqdm(
+        total=sum(f.size for f in todo),
+        unit="B",
+        unit_scale=True,
+        unit_divisor=1024,
+        desc="fetching",
+        disable=None if progress is None else not progress,
+    ) as bar:
         for file in todo:
             bar.set_postfix_str(file.path, refresh=False)
             done_before = bar.n
             try:
-                download_file(file, dest, urls=file_urls(file, mirror=mirror), options=options,
-                              on_bytes=bar.update)
+                download_file(file, dest, urls=file_urls(file, mirror=mirror), options=options, on_bytes=bar.update)
             except FetchError as exc:
                 log.info("%s", exc)
                 report.failed.append((file, str(exc)))
-                bar.total -= file.size          # keep the bar's total honest
+                bar.total -= file.size  # keep the bar's total honest
                 bar.n = done_before
                 bar.refresh()
             else:
@@ -326,8 +348,14 @@ def fetch(dest: str | os.PathLike, *, groups: Iterable[str] | None = None,
     return report
 
 
-def download_file(file: DataFile, dest: str | os.PathLike, *, urls: Sequence[str],
-                  options: FetchOptions = FetchOptions(), on_bytes=None) -> Path:
+def download_file(
+    file: DataFile,
+    dest: str | os.PathLike,
+    *,
+    urls: Sequence[str],
+    options: FetchOptions = FetchOptions(),
+    on_bytes=None,
+) -> Path:
     """Download one manifest file into `dest`, trying `urls` in order; return its path.
 
     Raises
@@ -389,8 +417,7 @@ def _download_to(url: str, file: DataFile, target: Path, options: FetchOptions, 
                 if exc.code >= 500 or exc.code == 429:
                     raise _TransientError(message) from None
                 raise FetchError(message) from None
-            except (urllib.error.URLError, http.client.HTTPException, TimeoutError,
-                    ConnectionError) as exc:
+            except (urllib.error.URLError, http.client.HTTPException, TimeoutError, ConnectionError) as exc:
                 reason = getattr(exc, "reason", exc)
                 if isinstance(reason, TimeoutError):
                     raise _TransientError(f"timed out after {options.timeout_s:g} s") from None
@@ -398,13 +425,14 @@ def _download_to(url: str, file: DataFile, target: Path, options: FetchOptions, 
             out.flush()
             os.fsync(out.fileno())
         if size != file.size:
-            raise ChecksumError(f"{file.path}: size mismatch from {url}: got "
-                                f"{'more than ' if size > file.size else ''}{size} bytes, "
-                                f"expected {file.size}")
+            raise ChecksumError(
+                f"{file.path}: size mismatch from {url}: got "
+                f"{'more than ' if size > file.size else ''}{size} bytes, "
+                f"expected {file.size}"
+            )
         got = digest.hexdigest()
         if got != file.sha256:
-            raise ChecksumError(f"{file.path}: checksum mismatch from {url}: "
-                                f"sha256 {got}, expected {file.sha256}")
+            raise ChecksumError(f"{file.path}: checksum mismatch from {url}: sha256 {got}, expected {file.sha256}")
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)

@@ -19,8 +19,8 @@ from depthpose.skeleton import BONES, JOINT_NAMES
 
 #: Colours of the body's left side, right side and centre line (RGB).  Every overlay
 #: is drawn over a black outline, so it stands out on any colour of the depth map.
-LEFT_COLOR = (255, 64, 255)     # magenta
-RIGHT_COLOR = (64, 255, 64)     # green
+LEFT_COLOR = (255, 64, 255)  # magenta
+RIGHT_COLOR = (64, 255, 64)  # green
 CENTRE_COLOR = (255, 255, 255)  # white
 OUTLINE_COLOR = (0, 0, 0)
 NO_READING_COLOR = (0, 0, 0)
@@ -28,8 +28,9 @@ NO_READING_COLOR = (0, 0, 0)
 _SHIFT = 4  # cv2 sub-pixel drawing: coordinates in 1/16 pixel
 
 
-def depth_to_rgb(depth_mm: np.ndarray, *, near_mm: float | None = None, far_mm: float | None = None,
-                 colormap: str = "turbo") -> np.ndarray:
+def depth_to_rgb(
+    depth_mm: np.ndarray, *, near_mm: float | None = None, far_mm: float | None = None, colormap: str = "turbo"
+) -> np.ndarray:
     """Colour-map a depth image: near is red, far is blue, no reading is black.
 
     Parameters
@@ -97,9 +98,17 @@ def joint_color(name: str) -> tuple[int, int, int]:
     return CENTRE_COLOR
 
 
-def draw_skeleton(image: np.ndarray, joints_px: np.ndarray, *, scale: float = 1.0,
-                  visible: np.ndarray | None = None, bones=BONES, names=JOINT_NAMES,
-                  thickness: int = 2, radius: int = 4) -> np.ndarray:
+def draw_skeleton(
+    image: np.ndarray,
+    joints_px: np.ndarray,
+    *,
+    scale: float = 1.0,
+    visible: np.ndarray | None = None,
+    bones=BONES,
+    names=JOINT_NAMES,
+    thickness: int = 2,
+    radius: int = 4,
+) -> np.ndarray:
     """Draw bones and joints on ``image`` (in place), left and right in different colours.
 
     Parameters
@@ -135,18 +144,25 @@ def draw_skeleton(image: np.ndarray, joints_px: np.ndarray, *, scale: float = 1.
         for parent, child in bones:
             if show[parent] and show[child]:
                 color = OUTLINE_COLOR if pass_color is None else joint_color(names[child])
-                cv2.line(image, tuple(picture[parent]), tuple(picture[child]), color,
-                         thickness + extra, cv2.LINE_AA, _SHIFT)
+                cv2.line(
+                    image, tuple(picture[parent]), tuple(picture[child]), color, thickness + extra, cv2.LINE_AA, _SHIFT
+                )
         for j in np.flatnonzero(show):
             color = OUTLINE_COLOR if pass_color is None else joint_color(names[j])
-            cv2.circle(image, tuple(picture[j]), (radius + extra // 2) << _SHIFT, color, -1,
-                       cv2.LINE_AA, _SHIFT)
+            cv2.circle(image, tuple(picture[j]), (radius + extra // 2) << _SHIFT, color, -1, cv2.LINE_AA, _SHIFT)
     return image
 
 
-def draw_points(image: np.ndarray, points_px: np.ndarray, *, labels=None, scale: float = 1.0,
-                color: tuple[int, int, int] = (255, 255, 0), radius: int = 5,
-                font_scale: float = 0.45) -> np.ndarray:
+def draw_points(
+    image: np.ndarray,
+    points_px: np.ndarray,
+    *,
+    labels=None,
+    scale: float = 1.0,
+    color: tuple[int, int, int] = (255, 255, 0),
+    radius: int = 5,
+    font_scale: float = 0.45,
+) -> np.ndarray:
     """Draw labelled markers on ``image`` (in place), e.g. geodesic extrema or joints.
 
     Parameters
@@ -185,8 +201,14 @@ def draw_points(image: np.ndarray, points_px: np.ndarray, *, labels=None, scale:
     return image
 
 
-def draw_text(image: np.ndarray, text: str, org: tuple[int, int] = (6, 18), *,
-              color: tuple[int, int, int] = (255, 255, 255), font_scale: float = 0.5) -> np.ndarray:
+def draw_text(
+    image: np.ndarray,
+    text: str,
+    org: tuple[int, int] = (6, 18),
+    *,
+    color: tuple[int, int, int] = (255, 255, 255),
+    font_scale: float = 0.5,
+) -> np.ndarray:
     """Write ``text`` on a black box, its baseline starting at picture pixel ``org``, in place."""
     _check_image(image)
     x, y = int(org[0]), int(org[1])

@@ -11,9 +11,14 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross products of broadcast (..., 3) vectors, as ``np.cross`` without its per-call
     overhead (numpy 2.4: ~45 us for one pair, this ~3 us; it sits in the lookup's path)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
@@ -34,9 +39,14 @@ def matrix_to_rotvec(matrix: np.ndarray) -> np.ndarray:
     trace = np.trace(matrix, axis1=-2, axis2=-1)
     cos = np.clip((trace - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos)
-    axis = np.stack([matrix[..., 2, 1] - matrix[..., 1, 2],
-                     matrix[..., 0, 2] - matrix[..., 2, 0],
-                     matrix[..., 1, 0] - matrix[..., 0, 1]], axis=-1)
+    axis = np.stack(
+        [
+            matrix[..., 2, 1] - matrix[..., 1, 2],
+            matrix[..., 0, 2] - matrix[..., 2, 0],
+            matrix[..., 1, 0] - matrix[..., 0, 1],
+        ],
+        axis=-1,
+    )
     sin = np.sin(theta)
     small = sin < 1e-6
     out = np.where(small[..., None], 0.5 * axis, axis * (theta / np.maximum(2.0 * sin, _EPS))[..., None])

@@ -20,8 +20,9 @@ import numpy as np
 from depthpose.skeleton import N_JOINTS, PARENTS
 
 
-def forward_kinematics(rest_joints: np.ndarray, root_position: np.ndarray,
-                       rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def forward_kinematics(
+    rest_joints: np.ndarray, root_position: np.ndarray, rotations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Joint positions and global rotations of one pose or a batch of poses.
 
     Parameters

@@ -89,9 +89,12 @@ def unpack_array(wire: Any, name: str, dtype: str, shape: tuple[int | None, ...]
     if wire["dtype"] != dtype:
         raise MessageError("array", f"`{name}` must have dtype {dtype}, got {wire['dtype']!r}")
     got = wire["shape"]
-    if (not isinstance(got, list) or len(got) != len(shape)
-            or not all(type(n) is int and n >= 0 for n in got)
-            or any(want is not None and n != want for n, want in zip(got, shape))):
+    if (
+        not isinstance(got, list)
+        or len(got) != len(shape)
+        or not all(type(n) is int and n >= 0 for n in got)
+        or any(want is not None and n != want for n, want in zip(got, shape))
+    ):
         expected = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
         raise MessageError("array", f"`{name}` must have shape {expected}, got {got!r}")
     data = wire["data"]
@@ -140,8 +143,9 @@ def _str(m: dict, name: str, choices: tuple[str, ...] | None = None) -> str:
 
 def _float_map(m: dict, name: str) -> dict[str, float]:
     value = _get(m, name, dict)
-    if not all(isinstance(k, str) and isinstance(v, (float, int)) and not isinstance(v, bool)
-               for k, v in value.items()):
+    if not all(
+        isinstance(k, str) and isinstance(v, (float, int)) and not isinstance(v, bool) for k, v in value.items()
+    ):
         raise MessageError("field", f"`{name}` must map names to numbers")
     return {k: float(v) for k, v in value.items()}
 
@@ -153,8 +157,14 @@ def _intrinsics_to_wire(intrinsics: Intrinsics) -> dict:
 def _intrinsics_from_wire(m: dict) -> Intrinsics:
     wire = _get(m, "intrinsics", dict)
     try:
-        return Intrinsics(fx=_float(wire, "fx"), fy=_float(wire, "fy"), cx=_float(wire, "cx"), cy=_float(wire, "cy"),
-                          width=_int(wire, "width", minimum=1), height=_int(wire, "height", minimum=1))
+        return Intrinsics(
+            fx=_float(wire, "fx"),
+            fy=_float(wire, "fy"),
+            cx=_float(wire, "cx"),
+            cy=_float(wire, "cy"),
+            width=_int(wire, "width", minimum=1),
+            height=_int(wire, "height", minimum=1),
+        )
     except ValueError as exc:
         if isinstance(exc, MessageError):
             raise MessageError(exc.reason, f"`intrinsics`: {exc.detail}") from None
@@ -169,15 +179,14 @@ class JointRotations:
     ``j``'s local rotation of the bone from its parent (see :mod:`depthpose.skeleton`).
     """
 
-    root_position: np.ndarray   # (3,) float64 metres, the HipCenter in the camera frame
-    rotations: np.ndarray       # (20, 3, 3) float64 rotation matrices
+    root_position: np.ndarray  # (3,) float64 metres, the HipCenter in the camera frame
+    rotations: np.ndarray  # (20, 3, 3) float64 rotation matrices
 
 
 def _pose_to_wire(pose: JointRotations | None) -> dict | None:
     if pose is None:
         return None
-    return {"root_position": pack_array(pose.root_position, "<f8"),
-            "rotations": pack_array(pose.rotations, "<f8")}
+    return {"root_position": pack_array(pose.root_position, "<f8"), "rotations": pack_array(pose.rotations, "<f8")}
 
 
 def _optional_pose_from_wire(m: dict, name: str) -> JointRotations | None:
@@ -201,17 +210,21 @@ class _Header:
     """The fields every per-frame message starts with (see the module docstring)."""
 
     camera: str
-    stream: int          # id of the capture run the frame belongs to
-    seq: int             # frame number within the stream, from 0, increasing
-    t_capture_ns: int    # when the frame was captured, Unix time in nanoseconds
+    stream: int  # id of the capture run the frame belongs to
+    seq: int  # frame number within the stream, from 0, increasing
+    t_capture_ns: int  # when the frame was captured, Unix time in nanoseconds
 
     def _header(self) -> dict:
         return {"camera": self.camera, "stream": self.stream, "seq": self.seq, "t_capture_ns": self.t_capture_ns}
 
     @staticmethod
     def _header_from(m: dict) -> dict:
-        return {"camera": _str(m, "camera"), "stream": _int(m, "stream"), "seq": _int(m, "seq"),
-                "t_capture_ns": _int(m, "t_capture_ns")}
+        return {
+            "camera": _str(m, "camera"),
+            "stream": _int(m, "stream"),
+            "seq": _int(m, "seq"),
+            "t_capture_ns": _int(m, "t_capture_ns"),
+        }
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -221,19 +234,26 @@ class FrameMessage(_Header):
     TYPE: ClassVar[str] = "frame"
 
     intrinsics: Intrinsics
-    depth: np.ndarray            # (H, W) uint16 millimetres, 0 = no reading
-    background_id: int = 0       # the background model this frame goes with; 0: none
+    depth: np.ndarray  # (H, W) uint16 millimetres, 0 = no reading
+    background_id: int = 0  # the background model this frame goes with; 0: none
 
     def to_wire(self) -> dict:
-        return {**self._header(), "intrinsics": _intrinsics_to_wire(self.intrinsics),
-                "depth": pack_array(self.depth, "<u2"), "background_id": self.background_id}
+        return {
+            **self._header(),
+            "intrinsics": _intrinsics_to_wire(self.intrinsics),
+            "depth": pack_array(self.depth, "<u2"),
+            "background_id": self.background_id,
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> FrameMessage:
         intrinsics = _intrinsics_from_wire(m)
-        return cls(**cls._header_from(m), intrinsics=intrinsics,
-                   depth=unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape),
-                   background_id=_int(m, "background_id"))
+        return cls(
+            **cls._header_from(m),
+            intrinsics=intrinsics,
+            depth=unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape),
+            background_id=_int(m, "background_id"),
+        )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -243,19 +263,27 @@ class BackgroundMessage:
     TYPE: ClassVar[str] = "background"
 
     camera: str
-    background_id: int           # > 0; frames name the background they go with
+    background_id: int  # > 0; frames name the background they go with
     intrinsics: Intrinsics
-    depth: np.ndarray            # (H, W) uint16 millimetres, the empty scene
+    depth: np.ndarray  # (H, W) uint16 millimetres, the empty scene
 
     def to_wire(self) -> dict:
-        return {"camera": self.camera, "background_id": self.background_id,
-                "intrinsics": _intrinsics_to_wire(self.intrinsics), "depth": pack_array(self.depth, "<u2")}
+        return {
+            "camera": self.camera,
+            "background_id": self.background_id,
+            "intrinsics": _intrinsics_to_wire(self.intrinsics),
+            "depth": pack_array(self.depth, "<u2"),
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> BackgroundMessage:
         intrinsics = _intrinsics_from_wire(m)
-        return cls(camera=_str(m, "camera"), background_id=_int(m, "background_id", minimum=1),
-                   intrinsics=intrinsics, depth=unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape))
+        return cls(
+            camera=_str(m, "camera"),
+            background_id=_int(m, "background_id", minimum=1),
+            intrinsics=intrinsics,
+            depth=unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape),
+        )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -272,20 +300,25 @@ class FeaturesMessage(_Header):
 
     has_person: bool
     intrinsics: Intrinsics
-    cloud: np.ndarray                  # (n, 3) float32 metres, camera frame
-    depth_m: np.ndarray                # (H, W) float32 metres, the prepared depth image (0: none)
-    centroid: np.ndarray               # (3,) float64, the pivot of the normalisation
-    view_angle: float                  # smoothed viewing direction, radians (NaN: no person)
-    extrema: np.ndarray                # (<=20, 3) float64 geodesic extrema, camera frame
-    timings_ms: dict[str, float]       # "prep" and "extrema"
+    cloud: np.ndarray  # (n, 3) float32 metres, camera frame
+    depth_m: np.ndarray  # (H, W) float32 metres, the prepared depth image (0: none)
+    centroid: np.ndarray  # (3,) float64, the pivot of the normalisation
+    view_angle: float  # smoothed viewing direction, radians (NaN: no person)
+    extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema, camera frame
+    timings_ms: dict[str, float]  # "prep" and "extrema"
 
     def to_wire(self) -> dict:
-        return {**self._header(), "has_person": bool(self.has_person),
-                "intrinsics": _intrinsics_to_wire(self.intrinsics),
-                "cloud": pack_array(self.cloud, "<f4"), "depth_m": pack_array(self.depth_m, "<f4"),
-                "centroid": pack_array(self.centroid, "<f8"), "view_angle": float(self.view_angle),
-                "extrema": pack_array(self.extrema, "<f8"),
-                "timings_ms": {k: float(v) for k, v in self.timings_ms.items()}}
+        return {
+            **self._header(),
+            "has_person": bool(self.has_person),
+            "intrinsics": _intrinsics_to_wire(self.intrinsics),
+            "cloud": pack_array(self.cloud, "<f4"),
+            "depth_m": pack_array(self.depth_m, "<f4"),
+            "centroid": pack_array(self.centroid, "<f8"),
+            "view_angle": float(self.view_angle),
+            "extrema": pack_array(self.extrema, "<f8"),
+            "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> FeaturesMessage:
@@ -299,14 +332,23 @@ class FeaturesMessage(_Header):
             raise MessageError("array", f"`cloud` has {len(cloud)} points, more than the image's pixels")
         if len(extrema) > MAX_EXTREMA:
             raise MessageError("array", f"`extrema` holds at most {MAX_EXTREMA} points, got {len(extrema)}")
-        if has_person and not (np.isfinite(centroid).all() and np.isfinite(extrema).all()
-                               and len(extrema) > 0 and np.isfinite(cloud).all()):
-            raise MessageError("field", "with a person, `centroid`, `cloud` and `extrema` must be finite "
-                                        "and `extrema` non-empty")
-        return cls(**cls._header_from(m), has_person=has_person, cloud=cloud, intrinsics=intrinsics,
-                   depth_m=unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape),
-                   centroid=centroid, view_angle=view_angle, extrema=extrema,
-                   timings_ms=_float_map(m, "timings_ms"))
+        if has_person and not (
+            np.isfinite(centroid).all() and np.isfinite(extrema).all() and len(extrema) > 0 and np.isfinite(cloud).all()
+        ):
+            raise MessageError(
+                "field", "with a person, `centroid`, `cloud` and `extrema` must be finite and `extrema` non-empty"
+            )
+        return cls(
+            **cls._header_from(m),
+            has_person=has_person,
+            cloud=cloud,
+            intrinsics=intrinsics,
+            depth_m=unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape),
+            centroid=centroid,
+            view_angle=view_angle,
+            extrema=extrema,
+            timings_ms=_float_map(m, "timings_ms"),
+        )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -315,18 +357,26 @@ class HypothesisMessage(_Header):
 
     TYPE: ClassVar[str] = "hypothesis"
 
-    pose: JointRotations         # the chosen database pose in the camera frame, unrefined
-    previous_seq: int = -1       # seq of the final pose the lookup followed; -1: none
+    pose: JointRotations  # the chosen database pose in the camera frame, unrefined
+    previous_seq: int = -1  # seq of the final pose the lookup followed; -1: none
     lookup_ms: float = 0.0
 
     def to_wire(self) -> dict:
-        return {**self._header(), "pose": _pose_to_wire(self.pose), "previous_seq": self.previous_seq,
-                "lookup_ms": float(self.lookup_ms)}
+        return {
+            **self._header(),
+            "pose": _pose_to_wire(self.pose),
+            "previous_seq": self.previous_seq,
+            "lookup_ms": float(self.lookup_ms),
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> HypothesisMessage:
-        return cls(**cls._header_from(m), pose=_pose_from_wire(m, "pose"),
-                   previous_seq=_int(m, "previous_seq", minimum=-1), lookup_ms=_float(m, "lookup_ms"))
+        return cls(
+            **cls._header_from(m),
+            pose=_pose_from_wire(m, "pose"),
+            previous_seq=_int(m, "previous_seq", minimum=-1),
+            lookup_ms=_float(m, "lookup_ms"),
+        )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -339,29 +389,39 @@ class PoseMessage(_Header):
 
     TYPE: ClassVar[str] = "pose"
 
-    t_pose_ns: int                     # when fusion published it, Unix time in nanoseconds
-    latency_ms: float                  # (t_pose_ns - t_capture_ns) / 1e6
+    t_pose_ns: int  # when fusion published it, Unix time in nanoseconds
+    latency_ms: float  # (t_pose_ns - t_capture_ns) / 1e6
     has_person: bool
-    joints: np.ndarray                 # (20, 3) float64 metres
-    states: tuple[str, ...]            # per joint: "tracked", "inferred" or "not_tracked"
-    winner: str                        # "local", "database" or "none"
-    local_only: bool                   # no database hypothesis took part (`note` says why)
-    carried: bool                      # `pose` is followed into the next frame (False: lost or no person)
-    pose: JointRotations | None        # root position (3,) and rotations (20, 3, 3) of the final pose
-    view_angle: float                  # smoothed viewing direction, radians (NaN: no person)
-    extrema: np.ndarray                # (<=20, 3) float64 geodesic extrema, camera frame
+    joints: np.ndarray  # (20, 3) float64 metres
+    states: tuple[str, ...]  # per joint: "tracked", "inferred" or "not_tracked"
+    winner: str  # "local", "database" or "none"
+    local_only: bool  # no database hypothesis took part (`note` says why)
+    carried: bool  # `pose` is followed into the next frame (False: lost or no person)
+    pose: JointRotations | None  # root position (3,) and rotations (20, 3, 3) of the final pose
+    view_angle: float  # smoothed viewing direction, radians (NaN: no person)
+    extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema, camera frame
     scores: dict[str, tuple[float, float]] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
     def to_wire(self) -> dict:
-        return {**self._header(), "t_pose_ns": self.t_pose_ns, "latency_ms": float(self.latency_ms),
-                "has_person": bool(self.has_person), "joints": pack_array(self.joints, "<f8"),
-                "states": list(self.states), "winner": self.winner, "local_only": bool(self.local_only),
-                "carried": bool(self.carried), "pose": _pose_to_wire(self.pose),
-                "view_angle": float(self.view_angle), "extrema": pack_array(self.extrema, "<f8"),
-                "scores": {k: [float(a), float(b)] for k, (a, b) in self.scores.items()},
-                "timings_ms": {k: float(v) for k, v in self.timings_ms.items()}, "note": self.note}
+        return {
+            **self._header(),
+            "t_pose_ns": self.t_pose_ns,
+            "latency_ms": float(self.latency_ms),
+            "has_person": bool(self.has_person),
+            "joints": pack_array(self.joints, "<f8"),
+            "states": list(self.states),
+            "winner": self.winner,
+            "local_only": bool(self.local_only),
+            "carried": bool(self.carried),
+            "pose": _pose_to_wire(self.pose),
+            "view_angle": float(self.view_angle),
+            "extrema": pack_array(self.extrema, "<f8"),
+            "scores": {k: [float(a), float(b)] for k, (a, b) in self.scores.items()},
+            "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
+            "note": self.note,
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> PoseMessage:
@@ -369,22 +429,34 @@ class PoseMessage(_Header):
         if len(states) != N_JOINTS or not all(s in TRACKING_STATES for s in states):
             raise MessageError("field", f"`states` must be {N_JOINTS} of {', '.join(TRACKING_STATES)}")
         scores = _get(m, "scores", dict)
-        if not all(isinstance(k, str) and isinstance(v, list) and len(v) == 2
-                   and all(isinstance(x, (float, int)) and not isinstance(x, bool) for x in v)
-                   for k, v in scores.items()):
+        if not all(
+            isinstance(k, str)
+            and isinstance(v, list)
+            and len(v) == 2
+            and all(isinstance(x, (float, int)) and not isinstance(x, bool) for x in v)
+            for k, v in scores.items()
+        ):
             raise MessageError("field", "`scores` must map hypothesis names to two numbers")
         extrema = unpack_array(m.get("extrema"), "extrema", "<f8", (None, 3))
         if len(extrema) > MAX_EXTREMA:
             raise MessageError("array", f"`extrema` holds at most {MAX_EXTREMA} points, got {len(extrema)}")
-        return cls(**cls._header_from(m), t_pose_ns=_int(m, "t_pose_ns"), latency_ms=_float(m, "latency_ms"),
-                   has_person=_get(m, "has_person", bool),
-                   joints=unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3)),
-                   states=tuple(states), winner=_str(m, "winner", WINNERS),
-                   local_only=_get(m, "local_only", bool), carried=_get(m, "carried", bool),
-                   pose=_optional_pose_from_wire(m, "pose"),
-                   view_angle=_float(m, "view_angle", finite=False), extrema=extrema,
-                   scores={k: (float(a), float(b)) for k, (a, b) in scores.items()},
-                   timings_ms=_float_map(m, "timings_ms"), note=_str(m, "note"))
+        return cls(
+            **cls._header_from(m),
+            t_pose_ns=_int(m, "t_pose_ns"),
+            latency_ms=_float(m, "latency_ms"),
+            has_person=_get(m, "has_person", bool),
+            joints=unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3)),
+            states=tuple(states),
+            winner=_str(m, "winner", WINNERS),
+            local_only=_get(m, "local_only", bool),
+            carried=_get(m, "carried", bool),
+            pose=_optional_pose_from_wire(m, "pose"),
+            view_angle=_float(m, "view_angle", finite=False),
+            extrema=extrema,
+            scores={k: (float(a), float(b)) for k, (a, b) in scores.items()},
+            timings_ms=_float_map(m, "timings_ms"),
+            note=_str(m, "note"),
+        )
 
     @property
     def carried_pose(self) -> JointRotations | None:
@@ -403,14 +475,21 @@ class MetricsMessage:
     camera: str
     pid: int
     uptime_s: float
-    counters: dict[str, int]                     # received, dropped, rejected, published, ... per input
-    rejected: dict[str, int]                     # per reason of REASONS
-    timings_ms: dict[str, dict[str, float]]      # name -> {"n", "p50", "p99"} over a recent window
+    counters: dict[str, int]  # received, dropped, rejected, published, ... per input
+    rejected: dict[str, int]  # per reason of REASONS
+    timings_ms: dict[str, dict[str, float]]  # name -> {"n", "p50", "p99"} over a recent window
 
     def to_wire(self) -> dict:
-        return {"service": self.service, "instance": self.instance, "camera": self.camera, "pid": self.pid,
-                "uptime_s": float(self.uptime_s), "counters": dict(self.counters), "rejected": dict(self.rejected),
-                "timings_ms": {k: {s: float(x) for s, x in v.items()} for k, v in self.timings_ms.items()}}
+        return {
+            "service": self.service,
+            "instance": self.instance,
+            "camera": self.camera,
+            "pid": self.pid,
+            "uptime_s": float(self.uptime_s),
+            "counters": dict(self.counters),
+            "rejected": dict(self.rejected),
+            "timings_ms": {k: {s: float(x) for s, x in v.items()} for k, v in self.timings_ms.items()},
+        }
 
     @classmethod
     def from_wire(cls, m: dict) -> MetricsMessage:
@@ -423,13 +502,22 @@ class MetricsMessage:
         timings = _get(m, "timings_ms", dict)
         if not all(isinstance(v, dict) for v in timings.values()):
             raise MessageError("field", "`timings_ms` must map names to maps")
-        return cls(service=_str(m, "service"), instance=_str(m, "instance"), camera=_str(m, "camera"),
-                   pid=_int(m, "pid"), uptime_s=_float(m, "uptime_s"), **counts,
-                   timings_ms={k: _float_map(timings, k) for k in timings})
+        return cls(
+            service=_str(m, "service"),
+            instance=_str(m, "instance"),
+            camera=_str(m, "camera"),
+            pid=_int(m, "pid"),
+            uptime_s=_float(m, "uptime_s"),
+            **counts,
+            timings_ms={k: _float_map(timings, k) for k in timings},
+        )
 
 
-MESSAGE_TYPES: dict[str, type] = {cls.TYPE: cls for cls in (FrameMessage, BackgroundMessage, FeaturesMessage,
-                                                           HypothesisMessage, PoseMessage, MetricsMessage)}
+MESSAGE_TYPES: dict[str, type] = {
+    cls.TYPE: cls
+    for cls in (FrameMessage, BackgroundMessage, FeaturesMessage, HypothesisMessage, PoseMessage, MetricsMessage)
+}
+
 
 class Message(Protocol):
     """What every message type of :data:`MESSAGE_TYPES` has."""
@@ -449,8 +537,7 @@ def encode(message: Message) -> bytes:
     """The msgpack bytes of a message (one of :data:`MESSAGE_TYPES`)."""
     if not isinstance(message, tuple(MESSAGE_TYPES.values())):
         raise TypeError(f"not a message: {type(message).__name__}")
-    return msgpack.packb({"schema": SCHEMA_VERSION, "type": message.TYPE, **message.to_wire()},
-                         use_bin_type=True)
+    return msgpack.packb({"schema": SCHEMA_VERSION, "type": message.TYPE, **message.to_wire()}, use_bin_type=True)
 
 
 def decode(payload: bytes, kind: type[M]) -> M:
@@ -459,7 +546,7 @@ def decode(payload: bytes, kind: type[M]) -> M:
         raise MessageError("malformed", f"{len(payload)} bytes, more than the {MAX_MESSAGE_BYTES} accepted")
     try:
         m = msgpack.unpackb(payload, raw=False, strict_map_key=True, **_LIMITS)
-    except Exception as exc:            # msgpack raises ValueError, ExtraData, FormatError, StackError, ...
+    except Exception as exc:  # msgpack raises ValueError, ExtraData, FormatError, StackError, ...
         raise MessageError("malformed", f"not msgpack: {type(exc).__name__}: {exc}") from None
     if not isinstance(m, dict):
         raise MessageError("malformed", f"a message is a map, got {type(m).__name__}")

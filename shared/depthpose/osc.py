@@ -43,11 +43,26 @@ log = logging.getLogger(__name__)
 
 #: OSCeleton's name of each depthpose (Kinect SDK) joint; "l_" is the person's left.
 OSCELETON_NAMES: dict[str, str] = {
-    "HipCenter": "waist", "Spine": "torso", "ShoulderCenter": "neck", "Head": "head",
-    "ShoulderLeft": "l_shoulder", "ElbowLeft": "l_elbow", "WristLeft": "l_wrist", "HandLeft": "l_hand",
-    "ShoulderRight": "r_shoulder", "ElbowRight": "r_elbow", "WristRight": "r_wrist", "HandRight": "r_hand",
-    "HipLeft": "l_hip", "KneeLeft": "l_knee", "AnkleLeft": "l_ankle", "FootLeft": "l_foot",
-    "HipRight": "r_hip", "KneeRight": "r_knee", "AnkleRight": "r_ankle", "FootRight": "r_foot",
+    "HipCenter": "waist",
+    "Spine": "torso",
+    "ShoulderCenter": "neck",
+    "Head": "head",
+    "ShoulderLeft": "l_shoulder",
+    "ElbowLeft": "l_elbow",
+    "WristLeft": "l_wrist",
+    "HandLeft": "l_hand",
+    "ShoulderRight": "r_shoulder",
+    "ElbowRight": "r_elbow",
+    "WristRight": "r_wrist",
+    "HandRight": "r_hand",
+    "HipLeft": "l_hip",
+    "KneeLeft": "l_knee",
+    "AnkleLeft": "l_ankle",
+    "FootLeft": "l_foot",
+    "HipRight": "r_hip",
+    "KneeRight": "r_knee",
+    "AnkleRight": "r_ankle",
+    "FootRight": "r_foot",
 }
 
 COORDINATES: tuple[str, ...] = ("normalised", "raw")
@@ -107,7 +122,7 @@ class OscSettings:
     """How poses become OSC packets."""
 
     coordinates: str = "normalised"
-    bundle: bool = True                 # the joints of a pose in one bundle (OSCeleton does)
+    bundle: bool = True  # the joints of a pose in one bundle (OSCeleton does)
     #: A camera whose poses stop for this long loses its user (seconds).
     lost_after_s: float = 1.0
     #: Joints in these states are sent (OSCeleton leaves out joints it is unsure of).
@@ -138,8 +153,8 @@ class OscBridge:
         self.settings = settings
         family = socket.getaddrinfo(target[0], target[1], type=socket.SOCK_DGRAM)[0][0]
         self._socket = socket.socket(family, socket.SOCK_DGRAM)
-        self._users: dict[str, int] = {}          # camera -> user id
-        self._tracked: dict[str, float] = {}      # camera -> when its person was last seen
+        self._users: dict[str, int] = {}  # camera -> user id
+        self._tracked: dict[str, float] = {}  # camera -> when its person was last seen
         self.sent = 0
 
     def user(self, camera: str) -> int:
@@ -156,10 +171,13 @@ class OscBridge:
             self._tracked[pose.camera] = now
         elif self._tracked.pop(pose.camera, None) is not None:
             events.append(encode_message("/lost_user", user))
-        joints = [encode_message("/joint", OSCELETON_NAMES[j.name], user,
-                                 *osc_coordinates(j.position, self.settings.coordinates))
-                  for j in pose.joints
-                  if pose.has_person and j.position is not None and j.state in self.settings.states]
+        joints = [
+            encode_message(
+                "/joint", OSCELETON_NAMES[j.name], user, *osc_coordinates(j.position, self.settings.coordinates)
+            )
+            for j in pose.joints
+            if pose.has_person and j.position is not None and j.state in self.settings.states
+        ]
         return self._pack(events, joints)
 
     def _pack(self, events: list[bytes], joints: list[bytes]) -> list[bytes]:
@@ -176,8 +194,12 @@ class OscBridge:
         lost = [c for c, seen in self._tracked.items() if now - seen > self.settings.lost_after_s]
         for camera in lost:
             del self._tracked[camera]
-            log.info("osc: camera %s sent no pose for %.1f s; user %d lost", camera, self.settings.lost_after_s,
-                     self._users[camera])
+            log.info(
+                "osc: camera %s sent no pose for %.1f s; user %d lost",
+                camera,
+                self.settings.lost_after_s,
+                self._users[camera],
+            )
         self._send(self._pack([encode_message("/lost_user", self._users[c]) for c in lost], []))
 
     def _send(self, packets: list[bytes]) -> None:
@@ -185,7 +207,7 @@ class OscBridge:
             try:
                 self._socket.sendto(packet, self.target)
                 self.sent += 1
-            except OSError as exc:          # nobody listens (ICMP unreachable) or the network is down
+            except OSError as exc:  # nobody listens (ICMP unreachable) or the network is down
                 log.debug("osc: sending to %s failed: %s", self.target, exc)
 
     def close(self) -> None:

@@ -52,9 +52,9 @@ class Frame:
     """One frame of a :class:`Recording`."""
 
     index: int
-    timestamp: float               # seconds
-    depth: np.ndarray              # (H, W) uint16 millimetres, 0 = no reading
-    joints: np.ndarray | None      # (20, 3) float32 metres, camera frame; None without ground truth
+    timestamp: float  # seconds
+    depth: np.ndarray  # (H, W) uint16 millimetres, 0 = no reading
+    joints: np.ndarray | None  # (20, 3) float32 metres, camera frame; None without ground truth
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,8 +91,9 @@ class Recording:
     def __post_init__(self) -> None:
         depth = np.asarray(self.depth)
         if depth.dtype != np.uint16 or depth.ndim != 3 or min(depth.shape) < 1:
-            raise RecordingError(f"`depth` must be (T, H, W) uint16 millimetres with T >= 1, "
-                                 f"got {depth.shape} {depth.dtype}")
+            raise RecordingError(
+                f"`depth` must be (T, H, W) uint16 millimetres with T >= 1, got {depth.shape} {depth.dtype}"
+            )
         n, height, width = depth.shape
         timestamps = np.asarray(self.timestamps)
         if not np.issubdtype(timestamps.dtype, np.number) or timestamps.shape != (n,):
@@ -102,33 +103,39 @@ class Recording:
             raise RecordingError("`timestamps` must be finite")
         if n > 1 and not np.all(np.diff(timestamps) > 0):
             k = int(np.flatnonzero(np.diff(timestamps) <= 0)[0])
-            raise RecordingError(f"`timestamps` must increase: frame {k + 1} at {timestamps[k + 1]} s "
-                                 f"follows {timestamps[k]} s")
+            raise RecordingError(
+                f"`timestamps` must increase: frame {k + 1} at {timestamps[k + 1]} s follows {timestamps[k]} s"
+            )
         if not isinstance(self.intrinsics, Intrinsics):
             raise RecordingError(f"`intrinsics` must be an Intrinsics, got {type(self.intrinsics).__name__}")
         if self.intrinsics.shape != (height, width):
-            raise RecordingError(f"`intrinsics` are for {self.intrinsics.width}x{self.intrinsics.height} "
-                                 f"images, the depth is {width}x{height}")
+            raise RecordingError(
+                f"`intrinsics` are for {self.intrinsics.width}x{self.intrinsics.height} "
+                f"images, the depth is {width}x{height}"
+            )
         background = self.background
         if background is not None:
             background = np.asarray(background)
             if background.dtype != np.uint16 or background.shape != (height, width):
-                raise RecordingError(f"`background` must be ({height}, {width}) uint16, "
-                                     f"got {background.shape} {background.dtype}")
+                raise RecordingError(
+                    f"`background` must be ({height}, {width}) uint16, got {background.shape} {background.dtype}"
+                )
         joints = self.joints
         if joints is not None:
             joints = np.asarray(joints)
             if not np.issubdtype(joints.dtype, np.floating) or joints.shape != (n, N_JOINTS, 3):
-                raise RecordingError(f"`joints` must be ({n}, {N_JOINTS}, 3) float metres, "
-                                     f"got {joints.shape} {joints.dtype}")
+                raise RecordingError(
+                    f"`joints` must be ({n}, {N_JOINTS}, 3) float metres, got {joints.shape} {joints.dtype}"
+                )
             joints = joints.astype(np.float32)
         if not isinstance(self.meta, dict):
             raise RecordingError(f"`meta` must be a dict, got {type(self.meta).__name__}")
         try:
             json.dumps(self.meta, allow_nan=False)
         except (TypeError, ValueError) as exc:
-            raise RecordingError(f"`meta` must be JSON-serialisable (standard JSON, no NaN or "
-                                 f"infinity): {exc}") from None
+            raise RecordingError(
+                f"`meta` must be JSON-serialisable (standard JSON, no NaN or infinity): {exc}"
+            ) from None
         object.__setattr__(self, "depth", depth)
         object.__setattr__(self, "timestamps", timestamps)
         object.__setattr__(self, "background", background)
@@ -153,8 +160,7 @@ class Recording:
         if not -n <= index < n:
             raise IndexError(f"frame {index} out of range: the recording has {n} frames (0..{n - 1})")
         k = int(index) % n
-        return Frame(k, float(self.timestamps[k]), self.depth[k],
-                     None if self.joints is None else self.joints[k])
+        return Frame(k, float(self.timestamps[k]), self.depth[k], None if self.joints is None else self.joints[k])
 
     def __iter__(self) -> Iterator[Frame]:
         return (self[k] for k in range(len(self)))
@@ -220,10 +226,16 @@ class Recording:
         if version.shape != () or not np.issubdtype(version.dtype, np.integer):
             raise RecordingError(f"format_version must be an integer, got {version.shape} {version.dtype}")
         if int(version) != FORMAT_VERSION:
-            raise RecordingError(f"unknown format version {int(version)} (this depthpose reads version "
-                                 f"{FORMAT_VERSION})")
-        for key, dtype in (("depth", np.uint16), ("timestamps", np.float64), ("intrinsics", np.float64),
-                           ("background", np.uint16), ("joints", np.float32)):
+            raise RecordingError(
+                f"unknown format version {int(version)} (this depthpose reads version {FORMAT_VERSION})"
+            )
+        for key, dtype in (
+            ("depth", np.uint16),
+            ("timestamps", np.float64),
+            ("intrinsics", np.float64),
+            ("background", np.uint16),
+            ("joints", np.float32),
+        ):
             if key in arrays and arrays[key].dtype != dtype:
                 raise RecordingError(f"{key} must be {np.dtype(dtype)}, got {arrays[key].dtype}")
         depth = arrays["depth"]
@@ -247,12 +259,22 @@ class Recording:
         joints = arrays.get("joints")
         names = arrays.get("joint_names")
         if (joints is None) != (names is None):
-            raise RecordingError("joints and joint_names go together; the file has only "
-                                 + ("joints" if names is None else "joint_names"))
+            raise RecordingError(
+                "joints and joint_names go together; the file has only "
+                + ("joints" if names is None else "joint_names")
+            )
         if names is not None and tuple(str(n) for n in np.atleast_1d(names)) != JOINT_NAMES:
-            raise RecordingError(f"joint_names must be depthpose.skeleton.JOINT_NAMES "
-                                 f"({', '.join(JOINT_NAMES[:3])}, ...), got {list(np.atleast_1d(names))}")
+            raise RecordingError(
+                f"joint_names must be depthpose.skeleton.JOINT_NAMES "
+                f"({', '.join(JOINT_NAMES[:3])}, ...), got {list(np.atleast_1d(names))}"
+            )
         for key in sorted(set(arrays) - set(_REQUIRED) - {"background", "joints", "joint_names"}):
             log.debug("ignoring unknown array %r", key)
-        return cls(depth=depth, timestamps=arrays["timestamps"], intrinsics=intrinsics,
-                   background=arrays.get("background"), joints=joints, meta=meta)
+        return cls(
+            depth=depth,
+            timestamps=arrays["timestamps"],
+            intrinsics=intrinsics,
+            background=arrays.get("background"),
+            joints=joints,
+            meta=meta,
+        )

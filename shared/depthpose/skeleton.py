@@ -14,23 +14,51 @@ from __future__ import annotations
 import numpy as np
 
 JOINT_NAMES: tuple[str, ...] = (
-    "HipCenter", "Spine", "ShoulderCenter", "Head",
-    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
-    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
-    "HipRight", "KneeRight", "AnkleRight", "FootRight",
+    "HipCenter",
+    "Spine",
+    "ShoulderCenter",
+    "Head",
+    "ShoulderLeft",
+    "ElbowLeft",
+    "WristLeft",
+    "HandLeft",
+    "ShoulderRight",
+    "ElbowRight",
+    "WristRight",
+    "HandRight",
+    "HipLeft",
+    "KneeLeft",
+    "AnkleLeft",
+    "FootLeft",
+    "HipRight",
+    "KneeRight",
+    "AnkleRight",
+    "FootRight",
 )
 N_JOINTS = len(JOINT_NAMES)
 JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINT_NAMES)}
 
 _PARENT_NAMES: dict[str, str | None] = {
-    "HipCenter": None, "Spine": "HipCenter", "ShoulderCenter": "Spine", "Head": "ShoulderCenter",
-    "ShoulderLeft": "ShoulderCenter", "ElbowLeft": "ShoulderLeft",
-    "WristLeft": "ElbowLeft", "HandLeft": "WristLeft",
-    "ShoulderRight": "ShoulderCenter", "ElbowRight": "ShoulderRight",
-    "WristRight": "ElbowRight", "HandRight": "WristRight",
-    "HipLeft": "HipCenter", "KneeLeft": "HipLeft", "AnkleLeft": "KneeLeft", "FootLeft": "AnkleLeft",
-    "HipRight": "HipCenter", "KneeRight": "HipRight", "AnkleRight": "KneeRight", "FootRight": "AnkleRight",
+    "HipCenter": None,
+    "Spine": "HipCenter",
+    "ShoulderCenter": "Spine",
+    "Head": "ShoulderCenter",
+    "ShoulderLeft": "ShoulderCenter",
+    "ElbowLeft": "ShoulderLeft",
+    "WristLeft": "ElbowLeft",
+    "HandLeft": "WristLeft",
+    "ShoulderRight": "ShoulderCenter",
+    "ElbowRight": "ShoulderRight",
+    "WristRight": "ElbowRight",
+    "HandRight": "WristRight",
+    "HipLeft": "HipCenter",
+    "KneeLeft": "HipLeft",
+    "AnkleLeft": "KneeLeft",
+    "FootLeft": "AnkleLeft",
+    "HipRight": "HipCenter",
+    "KneeRight": "HipRight",
+    "AnkleRight": "KneeRight",
+    "FootRight": "AnkleRight",
 }
 #: Parent index of every joint, -1 for the root; parents come before children.
 PARENTS: np.ndarray = np.array(

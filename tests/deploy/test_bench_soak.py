@@ -9,10 +9,17 @@ from depthpose.services.commands.bench_soak import Sample, drop_summary, memory_
 
 def samples(n: int = 31, period_s: float = 10.0, *, rss, late) -> list[Sample]:
     """``n`` samples ``period_s`` apart; ``rss(t)`` and ``late(t)`` give memory and a drop count."""
-    return [Sample(t_s=k * period_s, rss_mb={"features": rss(k * period_s)},
-                   counters={"capture": {"late": late(k * period_s)}, "features": {"frame_dropped": 7}},
-                   poses=300 - (k % 2), interval_s=period_s if k else 0.0, gateway_ok=True)
-            for k in range(n)]
+    return [
+        Sample(
+            t_s=k * period_s,
+            rss_mb={"features": rss(k * period_s)},
+            counters={"capture": {"late": late(k * period_s)}, "features": {"frame_dropped": 7}},
+            poses=300 - (k % 2),
+            interval_s=period_s if k else 0.0,
+            gateway_ok=True,
+        )
+        for k in range(n)
+    ]
 
 
 def test_the_memory_trend_is_the_growth_per_minute():
@@ -29,8 +36,8 @@ def test_growing_drops_show_in_the_last_third():
     late = summary["capture_late"]
     assert late["total"] == 60 and late["first_third_per_min"] == 0
     assert late["last_third_per_min"] == pytest.approx(36.0)
-    assert summary["features_frames_dropped"]["total"] == 0        # a constant count is no new drop
-    assert summary["lookup_features_dropped"]["total"] == 0        # a counter never reported
+    assert summary["features_frames_dropped"]["total"] == 0  # a constant count is no new drop
+    assert summary["lookup_features_dropped"]["total"] == 0  # a counter never reported
 
 
 def test_the_rate_is_poses_per_second_per_interval():

@@ -50,8 +50,9 @@ def compose_config(*files: Path, env: dict[str, str] | None = None) -> dict:
     for path in files:
         argv += ["-f", str(path)]
     clean = {k: v for k, v in os.environ.items() if not k.startswith(("DEPTHPOSE_", "COMPOSE_"))}
-    result = subprocess.run([*argv, "config"], capture_output=True, text=True, cwd=REPO,
-                            env={**clean, **(env or {})}, timeout=60)
+    result = subprocess.run(
+        [*argv, "config"], capture_output=True, text=True, cwd=REPO, env={**clean, **(env or {})}, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     return yaml.safe_load(result.stdout)
 
@@ -79,9 +80,9 @@ def ports(service: dict) -> list[tuple[str, int, int]]:
     """(host address, published port, container port) of each port of a service."""
     found = []
     for entry in service.get("ports", []):
-        if isinstance(entry, dict):               # docker compose v2 prints the long syntax
+        if isinstance(entry, dict):  # docker compose v2 prints the long syntax
             found.append((entry.get("host_ip", ""), int(entry["published"]), int(entry["target"])))
-        else:                                     # docker-compose 1.x: [ADDRESS:]PUBLISHED:TARGET[/PROTO]
+        else:  # docker-compose 1.x: [ADDRESS:]PUBLISHED:TARGET[/PROTO]
             *address, published, target = entry.split("/")[0].split(":")
             found.append((":".join(address), int(published), int(target)))
     return found
@@ -102,7 +103,7 @@ def mounts(service: dict) -> dict[str, str]:
 def image_path(path: str) -> Path:
     """The repository file the image holds at ``path`` (under /etc/depthpose/zenoh)."""
     assert path.startswith(IMAGE_ZENOH_DIR + "/"), path
-    return DEPLOY / "zenoh" / path[len(IMAGE_ZENOH_DIR) + 1:]
+    return DEPLOY / "zenoh" / path[len(IMAGE_ZENOH_DIR) + 1 :]
 
 
 def resolved(service: dict) -> tuple[str, argparse.Namespace, argparse.Namespace]:
@@ -113,10 +114,17 @@ def resolved(service: dict) -> tuple[str, argparse.Namespace, argparse.Namespace
     module = importlib.import_module(SERVICES[args.service])
     environ = dict(service["environment"])
     environ["DEPTHPOSE_CONFIG"] = str(image_path(environ["DEPTHPOSE_CONFIG"]))
-    explicit = {k: v for k, v in vars(args).items()
-                if k not in ("func", "command", "service", "data", "verbose", "config")}
-    ns = resolve_options(module.add_options, argparse.Namespace(**explicit), section=args.service,
-                         environ=environ, shared_options=bus.add_node_options, sections=(*SERVICES, "router"))
+    explicit = {
+        k: v for k, v in vars(args).items() if k not in ("func", "command", "service", "data", "verbose", "config")
+    }
+    ns = resolve_options(
+        module.add_options,
+        argparse.Namespace(**explicit),
+        section=args.service,
+        environ=environ,
+        shared_options=bus.add_node_options,
+        sections=(*SERVICES, "router"),
+    )
     return args.service, args, ns
 
 
@@ -150,7 +158,7 @@ def test_every_service_is_a_zenoh_client_of_the_router_by_its_service_name(varia
         assert settings.mode == "client" and settings.connect == (f"{scheme}/router:7447",), name
         assert settings.zenoh_config == Path(IMAGE_ZENOH_DIR) / zenoh_file and not settings.shared_memory
         loaded = json.loads(str(zenoh.Config.from_file(str(image_path(str(settings.zenoh_config))))))
-        assert loaded["mode"] == "client" and loaded["connect"]["timeout_ms"] == -1    # waits for the router
+        assert loaded["mode"] == "client" and loaded["connect"]["timeout_ms"] == -1  # waits for the router
         assert service["depends_on"]["router"]["condition"] == "service_started"
         assert service["restart"] == "unless-stopped" and service["init"] is True
         assert {"/data", "/cache"} <= set(mounts(service))
@@ -163,7 +171,7 @@ def test_health_checks_look_for_each_service_s_own_token(plain):
         if name == "gateway":
             assert "http://127.0.0.1:8000/health" in check["test"][-1]
             continue
-        args = build_parser().parse_args(check["test"][2:])        # after CMD, depthpose
+        args = build_parser().parse_args(check["test"][2:])  # after CMD, depthpose
         assert args.command == "health" and args.this_host
         assert args.services == [name.split("-")[0]]
         assert service["environment"]["DEPTHPOSE_CAMERA_ID"] == name.split("-")[1]
@@ -190,7 +198,7 @@ def test_the_profile_sets_the_number_of_cameras(plain, cameras):
         per_camera.setdefault(ns.camera_id, []).append(kind)
     assert {c: sorted(k) for c, k in per_camera.items()} == {c: sorted(PIPELINE) for c in ids}
     seeds = {resolved(plain["services"][f"capture-{c}"])[2].seed for c in ids}
-    assert len(seeds) == cameras                      # the simulated cameras differ
+    assert len(seeds) == cameras  # the simulated cameras differ
 
 
 def test_the_tls_variant_runs_the_access_control_router_and_mounts_each_identity(tls):
@@ -199,14 +207,17 @@ def test_the_tls_variant_runs_the_access_control_router_and_mounts_each_identity
     assert config.name == "router-acl.json5"
     tls_keys = json.loads(str(zenoh.Config.from_file(str(config))))["transport"]["link"]["tls"]
     assert {tls_keys[k] for k in ("root_ca_certificate", "listen_certificate", "listen_private_key")} <= set(
-        mounts(router))
+        mounts(router)
+    )
     client_tls = json.loads(str(zenoh.Config.from_file(str(DEPLOY / "zenoh" / "client-tls.json5"))))
-    wanted = {client_tls["transport"]["link"]["tls"][k]
-              for k in ("root_ca_certificate", "connect_certificate", "connect_private_key")}
+    wanted = {
+        client_tls["transport"]["link"]["tls"][k]
+        for k in ("root_ca_certificate", "connect_certificate", "connect_private_key")
+    }
     for name, service in depthpose_services(tls).items():
         mounted = mounts(service)
         assert wanted <= set(mounted), name
-        assert Path(mounted["/etc/depthpose/certs/client.pem"]).name == f"{name.split('-')[0]}.pem"   # its own
+        assert Path(mounted["/etc/depthpose/certs/client.pem"]).name == f"{name.split('-')[0]}.pem"  # its own
 
 
 # ----------------------------------------------------------------------------- zenoh configs
@@ -214,10 +225,16 @@ def test_the_tls_variant_runs_the_access_control_router_and_mounts_each_identity
 
 def test_every_zenoh_config_is_valid_for_the_installed_zenoh():
     files = sorted((DEPLOY / "zenoh").glob("*.json5"))
-    assert {f.name for f in files} >= {"router.json5", "client.json5", "peer.json5", "router-tls.json5",
-                                       "client-tls.json5", "router-acl.json5"}
+    assert {f.name for f in files} >= {
+        "router.json5",
+        "client.json5",
+        "peer.json5",
+        "router-tls.json5",
+        "client-tls.json5",
+        "router-acl.json5",
+    }
     for path in files:
-        loaded = json.loads(str(zenoh.Config.from_file(str(path))))       # unknown keys are refused
+        loaded = json.loads(str(zenoh.Config.from_file(str(path))))  # unknown keys are refused
         assert loaded["scouting"]["multicast"]["enabled"] is False, path.name
         assert loaded["scouting"]["gossip"]["enabled"] is False, path.name
         if "tls" in path.name or "acl" in path.name:
@@ -256,7 +273,7 @@ def test_the_dockerfile_is_multi_stage_and_its_final_stage_runs_unprivileged_wit
     runs = " ".join(a for i, a in final if i == "RUN")
     for tool in ("apt-get install", "gcc", "build-essential", "pip install", "make "):
         assert tool not in runs, tool
-    assert "pip uninstall" in runs                     # the base image's installers leave too
+    assert "pip uninstall" in runs  # the base image's installers leave too
     assert any(i == "COPY" and a.startswith("--from=") for i, a in final)
     volumes = " ".join(a for i, a in final if i == "VOLUME")
     env = " ".join(a for i, a in final if i == "ENV")
@@ -265,9 +282,12 @@ def test_the_dockerfile_is_multi_stage_and_its_final_stage_runs_unprivileged_wit
 
 
 def test_the_dockerfile_copies_what_exists_and_what_the_build_context_keeps():
-    ignore = [line.strip() for line in (REPO / ".dockerignore").read_text().splitlines()
-              if line.strip() and not line.startswith("#")]
-    assert ignore[0] == "*"                            # an allow-list: nothing else reaches the daemon
+    ignore = [
+        line.strip()
+        for line in (REPO / ".dockerignore").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    assert ignore[0] == "*"  # an allow-list: nothing else reaches the daemon
     kept = {line[1:].rstrip("/") for line in ignore if line.startswith("!")}
     for stage in dockerfile_stages(DEPLOY / "Dockerfile")[1:]:
         for instruction, arguments in stage:
@@ -277,8 +297,12 @@ def test_the_dockerfile_copies_what_exists_and_what_the_build_context_keeps():
             for source in sources:
                 assert (REPO / source).exists(), source
                 assert source.rstrip("/") in kept, f"{source} is not in .dockerignore's allow-list"
-    copied_zenoh = [a for s in dockerfile_stages(DEPLOY / "Dockerfile") for i, a in s
-                    if i == "COPY" and a.startswith("deploy/zenoh ")]
+    copied_zenoh = [
+        a
+        for s in dockerfile_stages(DEPLOY / "Dockerfile")
+        for i, a in s
+        if i == "COPY" and a.startswith("deploy/zenoh ")
+    ]
     assert copied_zenoh == [f"deploy/zenoh {IMAGE_ZENOH_DIR}"]
 
 
@@ -291,9 +315,11 @@ def stand_in(tmp_path):
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     script = bin_dir / "depthpose"
-    script.write_text('#!/bin/sh\necho "$*" >> "$CALLS"\n'
-                      'if [ "$1 $2" = "data check" ]; then [ -f "$DEPTHPOSE_DATA/fetched" ]; exit; fi\n'
-                      'if [ "$1 $2" = "data fetch" ]; then touch "$DEPTHPOSE_DATA/fetched"; fi\n')
+    script.write_text(
+        '#!/bin/sh\necho "$*" >> "$CALLS"\n'
+        'if [ "$1 $2" = "data check" ]; then [ -f "$DEPTHPOSE_DATA/fetched" ]; exit; fi\n'
+        'if [ "$1 $2" = "data fetch" ]; then touch "$DEPTHPOSE_DATA/fetched"; fi\n'
+    )
     script.chmod(0o755)
     data = tmp_path / "data"
     data.mkdir()
@@ -301,10 +327,15 @@ def stand_in(tmp_path):
     def run(*args: str, fetch: str = "1") -> tuple[int, list[str]]:
         calls = tmp_path / "calls"
         calls.unlink(missing_ok=True)
-        env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "CALLS": str(calls), "DEPTHPOSE_DATA": str(data),
-               "DEPTHPOSE_FETCH_DATA": fetch}
-        code = subprocess.run(["sh", str(DEPLOY / "docker-entrypoint.sh"), *args], env=env,
-                              capture_output=True, timeout=30).returncode
+        env = {
+            "PATH": f"{bin_dir}:/usr/bin:/bin",
+            "CALLS": str(calls),
+            "DEPTHPOSE_DATA": str(data),
+            "DEPTHPOSE_FETCH_DATA": fetch,
+        }
+        code = subprocess.run(
+            ["sh", str(DEPLOY / "docker-entrypoint.sh"), *args], env=env, capture_output=True, timeout=30
+        ).returncode
         return code, calls.read_text().splitlines() if calls.exists() else []
 
     run.data = data
@@ -312,9 +343,11 @@ def stand_in(tmp_path):
 
 
 def test_the_entry_point_fetches_missing_data_once_before_a_service_that_needs_it(stand_in):
-    assert stand_in("service", "features") == (0, ["data check", "data check", "data fetch --no-progress",
-                                                   "service features"])
-    assert stand_in("service", "features") == (0, ["data check", "service features"])     # present now
+    assert stand_in("service", "features") == (
+        0,
+        ["data check", "data check", "data fetch --no-progress", "service features"],
+    )
+    assert stand_in("service", "features") == (0, ["data check", "service features"])  # present now
 
 
 def test_the_entry_point_leaves_the_data_alone_for_other_commands_or_when_told_to(stand_in):

@@ -100,6 +100,7 @@ def small(tmp_path):
         (tmp_path / "small.asf").write_text(asf)
         (tmp_path / "small.amc").write_text(amc)
         return tmp_path / "small.asf", tmp_path / "small.amc"
+
     return write
 
 
@@ -111,8 +112,7 @@ def test_small_skeleton_conventions(small):
     npt.assert_allclose(motion.rest_tails, [[0, 0, 0], [0, 0, 1], [0, 2, 0], [1, 0, 0], [0, -0.5, 0]], atol=1e-12)
     root = np.array([1.0, 2.0, 3.0])
     npt.assert_allclose(motion.heads[0], np.tile(root, (5, 1)), atol=1e-12)
-    npt.assert_allclose(motion.tails[0] - root, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, -1], [0, -0.5, 0]],
-                        atol=1e-12)
+    npt.assert_allclose(motion.tails[0] - root, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, -1], [0, -0.5, 0]], atol=1e-12)
     # Frame 2: root RX 90 then RY 90 (x first): +Z -> -Y -> -Y, -Y -> -Z -> -X.
     npt.assert_allclose(motion.tails[1, [1, 4]], [[0, -1, 0], [-0.5, 0, 0]], atol=1e-12)
 
@@ -149,23 +149,38 @@ def test_parsed_fields(small):
     assert skeleton.root_order == ("TX", "TY", "TZ", "RX", "RY", "RZ")
 
 
-@pytest.mark.parametrize("edit, line_fragment, message", [
-    (lambda s: s[:s.index(":bonedata")] + s[s.index(":hierarchy"):], None, "no :bonedata section"),
-    (lambda s: s[:s.index("     length 2")], "name b", "unexpected end of file in :bonedata"),
-    (lambda s: s.replace("direction 0 1 0", "direction 0 1"), "direction 0 1",
-     "expected 3 values for the direction of b, got 2"),
-    (lambda s: s.replace("root a b c", "root a bx c"), "root a bx c",
-     "hierarchy names bone 'bx', which is not in :bonedata"),
-    (lambda s: s.replace("    limits (-180.0 180.0)\n           (-180.0 180.0)\n", "    limits (-170 170)\n"),
-     "limits (-170 170)", "bone 'b': expected 2 limits"),
-    (lambda s: s.replace("dof rx ry", "dof rx tx"), "dof rx tx", "dofs must be distinct rotations"),
-    (lambda s: s.replace("    dof rx\n  end\n  begin\n     id 4", "    dof rx\n  begin\n     id 4"),
-     42, "bone block opened at line 35 has no 'end'"),
-    (lambda s: s.replace("    root fixed\n", ""), None, "bones not reachable from the root in :hierarchy: fixed"),
-    (lambda s: s.replace("length 1\n", "length one\n", 1), "length one", "the length of a: cannot read"),
-    (lambda s: s.replace("axis 0 0 90 XYZ", "axis 0 0 90 XXZ"), "XXZ", "axis order must be a permutation"),
-    (lambda s: s.replace(":hierarchy", ":hierarchies"), ":hierarchies", "unknown section ':hierarchies'"),
-])
+@pytest.mark.parametrize(
+    "edit, line_fragment, message",
+    [
+        (lambda s: s[: s.index(":bonedata")] + s[s.index(":hierarchy") :], None, "no :bonedata section"),
+        (lambda s: s[: s.index("     length 2")], "name b", "unexpected end of file in :bonedata"),
+        (
+            lambda s: s.replace("direction 0 1 0", "direction 0 1"),
+            "direction 0 1",
+            "expected 3 values for the direction of b, got 2",
+        ),
+        (
+            lambda s: s.replace("root a b c", "root a bx c"),
+            "root a bx c",
+            "hierarchy names bone 'bx', which is not in :bonedata",
+        ),
+        (
+            lambda s: s.replace("    limits (-180.0 180.0)\n           (-180.0 180.0)\n", "    limits (-170 170)\n"),
+            "limits (-170 170)",
+            "bone 'b': expected 2 limits",
+        ),
+        (lambda s: s.replace("dof rx ry", "dof rx tx"), "dof rx tx", "dofs must be distinct rotations"),
+        (
+            lambda s: s.replace("    dof rx\n  end\n  begin\n     id 4", "    dof rx\n  begin\n     id 4"),
+            42,
+            "bone block opened at line 35 has no 'end'",
+        ),
+        (lambda s: s.replace("    root fixed\n", ""), None, "bones not reachable from the root in :hierarchy: fixed"),
+        (lambda s: s.replace("length 1\n", "length one\n", 1), "length one", "the length of a: cannot read"),
+        (lambda s: s.replace("axis 0 0 90 XYZ", "axis 0 0 90 XXZ"), "XXZ", "axis order must be a permutation"),
+        (lambda s: s.replace(":hierarchy", ":hierarchies"), ":hierarchies", "unknown section ':hierarchies'"),
+    ],
+)
 def test_asf_errors(small, edit, line_fragment, message):
     text = edit(SMALL_ASF)
     asf, _ = small(asf=text)
@@ -179,18 +194,21 @@ def test_asf_errors(small, edit, line_fragment, message):
         assert info.value.line == want, str(info.value)
 
 
-@pytest.mark.parametrize("edit, line_fragment, message", [
-    (lambda s: s.replace("a 90", "ax 90"), "ax 90", "bone 'ax' is not in skeleton small.asf"),
-    (lambda s: s.replace("b 90 90", "b 90"), "b 90", "expected 2 values for b, got 1"),
-    (lambda s: s[:s.index("c 0")], "root 0 0 0", "frame 2 (line 8) lacks c; a truncated file?"),
-    (lambda s: s.replace("\n2\n", "\n3\n"), 8, "frame 3 follows frame 1; frame numbers must increase by one"),
-    (lambda s: s.replace("c 90", "c 90\nfixed 0"), "fixed 0", "bone 'fixed' has no dofs in skeleton small.asf"),
-    (lambda s: s.replace("c 90", "c ninety"), "c ninety", "values of c are not numbers"),
-    (lambda s: s.replace("c 90", "c 90\na 1"), "a 1", "bone 'a' given twice in frame 1"),
-    (lambda s: s.replace("1\nroot", "root", 1), "root 1 2 3", "'root' before the first frame number"),
-    (lambda s: s.replace("\n2\n", "\n:DEGREES\n2\n"), 8, "keyword ':DEGREES' after the first frame"),
-    (lambda s: ":FULLY-SPECIFIED\n", None, "no frames"),
-])
+@pytest.mark.parametrize(
+    "edit, line_fragment, message",
+    [
+        (lambda s: s.replace("a 90", "ax 90"), "ax 90", "bone 'ax' is not in skeleton small.asf"),
+        (lambda s: s.replace("b 90 90", "b 90"), "b 90", "expected 2 values for b, got 1"),
+        (lambda s: s[: s.index("c 0")], "root 0 0 0", "frame 2 (line 8) lacks c; a truncated file?"),
+        (lambda s: s.replace("\n2\n", "\n3\n"), 8, "frame 3 follows frame 1; frame numbers must increase by one"),
+        (lambda s: s.replace("c 90", "c 90\nfixed 0"), "fixed 0", "bone 'fixed' has no dofs in skeleton small.asf"),
+        (lambda s: s.replace("c 90", "c ninety"), "c ninety", "values of c are not numbers"),
+        (lambda s: s.replace("c 90", "c 90\na 1"), "a 1", "bone 'a' given twice in frame 1"),
+        (lambda s: s.replace("1\nroot", "root", 1), "root 1 2 3", "'root' before the first frame number"),
+        (lambda s: s.replace("\n2\n", "\n:DEGREES\n2\n"), 8, "keyword ':DEGREES' after the first frame"),
+        (lambda s: ":FULLY-SPECIFIED\n", None, "no frames"),
+    ],
+)
 def test_amc_errors(small, edit, line_fragment, message):
     text = edit(SMALL_AMC)
     asf, amc = small(amc=text)
@@ -214,9 +232,10 @@ def test_motion_format_error_is_a_value_error():
 
 
 def test_walk_bone_lengths_are_the_asf_lengths(walk, skeleton02):
-    lengths = np.linalg.norm(walk.tails - walk.heads, axis=-1)          # (T, B)
-    npt.assert_allclose(lengths[:, 1:], np.broadcast_to([b.length for b in skeleton02.bones], lengths[:, 1:].shape),
-                        rtol=0, atol=1e-9)
+    lengths = np.linalg.norm(walk.tails - walk.heads, axis=-1)  # (T, B)
+    npt.assert_allclose(
+        lengths[:, 1:], np.broadcast_to([b.length for b in skeleton02.bones], lengths[:, 1:].shape), rtol=0, atol=1e-9
+    )
     npt.assert_allclose(lengths[:, 0], 0.0, atol=1e-12)
     # Every bone starts where its parent ends.
     npt.assert_allclose(walk.heads[:, 1:], walk.tails[:, walk.parents[1:]], atol=1e-12)
@@ -229,7 +248,7 @@ def test_walk_is_upright_forward_on_the_floor_left_is_left(walk):
     root = walk.heads[:, 0]
     travel = root[-1] - root[0]
     travel[1] = 0.0
-    assert np.linalg.norm(travel) > 2.5                                 # 343 frames = 2.9 s of walking
+    assert np.linalg.norm(travel) > 2.5  # 343 frames = 2.9 s of walking
     heading = travel / np.linalg.norm(travel)
     # The body faces its walking direction (rest facing +Z turned by the root rotation).
     facing = walk.rotations[:, 0] @ np.array([0.0, 0.0, 1.0])
@@ -253,9 +272,9 @@ def test_rest_pose_frame(walk):
     i = walk.bone_index
     npt.assert_allclose(walk.rest_heads[0], 0.0)
     hip = walk.rest_tails[i("lfemur")] - walk.rest_heads[i("lfemur")]
-    assert hip[0] > 0 and hip[1] < 0                                    # lfemur points to +X and down
+    assert hip[0] > 0 and hip[1] < 0  # lfemur points to +X and down
     toes = walk.rest_tails[i("ltoes")] - walk.rest_heads[i("ltoes")]
-    assert toes[2] > 0.99 * np.linalg.norm(toes)                         # the feet point along +Z
+    assert toes[2] > 0.99 * np.linalg.norm(toes)  # the feet point along +Z
 
 
 def test_real_file_errors(cmu_dir, tmp_path, skeleton02):
@@ -263,7 +282,7 @@ def test_real_file_errors(cmu_dir, tmp_path, skeleton02):
     bad = tmp_path / "02_01.amc"
     # Cut inside frame 100: its last bones are missing.
     start = lines.index("100")
-    bad.write_text("\n".join(lines[:start + 10]) + "\n")
+    bad.write_text("\n".join(lines[: start + 10]) + "\n")
     with pytest.raises(MotionFormatError, match=rf"02_01.amc line {start + 10}: frame 100 \(line {start + 1}\) lacks"):
         read_amc(bad, skeleton02)
     renamed = list(lines)

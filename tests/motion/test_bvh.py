@@ -13,19 +13,37 @@ from depthpose.motion.retarget import retarget, source_rest_joints
 
 #: cgspeed's BVH names for the CMU ASF bones.
 CGSPEED_NAMES = {
-    "root": "Hips", "lowerback": "LowerBack", "upperback": "Spine", "thorax": "Spine1",
-    "lowerneck": "Neck", "upperneck": "Neck1", "head": "Head",
-    **{f"{s}{asf}": bvh.format(side=side, s=s.upper())
-       for s, side in (("l", "Left"), ("r", "Right"))
-       for asf, bvh in (("hipjoint", "{s}HipJoint"), ("femur", "{side}UpLeg"), ("tibia", "{side}Leg"),
-                        ("foot", "{side}Foot"), ("toes", "{side}ToeBase"), ("clavicle", "{side}Shoulder"),
-                        ("humerus", "{side}Arm"), ("radius", "{side}ForeArm"), ("wrist", "{side}Hand"),
-                        ("hand", "{side}FingerBase"), ("fingers", "{side}HandIndex1"), ("thumb", "{s}Thumb"))},
+    "root": "Hips",
+    "lowerback": "LowerBack",
+    "upperback": "Spine",
+    "thorax": "Spine1",
+    "lowerneck": "Neck",
+    "upperneck": "Neck1",
+    "head": "Head",
+    **{
+        f"{s}{asf}": bvh.format(side=side, s=s.upper())
+        for s, side in (("l", "Left"), ("r", "Right"))
+        for asf, bvh in (
+            ("hipjoint", "{s}HipJoint"),
+            ("femur", "{side}UpLeg"),
+            ("tibia", "{side}Leg"),
+            ("foot", "{side}Foot"),
+            ("toes", "{side}ToeBase"),
+            ("clavicle", "{side}Shoulder"),
+            ("humerus", "{side}Arm"),
+            ("radius", "{side}ForeArm"),
+            ("wrist", "{side}Hand"),
+            ("hand", "{side}FingerBase"),
+            ("fingers", "{side}HandIndex1"),
+            ("thumb", "{s}Thumb"),
+        )
+    },
 }
 
 
-def write_bvh(path, source: SourceMotion, *, unit_m: float, names: dict[str, str] = CGSPEED_NAMES,
-              frames: slice = slice(None)) -> None:
+def write_bvh(
+    path, source: SourceMotion, *, unit_m: float, names: dict[str, str] = CGSPEED_NAMES, frames: slice = slice(None)
+) -> None:
     """Write ``source`` as a cgspeed-style BVH: one joint per bone, root XYZ position + ZYX
     rotation channels, ZYX rotations elsewhere, End Sites at the leaves, ``unit_m`` metres per unit."""
     heads, rotations = source.heads[frames], source.rotations[frames]
@@ -48,8 +66,14 @@ def write_bvh(path, source: SourceMotion, *, unit_m: float, names: dict[str, str
             joint(c, depth + 1)
         if not children[b]:
             end = (source.rest_tails[b] - source.rest_heads[b]) / unit_m
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET " + " ".join(f"{v:.6f}" for v in end),
-                          f"{pad}  }}"])
+            lines.extend(
+                [
+                    f"{pad}  End Site",
+                    f"{pad}  {{",
+                    f"{pad}    OFFSET " + " ".join(f"{v:.6f}" for v in end),
+                    f"{pad}  }}",
+                ]
+            )
         lines.append(f"{pad}}}")
 
     joint(0, 0)
@@ -68,7 +92,7 @@ def write_bvh(path, source: SourceMotion, *, unit_m: float, names: dict[str, str
 def test_bvh_of_an_amc_clip_gives_the_same_bones(walk, tmp_path):
     path = tmp_path / "02_01.bvh"
     write_bvh(path, walk, unit_m=0.0254 / 0.45)
-    bvh = load_bvh(path)                                   # unit guessed: cgspeed keeps the ASF unit
+    bvh = load_bvh(path)  # unit guessed: cgspeed keeps the ASF unit
     assert bvh.bone_names == tuple(CGSPEED_NAMES[n] for n in walk.bone_names)
     assert bvh.n_frames == walk.n_frames
     assert bvh.fps == pytest.approx(120.0)
@@ -83,7 +107,7 @@ def test_bvh_of_an_amc_clip_gives_the_same_bones(walk, tmp_path):
 def test_retargeting_the_bvh_equals_retargeting_the_amc(walk, tmp_path):
     path = tmp_path / "02_01.bvh"
     write_bvh(path, walk, unit_m=0.0254 / 0.45)
-    rest = source_rest_joints(walk) * 0.9                  # a smaller body, root scaled by 0.9
+    rest = source_rest_joints(walk) * 0.9  # a smaller body, root scaled by 0.9
     from_amc = retarget(walk, rest)
     from_bvh = retarget(load_bvh(path), rest)
     assert np.abs(from_bvh.joint_positions(rest) - from_amc.joint_positions(rest)).max() < 1e-3
@@ -146,6 +170,7 @@ def small_bvh(tmp_path):
         path = tmp_path / "small.bvh"
         path.write_text(text)
         return path
+
     return write
 
 
@@ -167,9 +192,13 @@ def test_small_bvh_kinematics(small_bvh):
 
 
 def test_bvh_without_position_channels_uses_the_offset(small_bvh):
-    text = (SMALL_BVH.replace("OFFSET 0 0 0", "OFFSET 4 5 6")
-            .replace("CHANNELS 6 Xposition Yposition Zposition Xrotation", "CHANNELS 3 Xrotation")
-            .replace("1 2 3 0 0 0", "0 0 0").replace("0 0 0 0 90 0", "0 90 0").replace("0 0 0 90 90 0", "90 90 0"))
+    text = (
+        SMALL_BVH.replace("OFFSET 0 0 0", "OFFSET 4 5 6")
+        .replace("CHANNELS 6 Xposition Yposition Zposition Xrotation", "CHANNELS 3 Xrotation")
+        .replace("1 2 3 0 0 0", "0 0 0")
+        .replace("0 0 0 0 90 0", "0 90 0")
+        .replace("0 0 0 90 90 0", "90 90 0")
+    )
     motion = load_bvh(small_bvh(text), scale=1.0)
     npt.assert_allclose(motion.heads[:, 0], [[4, 5, 6]] * 3)
     npt.assert_allclose(motion.rest_heads[0], [4, 5, 6])
@@ -177,25 +206,37 @@ def test_bvh_without_position_channels_uses_the_offset(small_bvh):
 
 # Line numbers in SMALL_BVH: 6 JOINT Chest, 9 its CHANNELS, 16 MOTION, 17 Frames, 18 Frame Time,
 # 19-21 the frames.
-@pytest.mark.parametrize("edit, line, message", [
-    (lambda s: s.replace("CHANNELS 3 Xrotation Zrotation Yrotation", "CHANNELS 3 Xrotation Zrotation"), 9,
-     "CHANNELS of Chest says 3 but names 2 channels"),
-    (lambda s: s.replace("CHANNELS 3 Xrotation Zrotation Yrotation", "CHANNELS 3 Xrotation Wrotation Yrotation"), 9,
-     "unknown channel 'Wrotation' for Chest"),
-    (lambda s: s.replace("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 0 90 0"), 19, "expected 9 channel values, got 8"),
-    (lambda s: s.replace("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 0 90 0 x"), 19, "frame values are not all numbers"),
-    (lambda s: s.replace("Frames: 3", "Frames: 4"), 21, "'Frames: 4' but the file ends after 3 frame lines"),
-    (lambda s: s.replace("Frames: 3", "Frames: 2"), 21, "more frame lines than 'Frames: 2'"),
-    (lambda s: s.replace("Frames: 3", "Frames: 0")[:s.index("Frame Time") + 17], 17, "no frames ('Frames: 0')"),
-    (lambda s: s.replace("Frame Time: 0.04", "Frame Time: 0"), 18, "Frame Time must be > 0 seconds"),
-    (lambda s: s.replace("Frames: 3", "Frames 3"), 17, "expected 'Frames: N'"),
-    (lambda s: s.replace("    }\n  }\n}\n", "    }\n  }\n"), 15, "unexpected end of the HIERARCHY in joint 'Hips'"),
-    (lambda s: s.replace("    OFFSET 0 10 0\n", ""), 13, "joint 'Chest' (line 6) has no OFFSET"),
-    (lambda s: s.replace("OFFSET 0 10 0", "OFFSET 0 10"), 9,
-     "expected 3 numbers for the OFFSET of Chest, got 'CHANNELS'"),
-    (lambda s: s.replace("MOTION\n", ""), None, "no MOTION section"),
-    (lambda s: s.replace("  JOINT Chest", "  JIONT Chest"), 6, "unexpected 'JIONT' in joint 'Hips'"),
-])
+@pytest.mark.parametrize(
+    "edit, line, message",
+    [
+        (
+            lambda s: s.replace("CHANNELS 3 Xrotation Zrotation Yrotation", "CHANNELS 3 Xrotation Zrotation"),
+            9,
+            "CHANNELS of Chest says 3 but names 2 channels",
+        ),
+        (
+            lambda s: s.replace("CHANNELS 3 Xrotation Zrotation Yrotation", "CHANNELS 3 Xrotation Wrotation Yrotation"),
+            9,
+            "unknown channel 'Wrotation' for Chest",
+        ),
+        (lambda s: s.replace("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 0 90 0"), 19, "expected 9 channel values, got 8"),
+        (lambda s: s.replace("1 2 3 0 0 0 90 0 0", "1 2 3 0 0 0 90 0 x"), 19, "frame values are not all numbers"),
+        (lambda s: s.replace("Frames: 3", "Frames: 4"), 21, "'Frames: 4' but the file ends after 3 frame lines"),
+        (lambda s: s.replace("Frames: 3", "Frames: 2"), 21, "more frame lines than 'Frames: 2'"),
+        (lambda s: s.replace("Frames: 3", "Frames: 0")[: s.index("Frame Time") + 17], 17, "no frames ('Frames: 0')"),
+        (lambda s: s.replace("Frame Time: 0.04", "Frame Time: 0"), 18, "Frame Time must be > 0 seconds"),
+        (lambda s: s.replace("Frames: 3", "Frames 3"), 17, "expected 'Frames: N'"),
+        (lambda s: s.replace("    }\n  }\n}\n", "    }\n  }\n"), 15, "unexpected end of the HIERARCHY in joint 'Hips'"),
+        (lambda s: s.replace("    OFFSET 0 10 0\n", ""), 13, "joint 'Chest' (line 6) has no OFFSET"),
+        (
+            lambda s: s.replace("OFFSET 0 10 0", "OFFSET 0 10"),
+            9,
+            "expected 3 numbers for the OFFSET of Chest, got 'CHANNELS'",
+        ),
+        (lambda s: s.replace("MOTION\n", ""), None, "no MOTION section"),
+        (lambda s: s.replace("  JOINT Chest", "  JIONT Chest"), 6, "unexpected 'JIONT' in joint 'Hips'"),
+    ],
+)
 def test_bvh_errors(small_bvh, edit, line, message):
     with pytest.raises(MotionFormatError) as info:
         load_bvh(small_bvh(edit(SMALL_BVH)), scale=1.0)

@@ -15,8 +15,7 @@ from depthpose.skeleton import N_JOINTS
 
 def turning_motion(angles_deg, fps: float = 1.0) -> Motion:
     """Every joint turned by the given angle about z, the root moving along x by 1 per frame."""
-    rotations = np.stack([np.broadcast_to(rotation_about("z", np.radians(a)), (N_JOINTS, 3, 3))
-                          for a in angles_deg])
+    rotations = np.stack([np.broadcast_to(rotation_about("z", np.radians(a)), (N_JOINTS, 3, 3)) for a in angles_deg])
     root = np.stack([[float(k), 0.0, 0.0] for k in range(len(angles_deg))])
     return Motion(fps=fps, root_position=root, rotations=rotations, source="synthetic")
 
@@ -69,8 +68,9 @@ def test_duration_and_joint_positions(walk_motion, walk):
     assert walk_motion.duration == pytest.approx(343 / 120)
     npt.assert_allclose(walk_motion.times()[[0, 1]], [0.0, 1 / 120])
     rest = source_rest_joints(walk)
-    npt.assert_array_equal(walk_motion.joint_positions(rest),
-                           forward_kinematics(rest, walk_motion.root_position, walk_motion.rotations)[0])
+    npt.assert_array_equal(
+        walk_motion.joint_positions(rest), forward_kinematics(rest, walk_motion.root_position, walk_motion.rotations)[0]
+    )
 
 
 def test_motion_validates_and_freezes_its_arrays():
@@ -81,10 +81,16 @@ def test_motion_validates_and_freezes_its_arrays():
     with pytest.raises(ValueError, match="at least one frame"):
         Motion(fps=30.0, root_position=np.zeros((0, 3)), rotations=identity_rotations((0,)), source="x")
     with pytest.raises(ValueError, match=r"`joints` must be \(1, 20, 3\)"):
-        Motion(fps=30.0, root_position=np.zeros((1, 3)), rotations=identity_rotations((1,)), source="x",
-               joints=np.zeros((1, 19, 3)))
-    motion = Motion(fps=30.0, root_position=np.zeros((1, 3), np.float32), rotations=identity_rotations((1,)),
-                    source="x")
+        Motion(
+            fps=30.0,
+            root_position=np.zeros((1, 3)),
+            rotations=identity_rotations((1,)),
+            source="x",
+            joints=np.zeros((1, 19, 3)),
+        )
+    motion = Motion(
+        fps=30.0, root_position=np.zeros((1, 3), np.float32), rotations=identity_rotations((1,)), source="x"
+    )
     assert motion.root_position.dtype == np.float64
     with pytest.raises(ValueError, match="read-only"):
         motion.root_position[0, 0] = 1.0
@@ -93,9 +99,18 @@ def test_motion_validates_and_freezes_its_arrays():
 def test_source_motion_needs_parents_before_children():
     def make(parents):
         n = len(parents)
-        return SourceMotion(fps=120.0, source="x", bone_names=tuple("abc"[:n]), parents=parents,
-                            rest_heads=np.zeros((n, 3)), rest_tails=np.zeros((n, 3)), heads=np.zeros((1, n, 3)),
-                            tails=np.zeros((1, n, 3)), rotations=np.broadcast_to(np.eye(3), (1, n, 3, 3)))
+        return SourceMotion(
+            fps=120.0,
+            source="x",
+            bone_names=tuple("abc"[:n]),
+            parents=parents,
+            rest_heads=np.zeros((n, 3)),
+            rest_tails=np.zeros((n, 3)),
+            heads=np.zeros((1, n, 3)),
+            tails=np.zeros((1, n, 3)),
+            rotations=np.broadcast_to(np.eye(3), (1, n, 3, 3)),
+        )
+
     assert make([-1, 0, 1]).n_frames == 1
     with pytest.raises(ValueError, match="parents before children"):
         make([-1, 2, 0])

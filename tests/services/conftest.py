@@ -20,7 +20,8 @@ def small_db(body, data_dir, tmp_path_factory) -> Path:
     from depthpose.tracker.database_build import build_database_from_clips
 
     return build_database_from_clips(["02_02"], body, data_dir=data_dir).save(
-        tmp_path_factory.mktemp("db") / "small.npz")
+        tmp_path_factory.mktemp("db") / "small.npz"
+    )
 
 
 def simulated_clip(body, data_dir, path: Path, *, seconds: float, seed: int, turn_deg: float = 0.0) -> Path:
@@ -31,8 +32,9 @@ def simulated_clip(body, data_dir, path: Path, *, seconds: float, seed: int, tur
     from depthpose.sim.simulate import Placement, simulate_clip
 
     motion = load_motion("02_05", body.rest_joints, data_dir=data_dir, fps=30).slice_time(0.0, seconds)
-    recording = simulate_clip(motion, body, SR4000, sensor_preset("sr4000"), seed=seed,
-                              placement=Placement(turn_deg=turn_deg))
+    recording = simulate_clip(
+        motion, body, SR4000, sensor_preset("sr4000"), seed=seed, placement=Placement(turn_deg=turn_deg)
+    )
     recording.save(path)
     return path
 
@@ -41,5 +43,7 @@ def simulated_clip(body, data_dir, path: Path, *, seconds: float, seed: int, tur
 def clips(body, data_dir, tmp_path_factory) -> tuple[Path, Path]:
     """Two different short simulated clips (another noise seed and turn), as recording files."""
     folder = tmp_path_factory.mktemp("clips")
-    return (simulated_clip(body, data_dir, folder / "a.npz", seconds=0.7, seed=3),
-            simulated_clip(body, data_dir, folder / "b.npz", seconds=0.7, seed=4, turn_deg=25.0))
+    return (
+        simulated_clip(body, data_dir, folder / "a.npz", seconds=0.7, seed=3),
+        simulated_clip(body, data_dir, folder / "b.npz", seconds=0.7, seed=4, turn_deg=25.0),
+    )

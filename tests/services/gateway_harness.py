@@ -22,15 +22,25 @@ from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS
 #: The stick figure at rest: metres, camera frame (+X to the camera's left), facing the camera
 #: 2.5 m away, so the person's left side has negative X.
 _REST = {
-    "HipCenter": (0.0, 0.0, 2.5), "Spine": (0.0, 0.25, 2.5), "ShoulderCenter": (0.0, 0.5, 2.5),
+    "HipCenter": (0.0, 0.0, 2.5),
+    "Spine": (0.0, 0.25, 2.5),
+    "ShoulderCenter": (0.0, 0.5, 2.5),
     "Head": (0.0, 0.72, 2.5),
-    "ShoulderLeft": (-0.18, 0.45, 2.5), "ElbowLeft": (-0.21, 0.18, 2.5), "WristLeft": (-0.23, -0.05, 2.5),
+    "ShoulderLeft": (-0.18, 0.45, 2.5),
+    "ElbowLeft": (-0.21, 0.18, 2.5),
+    "WristLeft": (-0.23, -0.05, 2.5),
     "HandLeft": (-0.23, -0.13, 2.5),
-    "ShoulderRight": (0.18, 0.45, 2.5), "ElbowRight": (0.21, 0.18, 2.5), "WristRight": (0.23, -0.05, 2.5),
+    "ShoulderRight": (0.18, 0.45, 2.5),
+    "ElbowRight": (0.21, 0.18, 2.5),
+    "WristRight": (0.23, -0.05, 2.5),
     "HandRight": (0.23, -0.13, 2.5),
-    "HipLeft": (-0.1, -0.05, 2.5), "KneeLeft": (-0.1, -0.45, 2.5), "AnkleLeft": (-0.1, -0.85, 2.5),
+    "HipLeft": (-0.1, -0.05, 2.5),
+    "KneeLeft": (-0.1, -0.45, 2.5),
+    "AnkleLeft": (-0.1, -0.85, 2.5),
     "FootLeft": (-0.1, -0.9, 2.38),
-    "HipRight": (0.1, -0.05, 2.5), "KneeRight": (0.1, -0.45, 2.5), "AnkleRight": (0.1, -0.85, 2.5),
+    "HipRight": (0.1, -0.05, 2.5),
+    "KneeRight": (0.1, -0.45, 2.5),
+    "AnkleRight": (0.1, -0.85, 2.5),
     "FootRight": (0.1, -0.9, 2.38),
 }
 REST_JOINTS = np.array([_REST[n] for n in JOINT_NAMES], dtype=np.float64)
@@ -61,21 +71,37 @@ def timings(seq: int) -> dict[str, float]:
     return found
 
 
-def pose_message(camera: str, seq: int, *, has_person: bool = True, stream: int = 7,
-                 t_capture_ns: int = 1_700_000_000_000_000_000) -> PoseMessage:
+def pose_message(
+    camera: str, seq: int, *, has_person: bool = True, stream: int = 7, t_capture_ns: int = 1_700_000_000_000_000_000
+) -> PoseMessage:
     """A synthetic pose message of frame ``seq`` (NaN joints without a person)."""
     t_capture = t_capture_ns + seq * 33_333_333
     joints = waving_joints(seq) if has_person else np.full((N_JOINTS, 3), np.nan)
-    states = tuple("inferred" if name == "HandLeft" else "tracked" for name in JOINT_NAMES) if has_person \
+    states = (
+        tuple("inferred" if name == "HandLeft" else "tracked" for name in JOINT_NAMES)
+        if has_person
         else ("not_tracked",) * N_JOINTS
-    return PoseMessage(camera=camera, stream=stream, seq=seq, t_capture_ns=t_capture,
-                       t_pose_ns=t_capture + 12_000_000 + seq * 100_000, latency_ms=12.0 + seq * 0.1,
-                       has_person=has_person, joints=joints, states=states,
-                       winner="local" if has_person else "none", local_only=False, carried=has_person, pose=None,
-                       view_angle=0.25 if has_person else math.nan,
-                       extrema=joints[[3, 7, 11, 15, 19]] if has_person else np.zeros((0, 3)),
-                       scores={"local": (0.01, 0.02)} if has_person else {},
-                       timings_ms=timings(seq), note="" if has_person else "no person in view")
+    )
+    return PoseMessage(
+        camera=camera,
+        stream=stream,
+        seq=seq,
+        t_capture_ns=t_capture,
+        t_pose_ns=t_capture + 12_000_000 + seq * 100_000,
+        latency_ms=12.0 + seq * 0.1,
+        has_person=has_person,
+        joints=joints,
+        states=states,
+        winner="local" if has_person else "none",
+        local_only=False,
+        carried=has_person,
+        pose=None,
+        view_angle=0.25 if has_person else math.nan,
+        extrema=joints[[3, 7, 11, 15, 19]] if has_person else np.zeros((0, 3)),
+        scores={"local": (0.01, 0.02)} if has_person else {},
+        timings_ms=timings(seq),
+        note="" if has_person else "no person in view",
+    )
 
 
 INTRINSICS = Intrinsics(fx=100.0, fy=100.0, cx=40.0, cy=30.0, width=80, height=60)
@@ -85,10 +111,11 @@ def frame_message(camera: str, seq: int) -> FrameMessage:
     """A depth frame: a wall at 4 m, a box at 2 m that moves with ``seq``, a hole of no reading."""
     depth = np.full((INTRINSICS.height, INTRINSICS.width), 4000, dtype=np.uint16)
     left = 10 + seq % 40
-    depth[15:45, left:left + 20] = 2000
+    depth[15:45, left : left + 20] = 2000
     depth[:5, :5] = 0
-    return FrameMessage(camera=camera, stream=7, seq=seq, t_capture_ns=1_700_000_000_000_000_000,
-                        intrinsics=INTRINSICS, depth=depth)
+    return FrameMessage(
+        camera=camera, stream=7, seq=seq, t_capture_ns=1_700_000_000_000_000_000, intrinsics=INTRINSICS, depth=depth
+    )
 
 
 def person_frame(camera: str, seq: int) -> FrameMessage:
@@ -106,17 +133,37 @@ def person_frame(camera: str, seq: int) -> FrameMessage:
         mm = int(1000 * (joints[parent, 2] + joints[child, 2]) / 2)
         cv2.line(depth, tuple(px[parent]), tuple(px[child]), mm, thickness=9)
     cv2.circle(depth, tuple(px[JOINT_INDEX["Head"]]), 11, int(1000 * joints[3, 2]), thickness=-1)
-    return FrameMessage(camera=camera, stream=7, seq=seq, t_capture_ns=1_700_000_000_000_000_000,
-                        intrinsics=SR4000, depth=depth)
+    return FrameMessage(
+        camera=camera, stream=7, seq=seq, t_capture_ns=1_700_000_000_000_000_000, intrinsics=SR4000, depth=depth
+    )
 
 
-def metrics_message(camera: str, service: str, instance: str, *, published: int, uptime_s: float,
-                    dropped: int = 0, rejected: dict[str, int] | None = None) -> MetricsMessage:
+def metrics_message(
+    camera: str,
+    service: str,
+    instance: str,
+    *,
+    published: int,
+    uptime_s: float,
+    dropped: int = 0,
+    rejected: dict[str, int] | None = None,
+) -> MetricsMessage:
     rejected = rejected or {}
-    return MetricsMessage(service=service, instance=instance, camera=camera, pid=1, uptime_s=uptime_s,
-                          counters={"published": published, "frame_received": published + dropped,
-                                    "frame_dropped": dropped, "frame_rejected": sum(rejected.values())},
-                          rejected=rejected, timings_ms={"features": {"n": 10.0, "p50": 3.0, "p99": 5.0}})
+    return MetricsMessage(
+        service=service,
+        instance=instance,
+        camera=camera,
+        pid=1,
+        uptime_s=uptime_s,
+        counters={
+            "published": published,
+            "frame_received": published + dropped,
+            "frame_dropped": dropped,
+            "frame_rejected": sum(rejected.values()),
+        },
+        rejected=rejected,
+        timings_ms={"features": {"n": 10.0, "p50": 3.0, "p99": 5.0}},
+    )
 
 
 class Publishers:
@@ -129,7 +176,8 @@ class Publishers:
     def put(self, key: str, payload: bytes) -> None:
         if key not in self._publishers:
             self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
         self._publishers[key].put(payload)
 
     def pose(self, message: PoseMessage) -> None:
@@ -173,14 +221,25 @@ class Tokens:
 class Gateway:
     """A ``depthpose service gateway`` process on a free port of 127.0.0.1, and an HTTP client."""
 
-    def __init__(self, processes: Processes, network: Network, *args: str, camera: str = "gw",
-                 name: str = "gateway") -> None:
+    def __init__(
+        self, processes: Processes, network: Network, *args: str, camera: str = "gw", name: str = "gateway"
+    ) -> None:
         self.port = free_port()
         self.camera = camera
         self.network = network
         self.base_url = f"http://127.0.0.1:{self.port}"
-        self.process = processes.start(name, "service", "gateway", "--connect", network.endpoint,
-                                       "--camera-id", camera, "--port", str(self.port), *args)
+        self.process = processes.start(
+            name,
+            "service",
+            "gateway",
+            "--connect",
+            network.endpoint,
+            "--camera-id",
+            camera,
+            "--port",
+            str(self.port),
+            *args,
+        )
         self.http = httpx.Client(base_url=self.base_url, timeout=10.0)
         wait_until(self._ready, START_TIMEOUT_S, "the gateway's HTTP server and zenoh subscriptions", poll_s=0.2)
 
@@ -191,7 +250,7 @@ class Gateway:
             self.http.get("/health")
         except httpx.TransportError:
             return False
-        return bool(bus.alive_instances(self.network.session, "gateway"))     # declared after its subscribers
+        return bool(bus.alive_instances(self.network.session, "gateway"))  # declared after its subscribers
 
     def get(self, path: str, **kwargs) -> httpx.Response:
         return self.http.get(path, **kwargs)

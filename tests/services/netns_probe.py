@@ -36,8 +36,17 @@ def on_pose(sample) -> None:
     except MessageError:
         emit({"kind": "rejected", "t_recv_ns": received})
         return
-    emit({"kind": "pose", "seq": pose.seq, "stream": pose.stream, "t_capture_ns": pose.t_capture_ns,
-          "t_recv_ns": received, "local_only": pose.local_only, "has_person": pose.has_person})
+    emit(
+        {
+            "kind": "pose",
+            "seq": pose.seq,
+            "stream": pose.stream,
+            "t_capture_ns": pose.t_capture_ns,
+            "t_recv_ns": received,
+            "local_only": pose.local_only,
+            "has_person": pose.has_person,
+        }
+    )
 
 
 def poll_gateway(url: str) -> dict:
@@ -48,7 +57,7 @@ def poll_gateway(url: str) -> dict:
     except urllib.error.HTTPError as exc:
         record["status"] = exc.code
     except (urllib.error.URLError, OSError):
-        pass                                    # not listening (yet): status stays null
+        pass  # not listening (yet): status stays null
     return record
 
 

@@ -54,8 +54,12 @@ class Processes:
         """Start ``depthpose ARGS`` as ``name`` (its output in ``<log_dir>/<name>.log``)."""
         assert name not in self.running or self.running[name].poll() is not None, f"{name} runs already"
         with open(self.log_dir / f"{name}.log", "ab") as out:
-            process = subprocess.Popen(depthpose_argv(*args, data_dir=self.data_dir, verbose=1),
-                                       stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+            process = subprocess.Popen(
+                depthpose_argv(*args, data_dir=self.data_dir, verbose=1),
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
         self.running[name] = process
         return process
 
@@ -101,16 +105,16 @@ class Network:
         self.session = bus.open_session(bus.BusSettings(connect=(self.endpoint,)))
 
     def service(self, service: str, camera: str, *args: str, name: str | None = None) -> subprocess.Popen:
-        return self.processes.start(name or f"{service}-{camera}", "service", service, "--connect", self.endpoint,
-                                    "--camera-id", camera, *args)
+        return self.processes.start(
+            name or f"{service}-{camera}", "service", service, "--connect", self.endpoint, "--camera-id", camera, *args
+        )
 
     def alive(self, service: str, camera: str) -> list[str]:
         return [i for _, i in bus.alive_instances(self.session, service, camera=camera)]
 
     def wait_alive(self, camera: str, services=("features", "lookup", "fusion")) -> None:
         for service in services:
-            wait_until(lambda: self.alive(service, camera), START_TIMEOUT_S, f"{service} of {camera}",
-                       poll_s=0.2)
+            wait_until(lambda: self.alive(service, camera), START_TIMEOUT_S, f"{service} of {camera}", poll_s=0.2)
 
     def metrics(self, service: str, camera: str) -> MetricsMessage:
         found = bus.query_metrics(self.session, camera, service)
@@ -147,8 +151,7 @@ class PoseCollector:
         with self._changed:
             value = self._changed.wait_for(lambda: predicate(self.poses), timeout)
         if not value:
-            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} "
-                                 f"({len(self.poses)} poses so far)")
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} ({len(self.poses)} poses so far)")
         return value
 
     def close(self) -> None:

@@ -15,15 +15,18 @@ def test_latency_figures_of_a_phase():
     s = latency_summary(rows, 2.0)
     assert s["poses"] == 6 and s["delivered_fps"] == 3.0 and s["local_only"] == 1
     assert s["latency_p50_ms"] == 12.0 and s["latency_max_ms"] == 30.0
-    assert s["client_latency_p50_ms"] == pytest.approx(13.0)          # one millisecond more
-    assert (s["latency_p50_first_third_ms"], s["latency_p50_last_third_ms"]) == (10.0, 30.0)   # a growing backlog
+    assert s["client_latency_p50_ms"] == pytest.approx(13.0)  # one millisecond more
+    assert (s["latency_p50_first_third_ms"], s["latency_p50_last_third_ms"]) == (10.0, 30.0)  # a growing backlog
     assert latency_summary(np.zeros((0, 5)), 2.0) == {"poses": 0, "delivered_fps": 0.0}
 
 
 def test_drops_are_counter_differences_per_stage():
     before = {"features": {"frame_dropped": 3}, "fusion": {"features_dropped": 1, "local_only": 2}}
-    after = {"features": {"frame_dropped": 10}, "fusion": {"features_dropped": 1, "local_only": 5},
-             "lookup": {"features_dropped": 4}}
+    after = {
+        "features": {"frame_dropped": 10},
+        "fusion": {"features_dropped": 1, "local_only": 5},
+        "lookup": {"features_dropped": 4},
+    }
     drops = stage_drops(before, after)
     assert drops["features_frames_dropped"] == 7 and drops["fusion_local_only"] == 3
     assert drops["lookup_features_dropped"] == 4 and drops["fusion_features_dropped"] == 0

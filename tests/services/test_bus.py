@@ -21,7 +21,7 @@ def test_the_default_config_is_a_loopback_client_with_scouting_and_gossip_off():
     c = _config_json(bus.BusSettings())
     assert c["mode"] == "client" and c["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"]
     assert c["scouting"]["multicast"]["enabled"] is False and c["scouting"]["gossip"]["enabled"] is False
-    assert c["connect"]["timeout_ms"] == -1          # wait for the router instead of failing
+    assert c["connect"]["timeout_ms"] == -1  # wait for the router instead of failing
     r = _config_json(bus.BusSettings.router())
     assert r["mode"] == "router" and r["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
     assert r["connect"]["endpoints"] == [] and r["scouting"]["multicast"]["enabled"] is False
@@ -29,12 +29,13 @@ def test_the_default_config_is_a_loopback_client_with_scouting_and_gossip_off():
 
 def test_settings_win_over_a_zenoh_config_file(tmp_path):
     path = tmp_path / "zenoh.json5"
-    path.write_text('{ mode: "peer", scouting: { multicast: { enabled: true } }, '
-                    'transport: { link: { tx: { lease: 7000 } } } }')
+    path.write_text(
+        '{ mode: "peer", scouting: { multicast: { enabled: true } }, transport: { link: { tx: { lease: 7000 } } } }'
+    )
     c = _config_json(bus.BusSettings(connect=("tcp/10.0.0.1:7447",), zenoh_config=path))
     assert c["mode"] == "client" and c["scouting"]["multicast"]["enabled"] is False
     assert c["connect"]["endpoints"] == ["tcp/10.0.0.1:7447"]
-    assert c["transport"]["link"]["tx"]["lease"] == 7000     # the rest comes from the file
+    assert c["transport"]["link"]["tx"]["lease"] == 7000  # the rest comes from the file
     with pytest.raises(ValueError, match="zenoh config"):
         bus.zenoh_config(bus.BusSettings(zenoh_config=tmp_path / "missing.json5"))
 
@@ -51,14 +52,26 @@ def test_bad_settings_name_the_field():
 
 
 def test_key_expressions_are_per_camera_and_valid():
-    keys = [bus.frame_key("cam0"), bus.background_key("cam0"), bus.features_key("cam0"),
-            bus.hypothesis_key("cam0"), bus.pose_key("cam0"), bus.metrics_key("cam0", "fusion", "cam0.h.12"),
-            bus.alive_key("lookup", "cam0.h.12")]
-    assert keys == ["depthpose/cam0/frame", "depthpose/cam0/background", "depthpose/cam0/features",
-                    "depthpose/cam0/hypothesis", "depthpose/cam0/pose", "depthpose/cam0/metrics/fusion/cam0.h.12",
-                    "depthpose/@alive/lookup/cam0.h.12"]
+    keys = [
+        bus.frame_key("cam0"),
+        bus.background_key("cam0"),
+        bus.features_key("cam0"),
+        bus.hypothesis_key("cam0"),
+        bus.pose_key("cam0"),
+        bus.metrics_key("cam0", "fusion", "cam0.h.12"),
+        bus.alive_key("lookup", "cam0.h.12"),
+    ]
+    assert keys == [
+        "depthpose/cam0/frame",
+        "depthpose/cam0/background",
+        "depthpose/cam0/features",
+        "depthpose/cam0/hypothesis",
+        "depthpose/cam0/pose",
+        "depthpose/cam0/metrics/fusion/cam0.h.12",
+        "depthpose/@alive/lookup/cam0.h.12",
+    ]
     for key in keys + [bus.pose_key(), bus.metrics_key(), bus.alive_key("lookup", bus.camera_instances("cam0"))]:
-        zenoh.KeyExpr(key)                               # raises on an invalid key expression
+        zenoh.KeyExpr(key)  # raises on an invalid key expression
     camera_keys = zenoh.KeyExpr(bus.alive_key("lookup", bus.camera_instances("cam0")))
     assert camera_keys.intersects(zenoh.KeyExpr("depthpose/@alive/lookup/cam0.h.12"))
     assert not camera_keys.intersects(zenoh.KeyExpr("depthpose/@alive/lookup/cam01.h.12"))
@@ -85,7 +98,7 @@ def test_an_inbox_keeps_the_newest_and_counts_what_it_drops():
     got = []
     waiter = threading.Thread(target=lambda: got.append(latest.take(10.0)))
     waiter.start()
-    latest.put(b"late")                              # wakes the waiting taker
+    latest.put(b"late")  # wakes the waiting taker
     waiter.join(10.0)
     assert got == [b"late"]
 
@@ -105,31 +118,44 @@ def _explicit(*argv: str) -> argparse.Namespace:
 
 def test_options_come_from_defaults_file_environment_and_flags_in_that_order(tmp_path):
     path = tmp_path / "depthpose.toml"
-    path.write_text('camera-id = "file-cam"\nmetrics_period = 5\n[zenoh]\nconnect = ["tcp/10.0.0.1:7447"]\n'
-                    '[capture]\nfps = 12.5\nloop = false\n[fusion]\nfps = 99\n')
+    path.write_text(
+        'camera-id = "file-cam"\nmetrics_period = 5\n[zenoh]\nconnect = ["tcp/10.0.0.1:7447"]\n'
+        "[capture]\nfps = 12.5\nloop = false\n[fusion]\nfps = 99\n"
+    )
     ns = resolve_options(_options, _explicit(), section="capture", config_file=path, environ={})
-    assert (ns.camera_id, ns.connect, ns.fps, ns.loop, ns.metrics_period) == \
-        ("file-cam", ["tcp/10.0.0.1:7447"], 12.5, False, 5.0)
-    env = {"DEPTHPOSE_CAMERA_ID": "env-cam", "DEPTHPOSE_ZENOH_CONNECT": "tcp/10.0.0.2:7447, tcp/10.0.0.3:7447",
-           "DEPTHPOSE_CONFIG": str(path)}
+    assert (ns.camera_id, ns.connect, ns.fps, ns.loop, ns.metrics_period) == (
+        "file-cam",
+        ["tcp/10.0.0.1:7447"],
+        12.5,
+        False,
+        5.0,
+    )
+    env = {
+        "DEPTHPOSE_CAMERA_ID": "env-cam",
+        "DEPTHPOSE_ZENOH_CONNECT": "tcp/10.0.0.2:7447, tcp/10.0.0.3:7447",
+        "DEPTHPOSE_CONFIG": str(path),
+    }
     ns = resolve_options(_options, _explicit(), section="capture", environ=env)
     assert ns.camera_id == "env-cam" and ns.connect == ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]
     ns = resolve_options(_options, _explicit("--camera-id", "flag-cam", "--loop"), section="capture", environ=env)
     assert ns.camera_id == "flag-cam" and ns.loop is True and ns.fps == 12.5
     ns = resolve_options(_options, _explicit(), section="capture", environ={})
-    assert (ns.camera_id, ns.fps, ns.mode) == ("cam0", 30.0, "client")      # the defaults
+    assert (ns.camera_id, ns.fps, ns.mode) == ("cam0", 30.0, "client")  # the defaults
 
 
 def test_configuration_mistakes_are_errors_that_say_where(tmp_path):
     path = tmp_path / "depthpose.toml"
-    for text, words in [('[capture]\nfsp = 3\n', "unknown option 'fsp'"),
-                        ('[capture]\nfps = "fast"\n', "invalid float"),
-                        ('[captur]\nfps = 3\n', r"unknown table \[captur\]"),
-                        ('[capture]\nfps = 3\n[zenoh]\nmode = "satellite"\n', "invalid choice"),
-                        ('fps = [\n', "not valid TOML")]:
+    for text, words in [
+        ("[capture]\nfsp = 3\n", "unknown option 'fsp'"),
+        ('[capture]\nfps = "fast"\n', "invalid float"),
+        ("[captur]\nfps = 3\n", r"unknown table \[captur\]"),
+        ('[capture]\nfps = 3\n[zenoh]\nmode = "satellite"\n', "invalid choice"),
+        ("fps = [\n", "not valid TOML"),
+    ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=words):
-            resolve_options(_options, _explicit(), section="capture", config_file=path, environ={},
-                            sections=("capture", "fusion"))
+            resolve_options(
+                _options, _explicit(), section="capture", config_file=path, environ={}, sections=("capture", "fusion")
+            )
     with pytest.raises(ConfigError, match="cannot read"):
         resolve_options(_options, _explicit(), section="capture", config_file=tmp_path / "none.toml", environ={})

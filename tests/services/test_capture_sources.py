@@ -15,8 +15,12 @@ from depthpose.services.capture.sources import FrameSource, RecordingSource, plu
 
 def _recording(n: int = 3) -> Recording:
     depth = np.arange(n, dtype=np.uint16)[:, None, None] * np.ones((1,) + SR4000.shape, np.uint16)
-    return Recording(depth=depth, timestamps=10.0 + np.array([0.0, 0.1, 0.3])[:n], intrinsics=SR4000,
-                     background=np.full(SR4000.shape, 4000, np.uint16))
+    return Recording(
+        depth=depth,
+        timestamps=10.0 + np.array([0.0, 0.1, 0.3])[:n],
+        intrinsics=SR4000,
+        background=np.full(SR4000.shape, 4000, np.uint16),
+    )
 
 
 def test_a_recording_plays_at_its_timestamps_or_a_set_rate_and_loops():
@@ -46,7 +50,7 @@ def test_the_simulator_renders_a_clip_once_and_streams_it(data_dir):
     assert all((f.depth > 0).any() and f.depth.shape == SR4000.shape for f in frames)
 
 
-PLUGIN = '''
+PLUGIN = """
 from depthpose.camera import SR4000
 from depthpose.services.capture.sources import SourceFrame
 import numpy as np
@@ -67,7 +71,7 @@ def make(options):
 
 def broken(options):
     return object()
-'''
+"""
 
 
 def test_a_plugin_factory_makes_the_source(tmp_path, monkeypatch):
@@ -75,7 +79,11 @@ def test_a_plugin_factory_makes_the_source(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     source = plugin_source("fake_depth_camera:make", {"frames": "2"})
     assert [f.t_capture_ns for f in source.frames()] == [1000, 1001]
-    for spec, words in [("fake_depth_camera", "MODULE:FACTORY"), ("no_such_module_x:make", "cannot load"),
-                        ("fake_depth_camera:missing", "cannot load"), ("fake_depth_camera:broken", "lacks")]:
+    for spec, words in [
+        ("fake_depth_camera", "MODULE:FACTORY"),
+        ("no_such_module_x:make", "cannot load"),
+        ("fake_depth_camera:missing", "cannot load"),
+        ("fake_depth_camera:broken", "lacks"),
+    ]:
         with pytest.raises(ValueError, match=words):
             plugin_source(spec, {})

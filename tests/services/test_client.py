@@ -58,7 +58,7 @@ def test_pose_rejects_joints_that_are_not_the_twenty_in_order():
     with pytest.raises(ValidationError):
         Joint(name="Head", position=(0.0, 1.0, 2.0), state="lost")
     with pytest.raises(MessageError, match="field: not a valid pose.*`camera`"):
-        SkeletonPose.from_message(pose_message("a.b", 0))                # not a camera id (msgpack allows it)
+        SkeletonPose.from_message(pose_message("a.b", 0))  # not a camera id (msgpack allows it)
 
 
 def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_ones(network):
@@ -66,7 +66,7 @@ def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_one
     try:
         with PoseSubscriber("it", connect=(network.endpoint,), queue_size=64) as poses:
             for seq in range(10):
-                publishers.pose(pose_message("other", seq))      # another camera: not received
+                publishers.pose(pose_message("other", seq))  # another camera: not received
                 publishers.pose(pose_message("it", seq))
             publishers.put(bus.pose_key("it"), b"\xc1")
             publishers.pose(pose_message("it", 10))
@@ -119,21 +119,23 @@ def test_callbacks_on_a_shared_session_and_close_ends_iteration(network):
     finally:
         subscriber.close()
         publishers.close()
-    assert not network.session.is_closed()          # not ours to close
+    assert not network.session.is_closed()  # not ours to close
 
     with PoseSubscriber("done", connect=(network.endpoint,)) as poses:
         threading.Timer(0.3, poses.close).start()
-        assert list(poses) == []                      # iteration ends when closed
+        assert list(poses) == []  # iteration ends when closed
 
 
 def test_peer_mode_without_a_router():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with PoseSubscriber("peer", mode="peer", connect=(), listen=(endpoint,), queue_size=16) as poses, \
-            bus.open_session(bus.BusSettings(mode="peer", connect=(endpoint,))) as publisher_session:
+    with (
+        PoseSubscriber("peer", mode="peer", connect=(), listen=(endpoint,), queue_size=16) as poses,
+        bus.open_session(bus.BusSettings(mode="peer", connect=(endpoint,))) as publisher_session,
+    ):
         publishers = Publishers(publisher_session)
         try:
             pose = None
-            for seq in range(200):                    # until the peers have met (no sleeps: bounded tries)
+            for seq in range(200):  # until the peers have met (no sleeps: bounded tries)
                 publishers.pose(pose_message("peer", seq))
                 pose = poses.get(timeout=0.05)
                 if pose is not None:
@@ -156,13 +158,17 @@ def test_the_example_game_client_prints_and_draws_the_live_skeleton(network):
     from pathlib import Path
 
     example = Path(__file__).resolve().parents[2] / "examples" / "print_skeleton.py"
-    process = subprocess.Popen([sys.executable, str(example), "--connect", network.endpoint, "--camera-id", "ex",
-                                "--count", "2", "--draw"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               stdin=subprocess.DEVNULL, text=True)
+    process = subprocess.Popen(
+        [sys.executable, str(example), "--connect", network.endpoint, "--camera-id", "ex", "--count", "2", "--draw"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
     publishers = Publishers(network.session)
     try:
         seq = 0
-        while process.poll() is None and seq < 400:          # until it has its two poses (about 40 s at most)
+        while process.poll() is None and seq < 400:  # until it has its two poses (about 40 s at most)
             publishers.pose(pose_message("ex", seq))
             seq += 1
             try:
@@ -179,4 +185,4 @@ def test_the_example_game_client_prints_and_draws_the_live_skeleton(network):
     lines = [line for line in output.splitlines() if line.startswith("ex #")]
     assert len(lines) == 2 and "HandLeft (+" not in lines[0] and "HandLeft (-0.23, -0.13, 2.50)?" in lines[0]
     drawing = "\n".join(line for line in output.splitlines() if not line.startswith("ex #"))
-    assert drawing.count("o") >= 15 and set(drawing) <= set("o. \n")    # the joints (a few share a cell)
+    assert drawing.count("o") >= 15 and set(drawing) <= set("o. \n")  # the joints (a few share a cell)

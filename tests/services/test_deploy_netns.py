@@ -87,8 +87,20 @@ class Hosts:
         router = self.ns(ROUTER_HOST)
         for host, link in HOSTS.items():
             # Both ends are born inside their namespaces: nothing appears on the machine's side.
-            ip("link", "add", self.veth(link, False), "netns", router, "type", "veth",
-               "peer", "name", self.veth(link, True), "netns", self.ns(host))
+            ip(
+                "link",
+                "add",
+                self.veth(link, False),
+                "netns",
+                router,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                self.veth(link, True),
+                "netns",
+                self.ns(host),
+            )
             for ns, end in ((router, False), (self.ns(host), True)):
                 ip("-n", ns, "addr", "add", f"{link_address(link, end)}/30", "dev", self.veth(link, end))
                 ip("-n", ns, "link", "set", self.veth(link, end), "up")
@@ -149,8 +161,12 @@ class HostProcesses(Processes):
 
     def start_on(self, host: str, name: str, argv) -> subprocess.Popen:
         with open(self.log_dir / f"{name}.log", "ab") as out:
-            process = subprocess.Popen(("ip", "netns", "exec", self.hosts.ns(host), *argv),
-                                       stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+            process = subprocess.Popen(
+                ("ip", "netns", "exec", self.hosts.ns(host), *argv),
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
         self.running[name] = process
         return process
 
@@ -159,8 +175,20 @@ class HostProcesses(Processes):
 
     def service_on(self, host: str, service: str, *args: str) -> subprocess.Popen:
         router = f"tcp/{link_address(HOSTS[host], False)}:{PORT}"
-        return self.depthpose_on(host, service, "service", service, "--connect", router, "--camera-id", CAMERA,
-                                 "--zenoh-config", str(ZENOH_DIR / "client.json5"), "--no-shared-memory", *args)
+        return self.depthpose_on(
+            host,
+            service,
+            "service",
+            service,
+            "--connect",
+            router,
+            "--camera-id",
+            CAMERA,
+            "--zenoh-config",
+            str(ZENOH_DIR / "client.json5"),
+            "--no-shared-memory",
+            *args,
+        )
 
 
 class Probe:
@@ -178,20 +206,28 @@ class Probe:
             try:
                 record = json.loads(line)
             except json.JSONDecodeError:
-                continue                    # a log line of the probe's libraries
+                continue  # a log line of the probe's libraries
             with self._changed:
                 self.records.append(record)
                 self._changed.notify_all()
 
     def poses(self, *, after_ns: int = 0, before_ns: int | None = None) -> list[dict]:
         with self._changed:
-            return [r for r in self.records if r["kind"] == "pose" and r["t_recv_ns"] >= after_ns
-                    and (before_ns is None or r["t_recv_ns"] < before_ns)]
+            return [
+                r
+                for r in self.records
+                if r["kind"] == "pose"
+                and r["t_recv_ns"] >= after_ns
+                and (before_ns is None or r["t_recv_ns"] < before_ns)
+            ]
 
     def gateway_seqs(self, *, after_ns: int = 0) -> list[int]:
         with self._changed:
-            return [r["seq"] for r in self.records
-                    if r["kind"] == "gateway" and r["status"] == 200 and r["t_ns"] >= after_ns]
+            return [
+                r["seq"]
+                for r in self.records
+                if r["kind"] == "gateway" and r["status"] == 200 and r["t_ns"] >= after_ns
+            ]
 
     def wait_for(self, predicate, timeout: float, what: str):
         with self._changed:
@@ -212,26 +248,63 @@ def test_poses_cross_four_hosts_and_tracking_resumes_after_a_link_is_cut(tmp_pat
         processes = HostProcesses(tmp_path, data_dir, hosts)
         gateway_port = free_port()
         try:
-            processes.depthpose_on(ROUTER_HOST, "router", "router", "--listen", f"tcp/0.0.0.0:{PORT}",
-                                   "--zenoh-config", str(ZENOH_DIR / "router.json5"), "--no-shared-memory")
+            processes.depthpose_on(
+                ROUTER_HOST,
+                "router",
+                "router",
+                "--listen",
+                f"tcp/0.0.0.0:{PORT}",
+                "--zenoh-config",
+                str(ZENOH_DIR / "router.json5"),
+                "--no-shared-memory",
+            )
             processes.service_on("tracker", "features")
             processes.service_on("tracker", "lookup", "--db", str(small_db))
             processes.service_on("display", "fusion")
-            processes.service_on("display", "gateway", "--host", "127.0.0.1", "--port", str(gateway_port),
-                                 "--no-depth-preview")
-            processes.service_on("camera", "capture", "--recording", str(clips[0]), "--fps", "15",
-                                 "--wait-for", "features", "lookup", "fusion")
+            processes.service_on(
+                "display", "gateway", "--host", "127.0.0.1", "--port", str(gateway_port), "--no-depth-preview"
+            )
+            processes.service_on(
+                "camera",
+                "capture",
+                "--recording",
+                str(clips[0]),
+                "--fps",
+                "15",
+                "--wait-for",
+                "features",
+                "lookup",
+                "fusion",
+            )
             with open(tmp_path / "probe.log", "ab") as errors:
-                probe = Probe(subprocess.Popen(
-                    ("ip", "netns", "exec", hosts.ns("display"), sys.executable, str(PROBE),
-                     "--connect", f"tcp/{link_address(HOSTS['display'], False)}:{PORT}", "--camera", CAMERA,
-                     "--gateway", f"http://127.0.0.1:{gateway_port}/api/v1/cameras/{CAMERA}/pose"),
-                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=errors, text=True))
+                probe = Probe(
+                    subprocess.Popen(
+                        (
+                            "ip",
+                            "netns",
+                            "exec",
+                            hosts.ns("display"),
+                            sys.executable,
+                            str(PROBE),
+                            "--connect",
+                            f"tcp/{link_address(HOSTS['display'], False)}:{PORT}",
+                            "--camera",
+                            CAMERA,
+                            "--gateway",
+                            f"http://127.0.0.1:{gateway_port}/api/v1/cameras/{CAMERA}/pose",
+                        ),
+                        stdin=subprocess.DEVNULL,
+                        stdout=subprocess.PIPE,
+                        stderr=errors,
+                        text=True,
+                    )
+                )
             processes.running["probe"] = probe.process
 
             # Poses with database hypotheses reach the display host, and its gateway serves them.
-            probe.wait_for(lambda: len(tracked(probe.poses(), 0)) >= 10, START_TIMEOUT_S,
-                           "ten tracked poses on the display host")
+            probe.wait_for(
+                lambda: len(tracked(probe.poses(), 0)) >= 10, START_TIMEOUT_S, "ten tracked poses on the display host"
+            )
             probe.wait_for(lambda: probe.gateway_seqs(), 10.0, "the gateway's first pose")
             before = time.time_ns()
             time.sleep(STEADY_S)
@@ -244,8 +317,11 @@ def test_poses_cross_four_hosts_and_tracking_resumes_after_a_link_is_cut(tmp_pat
             hosts.set_link("tracker", up=True)
             restored = time.time_ns()
 
-            probe.wait_for(lambda: tracked(probe.poses(), restored), RESUME_TIMEOUT_S,
-                           "tracked poses of new frames after the link came back")
+            probe.wait_for(
+                lambda: tracked(probe.poses(), restored),
+                RESUME_TIMEOUT_S,
+                "tracked poses of new frames after the link came back",
+            )
             resumed_after_s = (tracked(probe.poses(), restored)[0]["t_recv_ns"] - restored) / 1e9
             steady = time.time_ns()
             time.sleep(STEADY_S)
@@ -256,9 +332,11 @@ def test_poses_cross_four_hosts_and_tracking_resumes_after_a_link_is_cut(tmp_pat
             processes.stop_all()
     assert not hosts.present(), "namespaces or links left behind"
 
-    print(f"poses/s before the cut {rate_before:.1f}, after {len(after) / STEADY_S:.1f}; "
-          f"tracking back {resumed_after_s:.1f} s after the link")
-    assert rate_before >= 5.0                                    # capture runs at 15 fps
+    print(
+        f"poses/s before the cut {rate_before:.1f}, after {len(after) / STEADY_S:.1f}; "
+        f"tracking back {resumed_after_s:.1f} s after the link"
+    )
+    assert rate_before >= 5.0  # capture runs at 15 fps
     assert during == [], "poses arrived while the tracker host was cut off"
     assert resumed_after_s < RESUME_TIMEOUT_S
     # Nothing wedged: the rate is back, with database hypotheses, and the gateway follows.

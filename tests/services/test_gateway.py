@@ -29,16 +29,18 @@ BURST = 40
 def system(tmp_path_factory):
     parts = start_network_and_gateway(tmp_path_factory.mktemp("gateway-logs"))
     processes, network, gateway, publishers, tokens = parts
-    yield types.SimpleNamespace(processes=processes, network=network, gateway=gateway, publishers=publishers,
-                                tokens=tokens)
+    yield types.SimpleNamespace(
+        processes=processes, network=network, gateway=gateway, publishers=publishers, tokens=tokens
+    )
     stop(*parts)
-    assert "Traceback" not in processes.log("gateway")        # no request, message or shutdown failed
+    assert "Traceback" not in processes.log("gateway")  # no request, message or shutdown failed
 
 
 def wait_for_seq(gateway, camera: str, seq: int):
     def arrived():
         r = gateway.get(f"/api/v1/cameras/{camera}/pose")
         return r if r.status_code == 200 and r.json()["seq"] == seq else None
+
     return wait_until(arrived, ARRIVAL_S, f"pose {seq} of {camera} at the gateway")
 
 
@@ -60,8 +62,11 @@ def test_health_follows_the_services_liveliness(system):
     # A second camera with one live service must have them all too.
     other = tokens.up("features", "gw2")
     r = wait_until(lambda: (r := gw.get("/health")) and len(r.json()["cameras"]) == 2 and r, ARRIVAL_S, "gw2")
-    assert r.json()["cameras"][1] == {"camera": "gw2", "alive": {"features": 1},
-                                      "missing": ["capture", "lookup", "fusion"]}
+    assert r.json()["cameras"][1] == {
+        "camera": "gw2",
+        "alive": {"features": 1},
+        "missing": ["capture", "lookup", "fusion"],
+    }
     tokens.down("features", other)
     tokens.up("lookup", "gw")
     wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 again")
@@ -75,14 +80,14 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
     gw = system.gateway
     r = gw.get("/api/v1/cameras/nobody/pose")
     assert r.status_code == 404 and r.json()["detail"]["error"] == "unknown_camera"
-    r = gw.get("/api/v1/cameras/gw/pose")        # the configured camera, before any pose
+    r = gw.get("/api/v1/cameras/gw/pose")  # the configured camera, before any pose
     assert r.status_code == 503 and r.headers["retry-after"] == "1"
     assert r.json()["detail"]["error"] == "no_pose_yet"
     for seq in range(3):
         system.publishers.pose(pose_message("gw", seq))
     r = wait_for_seq(gw, "gw", 2)
     sent = pose_message("gw", 2)
-    pose = SkeletonPose.model_validate_json(r.text)          # the client library's type reads it
+    pose = SkeletonPose.model_validate_json(r.text)  # the client library's type reads it
     assert pose == SkeletonPose.from_message(sent)
     body = r.json()
     assert [j["name"] for j in body["joints"]] == list(JOINT_NAMES)
@@ -102,41 +107,57 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
 
 def test_websocket_pushes_every_pose_of_its_camera_in_order(system):
     gw, publishers = system.gateway, system.publishers
-    with ws_connect(gw.ws_url("?camera=ws1")) as one, ws_connect(gw.ws_url("?camera=ws2")) as two, \
-            ws_connect(gw.ws_url()) as every:
-        wait_until(lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] == 3, ARRIVAL_S,
-                   "three WebSocket clients")
+    with (
+        ws_connect(gw.ws_url("?camera=ws1")) as one,
+        ws_connect(gw.ws_url("?camera=ws2")) as two,
+        ws_connect(gw.ws_url()) as every,
+    ):
+        wait_until(
+            lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] == 3,
+            ARRIVAL_S,
+            "three WebSocket clients",
+        )
         for seq in range(BURST):
             publishers.pose(pose_message("ws1", seq))
         publishers.pose(pose_message("ws2", 0))
         got = [json.loads(one.recv(timeout=ARRIVAL_S)) for _ in range(BURST)]
         assert [p["seq"] for p in got] == list(range(BURST)) and {p["camera"] for p in got} == {"ws1"}
         assert SkeletonPose.model_validate(got[5]) == SkeletonPose.from_message(pose_message("ws1", 5))
-        assert json.loads(two.recv(timeout=ARRIVAL_S))["camera"] == "ws2"          # nothing of ws1 before it
+        assert json.loads(two.recv(timeout=ARRIVAL_S))["camera"] == "ws2"  # nothing of ws1 before it
         cameras = [json.loads(every.recv(timeout=ARRIVAL_S))["camera"] for _ in range(BURST + 1)]
         assert cameras.count("ws1") == BURST and cameras.count("ws2") == 1
-    wait_until(lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] == 0, ARRIVAL_S,
-               "the clients gone")
+    wait_until(
+        lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] == 0, ARRIVAL_S, "the clients gone"
+    )
     assert gw.get("/api/v1/metrics").json()["gateway"]["websocket_dropped"] == 0
 
 
 def test_bad_input_gets_4xx_never_500(system):
     gw = system.gateway
-    bad = ["/api/v1/cameras/" + "a" * 65 + "/pose", "/api/v1/cameras/a%20b/pose", "/api/v1/cameras/%C3%A9/pose",
-           "/api/v1/cameras/a.b", "/api/v1/cameras/%00/depth.png", "/api/v1/cameras/x/pose/extra",
-           "/api/v1/cameras//pose", "/static/../service.py", "/static/%2e%2e/service.py", "/nothing",
-           "/ws/pose?camera=bad%20id"]
+    bad = [
+        "/api/v1/cameras/" + "a" * 65 + "/pose",
+        "/api/v1/cameras/a%20b/pose",
+        "/api/v1/cameras/%C3%A9/pose",
+        "/api/v1/cameras/a.b",
+        "/api/v1/cameras/%00/depth.png",
+        "/api/v1/cameras/x/pose/extra",
+        "/api/v1/cameras//pose",
+        "/static/../service.py",
+        "/static/%2e%2e/service.py",
+        "/nothing",
+        "/ws/pose?camera=bad%20id",
+    ]
     statuses = {path: gw.get(path).status_code for path in bad}
     assert {p: s for p, s in statuses.items() if not 400 <= s < 500} == {}
     assert statuses["/api/v1/cameras/a%20b/pose"] == 422
     assert gw.get("/api/v1/cameras/a%20b/pose").json()["detail"][0]["loc"] == ["path", "camera"]
-    for method in ("post", "put", "delete", "patch"):           # read-only
+    for method in ("post", "put", "delete", "patch"):  # read-only
         assert getattr(gw.http, method)("/api/v1/cameras").status_code == 405
     for query in ("?camera=bad%20id", "?camera=" + "x" * 65):
         with pytest.raises(InvalidStatus) as excinfo:
             ws_connect(gw.ws_url(query), open_timeout=ARRIVAL_S).close()
         assert 400 <= excinfo.value.response.status_code < 500
-    assert gw.get("/health").status_code in (200, 503)        # still serving
+    assert gw.get("/health").status_code in (200, 503)  # still serving
 
 
 def test_invalid_messages_are_counted_and_ignored(system):
@@ -144,11 +165,11 @@ def test_invalid_messages_are_counted_and_ignored(system):
     publishers.put(bus.pose_key("junk"), b"\x00not msgpack")
     publishers.put(bus.metrics_key("junk", "features", "junk.test.1"), b"\x93\x01\x02")
     publishers.put(bus.frame_key("junk"), b"\xc1")
-    publishers.put("depthpose/not.an.id/frame", encode(frame_message("junk", 0)))   # a key no camera has
-    publishers.put(bus.pose_key("junk"), encode(pose_message("not.an.id", 0)))       # nor a message
+    publishers.put("depthpose/not.an.id/frame", encode(frame_message("junk", 0)))  # a key no camera has
+    publishers.put(bus.pose_key("junk"), encode(pose_message("not.an.id", 0)))  # nor a message
     publishers.pose(pose_message("junk", 0))
     wait_for_seq(gw, "junk", 0)
-    assert gw.get("/api/v1/cameras/junk/depth.png").status_code == 503      # the frame was not a frame
+    assert gw.get("/api/v1/cameras/junk/depth.png").status_code == 503  # the frame was not a frame
     rejected = gw.get("/api/v1/metrics").json()["gateway"]["rejected"]
     assert rejected == {"pose": 2, "metrics": 1, "frame": 2}
     assert "not.an.id" not in {c["camera"] for c in gw.get("/api/v1/cameras").json()["cameras"]}
@@ -158,8 +179,17 @@ def test_invalid_messages_are_counted_and_ignored(system):
 def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
     gw, publishers, camera = system.gateway, system.publishers, "met"
     for published, uptime in ((100, 10.0), (130, 11.0)):
-        publishers.metrics(metrics_message(camera, "features", f"{camera}.test.1", published=published,
-                                           uptime_s=uptime, dropped=3, rejected={"schema": 2, "array": 1}))
+        publishers.metrics(
+            metrics_message(
+                camera,
+                "features",
+                f"{camera}.test.1",
+                published=published,
+                uptime_s=uptime,
+                dropped=3,
+                rejected={"schema": 2, "array": 1},
+            )
+        )
     publishers.metrics(metrics_message(camera, "features", f"{camera}.test.2", published=50, uptime_s=5.0))
     n = 20
     for seq in range(n):
@@ -169,6 +199,7 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
     def report():
         found = [c for c in gw.get("/api/v1/metrics").json()["cameras"] if c["camera"] == camera]
         return found[0] if found and found[0]["stages"][1]["frames"] == 180 else None
+
     metrics = wait_until(report, ARRIVAL_S, "both features instances' metrics")
     assert [s["service"] for s in metrics["stages"]] == ["capture", "features", "lookup", "fusion"]
     features = metrics["stages"][1]
@@ -178,9 +209,11 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
     assert features["reported_timings_ms"] == {"features": {"n": 10.0, "p50": 3.0, "p99": 5.0}}
     # Processing times: features on every pose, lookup and fusion only with a person.
     sent = [pose_message(camera, s, has_person=s % 5 != 4) for s in range(n)]
-    expected = {"features": [p.timings_ms["prep"] + p.timings_ms["extrema"] for p in sent],
-                "lookup": [p.timings_ms["lookup"] for p in sent if p.has_person],
-                "fusion": [p.timings_ms["local_opt"] + p.timings_ms["voting"] for p in sent if p.has_person]}
+    expected = {
+        "features": [p.timings_ms["prep"] + p.timings_ms["extrema"] for p in sent],
+        "lookup": [p.timings_ms["lookup"] for p in sent if p.has_person],
+        "fusion": [p.timings_ms["local_opt"] + p.timings_ms["voting"] for p in sent if p.has_person],
+    }
     for stage in metrics["stages"][1:]:
         values = expected[stage["service"]]
         want = np.percentile(values, (50, 95, 99))
@@ -188,8 +221,11 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
         assert got["n"] == len(values)
         np.testing.assert_allclose([got["p50"], got["p95"], got["p99"]], want, rtol=1e-12)
     assert metrics["stages"][0]["latency_ms"] is None and metrics["stages"][0]["reporting"] == 0
-    np.testing.assert_allclose([metrics["latency_ms"][k] for k in ("p50", "p95", "p99")],
-                               np.percentile([p.latency_ms for p in sent], (50, 95, 99)), rtol=1e-12)
+    np.testing.assert_allclose(
+        [metrics["latency_ms"][k] for k in ("p50", "p95", "p99")],
+        np.percentile([p.latency_ms for p in sent], (50, 95, 99)),
+        rtol=1e-12,
+    )
     assert metrics["poses"] == n
 
     # The Prometheus exposition holds the same numbers and parses.
@@ -201,14 +237,17 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
         found = [s.value for s in families[family].samples if all(s.labels.get(k) == v for k, v in labels.items())]
         assert len(found) == 1, (family, labels, found)
         return found[0]
+
     assert families["depthpose_stage_published"].type == "counter"
     assert sample("depthpose_stage_published", camera=camera, service="features") == 180
     assert sample("depthpose_stage_fps", camera=camera, service="features") == pytest.approx(40.0)
     assert sample("depthpose_stage_rejected", camera=camera, service="features", reason="schema") == 2
-    assert {s.labels["reason"] for s in families["depthpose_stage_rejected"].samples
-            if s.labels["camera"] == camera} == set(REASONS)
-    assert sample("depthpose_stage_latency_ms", camera=camera, service="fusion", quantile="0.95") == \
-        pytest.approx(metrics["stages"][3]["latency_ms"]["p95"])
+    assert {
+        s.labels["reason"] for s in families["depthpose_stage_rejected"].samples if s.labels["camera"] == camera
+    } == set(REASONS)
+    assert sample("depthpose_stage_latency_ms", camera=camera, service="fusion", quantile="0.95") == pytest.approx(
+        metrics["stages"][3]["latency_ms"]["p95"]
+    )
     assert sample("depthpose_poses", camera=camera) == n
     # A service instance that goes away takes its metrics with it.
     tokens = system.tokens
@@ -227,14 +266,17 @@ def test_depth_png_is_the_latest_frame_colour_mapped(system):
     wait_until(lambda: gw.get(f"/api/v1/cameras/{camera}/depth.png").status_code == 503, ARRIVAL_S, "the camera")
     assert gw.get(f"/api/v1/cameras/{camera}/depth.png").json()["detail"]["error"] == "no_frame_yet"
     system.publishers.frame(frame_message(camera, 5))
-    r = wait_until(lambda: (r := gw.get(f"/api/v1/cameras/{camera}/depth.png")).status_code == 200 and r,
-                   ARRIVAL_S, "the depth picture")
+    r = wait_until(
+        lambda: (r := gw.get(f"/api/v1/cameras/{camera}/depth.png")).status_code == 200 and r,
+        ARRIVAL_S,
+        "the depth picture",
+    )
     assert r.headers["content-type"] == "image/png" and r.headers["x-frame-seq"] == "5"
     picture = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
     assert picture.shape == (60, 80, 3)
-    assert (picture[:5, :5] == 0).all()                          # no reading: black
+    assert (picture[:5, :5] == 0).all()  # no reading: black
     near, far = picture[30, 20].astype(int), picture[30, 70].astype(int)
-    assert near[0] > near[2] and far[2] > far[0]                 # near red, far blue
+    assert near[0] > near[2] and far[2] > far[0]  # near red, far blue
     info = gw.get(f"/api/v1/cameras/{camera}").json()["depth"]
     assert info["width"] == 80 and info["height"] == 60 and info["seq"] == 5 and info["age_s"] >= 0
 
@@ -242,12 +284,19 @@ def test_depth_png_is_the_latest_frame_colour_mapped(system):
 def test_openapi_documents_every_route_and_the_viewer_is_served(system):
     gw = system.gateway
     schema = gw.get("/openapi.json").json()
-    assert {"/api/v1/cameras", "/api/v1/cameras/{camera}", "/api/v1/cameras/{camera}/pose",
-            "/api/v1/cameras/{camera}/depth.png", "/api/v1/metrics", "/metrics", "/health",
-            "/api/v1/skeleton"} <= set(schema["paths"])
+    assert {
+        "/api/v1/cameras",
+        "/api/v1/cameras/{camera}",
+        "/api/v1/cameras/{camera}/pose",
+        "/api/v1/cameras/{camera}/depth.png",
+        "/api/v1/metrics",
+        "/metrics",
+        "/health",
+        "/api/v1/skeleton",
+    } <= set(schema["paths"])
     pose_responses = schema["paths"]["/api/v1/cameras/{camera}/pose"]["get"]["responses"]
     assert {"200", "404", "422", "503"} <= set(pose_responses)
-    assert set(schema["paths"]) == {p for p, ops in schema["paths"].items() if set(ops) == {"get"}}   # read-only
+    assert set(schema["paths"]) == {p for p, ops in schema["paths"].items() if set(ops) == {"get"}}  # read-only
     assert gw.get("/docs").status_code == 200
     page = gw.get("/")
     assert page.status_code == 200 and "/static/viewer.js" in page.text
@@ -264,6 +313,9 @@ def test_the_gateway_stops_cleanly_on_sigterm(system, tmp_path):
     assert extra.get("/api/v1/cameras/gw/depth.png").json()["detail"]["message"].endswith("without depth preview)")
     assert system.processes.stop("gateway-extra") == 0
     extra.close()
-    wait_until(lambda: len(bus.alive_instances(system.network.session, "gateway")) == 1, ARRIVAL_S,
-               "the second gateway's token gone")
+    wait_until(
+        lambda: len(bus.alive_instances(system.network.session, "gateway")) == 1,
+        ARRIVAL_S,
+        "the second gateway's token gone",
+    )
     assert "Traceback" not in system.processes.log("gateway-extra")

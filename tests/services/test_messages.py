@@ -38,30 +38,45 @@ def _pose() -> JointRotations:
 
 
 def _frame() -> FrameMessage:
-    return FrameMessage(**HEADER, intrinsics=SR4000, background_id=12,
-                        depth=rng.integers(0, 6000, SR4000.shape).astype(np.uint16))
+    return FrameMessage(
+        **HEADER, intrinsics=SR4000, background_id=12, depth=rng.integers(0, 6000, SR4000.shape).astype(np.uint16)
+    )
 
 
 def _features(has_person: bool = True) -> FeaturesMessage:
     n = 500 if has_person else 3
-    return FeaturesMessage(**HEADER, has_person=has_person, cloud=rng.normal(size=(n, 3)).astype(np.float32),
-                           depth_m=rng.random(SR4000.shape).astype(np.float32), intrinsics=SR4000,
-                           centroid=rng.normal(size=3) if has_person else np.full(3, np.nan),
-                           view_angle=0.3 if has_person else math.nan,
-                           extrema=rng.normal(size=(20 if has_person else 0, 3)),
-                           timings_ms={"prep": 0.7, "extrema": 1.1})
+    return FeaturesMessage(
+        **HEADER,
+        has_person=has_person,
+        cloud=rng.normal(size=(n, 3)).astype(np.float32),
+        depth_m=rng.random(SR4000.shape).astype(np.float32),
+        intrinsics=SR4000,
+        centroid=rng.normal(size=3) if has_person else np.full(3, np.nan),
+        view_angle=0.3 if has_person else math.nan,
+        extrema=rng.normal(size=(20 if has_person else 0, 3)),
+        timings_ms={"prep": 0.7, "extrema": 1.1},
+    )
 
 
 def _pose_message(has_person: bool = True) -> PoseMessage:
     joints = rng.normal(size=(N_JOINTS, 3)) if has_person else np.full((N_JOINTS, 3), np.nan)
-    return PoseMessage(**HEADER, t_pose_ns=HEADER["t_capture_ns"] + 15_000_000, latency_ms=15.0,
-                       has_person=has_person, joints=joints,
-                       states=("tracked",) * 19 + ("inferred",) if has_person else ("not_tracked",) * 20,
-                       winner="local" if has_person else "none", local_only=has_person, carried=has_person,
-                       pose=_pose() if has_person else None, view_angle=0.25 if has_person else math.nan,
-                       extrema=rng.normal(size=(20 if has_person else 0, 3)),
-                       scores={"local": (0.01, 0.02)} if has_person else {},
-                       timings_ms={"prep": 1.0, "total": 9.5}, note="no database hypothesis within 25 ms")
+    return PoseMessage(
+        **HEADER,
+        t_pose_ns=HEADER["t_capture_ns"] + 15_000_000,
+        latency_ms=15.0,
+        has_person=has_person,
+        joints=joints,
+        states=("tracked",) * 19 + ("inferred",) if has_person else ("not_tracked",) * 20,
+        winner="local" if has_person else "none",
+        local_only=has_person,
+        carried=has_person,
+        pose=_pose() if has_person else None,
+        view_angle=0.25 if has_person else math.nan,
+        extrema=rng.normal(size=(20 if has_person else 0, 3)),
+        scores={"local": (0.01, 0.02)} if has_person else {},
+        timings_ms={"prep": 1.0, "total": 9.5},
+        note="no database hypothesis within 25 ms",
+    )
 
 
 def test_every_message_round_trips_exactly():
@@ -92,13 +107,25 @@ def test_every_message_round_trips_exactly():
         sent = _pose_message(has_person)
         p = decode(encode(sent), PoseMessage)
         np.testing.assert_array_equal(p.joints, sent.joints)
-        assert (p.states, p.winner, p.local_only, p.carried, p.note) == \
-            (sent.states, sent.winner, sent.local_only, sent.carried, sent.note)
+        assert (p.states, p.winner, p.local_only, p.carried, p.note) == (
+            sent.states,
+            sent.winner,
+            sent.local_only,
+            sent.carried,
+            sent.note,
+        )
         assert (p.carried_pose is None) is not has_person and p.scores == sent.scores
 
-    metrics = MetricsMessage(service="fusion", instance="cam0.h.1", camera="cam0", pid=1, uptime_s=2.5,
-                             counters={"published": 3}, rejected={"schema": 1},
-                             timings_ms={"latency": {"n": 3.0, "p50": 12.0, "p99": 20.0}})
+    metrics = MetricsMessage(
+        service="fusion",
+        instance="cam0.h.1",
+        camera="cam0",
+        pid=1,
+        uptime_s=2.5,
+        counters={"published": 3},
+        rejected={"schema": 1},
+        timings_ms={"latency": {"n": 3.0, "p50": 12.0, "p99": 20.0}},
+    )
     assert vars(decode(encode(metrics), MetricsMessage)) == vars(metrics)
 
 
@@ -108,7 +135,7 @@ def test_the_wire_form_is_plain_msgpack_with_little_endian_arrays():
     assert wire["schema"] == SCHEMA_VERSION and wire["type"] == "pose"
     joints = wire["joints"]
     assert joints["dtype"] == "<f8" and joints["shape"] == [20, 3]
-    assert joints["data"] == np.asarray(message.joints, dtype="<f8").tobytes()      # raw, C order
+    assert joints["data"] == np.asarray(message.joints, dtype="<f8").tobytes()  # raw, C order
     assert isinstance(wire["states"], list) and isinstance(wire["states"][0], str)
     depth = msgpack.unpackb(encode(_frame()))["depth"]
     assert depth["dtype"] == "<u2" and depth["shape"] == [144, 176]
@@ -122,24 +149,27 @@ def _tamper(message, **changes) -> bytes:
     return msgpack.packb(wire)
 
 
-@pytest.mark.parametrize("payload, reason, words", [
-    (b"\xc1", "malformed", "not msgpack"),
-    (msgpack.packb([1, 2]), "malformed", "map"),
-    (encode(_frame())[:-10], "malformed", "not msgpack"),
-    (encode(_frame()) + b"\x00", "malformed", "not msgpack"),
-    (pickle.dumps({"schema": 1}), "malformed", "not msgpack"),
-    (msgpack.packb(msgpack.ExtType(1, b"x")), "malformed", "not msgpack"),
-    (_tamper(_frame(), schema=2), "schema", "schema version 2"),
-    (_tamper(_frame(), schema="1"), "schema", "schema version"),
-    (msgpack.packb({"type": "frame"}), "schema", "schema version None"),
-    (_tamper(_frame(), type="pose"), "type", "expected a frame"),
-    (_tamper(_frame(), seq=-1), "field", "`seq` must be >= 0"),
-    (_tamper(_frame(), seq=True), "field", "`seq` must be int"),
-    (_tamper(_frame(), camera=None), "field", "`camera` must be str"),
-    (_tamper(_frame(), intrinsics={"fx": 1.0}), "field", "intrinsics"),
-    (_tamper(_frame(), intrinsics={**SR4000.to_dict(), "fx": -1.0}), "field", "focal"),
-    (_tamper(_frame(), depth=[1, 2]), "array", "`depth` must be a map"),
-])
+@pytest.mark.parametrize(
+    "payload, reason, words",
+    [
+        (b"\xc1", "malformed", "not msgpack"),
+        (msgpack.packb([1, 2]), "malformed", "map"),
+        (encode(_frame())[:-10], "malformed", "not msgpack"),
+        (encode(_frame()) + b"\x00", "malformed", "not msgpack"),
+        (pickle.dumps({"schema": 1}), "malformed", "not msgpack"),
+        (msgpack.packb(msgpack.ExtType(1, b"x")), "malformed", "not msgpack"),
+        (_tamper(_frame(), schema=2), "schema", "schema version 2"),
+        (_tamper(_frame(), schema="1"), "schema", "schema version"),
+        (msgpack.packb({"type": "frame"}), "schema", "schema version None"),
+        (_tamper(_frame(), type="pose"), "type", "expected a frame"),
+        (_tamper(_frame(), seq=-1), "field", "`seq` must be >= 0"),
+        (_tamper(_frame(), seq=True), "field", "`seq` must be int"),
+        (_tamper(_frame(), camera=None), "field", "`camera` must be str"),
+        (_tamper(_frame(), intrinsics={"fx": 1.0}), "field", "intrinsics"),
+        (_tamper(_frame(), intrinsics={**SR4000.to_dict(), "fx": -1.0}), "field", "focal"),
+        (_tamper(_frame(), depth=[1, 2]), "array", "`depth` must be a map"),
+    ],
+)
 def test_bad_frames_are_rejected_with_their_reason(payload, reason, words):
     with pytest.raises(MessageError, match=words) as info:
         decode(payload, FrameMessage)
@@ -149,10 +179,16 @@ def test_bad_frames_are_rejected_with_their_reason(payload, reason, words):
 def test_arrays_must_have_their_dtype_shape_and_byte_count():
     wire = msgpack.unpackb(encode(_frame()))
     depth = wire["depth"]
-    cases = [({**depth, "dtype": ">u2"}, "dtype <u2"), ({**depth, "dtype": "<f4"}, "dtype <u2"),
-             ({**depth, "shape": [144, 175]}, "shape"), ({**depth, "shape": [144, 176, 1]}, "shape"),
-             ({**depth, "shape": [-144, -176]}, "shape"), ({**depth, "data": depth["data"][:-2]}, "bytes"),
-             ({**depth, "data": "text"}, "bytes"), ({**depth, "extra": 1}, "map")]
+    cases = [
+        ({**depth, "dtype": ">u2"}, "dtype <u2"),
+        ({**depth, "dtype": "<f4"}, "dtype <u2"),
+        ({**depth, "shape": [144, 175]}, "shape"),
+        ({**depth, "shape": [144, 176, 1]}, "shape"),
+        ({**depth, "shape": [-144, -176]}, "shape"),
+        ({**depth, "data": depth["data"][:-2]}, "bytes"),
+        ({**depth, "data": "text"}, "bytes"),
+        ({**depth, "extra": 1}, "map"),
+    ]
     for bad, words in cases:
         with pytest.raises(MessageError, match=words) as info:
             decode(msgpack.packb({**wire, "depth": bad}), FrameMessage)
@@ -161,7 +197,7 @@ def test_arrays_must_have_their_dtype_shape_and_byte_count():
 
 def test_messages_that_make_no_sense_are_rejected():
     f = _features()
-    with pytest.raises(MessageError, match="finite"):       # a person without a centroid
+    with pytest.raises(MessageError, match="finite"):  # a person without a centroid
         decode(_tamper(f, centroid=msgpack.unpackb(encode(_features(False)))["centroid"]), FeaturesMessage)
     too_many = np.zeros((21, 3))
     with pytest.raises(MessageError, match="at most 20"):

@@ -31,11 +31,11 @@ def messages(datagram: bytes) -> list[tuple[str, list]]:
 
 def test_encoding_matches_the_osc_1_0_specification_examples():
     # The spec's example message: "/oscillator/4/frequency" ,f 440.0.
-    assert encode_message("/oscillator/4/frequency", 440.0) == (
-        b"/oscillator/4/frequency\0,f\0\0\x43\xdc\x00\x00")
+    assert encode_message("/oscillator/4/frequency", 440.0) == (b"/oscillator/4/frequency\0,f\0\0\x43\xdc\x00\x00")
     # And "/foo" ,iisff 1000 -1 "hello" 1.234 5.678.
     assert encode_message("/foo", 1000, -1, "hello", 1.234, 5.678) == bytes.fromhex(
-        "2f666f6f00000000" "2c69697366660000" "000003e8" "ffffffff" "68656c6c6f000000" "3f9df3b6" "40b5b22d")
+        "2f666f6f000000002c69697366660000000003e8ffffffff68656c6c6f0000003f9df3b640b5b22d"
+    )
     bundle = encode_bundle([encode_message("/a", 1), encode_message("/b", "x")])
     parsed = OscBundle(bundle)
     assert parsed.num_contents == 2 and [m.address for m in parsed] == ["/a", "/b"]
@@ -54,7 +54,7 @@ def test_coordinates_follow_osceleton_and_the_depth_image():
     # OSCeleton: x = (1280 - X mm) / 2560, y = (1280 - Y mm) / 2560, z = Z mm * 7.8125 / 10000.
     assert osc_coordinates((0.0, 0.0, 2.0)) == pytest.approx((0.5, 0.5, 1.5625))
     left_of_camera, up, _ = osc_coordinates((0.64, 0.64, 1.0))
-    assert left_of_camera == pytest.approx(0.25) and up == pytest.approx(0.25)     # image left and top
+    assert left_of_camera == pytest.approx(0.25) and up == pytest.approx(0.25)  # image left and top
     assert osc_coordinates((0.1, -0.2, 3.0), "raw") == (0.1, -0.2, 3.0)
     with pytest.raises(ValueError, match="`coordinates`"):
         OscSettings(coordinates="metres")
@@ -66,14 +66,14 @@ def test_bridge_events_and_joints_per_pose():
         first = [messages(p)[0] for p in bridge.packets(SkeletonPose.from_message(pose_message("a", 0)), now=0.0)]
         assert first[:2] == [("/new_user", [1]), ("/new_skel", [1])]
         joints = first[2:]
-        assert len(joints) == 20 and {a for a, _ in joints} == {"/joint"}         # tracked and inferred
+        assert len(joints) == 20 and {a for a, _ in joints} == {"/joint"}  # tracked and inferred
         by_name = {args[0]: args[1:] for _, args in joints}
         assert by_name["r_hand"][0] == 1
         np.testing.assert_allclose(by_name["r_hand"][1:], osc_coordinates(waving_joints(0)[11]), rtol=1e-6)
         second = [messages(p)[0] for p in bridge.packets(SkeletonPose.from_message(pose_message("b", 0)), now=0.1)]
-        assert second[:2] == [("/new_user", [2]), ("/new_skel", [2])]               # camera b is user 2
+        assert second[:2] == [("/new_user", [2]), ("/new_skel", [2])]  # camera b is user 2
         again = bridge.packets(SkeletonPose.from_message(pose_message("a", 1)), now=0.2)
-        assert len(again) == 20                                                      # no new event
+        assert len(again) == 20  # no new event
         gone = bridge.packets(SkeletonPose.from_message(pose_message("a", 2, has_person=False)), now=0.3)
         assert [messages(p)[0] for p in gone] == [("/lost_user", [1])]
         assert bridge.user("b") == 2
@@ -97,8 +97,18 @@ def test_depthpose_osc_sends_to_a_udp_receiver(network):
     receiver.settimeout(RECEIVE_S)
     port = receiver.getsockname()[1]
     publishers = Publishers(network.session)
-    process = network.processes.start("osc", "osc", "--target", f"127.0.0.1:{port}", "--camera-id", "osc",
-                                      "--connect", network.endpoint, "--lost-after", "0.5")
+    process = network.processes.start(
+        "osc",
+        "osc",
+        "--target",
+        f"127.0.0.1:{port}",
+        "--camera-id",
+        "osc",
+        "--connect",
+        network.endpoint,
+        "--lost-after",
+        "0.5",
+    )
     try:
         # The bridge subscribes once its session is open: publish until its first packet comes.
         got: list[tuple[str, list]] = []
@@ -114,6 +124,7 @@ def test_depthpose_osc_sends_to_a_udp_receiver(network):
             except TimeoutError:
                 return False
             return True
+
         wait_until(first_packet, RECEIVE_S, "the bridge's first datagram", poll_s=0.0)
         receiver.settimeout(RECEIVE_S)
         assert got == [("/new_user", [1])]
@@ -123,12 +134,12 @@ def test_depthpose_osc_sends_to_a_udp_receiver(network):
         assert len(joints) == 20 and all(isinstance(m, OscMessage) and m.address == "/joint" for m in joints)
         names = [m.params[0] for m in joints]
         assert names == [OSCELETON_NAMES[n] for n in JOINT_NAMES] and {m.params[1] for m in joints} == {1}
-        head = next(m for m in joints if m.params[0] == "head")      # the head does not move
+        head = next(m for m in joints if m.params[0] == "head")  # the head does not move
         assert head.params[2:] == pytest.approx(osc_coordinates(waving_joints(0)[3]), rel=1e-6)
         # The person leaves: /lost_user, and nothing more while no one is in view.
         publishers.pose(pose_message("osc", 1000, has_person=False))
         while (found := messages(receiver.recvfrom(65536)[0]))[0][0] == "/joint":
-            pass                                  # bundles of poses published before
+            pass  # bundles of poses published before
         assert found == [("/lost_user", [1])]
         # A person again, then the poses stop: /new_user, then /lost_user after --lost-after.
         publishers.pose(pose_message("osc", 1001))

@@ -62,8 +62,19 @@ def in_process(body, small_db, clips):
 
 
 def frame_by_frame(net: Network, camera: str, recording) -> None:
-    net.service("capture", camera, "--recording", str(recording), "--pace", "max", "--no-loop",
-                "--wait-for", "features", "lookup", "fusion")
+    net.service(
+        "capture",
+        camera,
+        "--recording",
+        str(recording),
+        "--pace",
+        "max",
+        "--no-loop",
+        "--wait-for",
+        "features",
+        "lookup",
+        "fusion",
+    )
 
 
 def assert_same_as_in_process(poses, estimates, camera: str) -> None:
@@ -85,7 +96,7 @@ def test_poses_through_the_services_equal_the_in_process_tracker(network, clips,
         poses.wait_for(lambda ps: len(ps) >= n, START_TIMEOUT_S, f"{n} poses")
         assert network.processes.running["capture-a"].wait(timeout=30) == 0
     assert_same_as_in_process(poses.poses, in_process[0], "a")
-    assert {p.winner for p in poses.poses} == {"local", "database"}   # both hypotheses took part
+    assert {p.winner for p in poses.poses} == {"local", "database"}  # both hypotheses took part
 
 
 def test_two_cameras_at_once_stay_separate(network, clips, in_process):
@@ -112,18 +123,36 @@ def _counts(net: Network, service: str, camera: str) -> tuple[dict, dict]:
 
 
 def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
-    frame = FrameMessage(camera="a", stream=1, seq=0, t_capture_ns=1, intrinsics=SR4000,
-                         depth=np.zeros(SR4000.shape, np.uint16), background_id=0)
+    frame = FrameMessage(
+        camera="a",
+        stream=1,
+        seq=0,
+        t_capture_ns=1,
+        intrinsics=SR4000,
+        depth=np.zeros(SR4000.shape, np.uint16),
+        background_id=0,
+    )
     good = encode(frame)
     wire = msgpack.unpackb(good)
     wrong_version = msgpack.packb({**wire, "schema": 99})
     wrong_dtype = msgpack.packb({**wire, "depth": {**wire["depth"], "dtype": "<f4"}})
     other_camera = encode(dataclasses.replace(frame, camera="zz"))
-    features = encode(FeaturesMessage(
-        camera="a", stream=1, seq=0, t_capture_ns=1,
-        has_person=False, cloud=np.zeros((0, 3), np.float32), depth_m=np.zeros(SR4000.shape, np.float32),
-        intrinsics=SR4000, centroid=np.full(3, np.nan), view_angle=float("nan"), extrema=np.zeros((0, 3)),
-        timings_ms={"prep": 0.0, "extrema": 0.0}))
+    features = encode(
+        FeaturesMessage(
+            camera="a",
+            stream=1,
+            seq=0,
+            t_capture_ns=1,
+            has_person=False,
+            cloud=np.zeros((0, 3), np.float32),
+            depth_m=np.zeros(SR4000.shape, np.float32),
+            intrinsics=SR4000,
+            centroid=np.full(3, np.nan),
+            view_angle=float("nan"),
+            extrema=np.zeros((0, 3)),
+            timings_ms={"prep": 0.0, "extrema": 0.0},
+        )
+    )
     features_v2 = msgpack.packb({**msgpack.unpackb(features), "schema": 2})
     sends = [  # (key, payload, services that must reject it, reason)
         ("frame", b"\xc1 not msgpack", ["features"], "malformed"),
@@ -140,60 +169,108 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
         before = {s: _counts(network, s, "a") for s in services}
         network.session.put(f"depthpose/a/{key}", payload)
         for s in services:
+
             def counted():
                 counters, rejected = _counts(network, s, "a")
-                return (rejected.get(reason, 0) == before[s][1].get(reason, 0) + 1
-                        and counters.get(f"{key}_rejected", 0) == before[s][0].get(f"{key}_rejected", 0) + 1)
+                return (
+                    rejected.get(reason, 0) == before[s][1].get(reason, 0) + 1
+                    and counters.get(f"{key}_rejected", 0) == before[s][0].get(f"{key}_rejected", 0) + 1
+                )
+
             wait_until(counted, 10.0, f"{s} to count a {reason} {key} message")
     # A valid frame the library refuses (641 pixels wide: downsampled 2x2 by default, which
     # must divide the size) is logged and counted as an error; the service goes on.
     odd = Intrinsics(600.0, 600.0, 320.0, 240.0, 641, 481)
     errors = _counts(network, "features", "a")[0].get("errors", 0)
-    network.session.put("depthpose/a/frame", encode(dataclasses.replace(
-        frame, intrinsics=odd, depth=np.zeros(odd.shape, np.uint16))))
-    wait_until(lambda: _counts(network, "features", "a")[0].get("errors", 0) == errors + 1, 10.0,
-               "features to count a frame it could not process")
+    network.session.put(
+        "depthpose/a/frame", encode(dataclasses.replace(frame, intrinsics=odd, depth=np.zeros(odd.shape, np.uint16)))
+    )
+    wait_until(
+        lambda: _counts(network, "features", "a")[0].get("errors", 0) == errors + 1,
+        10.0,
+        "features to count a frame it could not process",
+    )
     # The services keep running: their tokens are there, and a valid frame still goes through.
     network.wait_alive("a")
     published = _counts(network, "features", "a")[0].get("published", 0)
     network.session.put("depthpose/a/frame", good)
-    wait_until(lambda: _counts(network, "features", "a")[0].get("published", 0) == published + 1, 10.0,
-               "features to process a valid frame after the bad ones")
+    wait_until(
+        lambda: _counts(network, "features", "a")[0].get("published", 0) == published + 1,
+        10.0,
+        "features to process a valid frame after the bad ones",
+    )
 
 
 def test_without_the_lookup_poses_flow_local_only_and_return_with_it(network, clips):
     with PoseCollector(network.session, "a") as poses:
-        network.service("capture", "a", "--recording", str(clips[0]), "--fps", "15", "--loop",
-                        "--wait-for", "features", "lookup", "fusion", name="capture-a-live")
-        poses.wait_for(lambda ps: any(not p.local_only for p in ps), START_TIMEOUT_S,
-                       "a pose with the database hypothesis")
+        network.service(
+            "capture",
+            "a",
+            "--recording",
+            str(clips[0]),
+            "--fps",
+            "15",
+            "--loop",
+            "--wait-for",
+            "features",
+            "lookup",
+            "fusion",
+            name="capture-a-live",
+        )
+        poses.wait_for(
+            lambda ps: any(not p.local_only for p in ps), START_TIMEOUT_S, "a pose with the database hypothesis"
+        )
         network.processes.kill("lookup-a")
         n0 = len(poses.poses)
         first = poses.wait_for(
-            lambda ps: next((i for i in range(n0, len(ps)) if ps[i].local_only), None), 10.0,
-            "a local-only pose after the lookup died")
-        after = poses.wait_for(lambda ps: ps[first:first + 10] if len(ps) >= first + 10 else None, 10.0,
-                               "poses to keep flowing without the lookup")
+            lambda ps: next((i for i in range(n0, len(ps)) if ps[i].local_only), None),
+            10.0,
+            "a local-only pose after the lookup died",
+        )
+        after = poses.wait_for(
+            lambda ps: ps[first : first + 10] if len(ps) >= first + 10 else None,
+            10.0,
+            "poses to keep flowing without the lookup",
+        )
         assert all(p.local_only and "no lookup service" in p.note and p.has_person for p in after)
         network.service("lookup", "a", "--db", str(network.db))
         n1 = len(poses.poses)
-        poses.wait_for(lambda ps: any(not p.local_only for p in ps[n1:]), START_TIMEOUT_S,
-                       "database hypotheses back after the lookup restarted")
+        poses.wait_for(
+            lambda ps: any(not p.local_only for p in ps[n1:]),
+            START_TIMEOUT_S,
+            "database hypotheses back after the lookup restarted",
+        )
         assert network.processes.stop("capture-a-live") == 0
     assert network.metrics("fusion", "a").counters["local_only"] >= 10
 
 
 def test_watch_prints_the_poses_arriving(network, clips):
-    network.service("capture", "a", "--recording", str(clips[0]), "--fps", "15", "--loop",
-                    "--wait-for", "features", "lookup", "fusion", name="capture-a-watch")
+    network.service(
+        "capture",
+        "a",
+        "--recording",
+        str(clips[0]),
+        "--fps",
+        "15",
+        "--loop",
+        "--wait-for",
+        "features",
+        "lookup",
+        "fusion",
+        name="capture-a-watch",
+    )
     with PoseCollector(network.session, "a") as poses:
         poses.wait_for(lambda ps: len(ps) >= 3, START_TIMEOUT_S, "poses")
-    watch = subprocess.run(depthpose_argv("watch", "--connect", network.endpoint, "--camera-id", "a",
-                                          "--seconds", "2.5"), capture_output=True, text=True, timeout=60)
+    watch = subprocess.run(
+        depthpose_argv("watch", "--connect", network.endpoint, "--camera-id", "a", "--seconds", "2.5"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert network.processes.stop("capture-a-watch") == 0
     assert watch.returncode == 0, watch.stderr
     lines = watch.stdout.splitlines()
     assert lines[0].startswith("live: ") and "features a." in lines[0] and "fusion a." in lines[0]
     rates = [float(line.split()[1]) for line in lines[1:] if line.startswith("a: ")]
-    assert len(rates) >= 2 and all(5 < r < 25 for r in rates), watch.stdout      # about 15 poses/s
+    assert len(rates) >= 2 and all(5 < r < 25 for r in rates), watch.stdout  # about 15 poses/s
     assert "latency p50" in lines[1] and "person 100%" in lines[1]

@@ -34,28 +34,49 @@ def _running(pid: int) -> bool:
 def test_up_restarts_a_killed_features_service_and_stops_cleanly(tmp_path, data_dir, small_db, clips):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    argv = depthpose_argv("up", "--recording", str(clips[0]), "--fps", "15", "--db", str(small_db),
-                          "--endpoint", endpoint, "--camera-id", "up", "--log-dir", str(tmp_path / "logs"),
-                          "--http-port", str(free_port()), data_dir=data_dir)
+    argv = depthpose_argv(
+        "up",
+        "--recording",
+        str(clips[0]),
+        "--fps",
+        "15",
+        "--db",
+        str(small_db),
+        "--endpoint",
+        endpoint,
+        "--camera-id",
+        "up",
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--http-port",
+        str(free_port()),
+        data_dir=data_dir,
+    )
     with open(tmp_path / "up.out", "wb") as out:
         up = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
     try:
         wait_until(lambda: _accepts(port), START_TIMEOUT_S, "the router of depthpose up")
-        with bus.open_session(bus.BusSettings(connect=(endpoint,))) as session, \
-                PoseCollector(session, "up") as poses:
+        with bus.open_session(bus.BusSettings(connect=(endpoint,))) as session, PoseCollector(session, "up") as poses:
             poses.wait_for(lambda ps: ps, START_TIMEOUT_S, "the first pose")
 
             def pids():
-                return {service: bus.parse_instance(instance)[1]
-                        for service, instance in bus.alive_instances(session, camera="up")}
+                return {
+                    service: bus.parse_instance(instance)[1]
+                    for service, instance in bus.alive_instances(session, camera="up")
+                }
+
             def pipeline():
                 found = pids()
                 return found if {"capture", "features", "lookup", "fusion"} <= set(found) else None
+
             before = wait_until(pipeline, 10.0, "the four pipeline services")
             os.kill(before["features"], signal.SIGKILL)
             killed_at = time.monotonic()
-            wait_until(lambda: pids().get("features") not in (None, before["features"]), RESTART_TIMEOUT_S,
-                       "a new features instance")
+            wait_until(
+                lambda: pids().get("features") not in (None, before["features"]),
+                RESTART_TIMEOUT_S,
+                "a new features instance",
+            )
             n = len(poses.poses)
             poses.wait_for(lambda ps: len(ps) > n + 5, RESTART_TIMEOUT_S, "poses after the restart")
             back_after = time.monotonic() - killed_at
@@ -69,8 +90,8 @@ def test_up_restarts_a_killed_features_service_and_stops_cleanly(tmp_path, data_
             up.kill()
             up.wait()
     output = (tmp_path / "up.out").read_text()
-    assert "depthpose/up/pose" in output and endpoint in output          # where to look
-    assert "features" in output and "exited with signal 9" in output     # logged ...
-    assert "restarts: features 1" in output                               # ... and counted
+    assert "depthpose/up/pose" in output and endpoint in output  # where to look
+    assert "features" in output and "exited with signal 9" in output  # logged ...
+    assert "restarts: features 1" in output  # ... and counted
     assert back_after < RESTART_TIMEOUT_S
-    assert not [pid for pid in children if _running(pid)]                 # every service stopped
+    assert not [pid for pid in children if _running(pid)]  # every service stopped

@@ -31,9 +31,18 @@ if CHROMIUM is None and not os.environ.get("CI"):
     pytest.skip("no chromium on the PATH (apt-get install chromium)", allow_module_level=True)
 
 #: The flags of a hermetic headless browser: no GPU, no network of its own, a fresh profile.
-CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--disable-dev-shm-usage", "--remote-debugging-port=0")
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-dev-shm-usage",
+    "--remote-debugging-port=0",
+)
 #: The page's viewport (CSS pixels).
 WIDTH, HEIGHT = 1180, 720
 CAMERA = "view"
@@ -68,7 +77,7 @@ class DevTools:
     def call(self, method: str, **params):
         call_id = next(self._ids)
         self._ws.send(json.dumps({"id": call_id, "method": method, "params": params}))
-        while True:                                 # events come in between: skip them
+        while True:  # events come in between: skip them
             reply = json.loads(self._ws.recv(timeout=PAGE_S))
             if reply.get("id") == call_id:
                 if "error" in reply:
@@ -87,8 +96,12 @@ def start_chromium(profile: Path, log: Path) -> tuple[subprocess.Popen, str]:
     import httpx
 
     with open(log, "wb") as out:
-        process = subprocess.Popen([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                                   stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(
+            [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "about:blank"],
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     port_file = profile / "DevToolsActivePort"
 
     def page_target():
@@ -99,6 +112,7 @@ def start_chromium(profile: Path, log: Path) -> tuple[subprocess.Popen, str]:
         port = int(port_file.read_text().split()[0])
         pages = [t for t in httpx.get(f"http://127.0.0.1:{port}/json/list").json() if t["type"] == "page"]
         return pages[0]["webSocketDebuggerUrl"] if pages else None
+
     try:
         return process, wait_until(page_target, START_TIMEOUT_S, "chromium's DevTools", poll_s=0.1)
     except BaseException:
@@ -126,15 +140,18 @@ class LiveStream(threading.Thread):
     def run(self) -> None:
         start = time.monotonic()
         for seq in itertools.count():
-            if self.stopped.wait(max(0.0, start + seq / POSE_HZ - time.monotonic())):    # the stream's pace
+            if self.stopped.wait(max(0.0, start + seq / POSE_HZ - time.monotonic())):  # the stream's pace
                 return
             self.publishers.pose(pose_message(CAMERA, seq))
             if seq % FRAME_EVERY == 0:
                 self.publishers.frame(person_frame(CAMERA, seq))
             if seq % METRICS_EVERY == 0:
                 for service in ("capture", "features", "lookup", "fusion"):
-                    self.publishers.metrics(metrics_message(CAMERA, service, f"{CAMERA}.test.{service}",
-                                                            published=seq, uptime_s=1.0 + seq / POSE_HZ))
+                    self.publishers.metrics(
+                        metrics_message(
+                            CAMERA, service, f"{CAMERA}.test.{service}", published=seq, uptime_s=1.0 + seq / POSE_HZ
+                        )
+                    )
 
 
 @pytest.fixture(scope="module")
@@ -163,8 +180,7 @@ def test_the_viewer_draws_the_live_skeleton_and_turns_with_the_mouse(live, tmp_p
 
 
 def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
-    devtools.call("Emulation.setDeviceMetricsOverride", width=WIDTH, height=HEIGHT, deviceScaleFactor=1,
-                  mobile=False)
+    devtools.call("Emulation.setDeviceMetricsOverride", width=WIDTH, height=HEIGHT, deviceScaleFactor=1, mobile=False)
     devtools.call("Page.enable")
     devtools.call("Page.navigate", url=f"{gateway.base_url}/")
 
@@ -175,19 +191,29 @@ def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
     def everything_shown():
         found = stats()
         camera = found and found["cameras"].get(CAMERA)
-        return found if (camera and found["connected"] and camera["jointsDrawn"] == 20
-                         and camera["depthLoads"] > 0 and camera["timingBars"] == 4
-                         and camera["services"] == 4) else None
-    first = wait_until(everything_shown, PAGE_S, "the skeleton, depth picture, timing bars and health",
-                       poll_s=0.2)
+        return (
+            found
+            if (
+                camera
+                and found["connected"]
+                and camera["jointsDrawn"] == 20
+                and camera["depthLoads"] > 0
+                and camera["timingBars"] == 4
+                and camera["services"] == 4
+            )
+            else None
+        )
+
+    first = wait_until(everything_shown, PAGE_S, "the skeleton, depth picture, timing bars and health", poll_s=0.2)
     before = devtools.evaluate(CANVAS_PIXELS_JS)
-    assert before["left"] > 200 and before["right"] > 200          # both sides' bones are drawn
+    assert before["left"] > 200 and before["right"] > 200  # both sides' bones are drawn
 
     # Updating: later poses are drawn and the waving arm changes the picture.
     def moved():
         now = devtools.evaluate(CANVAS_PIXELS_JS)
         seq = stats()["cameras"][CAMERA]["seq"]
         return now if seq > first["cameras"][CAMERA]["seq"] + 5 and now["sum"] != before["sum"] else None
+
     wait_until(moved, PAGE_S, "later poses drawn", poll_s=0.2)
     assert stats()["posesReceived"] > first["posesReceived"]
 
@@ -195,8 +221,7 @@ def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
     x, y = before["x"], before["y"]
     devtools.call("Input.dispatchMouseEvent", type="mousePressed", x=x, y=y, button="left", clickCount=1)
     for step in range(1, 7):
-        devtools.call("Input.dispatchMouseEvent", type="mouseMoved", x=x + 20 * step, y=y, button="left",
-                      buttons=1)
+        devtools.call("Input.dispatchMouseEvent", type="mouseMoved", x=x + 20 * step, y=y, button="left", buttons=1)
     devtools.call("Input.dispatchMouseEvent", type="mouseReleased", x=x + 120, y=y, button="left", clickCount=1)
     assert stats()["cameras"][CAMERA]["yaw"] == pytest.approx(1.2)
     turned = devtools.evaluate(CANVAS_PIXELS_JS)
@@ -212,4 +237,4 @@ def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
     picture = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
     assert picture.shape == (HEIGHT, WIDTH, 3)
     magenta = (picture[:, :, 0] > 200) & (picture[:, :, 1] < 100) & (picture[:, :, 2] > 200)
-    assert magenta.sum() > 100                                       # the skeleton is in the screenshot
+    assert magenta.sum() > 100  # the skeleton is in the screenshot

@@ -17,9 +17,10 @@ DEPTH_TOL_M = 1e-3  # the brief's bound; float32 output is far better (micrometr
 
 def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
     """(H, W, 3) ray directions through pixel centres, scaled to unit Z."""
-    v, u = np.mgrid[0:intrinsics.height, 0:intrinsics.width].astype(np.float64)
-    return np.stack([(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy,
-                     np.ones_like(u)], axis=-1)
+    v, u = np.mgrid[0 : intrinsics.height, 0 : intrinsics.width].astype(np.float64)
+    return np.stack(
+        [(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy, np.ones_like(u)], axis=-1
+    )
 
 
 def ray_cast(vertices, faces, intrinsics, *, near_m=0.05):
@@ -135,7 +136,7 @@ def test_closed_mesh_has_no_cracks_between_triangles():
     rows = np.flatnonzero(hit.any(axis=1))
     for r in rows:
         cols = np.flatnonzero(hit[r])
-        assert np.all(hit[r, cols.min():cols.max() + 1]), f"hole in row {r}"
+        assert np.all(hit[r, cols.min() : cols.max() + 1]), f"hole in row {r}"
 
 
 def test_triangles_in_front_of_the_near_plane_are_skipped():
@@ -158,13 +159,16 @@ def test_out_buffer_is_reset_and_reused():
     assert out[np.isfinite(out)].min() > 2.9  # nothing of the first rendering is left
 
 
-@pytest.mark.parametrize("vertices, faces, out, match", [
-    (np.zeros((3, 2)), [[0, 1, 2]], None, "`vertices` must be"),
-    (np.array([[0, 0, 1.0], [1, 0, 1], [0, np.nan, 1]]), [[0, 1, 2]], None, "finite"),
-    (np.zeros((3, 3)), [[0, 1, 3]], None, "index vertices 0..2"),
-    (np.zeros((3, 3)), [[0.0, 1.0, 2.0]], None, "`faces` must be"),
-    (np.zeros((3, 3)), [[0, 1, 2]], np.empty((48, 64), dtype=np.float64), "`out` must be"),
-])
+@pytest.mark.parametrize(
+    "vertices, faces, out, match",
+    [
+        (np.zeros((3, 2)), [[0, 1, 2]], None, "`vertices` must be"),
+        (np.array([[0, 0, 1.0], [1, 0, 1], [0, np.nan, 1]]), [[0, 1, 2]], None, "finite"),
+        (np.zeros((3, 3)), [[0, 1, 3]], None, "index vertices 0..2"),
+        (np.zeros((3, 3)), [[0.0, 1.0, 2.0]], None, "`faces` must be"),
+        (np.zeros((3, 3)), [[0, 1, 2]], np.empty((48, 64), dtype=np.float64), "`out` must be"),
+    ],
+)
 def test_bad_input_is_rejected(vertices, faces, out, match):
     with pytest.raises(ValueError, match=match):
         render_depth(vertices, np.asarray(faces), SMALL, out=out)
@@ -189,10 +193,11 @@ def test_background_is_the_nearer_of_floor_and_wall():
 
 def test_background_matches_rendering_the_floor_and_wall_as_triangles():
     scene = Scene(floor_y=-1.1, wall_z=4.0)
-    floor = (np.array([[-9, -1.1, 0.1], [9, -1.1, 0.1], [9, -1.1, 4.0], [-9, -1.1, 4.0]]),
-             np.array([[0, 1, 2], [0, 2, 3]]))
-    wall = (np.array([[-9, -9, 4.0], [9, -9, 4.0], [9, 9, 4.0], [-9, 9, 4.0]]),
-            np.array([[0, 1, 2], [0, 2, 3]]))
+    floor = (
+        np.array([[-9, -1.1, 0.1], [9, -1.1, 0.1], [9, -1.1, 4.0], [-9, -1.1, 4.0]]),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+    )
+    wall = (np.array([[-9, -9, 4.0], [9, -9, 4.0], [9, 9, 4.0], [-9, 9, 4.0]]), np.array([[0, 1, 2], [0, 2, 3]]))
     rendered = render_depth(*merge_meshes([floor, wall]), SMALL)
     npt.assert_allclose(rendered, scene.background_depth(SMALL), rtol=1e-6)
 
@@ -200,7 +205,7 @@ def test_background_matches_rendering_the_floor_and_wall_as_triangles():
 def test_no_wall_leaves_the_sky_empty():
     depth = Scene(wall_z=np.inf).background_depth(SMALL)
     assert np.all(np.isinf(depth[: int(SMALL.cy) + 1]))
-    assert np.all(np.isfinite(depth[int(SMALL.cy) + 1:]))
+    assert np.all(np.isfinite(depth[int(SMALL.cy) + 1 :]))
 
 
 def test_compose_takes_the_nearer_surface():
@@ -231,7 +236,7 @@ def test_stand_in_body_is_a_closed_outward_mesh_of_body_size():
     directed = {tuple(e) for e in edges.tolist()}
     assert len(directed) == len(edges)
     assert all((b, a) in directed for a, b in directed)
-    npt.assert_allclose(vertices[:, 1].min(), -1.0, atol=1e-9)            # feet on the floor
+    npt.assert_allclose(vertices[:, 1].min(), -1.0, atol=1e-9)  # feet on the floor
     npt.assert_allclose(vertices[:, 1].max() - vertices[:, 1].min(), 1.74, atol=0.01)
 
 

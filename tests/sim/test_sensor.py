@@ -24,7 +24,7 @@ def reference_edges(z, jump_m, jump_rel):
     edge = np.zeros(z.shape, dtype=bool)
     padded = np.pad(z, 1, constant_values=np.nan)  # NaN: outside the image, never an edge
     for dv, du in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        other = padded[1 + dv:1 + dv + z.shape[0], 1 + du:1 + du + z.shape[1]]
+        other = padded[1 + dv : 1 + dv + z.shape[0], 1 + du : 1 + du + z.shape[1]]
         with np.errstate(invalid="ignore"):
             jump = np.abs(other - z)
             is_edge = (jump > np.maximum(jump_m, jump_rel * np.minimum(z, other))) & (jump > best)
@@ -77,8 +77,10 @@ def reference_shadow(z, cam, baseline_m):
 
 def reference_sense(model, depth, normal, uniform):
     """Numpy restatement of every step of SensorModel.apply (see its module docstring)."""
+
     def chance(p):
         return min(1.0, p * model.noise_scale)
+
     truth = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float64)
     edge, partner = reference_edges(truth, model.edge_jump_m, model.edge_jump_rel)
     random = uniform.size > 0
@@ -100,8 +102,12 @@ def reference_sense(model, depth, normal, uniform):
     if random:
         keep = (1.0 - chance(model.dropout_prob)) * np.where(edge, 1.0 - chance(model.edge_dropout_prob), 1.0)
         if model.grazing_dropout_prob:
-            ramp = np.clip((reference_incidence_deg(truth, model.camera) - model.grazing_start_deg)
-                           / (90.0 - model.grazing_start_deg), 0.0, 1.0)
+            ramp = np.clip(
+                (reference_incidence_deg(truth, model.camera) - model.grazing_start_deg)
+                / (90.0 - model.grazing_start_deg),
+                0.0,
+                1.0,
+            )
             keep = keep * (1.0 - chance(model.grazing_dropout_prob) * ramp)
         missing |= uniform[1] >= keep
     if model.shadow_baseline_m:
@@ -164,8 +170,7 @@ def test_kernel_matches_reference_on_a_random_depth_image():
     depth[rng.random(SMALL.shape) < 0.1] = np.inf
     model = replace(sensor_preset("kinect"), camera=SMALL)
     normal, uniform = draws(SMALL.shape, seed=5)
-    npt.assert_array_equal(model.apply_drawn(depth, normal, uniform),
-                           reference_sense(model, depth, normal, uniform))
+    npt.assert_array_equal(model.apply_drawn(depth, normal, uniform), reference_sense(model, depth, normal, uniform))
 
 
 def test_incidence_reference_is_right_on_the_floor():
@@ -196,9 +201,16 @@ def test_gaussian_noise_matches_sigma(name, z):
 
 def test_kinect_error_at_3m_is_noise_plus_quantisation():
     """Half a disparity step of noise, quantised: sd about sqrt(sigma^2 + step^2 / 12)."""
-    model = replace(sensor_preset("kinect"), camera=None, bias_scale=0.0, flying_prob=0.0,
-                    edge_dropout_prob=0.0, dropout_prob=0.0, grazing_dropout_prob=0.0,
-                    shadow_baseline_m=0.0)
+    model = replace(
+        sensor_preset("kinect"),
+        camera=None,
+        bias_scale=0.0,
+        flying_prob=0.0,
+        edge_dropout_prob=0.0,
+        dropout_prob=0.0,
+        grazing_dropout_prob=0.0,
+        shadow_baseline_m=0.0,
+    )
     mm = model.apply(np.full((100, 100), 3.0, dtype=np.float32), np.random.default_rng(2))
     step = 2.85e-3 * 9.0
     expected = 1000.0 * np.hypot(float(model.sigma(3.0)), step / np.sqrt(12))
@@ -223,8 +235,8 @@ def test_quantisation_steps_at_3m_follow_the_disparity_formula():
     assert 10 <= len(levels) <= 20  # a 2.6 cm step over 40 cm, not 1 mm steps
     gaps = np.diff(levels)
     mid = 0.5 * (levels[1:] + levels[:-1])
-    npt.assert_allclose(gaps, step * mid ** 2, atol=0.0012)  # two roundings to mm
-    npt.assert_allclose(step * 3.0 ** 2, 0.02565, atol=1e-5)
+    npt.assert_allclose(gaps, step * mid**2, atol=0.0012)  # two roundings to mm
+    npt.assert_allclose(step * 3.0**2, 0.02565, atol=1e-5)
 
 
 def test_noise_off_is_exact_rounding_to_millimetres():
@@ -281,8 +293,8 @@ def test_grazing_dropout_follows_the_incidence_angle():
     expected = np.clip((angle - 60.0) / 30.0, 0.0, 1.0)
     assert np.all(missing[~floor])
     npt.assert_allclose(missing[floor].mean(), expected[floor].mean(), atol=0.02)
-    near_rows, far_rows = floor[-5:], floor[int(SR4000.cy) + 2:int(SR4000.cy) + 7]
-    assert missing[-5:][near_rows].mean() < missing[int(SR4000.cy) + 2:int(SR4000.cy) + 7][far_rows].mean()
+    near_rows, far_rows = floor[-5:], floor[int(SR4000.cy) + 2 : int(SR4000.cy) + 7]
+    assert missing[-5:][near_rows].mean() < missing[int(SR4000.cy) + 2 : int(SR4000.cy) + 7][far_rows].mean()
 
 
 def test_projector_shadow_is_a_band_right_of_the_foreground():
@@ -294,8 +306,8 @@ def test_projector_shadow_is_a_band_right_of_the_foreground():
     width = KINECT_HALF.fx * 0.075 * (1 / 2.0 - 1 / 4.5)  # 6.2 px
     shadow_cols = np.flatnonzero(got[row] == 0)
     assert shadow_cols.min() == box_cols.max() + 1  # right after the box ...
-    assert abs(len(shadow_cols) - width) <= 1        # ... as wide as the parallax
-    assert np.all(got[row, : box_cols.min()] > 0)    # nothing on the lit side
+    assert abs(len(shadow_cols) - width) <= 1  # ... as wide as the parallax
+    assert np.all(got[row, : box_cols.min()] > 0)  # nothing on the lit side
     npt.assert_array_equal(got == 0, reference_shadow(depth.astype(np.float64), KINECT_HALF, 0.075))
 
 
@@ -321,7 +333,7 @@ def test_same_seed_same_frame():
 
 def test_preset_figures():
     sr4000, kinect = sensor_preset("sr4000"), sensor_preset("kinect")
-    npt.assert_allclose(sr4000.sigma(2.0), 0.004)            # datasheet repeatability at 2 m
+    npt.assert_allclose(sr4000.sigma(2.0), 0.004)  # datasheet repeatability at 2 m
     npt.assert_allclose(kinect.sigma(5.0), 0.0371, atol=1e-4)  # about 4 cm at 5 m with quantisation
     assert sr4000.disparity_step_per_m == 0 and sr4000.shadow_baseline_m == 0
     assert sensor_preset("kinect-half").camera == KINECT_HALF
@@ -349,5 +361,6 @@ def test_bad_input_is_rejected():
     with pytest.raises(ValueError, match="`depth_m` must be"):
         SensorModel.off().apply(np.zeros((10, 10), dtype=np.uint16), np.random.default_rng())
     with pytest.raises(ValueError, match="`uniform` must be"):
-        SensorModel.off().apply_drawn(np.zeros((4, 4), np.float32), np.empty((0, 0), np.float32),
-                                      np.zeros((1, 4, 4), np.float32))
+        SensorModel.off().apply_drawn(
+            np.zeros((4, 4), np.float32), np.empty((0, 0), np.float32), np.zeros((1, 4, 4), np.float32)
+        )

@@ -31,7 +31,7 @@ def test_ground_truth_joints_project_onto_the_silhouette(body, data_dir):
     background = rec.background.astype(np.int32)
     for t in range(0, len(rec), 5):
         actor = (rec.depth[t] > 0) & (rec.depth[t].astype(np.int32) < background - 20)
-        near = ndimage.binary_dilation(actor, iterations=2)      # "inside or next to"
+        near = ndimage.binary_dilation(actor, iterations=2)  # "inside or next to"
         uv = np.round(SR4000.project(rec.joints[t])).astype(int)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < SR4000.width) & (uv[:, 1] >= 0) & (uv[:, 1] < SR4000.height)
         assert inside.all(), f"frame {t}: a joint is out of the image"
@@ -46,29 +46,51 @@ def test_the_actor_stands_on_the_floor_facing_the_camera(body, walk):
     lowest = min(body.skin(r, rot)[:, 1].min() for r, rot in zip(root, rotations))
     assert scene.floor_y <= lowest <= scene.floor_y + 0.02
     # Facing the camera: the actor's left hand side is the camera's right (-X).
-    left = joints[:, 4] - joints[:, 8]                    # ShoulderLeft - ShoulderRight
+    left = joints[:, 4] - joints[:, 8]  # ShoulderLeft - ShoulderRight
     assert np.mean(left[:, 0] < 0) > 0.9
     assert np.all(np.abs(root[:, 2].mean() - Placement().distance_m) < 0.01)
 
 
 def test_turned_and_scaled_actor(body, walk):
     big = body.scaled(1.1)
-    rec = simulate_clip(walk.slice_time(0.0, 0.2), big, KINECT_HALF, sensor_preset("kinect-half"),
-                        placement=Placement(turn_deg=60.0), seed=3)
+    rec = simulate_clip(
+        walk.slice_time(0.0, 0.2),
+        big,
+        KINECT_HALF,
+        sensor_preset("kinect-half"),
+        placement=Placement(turn_deg=60.0),
+        seed=3,
+    )
     assert rec.depth.shape == (6, 240, 320) and rec.meta["actor"].startswith("male1591@1.1")
     j = rec.joints[0]
     left = j[4] - j[8]
     # Turned by 60 degrees to their left: the shoulder line is no longer parallel to the image.
     angle = np.degrees(np.arctan2(abs(left[2]), abs(left[0])))
     assert 45 < angle < 75
-    thigh = np.linalg.norm(rec.joints[:, 13] - rec.joints[:, 12], axis=1)      # HipLeft -> KneeLeft
+    thigh = np.linalg.norm(rec.joints[:, 13] - rec.joints[:, 12], axis=1)  # HipLeft -> KneeLeft
     np.testing.assert_allclose(thigh, 1.1 * np.linalg.norm(body.rest_joints[13] - body.rest_joints[12]), rtol=1e-5)
 
 
 def test_simulate_command_writes_a_recording(tmp_path, data_dir):
     out = tmp_path / "walk.npz"
-    assert main(["--data", str(data_dir), "simulate", "--motion", "02_01", "--frames", "12",
-                 "--seed", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--data",
+                str(data_dir),
+                "simulate",
+                "--motion",
+                "02_01",
+                "--frames",
+                "12",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rec = Recording.load(out)
     assert rec.depth.shape == (12, 144, 176) and rec.has_joints and rec.background is not None
     assert rec.meta["camera"] == "sr4000" and rec.meta["motion"] == "02_01.amc"
@@ -77,13 +99,33 @@ def test_simulate_command_writes_a_recording(tmp_path, data_dir):
 
 def test_simulate_command_sets_the_actors_mesh_and_height(tmp_path, data_dir):
     out = tmp_path / "base.npz"
-    assert main(["--data", str(data_dir), "simulate", "--motion", "02_01", "--frames", "2", "--actor", "base",
-                 "--height", "1.9", "--noise", "off", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--data",
+                str(data_dir),
+                "simulate",
+                "--motion",
+                "02_01",
+                "--frames",
+                "2",
+                "--actor",
+                "base",
+                "--height",
+                "1.9",
+                "--noise",
+                "off",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rec = Recording.load(out)
     assert rec.meta["actor"] == "base@1.90m"
     head, feet = JOINT_INDEX["Head"], [JOINT_INDEX["FootLeft"], JOINT_INDEX["FootRight"]]
     head_above_feet = rec.joints[:, head, 1] - rec.joints[:, feet, 1].min(axis=1)
-    assert np.all((head_above_feet > 1.7) & (head_above_feet < 1.85))      # 1.57 m for the 1.66 m mesh
+    assert np.all((head_above_feet > 1.7) & (head_above_feet < 1.85))  # 1.57 m for the 1.66 m mesh
 
 
 def test_simulate_command_errors(tmp_path, data_dir, capsys):

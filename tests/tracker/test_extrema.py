@@ -21,10 +21,11 @@ from depthpose.tracker.extrema import (
 from depthpose.tracker.graph import DepthGraph, GraphParams, build_body_graph, pixel_graph
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
 
-FLOOR_Y = -0.9          # camera 0.9 m above the floor
+FLOOR_Y = -0.9  # camera 0.9 m above the floor
 
 
 # --- a synthetic person: spheres swept along the bones, ray-cast into a depth image ------------
+
 
 def stick_figure(*, shoulder_deg=(-60.0, -60.0), distance=3.0):
     """Sphere centres (m, 3), radii (m,) and the 5 limb tips (5, 3) of a standing person.
@@ -33,10 +34,10 @@ def stick_figure(*, shoulder_deg=(-60.0, -60.0), distance=3.0):
     from horizontal (negative: down).  Tips: left hand, right hand, left foot, right foot, head top.
     """
     hip, neck, head = (np.array([0, FLOOR_Y + height, 0]) for height in (0.95, 1.5, 1.65))
-    bones = [(hip + [dx, 0, 0], neck + [dx, -0.05, 0], 0.1) for dx in (-0.1, 0.0, 0.1)]   # a wide torso
+    bones = [(hip + [dx, 0, 0], neck + [dx, -0.05, 0], 0.1) for dx in (-0.1, 0.0, 0.1)]  # a wide torso
     bones.append((head, head, 0.11))
     tips = []
-    for side, lift in zip((1, -1), shoulder_deg):          # actor's left is the camera's -X
+    for side, lift in zip((1, -1), shoulder_deg):  # actor's left is the camera's -X
         shoulder = neck + [-side * 0.2, -0.03, 0]
         a = np.deg2rad(lift)
         direction = np.array([-side * np.cos(a), np.sin(a), 0])
@@ -65,20 +66,19 @@ def render_spheres(centres, radii, intrinsics: Intrinsics, *, wall_z=4.5):
     """Depth (mm) of the spheres in front of a floor and a back wall, and the background alone."""
     h, w = intrinsics.shape
     u, v = np.meshgrid(np.arange(w), np.arange(h))
-    rays = np.stack([(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy,
-                     np.ones((h, w))], -1)
+    rays = np.stack([(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy, np.ones((h, w))], -1)
     with np.errstate(divide="ignore"):
         floor = np.where(rays[..., 1] < 0, FLOOR_Y / rays[..., 1], np.inf)
     background = np.minimum(floor, wall_z)
     depth = background.copy()
     unit = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    for c, r in zip(centres, radii):            # each sphere only touches its image box
+    for c, r in zip(centres, radii):  # each sphere only touches its image box
         (u0, v0), (u1, v1) = intrinsics.project(c + [r, r, 0]), intrinsics.project(c - [r, r, 0])
         rows = slice(max(int(v0) - 2, 0), min(int(v1) + 3, h))
         cols = slice(max(int(u0) - 2, 0), min(int(u1) + 3, w))
         d = unit[rows, cols]
         dc = d @ c
-        disc = dc ** 2 - c @ c + r * r
+        disc = dc**2 - c @ c + r * r
         t = np.where(disc > 0, dc - np.sqrt(np.maximum(disc, 0)), np.inf)
         depth[rows, cols] = np.minimum(depth[rows, cols], t * d[..., 2])
     to_mm = lambda z: np.where(z < 60, np.round(z * 1000), 0).astype(np.uint16)
@@ -105,6 +105,7 @@ def random_graph(seed, shape=(30, 40)):
 
 # --- the incremental Dijkstra against the references -------------------------------------------
 
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_incremental_extrema_equal_multi_source_dijkstra(seed):
     graph = random_graph(seed)
@@ -130,7 +131,7 @@ def test_restarting_baseline_finds_the_same_extrema(seed):
     npt.assert_array_equal(inc.nodes, res.nodes)
     npt.assert_allclose(inc.distances, res.distances, rtol=0, atol=1e-9)
     reachable = int(np.isfinite(inc.geodesic).sum())
-    npt.assert_array_equal(res.visits, reachable)   # every pass settles every reachable node
+    npt.assert_array_equal(res.visits, reachable)  # every pass settles every reachable node
     assert inc.visits[0] == reachable
 
 
@@ -171,10 +172,11 @@ def test_limb_tips_in_other_poses(shoulders):
 
 # --- edge cases -----------------------------------------------------------------------------------
 
+
 def test_unreachable_nodes_are_never_extrema_and_the_search_stops():
     mask = np.zeros((10, 20), bool)
-    mask[2:5, 1:6] = True                       # 15 nodes around the source
-    mask[2:8, 10:19] = True                     # unreachable from it
+    mask[2:5, 1:6] = True  # 15 nodes around the source
+    mask[2:8, 10:19] = True  # unreachable from it
     points = np.zeros((10, 20, 3), np.float32)
     points[..., 0], points[..., 1] = np.meshgrid(np.arange(20) * 0.01, np.arange(10) * 0.01)
     points[..., 2] = 2.0
@@ -182,7 +184,7 @@ def test_unreachable_nodes_are_never_extrema_and_the_search_stops():
     source = int(np.flatnonzero((graph.node_pixel == [3, 3]).all(axis=1))[0])
     ex = geodesic_extrema(graph, n=20, source=source)
     component = set(np.flatnonzero(graph.node_pixel[:, 1] < 6).tolist())
-    assert ex.nodes.size == 14                   # all of the source's component, then nothing left
+    assert ex.nodes.size == 14  # all of the source's component, then nothing left
     assert set(ex.nodes.tolist()) == component - {source}
     assert np.isinf(ex.geodesic[graph.node_pixel[:, 1] >= 10]).all()
     assert ex.visits.size == 14 and ex.visits[0] == 15
@@ -214,8 +216,13 @@ def test_bad_arguments_are_refused():
         geodesic_extrema(graph, source=graph.n_nodes)
     with pytest.raises(TypeError, match="`graph`"):
         geodesic_extrema("graph")
-    empty = DepthGraph(np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 2), np.int32),
-                       np.zeros((0, 3), np.float32))
+    empty = DepthGraph(
+        np.zeros(1, np.int64),
+        np.zeros(0, np.int32),
+        np.zeros(0),
+        np.zeros((0, 2), np.int32),
+        np.zeros((0, 3), np.float32),
+    )
     with pytest.raises(ValueError, match="no nodes"):
         geodesic_extrema(empty)
 
@@ -232,10 +239,16 @@ KINECT_DIR = resolve_data_dir() / "skeltrack-kinect"
 #: Landmark boxes (rows, cols) at 320x240, read off the silhouettes by eye (not from the
 #: extrema): the head's top and the two hands.
 KINECT_LANDMARKS = {
-    "depth-data-1028894671": {"head": ((45, 95), (125, 180)), "hand_a": ((165, 205), (30, 80)),
-                              "hand_b": ((148, 182), (228, 272))},
-    "depth-data-1058893191": {"head": ((45, 95), (125, 185)), "hand_a": ((88, 170), (40, 85)),
-                              "hand_b": ((75, 155), (225, 275))},
+    "depth-data-1028894671": {
+        "head": ((45, 95), (125, 180)),
+        "hand_a": ((165, 205), (30, 80)),
+        "hand_b": ((148, 182), (228, 272)),
+    },
+    "depth-data-1058893191": {
+        "head": ((45, 95), (125, 185)),
+        "hand_a": ((88, 170), (40, 85)),
+        "hand_b": ((75, 155), (225, 275)),
+    },
 }
 
 
@@ -245,14 +258,14 @@ def test_real_kinect_frames_first_extrema_are_head_and_hands(name):
     depth = np.fromfile(KINECT_DIR / name, dtype="<u2").reshape(480, 640)
     frame = prepare_frame(depth, KINECT, params=PrepParams(downsample=2))
     assert frame.has_person and frame.n_points > 10_000
-    body = build_body_graph(frame.points, frame.mask,
-                            params=GraphParams.for_camera(frame.intrinsics, distance_m=1.3))
-    assert body.graph.n_nodes > 0.95 * frame.n_points            # the body is one piece (or joined)
+    body = build_body_graph(frame.points, frame.mask, params=GraphParams.for_camera(frame.intrinsics, distance_m=1.3))
+    assert body.graph.n_nodes > 0.95 * frame.n_points  # the body is one piece (or joined)
     ex = geodesic_extrema(body.graph, n=3)
     hits = []
     for r, c in ex.pixels:
-        inside = [key for key, ((r0, r1), (c0, c1)) in KINECT_LANDMARKS[name].items()
-                  if r0 <= r <= r1 and c0 <= c <= c1]
+        inside = [
+            key for key, ((r0, r1), (c0, c1)) in KINECT_LANDMARKS[name].items() if r0 <= r <= r1 and c0 <= c <= c1
+        ]
         hits += inside
     assert sorted(hits) == ["hand_a", "hand_b", "head"], ex.pixels
     # far apart: the three extrema are at least 0.3 m from each other

@@ -63,23 +63,23 @@ def test_pixel_graph_matches_brute_force():
     shape = (20, 25)
     mask = rng.random(shape) < 0.8
     points = flat_points(shape)
-    points[..., 2] += rng.normal(0, 0.03, shape).astype(np.float32)   # some steps exceed 6 cm
+    points[..., 2] += rng.normal(0, 0.03, shape).astype(np.float32)  # some steps exceed 6 cm
     graph = pixel_graph(points, mask, max_edge_m=0.06)
     expected = reference_edges(points, mask, 0.06)
     got = graph_edges(graph)
     assert got.keys() == expected.keys()
     npt.assert_allclose([got[k] for k in expected], list(expected.values()), rtol=1e-12)
-    assert 0 < len(expected) < 8 * mask.sum()          # the threshold did cut some edges
+    assert 0 < len(expected) < 8 * mask.sum()  # the threshold did cut some edges
     # nodes in row-major order, with their points
     npt.assert_array_equal(graph.node_pixel, np.argwhere(mask))
     npt.assert_array_equal(graph.node_point, points[mask])
-    assert (as_sparse(graph) != as_sparse(graph).T).nnz == 0           # symmetric
+    assert (as_sparse(graph) != as_sparse(graph).T).nnz == 0  # symmetric
     assert graph.n_edges == len(expected) // 2
 
 
 def test_a_depth_step_above_the_threshold_cuts_the_graph():
     points = flat_points((6, 10))
-    points[:, 5:, 2] += 0.08                      # an 8 cm step between columns 4 and 5
+    points[:, 5:, 2] += 0.08  # an 8 cm step between columns 4 and 5
     graph = pixel_graph(points, np.ones((6, 10), bool), max_edge_m=0.06)
     labels, sizes = connected_components(graph)
     npt.assert_array_equal(sizes, [30, 30])
@@ -90,7 +90,7 @@ def test_a_depth_step_above_the_threshold_cuts_the_graph():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_union_find_matches_scipy(seed):
     rng = np.random.default_rng(seed)
-    mask = rng.random((30, 30)) < 0.42           # near the percolation threshold: many pieces
+    mask = rng.random((30, 30)) < 0.42  # near the percolation threshold: many pieces
     graph = pixel_graph(flat_points((30, 30)), mask, max_edge_m=0.05)
     labels, sizes = connected_components(graph)
     k, expected = scipy_components(as_sparse(graph), directed=False)
@@ -99,17 +99,17 @@ def test_union_find_matches_scipy(seed):
     pairs = set(zip(labels.tolist(), expected.tolist()))
     assert len(pairs) == k
     npt.assert_array_equal(np.bincount(labels), sizes)
-    assert (np.diff(sizes) <= 0).all()           # numbered by decreasing size
+    assert (np.diff(sizes) <= 0).all()  # numbered by decreasing size
 
 
 def two_blobs_and_a_speck():
     """A 20x20 torso, a 10x6 arm 0.15 m away in depth (cut from it), a 2-pixel speck."""
     mask = np.zeros((40, 40), bool)
-    mask[5:25, 5:25] = True                      # torso
-    mask[8:18, 25:31] = True                     # arm, adjacent in the image
-    mask[35, 35:37] = True                       # speck
+    mask[5:25, 5:25] = True  # torso
+    mask[8:18, 25:31] = True  # arm, adjacent in the image
+    mask[35, 35:37] = True  # speck
     points = flat_points((40, 40))
-    points[8:18, 25:31, 2] -= 0.15               # the arm is in front of the torso
+    points[8:18, 25:31, 2] -= 0.15  # the arm is in front of the torso
     return points, mask
 
 
@@ -122,7 +122,7 @@ def test_small_components_are_dropped_and_others_joined_by_their_closest_pair():
     assert g.n_nodes == 400 + 60
     assert not body.mask[35, 35] and body.mask.sum() == 460
     k, _ = scipy_components(as_sparse(g), directed=False)
-    assert k == 1                                 # joined into one graph
+    assert k == 1  # joined into one graph
     assert (body.component[:] == 0).sum() == 400 and (body.component == 1).sum() == 60
     # the join edge is the brute-force closest pair between arm and torso
     torso, arm = g.node_point[body.component == 0], g.node_point[body.component == 1]
@@ -131,13 +131,14 @@ def test_small_components_are_dropped_and_others_joined_by_their_closest_pair():
     a, b = body.joins[0]
     assert body.component[a] == 0 and body.component[b] == 1
     npt.assert_allclose(body.join_lengths[0], pair_dist.min(), rtol=1e-6)
-    npt.assert_allclose(np.linalg.norm(g.node_point[a].astype(np.float64) - g.node_point[b]),
-                        pair_dist.min(), rtol=1e-6)
+    npt.assert_allclose(
+        np.linalg.norm(g.node_point[a].astype(np.float64) - g.node_point[b]), pair_dist.min(), rtol=1e-6
+    )
     # stored in both directions with its length
     for u, v in ((a, b), (b, a)):
-        nbrs = g.indices[g.indptr[u]:g.indptr[u + 1]]
+        nbrs = g.indices[g.indptr[u] : g.indptr[u + 1]]
         assert v in nbrs
-        npt.assert_allclose(g.weights[g.indptr[u]:g.indptr[u + 1]][nbrs == v], body.join_lengths[0])
+        npt.assert_allclose(g.weights[g.indptr[u] : g.indptr[u + 1]][nbrs == v], body.join_lengths[0])
     # all other edges are the pixel graph's, renumbered
     raw = pixel_graph(points, body.mask, max_edge_m=0.05)
     assert g.n_edges == raw.n_edges + 1
@@ -148,10 +149,10 @@ def test_the_join_is_exact_when_the_closest_torso_point_is_interior():
     """A slanted torso and a blob facing an interior torso point along its normal: the pair
     of boundary pixels is not the closest pair, the join still is."""
     points = flat_points((40, 50))
-    points[..., 2] += 0.02 * np.arange(50)                 # slanted: 2 cm deeper per column
+    points[..., 2] += 0.02 * np.arange(50)  # slanted: 2 cm deeper per column
     mask = np.zeros((40, 50), bool)
     mask[5:35, 5:35] = True
-    mask[10:14, 42:46] = True                              # the blob, apart in the image
+    mask[10:14, 42:46] = True  # the blob, apart in the image
     normal = np.array([-0.02, 0.0, 0.01]) / np.hypot(0.02, 0.01)
     target = points[20, 20].astype(np.float64) + 0.12 * normal
     offsets = np.stack(np.meshgrid(np.arange(4) * 0.01, np.arange(4) * 0.01, [0.0]), -1).reshape(4, 4, 3)
@@ -163,13 +164,13 @@ def test_the_join_is_exact_when_the_closest_torso_point_is_interior():
     a, b = body.joins[0]
     npt.assert_allclose(body.join_lengths[0], pair.min(), rtol=1e-9)
     r, c = g.node_pixel[a]
-    assert 10 < r < 30 and 10 < c < 30                      # an interior torso pixel
+    assert 10 < r < 30 and 10 < c < 30  # an interior torso pixel
     assert body.component[b] == 1
 
 
 def test_a_component_too_far_from_the_torso_is_dropped():
     points, mask = two_blobs_and_a_speck()
-    points[8:18, 25:31, 2] -= 0.5                # the "arm" is now 0.65 m in front: another object
+    points[8:18, 25:31, 2] -= 0.5  # the "arm" is now 0.65 m in front: another object
     body = build_body_graph(points, mask, params=GraphParams(max_edge_m=0.05, max_join_m=0.4))
     assert body.graph.n_nodes == 400 and body.joins.shape == (0, 2)
     assert body.n_dropped_nodes == 62
@@ -180,8 +181,9 @@ def test_the_size_threshold_is_relative_to_the_body():
     # with a 20% fraction the 60-node arm is noise too
     body = build_body_graph(points, mask, params=GraphParams(max_edge_m=0.05, min_component_fraction=0.2))
     assert body.graph.n_nodes == 400
-    body = build_body_graph(points, mask, params=GraphParams(max_edge_m=0.05, min_component_nodes=1,
-                                                                   min_component_fraction=0.0))
+    body = build_body_graph(
+        points, mask, params=GraphParams(max_edge_m=0.05, min_component_nodes=1, min_component_fraction=0.0)
+    )
     assert body.graph.n_nodes == 462 and body.joins.shape == (2, 2)
 
 

@@ -18,11 +18,12 @@ SMALL = Intrinsics(60.0, 60.0, 23.5, 17.5, 48, 36)
 
 # --- a slow, obviously right reference --------------------------------------------------------
 
+
 def reference_downsample(depth, k):
     h, w = depth.shape
     out = np.zeros((h // k, w // k), np.uint16)
     for r, c in itertools.product(range(h // k), range(w // k)):
-        values = sorted(v for v in depth[r * k:(r + 1) * k, c * k:(c + 1) * k].ravel() if v)
+        values = sorted(v for v in depth[r * k : (r + 1) * k, c * k : (c + 1) * k].ravel() if v)
         out[r, c] = values[(len(values) - 1) // 2] if values else 0
     return out
 
@@ -41,8 +42,11 @@ def reference_prepare(depth, intrinsics, background, params):
     h, w = d.shape
     fill = []
     for r, c in zip(*np.nonzero(d == 0)):
-        values = sorted(d[i, j] for i, j in itertools.product((r - 1, r, r + 1), (c - 1, c, c + 1))
-                        if 0 <= i < h and 0 <= j < w and fg[i, j])
+        values = sorted(
+            d[i, j]
+            for i, j in itertools.product((r - 1, r, r + 1), (c - 1, c, c + 1))
+            if 0 <= i < h and 0 <= j < w and fg[i, j]
+        )
         if len(values) >= params.fill_min_neighbours:
             fill.append((r, c, values[(len(values) - 1) // 2]))
     for r, c, v in fill:
@@ -55,8 +59,11 @@ def reference_prepare(depth, intrinsics, background, params):
                 mask[r, c] = False
     depth_m = np.zeros((h, w), np.float32)
     for r, c in zip(*np.nonzero(mask)):
-        values = [d[i, j] for i, j in itertools.product((r - 1, r, r + 1), (c - 1, c, c + 1))
-                  if 0 <= i < h and 0 <= j < w and mask[i, j]]
+        values = [
+            d[i, j]
+            for i, j in itertools.product((r - 1, r, r + 1), (c - 1, c, c + 1))
+            if 0 <= i < h and 0 <= j < w and mask[i, j]
+        ]
         depth_m[r, c] = np.median(values) / 1000.0
     points = intrinsics.backproject(depth_m) * mask[..., None]
     return mask, depth_m, points, intrinsics
@@ -68,12 +75,12 @@ def noisy_scene(seed, intrinsics=SMALL):
     h, w = intrinsics.shape
     background = np.full((h, w), 3000, np.int64) + rng.integers(-10, 10, (h, w))
     depth = background + rng.integers(-10, 10, (h, w))
-    depth[6:30, 14:34] = 2200 + rng.integers(-30, 30, (24, 20))        # body
-    depth[10:14, 34:44] = 2150                                          # arm
-    depth[rng.random((h, w)) < 0.015] = 0                               # dropouts
+    depth[6:30, 14:34] = 2200 + rng.integers(-30, 30, (24, 20))  # body
+    depth[10:14, 34:44] = 2150  # arm
+    depth[rng.random((h, w)) < 0.015] = 0  # dropouts
     flying = rng.random((h, w)) < 0.02
-    depth[flying] = rng.integers(2200, 3000, flying.sum())              # mixed pixels
-    background[rng.random((h, w)) < 0.02] = 0                           # holes in the model
+    depth[flying] = rng.integers(2200, 3000, flying.sum())  # mixed pixels
+    background[rng.random((h, w)) < 0.02] = 0  # holes in the model
     return depth.astype(np.uint16), background.astype(np.uint16)
 
 
@@ -89,7 +96,7 @@ def test_prepare_matches_the_reference(seed, with_background):
     npt.assert_allclose(frame.depth_m, depth_m, rtol=0, atol=1e-6)
     npt.assert_allclose(frame.points, points, rtol=0, atol=1e-5)
     assert frame.n_points == mask.sum() > 100
-    if with_background:                         # the wall is gone, the body is there
+    if with_background:  # the wall is gone, the body is there
         assert (frame.depth_m[frame.mask] < 2.5).all()
         assert frame.mask[10:25, 18:30].mean() > 0.5
 
@@ -124,9 +131,9 @@ def test_no_person_is_a_state_not_an_error():
     assert not empty.has_person and empty.n_points == 0 and not empty.mask.any()
     assert np.isnan(empty.centroid).all() and empty.cloud.shape == (0, 3)
     wall = np.full(SR4000.shape, 3000, np.uint16)
-    assert not prepare_frame(wall, SR4000, wall).has_person          # only background
+    assert not prepare_frame(wall, SR4000, wall).has_person  # only background
     speck = np.zeros(SR4000.shape, np.uint16)
-    speck[50:60, 50:60] = 2000                                       # 8x8 = 64 points < 100
+    speck[50:60, 50:60] = 2000  # 8x8 = 64 points < 100
     frame = prepare_frame(speck, SR4000)
     assert frame.n_points == 64 and not frame.has_person
     assert prepare_frame(speck, SR4000, params=PrepParams(min_points=64)).has_person
@@ -136,33 +143,33 @@ def test_background_threshold_and_valid_range():
     h, w = 12, 60
     intr = Intrinsics(60.0, 60.0, 29.5, 5.5, w, h)
     background = np.full((h, w), 3000, np.uint16)
-    background[:, 50:] = 0                                           # no model reading there
+    background[:, 50:] = 0  # no model reading there
     depth = np.full((h, w), 3000, np.uint16)
-    depth[:, 0:10] = 2970                                            # 3 cm nearer: noise
-    depth[:, 10:20] = 2900                                           # 10 cm nearer: foreground
-    depth[:, 20:30] = 3100                                           # behind the background
-    depth[:, 30:40] = 200                                            # nearer than 0.3 m
-    depth[:, 40:50] = 0                                              # no reading
-    depth[:, 50:60] = 7000                                           # no model, but beyond 6 m
+    depth[:, 0:10] = 2970  # 3 cm nearer: noise
+    depth[:, 10:20] = 2900  # 10 cm nearer: foreground
+    depth[:, 20:30] = 3100  # behind the background
+    depth[:, 30:40] = 200  # nearer than 0.3 m
+    depth[:, 40:50] = 0  # no reading
+    depth[:, 50:60] = 7000  # no model, but beyond 6 m
     params = PrepParams(min_points=1)
     frame = prepare_frame(depth, intr, background, params=params)
     cols = np.flatnonzero(frame.mask.any(axis=0))
-    npt.assert_array_equal(cols, np.arange(11, 19))                  # the 10 cm band minus its rim
-    depth[:, 50:60] = 5000                                           # no model reading: foreground
+    npt.assert_array_equal(cols, np.arange(11, 19))  # the 10 cm band minus its rim
+    depth[:, 50:60] = 5000  # no model reading: foreground
     frame = prepare_frame(depth, intr, background, params=params)
     npt.assert_array_equal(np.flatnonzero(frame.mask.any(axis=0)), np.r_[11:19, 51:59])
 
 
 def test_contour_removal_deletes_the_rim_and_depth_jumps_but_keeps_slopes():
     depth = np.zeros(SR4000.shape, np.uint16)
-    depth[20:60, 20:80] = 2000                                       # a plate
-    depth[20:60, 50:80] = 2200                                       # a 20 cm step at column 50
+    depth[20:60, 20:80] = 2000  # a plate
+    depth[20:60, 50:80] = 2200  # a 20 cm step at column 50
     depth[70:110, 20:80] = 2000 + 20 * np.arange(60, dtype=np.uint16)  # slanted: 2 cm per pixel
     frame = prepare_frame(depth, SR4000)
     m = frame.mask
     assert not m[20].any() and not m[59].any() and not m[:, 20].any()  # the rim
     npt.assert_array_equal(np.flatnonzero(m[40, :90]), np.r_[21:50, 51:79])  # the step's far side goes
-    npt.assert_array_equal(np.flatnonzero(m[90, :90]), np.arange(21, 79))    # the slope stays
+    npt.assert_array_equal(np.flatnonzero(m[90, :90]), np.arange(21, 79))  # the slope stays
     assert m.sum() == 38 * (29 + 28) + 38 * 58
 
 
@@ -170,20 +177,20 @@ def test_flying_pixels_between_surfaces_are_removed():
     depth = np.zeros(SR4000.shape, np.uint16)
     depth[30:80, 30:60] = 2000
     depth[30:80, 61:90] = 2600
-    depth[30:80, 60] = 2300                                          # mixed pixels at the edge
+    depth[30:80, 60] = 2300  # mixed pixels at the edge
     frame = prepare_frame(depth, SR4000)
-    assert not frame.mask[:, 60:62].any() and frame.mask[31:79, 59].all()   # the near side stays
+    assert not frame.mask[:, 60:62].any() and frame.mask[31:79, 59].all()  # the near side stays
     body = frame.depth_m[frame.mask]
-    assert ((body < 2.05) | (body > 2.55)).all()                     # no depth in between is left
+    assert ((body < 2.05) | (body > 2.55)).all()  # no depth in between is left
 
 
 def test_dropouts_inside_the_body_are_filled_not_holes():
     depth = np.zeros(SR4000.shape, np.uint16)
     depth[20:60, 20:60] = 2500
-    depth[40, 40] = 0                                                # one dropout in the middle
-    depth[30, 21] = 0                                                # one next to the rim
+    depth[40, 40] = 0  # one dropout in the middle
+    depth[30, 21] = 0  # one next to the rim
     frame = prepare_frame(depth, SR4000)
-    assert frame.mask[39:42, 39:42].all()                            # no 3x3 hole
+    assert frame.mask[39:42, 39:42].all()  # no 3x3 hole
     npt.assert_allclose(frame.depth_m[40, 40], 2.5)
     # A one-pixel crack closes (6 foreground neighbours); a two-pixel gap (3) stays a gap.
     depth[:, 40] = 0
@@ -195,8 +202,8 @@ def test_dropouts_inside_the_body_are_filled_not_holes():
 
 def test_median_filter_removes_impulses_and_keeps_a_ramp():
     depth = np.zeros(SR4000.shape, np.uint16)
-    depth[20:60, 20:60] = 2500 + 5 * np.arange(40, dtype=np.uint16)[None, :]   # 5 mm per column
-    depth[40, 40] += 40                                              # a 4 cm spike (below the jump)
+    depth[20:60, 20:60] = 2500 + 5 * np.arange(40, dtype=np.uint16)[None, :]  # 5 mm per column
+    depth[40, 40] += 40  # a 4 cm spike (below the jump)
     frame = prepare_frame(depth, SR4000)
     assert frame.mask[40, 40]
     npt.assert_allclose(frame.depth_m[40, 40], (2500 + 5 * 20) / 1000, atol=1e-6)
@@ -211,7 +218,7 @@ def test_downsample_depth_is_the_lower_median_of_valid_readings():
     for k in (2, 4):
         npt.assert_array_equal(downsample_depth(depth, k), reference_downsample(depth, k))
     block = np.array([[0, 2000], [1500, 0]], np.uint16)
-    assert downsample_depth(block, 2)[0, 0] == 1500                  # the nearer of two readings
+    assert downsample_depth(block, 2)[0, 0] == 1500  # the nearer of two readings
     assert downsample_depth(np.zeros((2, 2), np.uint16), 2)[0, 0] == 0
 
 

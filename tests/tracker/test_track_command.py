@@ -60,7 +60,7 @@ def test_track_writes_every_frame_and_prints_the_error(walk, data_dir, tmp_path,
     errors_mm = 1000 * np.linalg.norm(joints - recording.joints, axis=2)
     summary = result["summary"]
     assert summary["mean_joint_error_mm"] == pytest.approx(errors_mm.mean(), abs=0.1)
-    assert summary["mean_joint_error_mm"] < 80.0          # a held-out walk: ~35 mm
+    assert summary["mean_joint_error_mm"] < 80.0  # a held-out walk: ~35 mm
     assert f"{summary['mean_joint_error_mm']:.1f} mm" in line
     assert result["frames"][3]["mean_joint_error_mm"] == pytest.approx(errors_mm[3].mean(), abs=0.1)
 
@@ -83,13 +83,19 @@ def test_track_with_the_legs_out_of_view(walk, data_dir, tmp_path):
     still gives a pose, the upper body where it is, and no geodesic extremum lies on the cut
     (the border rule)."""
     recording, _ = walk
-    knee_rows = [SR4000.fy * -j[JOINT_INDEX["KneeLeft"], 1] / j[JOINT_INDEX["KneeLeft"], 2] + SR4000.cy
-                 for j in recording.joints]
+    knee_rows = [
+        SR4000.fy * -j[JOINT_INDEX["KneeLeft"], 1] / j[JOINT_INDEX["KneeLeft"], 2] + SR4000.cy for j in recording.joints
+    ]
     height = int(min(knee_rows))
     camera = dataclasses.replace(SR4000, height=height)
-    cut = Recording(depth=np.ascontiguousarray(recording.depth[:, :height]), timestamps=recording.timestamps,
-                    intrinsics=camera, background=np.ascontiguousarray(recording.background[:height]),
-                    joints=recording.joints, meta=recording.meta)
+    cut = Recording(
+        depth=np.ascontiguousarray(recording.depth[:, :height]),
+        timestamps=recording.timestamps,
+        intrinsics=camera,
+        background=np.ascontiguousarray(recording.background[:height]),
+        joints=recording.joints,
+        meta=recording.meta,
+    )
     path = cut.save(tmp_path / "cut.npz")
     out = tmp_path / "cut.json"
     assert run_track([str(path), "--out", str(out), "--data", str(data_dir)]) == 0
@@ -100,10 +106,9 @@ def test_track_with_the_legs_out_of_view(walk, data_dir, tmp_path):
         extrema = np.array(f["extrema20"], dtype=float)
         rows = SR4000.fy * -extrema[:, 1] / extrema[:, 2] + SR4000.cy
         assert rows.max() < height - 2, "an extremum on the image's bottom edge"
-    upper = [JOINT_INDEX[n] for n in ("HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft",
-                                      "ShoulderRight")]
+    upper = [JOINT_INDEX[n] for n in ("HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft", "ShoulderRight")]
     errors = np.array([f["joint_error_mm"] for f in frames], dtype=float)[:, upper]
-    assert np.nanmean(errors) < 80.0                     # measured: 33 mm
+    assert np.nanmean(errors) < 80.0  # measured: 33 mm
     # The unseen legs are left alone rather than pulled up into view (localopt.cut_edges):
     # all 20 joints 118 mm (158 mm when vertices below the image still sought the cloud).
     every = np.array([f["joint_error_mm"] for f in frames], dtype=float)

@@ -34,10 +34,9 @@ def render_box(phi, half, centre=CENTRE, intrinsics=SR4000):
     """Depth (mm) of a box with half-extents ``half`` whose front (-Z face) is turned by ``phi``."""
     h, w = intrinsics.shape
     u, v = np.meshgrid(np.arange(w), np.arange(h))
-    rays = np.stack([(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy,
-                     np.ones((h, w))], -1)
+    rays = np.stack([(intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy, np.ones((h, w))], -1)
     rotation = rot_y(phi)
-    origin, direction = rotation.T @ -centre, rays @ rotation      # into box coordinates
+    origin, direction = rotation.T @ -centre, rays @ rotation  # into box coordinates
     with np.errstate(divide="ignore", invalid="ignore"):
         t1, t2 = (-np.asarray(half) - origin) / direction, (np.asarray(half) - origin) / direction
     near, far = np.nanmax(np.minimum(t1, t2), -1), np.nanmin(np.maximum(t1, t2), -1)
@@ -76,7 +75,7 @@ def test_fit_matches_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     phi = rng.uniform(-0.8, 0.8)
     cloud = box_cloud(phi, 0.15)
-    extra = rng.normal(CENTRE, 0.3, (300, 3)).astype(np.float32)      # clutter, partly in the sphere
+    extra = rng.normal(CENTRE, 0.3, (300, 3)).astype(np.float32)  # clutter, partly in the sphere
     cloud = np.vstack([cloud, extra])
     fit = fit_view_direction(cloud)
     ref_phi, ref_normal, ref_values, n, n_used = reference_fit(cloud)
@@ -118,8 +117,8 @@ def test_non_planar_and_elongated_fits_count_less():
     plate = box_cloud(0.0, 0.004)
     # the visible half of a ball: no thin direction
     xy = rng.uniform(-0.2, 0.2, (4000, 2))
-    xy = xy[(xy ** 2).sum(1) < 0.04]
-    ball = np.column_stack([xy, CENTRE[2] - np.sqrt(0.04 - (xy ** 2).sum(1))]) + [CENTRE[0], CENTRE[1], 0]
+    xy = xy[(xy**2).sum(1) < 0.04]
+    ball = np.column_stack([xy, CENTRE[2] - np.sqrt(0.04 - (xy**2).sum(1))]) + [CENTRE[0], CENTRE[1], 0]
     # a strip: 8 cm wide, 90 cm high
     strip = prepare_frame(render_box(0.0, (0.04, 0.45, 0.002)), SR4000).cloud
     w_plate, w_ball, w_strip = (fit_view_direction(c).weight for c in (plate, ball, strip))
@@ -143,7 +142,7 @@ def test_degenerate_inputs_give_an_invalid_fit():
 
 def test_only_points_in_the_sphere_are_fitted():
     plate = box_cloud(0.0, 0.004)
-    far = plate + [0.0, 0.0, 1.5]                       # a second plate 1.5 m behind
+    far = plate + [0.0, 0.0, 1.5]  # a second plate 1.5 m behind
     fit = fit_view_direction(np.vstack([plate, far]), plate.mean(axis=0))
     assert fit.n_points == len(plate)
     fit = fit_view_direction(plate, params=ViewDirParams(radius_m=0.1))
@@ -158,8 +157,8 @@ def constant_fit(phi, weight=1.0, valid=True):
 def test_smoother_takes_the_first_fit_then_converges():
     s = ViewDirectionSmoother()
     assert s.phi is None and s.update(constant_fit(0.0, valid=False)) == 0.0 and s.phi is None
-    assert s.update(constant_fit(0.0, weight=0.0)) == 0.0 and s.phi is None      # counts nothing
-    assert s.update(constant_fit(0.3)) == pytest.approx(0.3)                       # taken as it is
+    assert s.update(constant_fit(0.0, weight=0.0)) == 0.0 and s.phi is None  # counts nothing
+    assert s.update(constant_fit(0.3)) == pytest.approx(0.3)  # taken as it is
     for _ in range(30):
         phi = s.update(constant_fit(-0.2))
     assert phi == pytest.approx(-0.2, abs=math.radians(0.5))
@@ -174,7 +173,7 @@ def test_smoother_takes_the_first_fit_then_converges():
 def test_smoother_weights_and_wrap_around():
     s = ViewDirectionSmoother(params=ViewDirParams(gain=0.5))
     s.update(constant_fit(math.radians(179)))
-    phi = s.update(constant_fit(math.radians(-179)))      # 2 degrees away, across +-pi
+    phi = s.update(constant_fit(math.radians(-179)))  # 2 degrees away, across +-pi
     assert math.degrees(wrap_angle(phi - math.radians(179))) == pytest.approx(1.0)
     assert abs(phi) > math.radians(179)
     held = s.phi
@@ -196,8 +195,10 @@ def test_smoothing_a_turning_box_follows_the_turn():
 
 
 def test_wrap_angle():
-    npt.assert_allclose(wrap_angle(np.array([0.0, math.pi, -math.pi, 3 * math.pi, 4.0, -4.0])),
-                        [0.0, math.pi, math.pi, math.pi, 4.0 - 2 * math.pi, 2 * math.pi - 4.0])
+    npt.assert_allclose(
+        wrap_angle(np.array([0.0, math.pi, -math.pi, 3 * math.pi, 4.0, -4.0])),
+        [0.0, math.pi, math.pi, math.pi, 4.0 - 2 * math.pi, 2 * math.pi - 4.0],
+    )
     assert isinstance(wrap_angle(1.0), float)
 
 
@@ -208,11 +209,11 @@ def test_normalising_turns_the_actor_to_face_the_camera(deg):
     pivot = plate.mean(axis=0)
     t = NormalisingTransform(pivot, phi)
     normalised = t.apply(plate)
-    npt.assert_allclose(t.apply(pivot), pivot, atol=1e-12)                         # the pivot stays
+    npt.assert_allclose(t.apply(pivot), pivot, atol=1e-12)  # the pivot stays
     npt.assert_allclose(t.apply(pivot + angle_direction(phi)) - pivot, [0, 0, -1], atol=1e-12)
     npt.assert_allclose(t.invert(normalised), plate, atol=1e-6)
     npt.assert_allclose(normalise_cloud(plate, pivot, phi), normalised)
-    npt.assert_allclose(normalised[:, 1], plate[:, 1], atol=1e-6)                  # about the vertical
+    npt.assert_allclose(normalised[:, 1], plate[:, 1], atol=1e-6)  # about the vertical
     assert abs(math.degrees(fit_view_direction(normalised).phi)) < 1.0
     npt.assert_allclose(t.rotation @ t.rotation.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(t.rotation) == pytest.approx(1.0)
@@ -233,5 +234,6 @@ def test_bad_arguments_are_refused():
 
 def test_docstring_examples():
     from depthpose.tracker import viewdir
+
     result = doctest.testmod(viewdir)
     assert result.attempted > 0 and result.failed == 0

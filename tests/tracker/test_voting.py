@@ -15,7 +15,7 @@ def test_mesh_to_cloud_is_the_truncated_mean_distance_of_the_facing_vertices():
     # Truncation: a wild vertex (beyond the query bound: inf) counts at most truncate_m.
     distances, _ = cKDTree(cloud).query([[0.0, 0.0, 2.1], [1.0, 0.0, 9.0]], distance_upper_bound=0.5)
     assert mesh_to_cloud_distance(distances, truncate_m=0.5) == pytest.approx(0.3)
-    assert mesh_to_cloud_distance(np.zeros(0), truncate_m=0.5) == 0.5     # nothing faces the camera
+    assert mesh_to_cloud_distance(np.zeros(0), truncate_m=0.5) == 0.5  # nothing faces the camera
 
 
 def test_cloud_to_mesh_is_the_mean_distance_of_the_extrema_to_the_mesh():

@@ -24,10 +24,16 @@ HEADER = {"camera": "cam0", "stream": 2, "seq": 9, "t_capture_ns": 1_765_000_000
 
 
 def _features() -> FrameFeatures:
-    return FrameFeatures(has_person=True, cloud=rng.normal(size=(300, 3)).astype(np.float32),
-                         depth_m=rng.random(SR4000.shape).astype(np.float32), intrinsics=SR4000,
-                         centroid=rng.normal(size=3), view_angle=0.4, extrema=rng.normal(size=(20, 3)),
-                         timings_ms={"prep": 0.5, "extrema": 1.5})
+    return FrameFeatures(
+        has_person=True,
+        cloud=rng.normal(size=(300, 3)).astype(np.float32),
+        depth_m=rng.random(SR4000.shape).astype(np.float32),
+        intrinsics=SR4000,
+        centroid=rng.normal(size=3),
+        view_angle=0.4,
+        extrema=rng.normal(size=(20, 3)),
+        timings_ms={"prep": 0.5, "extrema": 1.5},
+    )
 
 
 def test_the_wire_holds_as_many_extrema_as_the_vote_uses():
@@ -40,21 +46,39 @@ def test_features_round_trip_through_a_message():
     for name in ("cloud", "depth_m", "centroid", "extrema"):
         np.testing.assert_array_equal(getattr(got, name), getattr(sent, name))
         assert getattr(got, name).dtype == getattr(sent, name).dtype
-    assert (got.has_person, got.intrinsics, got.view_angle, got.timings_ms) == \
-        (sent.has_person, sent.intrinsics, sent.view_angle, sent.timings_ms)
+    assert (got.has_person, got.intrinsics, got.view_angle, got.timings_ms) == (
+        sent.has_person,
+        sent.intrinsics,
+        sent.view_angle,
+        sent.timings_ms,
+    )
 
 
 def test_an_estimate_becomes_the_pose_message_of_its_frame():
     frame = features_to_message(_features(), **HEADER)
     pose = Pose(rng.normal(size=3), np.tile(np.eye(3), (N_JOINTS, 1, 1)))
-    estimate = PoseEstimate(joints=rng.normal(size=(N_JOINTS, 3)), states=("tracked",) * N_JOINTS,
-                            winner="database", has_person=True, timings_ms={"prep": 1.0},
-                            extrema5=rng.normal(size=(5, 3)), extrema20=rng.normal(size=(20, 3)),
-                            scores={"local": (0.1, 0.2), "database": (0.05, 0.1)}, view_angle=0.4, pose=pose,
-                            note="n")
+    estimate = PoseEstimate(
+        joints=rng.normal(size=(N_JOINTS, 3)),
+        states=("tracked",) * N_JOINTS,
+        winner="database",
+        has_person=True,
+        timings_ms={"prep": 1.0},
+        extrema5=rng.normal(size=(5, 3)),
+        extrema20=rng.normal(size=(20, 3)),
+        scores={"local": (0.1, 0.2), "database": (0.05, 0.1)},
+        view_angle=0.4,
+        pose=pose,
+        note="n",
+    )
     t_pose_ns = HEADER["t_capture_ns"] + 12_500_000
-    message = decode(encode(estimate_to_message(frame, estimate, carried=True, local_only=False,
-                                                t_pose_ns=t_pose_ns, timings_ms={"total": 12.0})), PoseMessage)
+    message = decode(
+        encode(
+            estimate_to_message(
+                frame, estimate, carried=True, local_only=False, t_pose_ns=t_pose_ns, timings_ms={"total": 12.0}
+            )
+        ),
+        PoseMessage,
+    )
     assert (message.camera, message.stream, message.seq, message.t_capture_ns) == tuple(HEADER.values())
     assert math.isclose(message.latency_ms, 12.5) and message.winner == "database" and message.carried
     np.testing.assert_array_equal(message.joints, estimate.joints)

@@ -30,8 +30,12 @@ log = logging.getLogger(__name__)
 #: Thread pools of a child, unless the environment sets them: one thread each.  The pipeline
 #: runs in parallel across processes; BLAS or numba pools in every one of them would only
 #: contend for the same cores (and spin while waiting).
-CHILD_THREAD_ENV: dict[str, str] = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                                    "NUMBA_NUM_THREADS": "1"}
+CHILD_THREAD_ENV: dict[str, str] = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
 
 
 @dataclass(frozen=True)
@@ -69,7 +73,7 @@ class _Child:
         self.spec = spec
         self.process: subprocess.Popen | None = None
         self.started = 0.0
-        self.failures = 0             # exits in a row, each before running stable_s
+        self.failures = 0  # exits in a row, each before running stable_s
         self.restarts = 0
         self.restart_at: float | None = None
 
@@ -91,8 +95,15 @@ class Supervisor:
         thread-pool sizes of :data:`CHILD_THREAD_ENV` it does not set.
     """
 
-    def __init__(self, specs: Sequence[ServiceSpec], *, backoff: Backoff = Backoff(), stop_timeout_s: float = 5.0,
-                 log_dir: Path | None = None, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        specs: Sequence[ServiceSpec],
+        *,
+        backoff: Backoff = Backoff(),
+        stop_timeout_s: float = 5.0,
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
             raise ValueError(f"service names must be unique, got {names}")
@@ -102,7 +113,7 @@ class Supervisor:
         self.env = {**CHILD_THREAD_ENV, **(os.environ if env is None else env), SUPERVISOR_ENV: str(os.getpid())}
         self._children: dict[str, _Child] = {s.name: _Child(s) for s in specs}
         self._stopping = False
-        self._lock = threading.RLock()      # run() may poll on one thread while another adds or removes
+        self._lock = threading.RLock()  # run() may poll on one thread while another adds or removes
 
     # --- inspection
 
@@ -115,8 +126,10 @@ class Supervisor:
     def pids(self) -> dict[str, int | None]:
         """The pid of every running child (None while it waits for a restart)."""
         with self._lock:
-            return {name: c.process.pid if c.process and c.process.poll() is None else None
-                    for name, c in self._children.items()}
+            return {
+                name: c.process.pid if c.process and c.process.poll() is None else None
+                for name, c in self._children.items()
+            }
 
     # --- control
 
@@ -145,9 +158,14 @@ class Supervisor:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             output = open(self.log_dir / f"{child.spec.name}.log", "ab")
         try:
-            child.process = subprocess.Popen(child.spec.argv, env=self.env, stdin=subprocess.DEVNULL,
-                                             stdout=output, stderr=subprocess.STDOUT if output else None,
-                                             start_new_session=True)
+            child.process = subprocess.Popen(
+                child.spec.argv,
+                env=self.env,
+                stdin=subprocess.DEVNULL,
+                stdout=output,
+                stderr=subprocess.STDOUT if output else None,
+                start_new_session=True,
+            )
         finally:
             if output is not None:
                 output.close()
@@ -175,8 +193,15 @@ class Supervisor:
             delay = self.backoff.delay(child.failures)
             child.restart_at = now + delay
             how = f"signal {-code}" if code < 0 else f"code {code}"
-            log.warning("%s (pid %d) exited with %s after %.1f s; restart %d in %.1f s", child.spec.name,
-                        child.process.pid, how, ran, child.restarts + 1, delay)
+            log.warning(
+                "%s (pid %d) exited with %s after %.1f s; restart %d in %.1f s",
+                child.spec.name,
+                child.process.pid,
+                how,
+                ran,
+                child.restarts + 1,
+                delay,
+            )
 
     def run(self, should_stop: Callable[[], bool], *, period_s: float = 0.2) -> None:
         """Poll every ``period_s`` until ``should_stop()``."""
@@ -199,8 +224,12 @@ class Supervisor:
             try:
                 child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                log.warning("%s (pid %d) did not stop within %.0f s; killing it", child.spec.name,
-                            child.process.pid, self.stop_timeout_s)
+                log.warning(
+                    "%s (pid %d) did not stop within %.0f s; killing it",
+                    child.spec.name,
+                    child.process.pid,
+                    self.stop_timeout_s,
+                )
                 child.process.kill()
                 child.process.wait()
         return {c.spec.name: (c.process.returncode if c.process else None) for c in children}

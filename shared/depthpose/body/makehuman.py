@@ -25,9 +25,9 @@ class AssetError(ValueError):
 class ObjMesh:
     """A polygon mesh read from an OBJ file (metres)."""
 
-    vertices: np.ndarray                    # (n, 3) float64
-    triangles: np.ndarray                   # (m, 3) int32, quads split in two
-    groups: dict[str, np.ndarray]           # face group -> the vertex indices its faces use
+    vertices: np.ndarray  # (n, 3) float64
+    triangles: np.ndarray  # (m, 3) int32, quads split in two
+    groups: dict[str, np.ndarray]  # face group -> the vertex indices its faces use
     group_triangles: dict[str, np.ndarray]  # face group -> the indices of its triangles
 
 
@@ -71,18 +71,21 @@ def read_obj(path: Path) -> ObjMesh:
     tri = np.asarray(triangles, dtype=np.int32)
     if tri.max() >= len(vertices) or tri.min() < 0:
         raise AssetError(f"{path}: a face refers to a vertex that does not exist")
-    return ObjMesh(np.asarray(vertices) * DECIMETRE, tri,
-                   {name: np.array(sorted(ids), dtype=np.int64) for name, ids in groups.items()},
-                   {name: np.array(ids, dtype=np.int64) for name, ids in group_triangles.items()})
+    return ObjMesh(
+        np.asarray(vertices) * DECIMETRE,
+        tri,
+        {name: np.array(sorted(ids), dtype=np.int64) for name, ids in groups.items()},
+        {name: np.array(ids, dtype=np.int64) for name, ids in group_triangles.items()},
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class ProxyBinding:
     """How each proxy vertex hangs on the base mesh (MakeHuman's proxy fitting)."""
 
-    refs: np.ndarray      # (n, 3) int64 base-mesh vertex indices
-    weights: np.ndarray   # (n, 3) float64 barycentric weights
-    offsets: np.ndarray   # (n, 3) float64 offsets, scaled per axis by `scale_refs`
+    refs: np.ndarray  # (n, 3) int64 base-mesh vertex indices
+    weights: np.ndarray  # (n, 3) float64 barycentric weights
+    offsets: np.ndarray  # (n, 3) float64 offsets, scaled per axis by `scale_refs`
     scale_refs: tuple[tuple[int, int, float], tuple[int, int, float], tuple[int, int, float]]
 
     def fit(self, base_vertices: np.ndarray) -> np.ndarray:
@@ -92,8 +95,7 @@ class ProxyBinding:
         ``a`` divided by ``d``, all in MakeHuman units (decimetres); the result is in metres.
         """
         base_dm = base_vertices / DECIMETRE
-        scale = np.array([abs(base_dm[i, a] - base_dm[j, a]) / d
-                          for a, (i, j, d) in enumerate(self.scale_refs)])
+        scale = np.array([abs(base_dm[i, a] - base_dm[j, a]) / d for a, (i, j, d) in enumerate(self.scale_refs)])
         fitted = np.einsum("nk,nkd->nd", self.weights, base_dm[self.refs]) + self.offsets * scale
         return fitted * DECIMETRE
 
@@ -119,8 +121,7 @@ def read_proxy(path: Path) -> ProxyBinding:
                     continue
                 elif len(parts) == 1:
                     # A vertex bound to one base vertex exactly.
-                    rows.append([float(parts[0]), float(parts[0]), float(parts[0]),
-                                 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+                    rows.append([float(parts[0]), float(parts[0]), float(parts[0]), 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
                     continue
                 else:
                     raise AssetError(f"{path}:{lineno}: a proxy vertex needs 9 numbers, got {len(parts)}")
@@ -136,8 +137,9 @@ def read_proxy(path: Path) -> ProxyBinding:
     if not rows:
         raise AssetError(f"{path}: no 'verts' block")
     table = np.asarray(rows)
-    return ProxyBinding(table[:, :3].astype(np.int64), table[:, 3:6], table[:, 6:9],
-                        (scales["x"], scales["y"], scales["z"]))
+    return ProxyBinding(
+        table[:, :3].astype(np.int64), table[:, 3:6], table[:, 6:9], (scales["x"], scales["y"], scales["z"])
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,13 +171,17 @@ def read_rig(path: Path, base: ObjMesh) -> Rig:
         if spec.get("strategy") == "CUBE" and cube in base.groups:
             return base.vertices[base.groups[cube]].mean(axis=0)
         if "default_position" in spec:
-            x, y, z = spec["default_position"]   # Blender frame: Z up, -Y forward
+            x, y, z = spec["default_position"]  # Blender frame: Z up, -Y forward
             return np.array([x, z, -y], dtype=np.float64)
         raise AssetError(f"{path}: bone {bone!r} {end}: cube {cube!r} not in base mesh, no default")
 
     names = tuple(bones)
-    return Rig(names, {n: bones[n].get("parent", "") for n in names},
-               {n: position(n, "head") for n in names}, {n: position(n, "tail") for n in names})
+    return Rig(
+        names,
+        {n: bones[n].get("parent", "") for n in names},
+        {n: position(n, "head") for n in names},
+        {n: position(n, "tail") for n in names},
+    )
 
 
 def read_weights(path: Path, n_vertices: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -31,28 +31,59 @@ DEFAULT_TIMEOUT_S = 2.0
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "health", help="exit 0 when the named services of a camera are live on the zenoh network",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
-    parser.add_argument("services", nargs="+", choices=CHECKED_SERVICES, metavar="SERVICE",
-                        help=f"services to look for: {', '.join(CHECKED_SERVICES)}")
+        "health",
+        help="exit 0 when the named services of a camera are live on the zenoh network",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+    )
+    parser.add_argument(
+        "services",
+        nargs="+",
+        choices=CHECKED_SERVICES,
+        metavar="SERVICE",
+        help=f"services to look for: {', '.join(CHECKED_SERVICES)}",
+    )
     _add_options(parser)
-    parser.add_argument("--config", type=Path, metavar="FILE",
-                        help="TOML configuration file of the services (default $DEPTHPOSE_CONFIG)")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="TOML configuration file of the services (default $DEPTHPOSE_CONFIG)",
+    )
     suppress_defaults(parser)
     parser.set_defaults(func=run_health)
 
 
 def _add_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--this-host", action="store_true", default=False,
-                        help="only instances running on this host (this container)")
-    parser.add_argument("--timeout", type=positive_float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                        help=f"wait S seconds for the answers (default {DEFAULT_TIMEOUT_S:g})")
-    parser.add_argument("--camera-id", default=bus.DEFAULT_CAMERA, metavar="ID",
-                        help=f"the camera whose services to look for (default {bus.DEFAULT_CAMERA})")
-    parser.add_argument("--connect", nargs="+", metavar="ENDPOINT", default=[bus.DEFAULT_ENDPOINT],
-                        help=f"the router (default {bus.DEFAULT_ENDPOINT})")
-    parser.add_argument("--zenoh-config", type=Path, metavar="FILE", default=None,
-                        help="a zenoh JSON5 config file (TLS certificates, ...)")
+    parser.add_argument(
+        "--this-host", action="store_true", default=False, help="only instances running on this host (this container)"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"wait S seconds for the answers (default {DEFAULT_TIMEOUT_S:g})",
+    )
+    parser.add_argument(
+        "--camera-id",
+        default=bus.DEFAULT_CAMERA,
+        metavar="ID",
+        help=f"the camera whose services to look for (default {bus.DEFAULT_CAMERA})",
+    )
+    parser.add_argument(
+        "--connect",
+        nargs="+",
+        metavar="ENDPOINT",
+        default=[bus.DEFAULT_ENDPOINT],
+        help=f"the router (default {bus.DEFAULT_ENDPOINT})",
+    )
+    parser.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="a zenoh JSON5 config file (TLS certificates, ...)",
+    )
 
 
 def host_chunk() -> str:
@@ -60,8 +91,9 @@ def host_chunk() -> str:
     return bus.instance_id(bus.DEFAULT_CAMERA, pid=0).split(".")[1]
 
 
-def live_services(session: zenoh.Session, services: Iterable[str], camera: str, *, this_host: bool,
-                  timeout: float) -> dict[str, list[str]]:
+def live_services(
+    session: zenoh.Session, services: Iterable[str], camera: str, *, this_host: bool, timeout: float
+) -> dict[str, list[str]]:
     """The live instances of each of ``services`` for ``camera`` (on this host with ``this_host``)."""
     found: dict[str, list[str]] = {service: [] for service in services}
     host = host_chunk()
@@ -72,13 +104,20 @@ def live_services(session: zenoh.Session, services: Iterable[str], camera: str, 
 
 
 def run_health(args: argparse.Namespace) -> int:
-    explicit = {k: v for k, v in vars(args).items()
-                if k not in ("func", "command", "services", "data", "verbose", "config")}
+    explicit = {
+        k: v for k, v in vars(args).items() if k not in ("func", "command", "services", "data", "verbose", "config")
+    }
     try:
-        ns = resolve_options(_add_options, argparse.Namespace(**explicit), section="health",
-                             config_file=getattr(args, "config", None), shared_options=bus.add_node_options)
-        settings = bus.BusSettings(mode="client", connect=tuple(ns.connect), shared_memory=False,
-                                   zenoh_config=ns.zenoh_config)
+        ns = resolve_options(
+            _add_options,
+            argparse.Namespace(**explicit),
+            section="health",
+            config_file=getattr(args, "config", None),
+            shared_options=bus.add_node_options,
+        )
+        settings = bus.BusSettings(
+            mode="client", connect=tuple(ns.connect), shared_memory=False, zenoh_config=ns.zenoh_config
+        )
         camera = bus.check_camera_id(ns.camera_id)
     except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None

@@ -21,37 +21,58 @@ UTD_MHAD_DIR = "utd-mhad"
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "import", help="convert other depth data into a recording (.npz)",
+        "import",
+        help="convert other depth data into a recording (.npz)",
         description="Convert depth data from other sources into the depthpose recording format "
-                    "(docs/recording-format.md).")
+        "(docs/recording-format.md).",
+    )
     formats = parser.add_subparsers(dest="import_format", metavar="FORMAT", required=True)
     skeltrack = formats.add_parser(
-        "skeltrack", help="the 12 real Kinect v1 frames of Skeltrack's tests (LGPL-3.0)",
+        "skeltrack",
+        help="the 12 real Kinect v1 frames of Skeltrack's tests (LGPL-3.0)",
         description="Import Skeltrack's depth-data-<number> files (640x480 raw little-endian "
-                    "uint16 mm, background removed): frames sorted by the number in the name, "
-                    "timestamps 1/FPS apart (the frames are snapshots, not a video), Kinect v1 "
-                    "intrinsics of N. Burrus, no background, no joints.")
-    skeltrack.add_argument("directory", metavar="DIR", type=Path, nargs="?",
-                           help=f"folder of the frames (default: {SKELTRACK_DIR}/ in the data directory)")
+        "uint16 mm, background removed): frames sorted by the number in the name, "
+        "timestamps 1/FPS apart (the frames are snapshots, not a video), Kinect v1 "
+        "intrinsics of N. Burrus, no background, no joints.",
+    )
+    skeltrack.add_argument(
+        "directory",
+        metavar="DIR",
+        type=Path,
+        nargs="?",
+        help=f"folder of the frames (default: {SKELTRACK_DIR}/ in the data directory)",
+    )
     skeltrack.add_argument("--out", metavar="REC.npz", type=Path, required=True, help="recording to write")
     skeltrack.add_argument("--fps", type=float, default=30.0, help="frame rate of the timestamps (default 30)")
     skeltrack.set_defaults(func=run_skeltrack)
 
     utd = formats.add_parser(
-        "utd-mhad", help="real Kinect v1 sequences with the Kinect SDK's skeleton (UTD-MHAD)",
+        "utd-mhad",
+        help="real Kinect v1 sequences with the Kinect SDK's skeleton (UTD-MHAD)",
         description="Import UTD-MHAD sequences: a aA_sS_tT_depth.mat file (its _skeleton.mat beside it, "
-                    "in ../Skeleton/, or given right after it) or a directory (every *_depth.mat below "
-                    "it). The depth is flipped to the camera's view (the files are stored mirrored); the "
-                    "Kinect SDK skeleton becomes the recording's joints, in depthpose's order and camera "
-                    "frame, marked in meta as a peer tracker's output, not ground truth. One sequence "
-                    "goes to --out REC.npz; several go to --out DIR, one aA_sS_tT.npz each.")
-    utd.add_argument("paths", metavar="PATH", type=Path, nargs="*",
-                     help=f"depth files, skeleton files, directories (default: {UTD_MHAD_DIR}/ in the "
-                          "data directory)")
-    utd.add_argument("--out", metavar="REC.npz|DIR", type=Path, required=True,
-                     help="the recording (one sequence) or a directory for several")
-    utd.add_argument("--action", type=int, action="append", metavar="A",
-                     help="only action A (1-27; repeat for several)")
+        "in ../Skeleton/, or given right after it) or a directory (every *_depth.mat below "
+        "it). The depth is flipped to the camera's view (the files are stored mirrored); the "
+        "Kinect SDK skeleton becomes the recording's joints, in depthpose's order and camera "
+        "frame, marked in meta as a peer tracker's output, not ground truth. One sequence "
+        "goes to --out REC.npz; several go to --out DIR, one aA_sS_tT.npz each.",
+    )
+    utd.add_argument(
+        "paths",
+        metavar="PATH",
+        type=Path,
+        nargs="*",
+        help=f"depth files, skeleton files, directories (default: {UTD_MHAD_DIR}/ in the data directory)",
+    )
+    utd.add_argument(
+        "--out",
+        metavar="REC.npz|DIR",
+        type=Path,
+        required=True,
+        help="the recording (one sequence) or a directory for several",
+    )
+    utd.add_argument(
+        "--action", type=int, action="append", metavar="A", help="only action A (1-27; repeat for several)"
+    )
     utd.add_argument("--subject", type=int, action="append", metavar="S", help="only subject S (repeatable)")
     utd.set_defaults(func=run_utd_mhad)
 
@@ -75,15 +96,19 @@ def run_utd_mhad(args: argparse.Namespace) -> int:
         sequences = utd_mhad.find_sequences(paths)
     except RecordingError as exc:
         raise CommandError(str(exc)) from None
-    sequences = [s for s in sequences if (not args.action or s.action in args.action)
-                 and (not args.subject or s.subject in args.subject)]
+    sequences = [
+        s
+        for s in sequences
+        if (not args.action or s.action in args.action) and (not args.subject or s.subject in args.subject)
+    ]
     if not sequences:
-        raise CommandError("no UTD-MHAD sequence matches --action/--subject in "
-                           + ", ".join(str(p) for p in paths))
+        raise CommandError("no UTD-MHAD sequence matches --action/--subject in " + ", ".join(str(p) for p in paths))
     single = args.out.suffix == ".npz"
     if single and len(sequences) > 1:
-        raise CommandError(f"{len(sequences)} sequences found ({sequences[0].name} ... {sequences[-1].name}): "
-                           f"give --out a directory, or pick one sequence")
+        raise CommandError(
+            f"{len(sequences)} sequences found ({sequences[0].name} ... {sequences[-1].name}): "
+            f"give --out a directory, or pick one sequence"
+        )
     if not single:
         args.out.mkdir(parents=True, exist_ok=True)
     for sequence in sequences:
@@ -93,6 +118,5 @@ def run_utd_mhad(args: argparse.Namespace) -> int:
             rec.save(out)
         except RecordingError as exc:
             raise CommandError(str(exc)) from None
-        print(f"wrote {out}: {sequence.name} ({sequence.action_name}), {len(rec)} frames "
-              f"{rec.shape[1]}x{rec.shape[0]}")
+        print(f"wrote {out}: {sequence.name} ({sequence.action_name}), {len(rec)} frames {rec.shape[1]}x{rec.shape[0]}")
     return 0

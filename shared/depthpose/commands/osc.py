@@ -20,25 +20,46 @@ POLL_S = 0.2
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "osc", help="send the poses as OSC messages (OSCeleton style) to TouchDesigner, Processing, Max",
+        "osc",
+        help="send the poses as OSC messages (OSCeleton style) to TouchDesigner, Processing, Max",
         description="Subscribe to the poses over zenoh and send OSCeleton-style messages over UDP: "
-                    "/joint (joint name, user, x, y, z) for each tracked or inferred joint of every pose, "
-                    "/new_user and /new_skel when a camera sees a person, /lost_user when it does not any "
-                    "more. Each camera is one user (1, 2, ... in the order seen).")
-    parser.add_argument("--target", required=True, metavar="HOST:PORT",
-                        help="where to send (OSCeleton's default port is 7110)")
+        "/joint (joint name, user, x, y, z) for each tracked or inferred joint of every pose, "
+        "/new_user and /new_skel when a camera sees a person, /lost_user when it does not any "
+        "more. Each camera is one user (1, 2, ... in the order seen).",
+    )
+    parser.add_argument(
+        "--target", required=True, metavar="HOST:PORT", help="where to send (OSCeleton's default port is 7110)"
+    )
     parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: every camera)")
-    parser.add_argument("--coordinates", choices=COORDINATES, default=OscSettings.coordinates,
-                        help="normalised: OSCeleton's 0-1 image-like x, y and 0-7 z (default); raw: metres "
-                             "in the camera frame")
-    parser.add_argument("--bundle", action=argparse.BooleanOptionalAction, default=OscSettings.bundle,
-                        help="the joints of one pose in one OSC bundle, as OSCeleton (default on)")
-    parser.add_argument("--lost-after", type=positive_float, default=OscSettings.lost_after_s, metavar="S",
-                        help=f"a camera silent for S seconds loses its user (default {OscSettings.lost_after_s:g})")
-    parser.add_argument("--mode", choices=("client", "peer"), default="client",
-                        help="zenoh mode (default client: through the router)")
-    parser.add_argument("--connect", nargs="+", default=[bus.DEFAULT_ENDPOINT], metavar="ENDPOINT",
-                        help=f"zenoh endpoints (default {bus.DEFAULT_ENDPOINT})")
+    parser.add_argument(
+        "--coordinates",
+        choices=COORDINATES,
+        default=OscSettings.coordinates,
+        help="normalised: OSCeleton's 0-1 image-like x, y and 0-7 z (default); raw: metres in the camera frame",
+    )
+    parser.add_argument(
+        "--bundle",
+        action=argparse.BooleanOptionalAction,
+        default=OscSettings.bundle,
+        help="the joints of one pose in one OSC bundle, as OSCeleton (default on)",
+    )
+    parser.add_argument(
+        "--lost-after",
+        type=positive_float,
+        default=OscSettings.lost_after_s,
+        metavar="S",
+        help=f"a camera silent for S seconds loses its user (default {OscSettings.lost_after_s:g})",
+    )
+    parser.add_argument(
+        "--mode", choices=("client", "peer"), default="client", help="zenoh mode (default client: through the router)"
+    )
+    parser.add_argument(
+        "--connect",
+        nargs="+",
+        default=[bus.DEFAULT_ENDPOINT],
+        metavar="ENDPOINT",
+        help=f"zenoh endpoints (default {bus.DEFAULT_ENDPOINT})",
+    )
     parser.set_defaults(func=run_osc)
 
 

@@ -18,34 +18,65 @@ NOISE_LEVELS = ("default", "heavy", "off")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "simulate", help="render a motion clip into a depth recording with ground truth",
+        "simulate",
+        help="render a motion clip into a depth recording with ground truth",
         description="Pose the skinned actor by a motion clip, render it in a room (floor and back "
-                    "wall) through a depth camera with its sensor effects, and write a recording "
-                    "(.npz, see docs/recording-format.md) with the background frame and the "
-                    "actor's 20 joints per frame.")
-    parser.add_argument("--motion", required=True, metavar="FILE",
-                        help="an .amc file (its subject's .asf beside it), a .bvh file, or a CMU "
-                             "clip name such as 02_01 from the data directory")
-    parser.add_argument("--camera", default="sr4000", choices=sorted(CAMERA_PRESETS),
-                        help="camera preset (default sr4000, 176x144)")
+        "wall) through a depth camera with its sensor effects, and write a recording "
+        "(.npz, see docs/recording-format.md) with the background frame and the "
+        "actor's 20 joints per frame.",
+    )
+    parser.add_argument(
+        "--motion",
+        required=True,
+        metavar="FILE",
+        help="an .amc file (its subject's .asf beside it), a .bvh file, or a CMU "
+        "clip name such as 02_01 from the data directory",
+    )
+    parser.add_argument(
+        "--camera", default="sr4000", choices=sorted(CAMERA_PRESETS), help="camera preset (default sr4000, 176x144)"
+    )
     parser.add_argument("--frames", type=positive_int, metavar="N", help="number of frames (default: all)")
-    parser.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
-                        help="start time in the clip (default 0)")
+    parser.add_argument(
+        "--start", type=float, default=0.0, metavar="SECONDS", help="start time in the clip (default 0)"
+    )
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frame rate (default 30)")
-    parser.add_argument("--actor", default="male1591", choices=ACTOR_MESHES,
-                        help="the actor's mesh (default male1591, the tracking model's; base: the "
-                             "MakeHuman base mesh, 13,380 vertices)")
-    parser.add_argument("--scale", type=positive_float, default=1.0, metavar="S",
-                        help="scale of the actor's bones (default 1)")
-    parser.add_argument("--height", type=positive_float, metavar="M",
-                        help="the actor's height in metres, sole to the top of the head, after --scale "
-                             "(default: the mesh's own, 1.66 m, times --scale)")
-    parser.add_argument("--turn", type=float, default=0.0, metavar="DEGREES",
-                        help="turn the actor away from facing the camera (positive: to their left)")
-    parser.add_argument("--distance", type=positive_float, default=Placement.distance_m, metavar="M",
-                        help=f"distance of the actor's path centre from the camera (default {Placement.distance_m})")
-    parser.add_argument("--noise", default="default", choices=NOISE_LEVELS,
-                        help="sensor effects: the preset's, three times as strong, or none")
+    parser.add_argument(
+        "--actor",
+        default="male1591",
+        choices=ACTOR_MESHES,
+        help="the actor's mesh (default male1591, the tracking model's; base: the "
+        "MakeHuman base mesh, 13,380 vertices)",
+    )
+    parser.add_argument(
+        "--scale", type=positive_float, default=1.0, metavar="S", help="scale of the actor's bones (default 1)"
+    )
+    parser.add_argument(
+        "--height",
+        type=positive_float,
+        metavar="M",
+        help="the actor's height in metres, sole to the top of the head, after --scale "
+        "(default: the mesh's own, 1.66 m, times --scale)",
+    )
+    parser.add_argument(
+        "--turn",
+        type=float,
+        default=0.0,
+        metavar="DEGREES",
+        help="turn the actor away from facing the camera (positive: to their left)",
+    )
+    parser.add_argument(
+        "--distance",
+        type=positive_float,
+        default=Placement.distance_m,
+        metavar="M",
+        help=f"distance of the actor's path centre from the camera (default {Placement.distance_m})",
+    )
+    parser.add_argument(
+        "--noise",
+        default="default",
+        choices=NOISE_LEVELS,
+        help="sensor effects: the preset's, three times as strong, or none",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
     parser.add_argument("--out", required=True, type=Path, metavar="REC.npz", help="recording to write")
     add_data_option(parser)
@@ -56,8 +87,11 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     camera = camera_preset(args.camera)
-    sensor = {"default": sensor_preset(args.camera), "heavy": sensor_preset(args.camera).heavy(),
-              "off": SensorModel.off()}[args.noise]
+    sensor = {
+        "default": sensor_preset(args.camera),
+        "heavy": sensor_preset(args.camera).heavy(),
+        "off": SensorModel.off(),
+    }[args.noise]
     try:
         actor = load_body_model(args.data, args.actor)
         if args.scale != 1.0 or args.height is not None:
@@ -70,10 +104,18 @@ def run(args: argparse.Namespace) -> int:
     except (FileNotFoundError, MotionFormatError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     with tqdm(total=motion.n_frames, desc="simulate", unit="frame", disable=None) as bar:
-        recording = simulate_clip(motion, actor, camera, sensor, placement=placement, seed=args.seed,
-                                  meta={"camera": args.camera, "noise": args.noise},
-                                  progress=lambda done: bar.update(done - bar.n))
+        recording = simulate_clip(
+            motion,
+            actor,
+            camera,
+            sensor,
+            placement=placement,
+            seed=args.seed,
+            meta={"camera": args.camera, "noise": args.noise},
+            progress=lambda done: bar.update(done - bar.n),
+        )
     path = recording.save(args.out)
-    print(f"wrote {path}: {len(recording)} frames {camera.width}x{camera.height} of {motion.source}, "
-          f"actor {actor.name}")
+    print(
+        f"wrote {path}: {len(recording)} frames {camera.width}x{camera.height} of {motion.source}, actor {actor.name}"
+    )
     return 0

@@ -24,18 +24,34 @@ RESULT_FORMAT = 1
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "track", help="track the body in a recording",
+        "track",
+        help="track the body in a recording",
         description="Run the hybrid tracker (or one of its halves) over every frame of a recording "
-                    "and write per frame the 20 joints (camera frame, metres), their tracking states, "
-                    "the winning hypothesis, the stage timings and the geodesic extrema. With ground "
-                    "truth in the recording, the joint errors too, and a summary line.")
+        "and write per frame the 20 joints (camera frame, metres), their tracking states, "
+        "the winning hypothesis, the stage timings and the geodesic extrema. With ground "
+        "truth in the recording, the joint errors too, and a summary line.",
+    )
     parser.add_argument("recording", type=Path, metavar="REC.npz")
-    parser.add_argument("--mode", default="hybrid", choices=MODES,
-                        help="hybrid (default), local (local optimisation only) or db (database lookup only)")
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database, "
-                        "built on first use from the clips outside the evaluation split)")
-    parser.add_argument("--downsample", type=int, default=None, metavar="K",
-                        help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)")
+    parser.add_argument(
+        "--mode",
+        default="hybrid",
+        choices=MODES,
+        help="hybrid (default), local (local optimisation only) or db (database lookup only)",
+    )
+    parser.add_argument(
+        "--db",
+        type=Path,
+        metavar="DB",
+        help="pose database (default: the default database, "
+        "built on first use from the clips outside the evaluation split)",
+    )
+    parser.add_argument(
+        "--downsample",
+        type=int,
+        default=None,
+        metavar="K",
+        help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)",
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="RESULT.json")
     add_data_option(parser)
     parser.set_defaults(func=run)
@@ -63,16 +79,17 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--downsample must be >= 1, got {downsample}")
     body = load_body_model(args.data)
     database = load_database(args.db, args.data, body)
-    tracker = Tracker(body, database, mode=args.mode,
-                      params=TrackerParams(prep=PrepParams(downsample=downsample)))
+    tracker = Tracker(body, database, mode=args.mode, params=TrackerParams(prep=PrepParams(downsample=downsample)))
     with tqdm(total=len(recording), desc=f"track ({args.mode})", unit="frame", disable=None) as bar:
         run_ = track_recording(tracker, recording, progress=lambda done: bar.update(done - bar.n))
     result = _result_document(args, recording, run_)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, allow_nan=False))
     summary = result["summary"]
-    line = (f"tracked {summary['frames']} frames ({args.mode}): person found in {summary['frames_with_person']}, "
-            f"median {summary['median_ms_per_frame']:.1f} ms/frame")
+    line = (
+        f"tracked {summary['frames']} frames ({args.mode}): person found in {summary['frames_with_person']}, "
+        f"median {summary['median_ms_per_frame']:.1f} ms/frame"
+    )
     if summary.get("mean_joint_error_mm") is not None:
         line += f", mean joint error {summary['mean_joint_error_mm']:.1f} mm"
     print(line + f"; wrote {args.out}")
@@ -90,25 +107,42 @@ def _points(array: np.ndarray) -> list:
 def _result_document(args, recording: Recording, run_) -> dict:
     frames = []
     for k, est in enumerate(run_.estimates):
-        row = {"index": k, "timestamp": float(recording.timestamps[k]), "has_person": est.has_person,
-               "winner": est.winner, "joints": _points(est.joints), "states": list(est.states),
-               "timings_ms": {s: round(v, 3) for s, v in est.timings_ms.items()},
-               "extrema5": _points(est.extrema5), "extrema20": _points(est.extrema20),
-               "view_angle_deg": _finite(math.degrees(est.view_angle)) if math.isfinite(est.view_angle) else None,
-               "note": est.note}
+        row = {
+            "index": k,
+            "timestamp": float(recording.timestamps[k]),
+            "has_person": est.has_person,
+            "winner": est.winner,
+            "joints": _points(est.joints),
+            "states": list(est.states),
+            "timings_ms": {s: round(v, 3) for s, v in est.timings_ms.items()},
+            "extrema5": _points(est.extrema5),
+            "extrema20": _points(est.extrema20),
+            "view_angle_deg": _finite(math.degrees(est.view_angle)) if math.isfinite(est.view_angle) else None,
+            "note": est.note,
+        }
         if run_.errors is not None:
             row["joint_error_mm"] = [_finite(1000 * e) for e in run_.errors[k]]
             row["mean_joint_error_mm"] = _finite(1000 * np.nanmean(run_.errors[k])) if est.has_person else None
         frames.append(row)
-    summary = {"frames": len(run_.estimates),
-               "frames_with_person": sum(e.has_person for e in run_.estimates),
-               "median_ms_per_frame": run_.stage_medians_ms()["total"],
-               "median_stage_ms": run_.stage_medians_ms(), "winner_shares": run_.winner_shares()}
+    summary = {
+        "frames": len(run_.estimates),
+        "frames_with_person": sum(e.has_person for e in run_.estimates),
+        "median_ms_per_frame": run_.stage_medians_ms()["total"],
+        "median_stage_ms": run_.stage_medians_ms(),
+        "winner_shares": run_.winner_shares(),
+    }
     if run_.errors is not None:
         with np.errstate(all="ignore"):
             summary["mean_joint_error_mm"] = _finite(1000 * np.nanmean(run_.errors))
-            summary["per_joint_error_mm"] = {n: _finite(1000 * e) for n, e in
-                                             zip(JOINT_NAMES, np.nanmean(run_.errors, axis=0))}
-    return {"format": RESULT_FORMAT, "recording": str(args.recording), "mode": args.mode,
-            "joint_names": list(JOINT_NAMES), "intrinsics": recording.intrinsics.to_dict(),
-            "summary": summary, "frames": frames}
+            summary["per_joint_error_mm"] = {
+                n: _finite(1000 * e) for n, e in zip(JOINT_NAMES, np.nanmean(run_.errors, axis=0))
+            }
+    return {
+        "format": RESULT_FORMAT,
+        "recording": str(args.recording),
+        "mode": args.mode,
+        "joint_names": list(JOINT_NAMES),
+        "intrinsics": recording.intrinsics.to_dict(),
+        "summary": summary,
+        "frames": frames,
+    }

@@ -21,12 +21,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _register_watch(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "watch", help="print the poses arriving, once a second per camera",
+        "watch",
+        help="print the poses arriving, once a second per camera",
         description="Connect to the zenoh network as a client and print per camera and second: poses "
-                    "received, capture-to-pose latency, person found, winners, local-only share; "
-                    "and the live service instances at the start.")
-    parser.add_argument("--connect", nargs="+", default=[bus.DEFAULT_ENDPOINT], metavar="ENDPOINT",
-                        help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})")
+        "received, capture-to-pose latency, person found, winners, local-only share; "
+        "and the live service instances at the start.",
+    )
+    parser.add_argument(
+        "--connect",
+        nargs="+",
+        default=[bus.DEFAULT_ENDPOINT],
+        metavar="ENDPOINT",
+        help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})",
+    )
     parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
     parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
     parser.set_defaults(func=run_watch)
@@ -64,10 +71,12 @@ def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
     local_only = sum(p.local_only for p in poses)
     text = f"{camera}: {len(poses) / seconds:5.1f} poses/s"
     if poses:
-        text += (f", latency p50 {np.percentile(latency, 50):5.1f} ms p99 {np.percentile(latency, 99):5.1f} ms"
-                 f", person {100 * person / len(poses):3.0f}%, winners "
-                 + " ".join(f"{w} {100 * n / len(poses):.0f}%" for w, n in sorted(winners.items()))
-                 + f", local-only {100 * local_only / len(poses):.0f}%")
+        text += (
+            f", latency p50 {np.percentile(latency, 50):5.1f} ms p99 {np.percentile(latency, 99):5.1f} ms"
+            f", person {100 * person / len(poses):3.0f}%, winners "
+            + " ".join(f"{w} {100 * n / len(poses):.0f}%" for w, n in sorted(winners.items()))
+            + f", local-only {100 * local_only / len(poses):.0f}%"
+        )
         notes = {p.note for p in poses if p.note}
         if notes:
             text += f" ({'; '.join(sorted(notes))[:120]})"
@@ -89,7 +98,7 @@ def run_watch(args: argparse.Namespace) -> int:
         subscriber = session.declare_subscriber(key, lambda sample: stats.add(sample.payload.to_bytes()))
         last = time.monotonic()
         while not stop() and time.monotonic() < end:
-            time.sleep(min(1.0, max(0.0, end - time.monotonic())))   # the reporting interval
+            time.sleep(min(1.0, max(0.0, end - time.monotonic())))  # the reporting interval
             now = time.monotonic()
             for camera, poses in sorted(stats.take().items()):
                 print(summary_line(camera, poses, now - last), flush=True)

@@ -45,8 +45,9 @@ def read_skeltrack(directory: str | os.PathLike, *, fps: float = 30.0) -> Record
     directory = Path(directory)
     if not directory.is_dir():
         raise RecordingError(f"{directory}: no such directory")
-    found = sorted((int(m.group(1)), p) for p in directory.iterdir()
-                   if (m := _SKELTRACK_NAME.fullmatch(p.name)) and p.is_file())
+    found = sorted(
+        (int(m.group(1)), p) for p in directory.iterdir() if (m := _SKELTRACK_NAME.fullmatch(p.name)) and p.is_file()
+    )
     if not found:
         raise RecordingError(f"{directory}: no depth-data-<number> files")
     expected = SKELTRACK_SHAPE[0] * SKELTRACK_SHAPE[1] * 2
@@ -54,12 +55,13 @@ def read_skeltrack(directory: str | os.PathLike, *, fps: float = 30.0) -> Record
     for _, path in found:
         size = path.stat().st_size
         if size != expected:
-            raise RecordingError(f"{path}: {size} bytes, expected {expected} "
-                                 f"({SKELTRACK_SHAPE[1]}x{SKELTRACK_SHAPE[0]} uint16)")
+            raise RecordingError(
+                f"{path}: {size} bytes, expected {expected} ({SKELTRACK_SHAPE[1]}x{SKELTRACK_SHAPE[0]} uint16)"
+            )
         frames.append(np.fromfile(path, dtype="<u2").reshape(SKELTRACK_SHAPE))
     meta = {
         "source": "Skeltrack test resources (github.com/joaquimrocha/Skeltrack, tests/resources): "
-                  "real Microsoft Kinect v1 depth frames",
+        "real Microsoft Kinect v1 depth frames",
         "licence": "LGPL-3.0",
         "camera": "kinect",
         "intrinsics": "N. Burrus's Kinect v1 calibration (depthpose.camera.KINECT); the files carry none",
@@ -69,5 +71,6 @@ def read_skeltrack(directory: str | os.PathLike, *, fps: float = 30.0) -> Record
         "background_removed": True,
         "mirrored": "unknown",
     }
-    return Recording(depth=np.stack(frames).astype(np.uint16), timestamps=np.arange(len(frames)) / fps,
-                     intrinsics=KINECT, meta=meta)
+    return Recording(
+        depth=np.stack(frames).astype(np.uint16), timestamps=np.arange(len(frames)) / fps, intrinsics=KINECT, meta=meta
+    )

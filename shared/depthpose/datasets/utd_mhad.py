@@ -43,28 +43,67 @@ FPS = 30.0
 #: The file's joint order (``Skeleton_joint_order.txt``) by our names: row k of ``d_skel`` is
 #: joint ``FILE_JOINTS[k]``.
 FILE_JOINTS: tuple[str, ...] = (
-    "Head", "ShoulderCenter", "Spine", "HipCenter",
-    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
-    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
-    "HipRight", "KneeRight", "AnkleRight", "FootRight",
+    "Head",
+    "ShoulderCenter",
+    "Spine",
+    "HipCenter",
+    "ShoulderLeft",
+    "ElbowLeft",
+    "WristLeft",
+    "HandLeft",
+    "ShoulderRight",
+    "ElbowRight",
+    "WristRight",
+    "HandRight",
+    "HipLeft",
+    "KneeLeft",
+    "AnkleLeft",
+    "FootLeft",
+    "HipRight",
+    "KneeRight",
+    "AnkleRight",
+    "FootRight",
 )
 #: Row of ``d_skel`` for each of :data:`depthpose.skeleton.JOINT_NAMES`.
 _FILE_ROW = np.array([FILE_JOINTS.index(name) for name in JOINT_NAMES], dtype=np.intp)
 
 #: The 27 actions, numbered as in the paper (1-based).
 ACTIONS: tuple[str, ...] = (
-    "swipe left", "swipe right", "wave", "clap", "throw", "arm cross", "basketball shoot",
-    "draw x", "draw circle (clockwise)", "draw circle (counter-clockwise)", "draw triangle",
-    "bowling", "boxing", "baseball swing", "tennis swing", "arm curl", "tennis serve", "push",
-    "knock", "catch", "pick up and throw", "jog", "walk in place", "sit to stand",
-    "stand to sit", "lunge", "squat",
+    "swipe left",
+    "swipe right",
+    "wave",
+    "clap",
+    "throw",
+    "arm cross",
+    "basketball shoot",
+    "draw x",
+    "draw circle (clockwise)",
+    "draw circle (counter-clockwise)",
+    "draw triangle",
+    "bowling",
+    "boxing",
+    "baseball swing",
+    "tennis swing",
+    "arm curl",
+    "tennis serve",
+    "push",
+    "knock",
+    "catch",
+    "pick up and throw",
+    "jog",
+    "walk in place",
+    "sit to stand",
+    "stand to sit",
+    "lunge",
+    "squat",
 )
 
 _NAME = re.compile(r"a(\d+)_s(\d+)_t(\d+)")
 
-REFERENCE_NOTE = ("the Kinect SDK v1 skeleton (Shotton et al., CVPR 2011) that came with the depth: "
-                  "a peer tracker's output on the same frames, not ground truth")
+REFERENCE_NOTE = (
+    "the Kinect SDK v1 skeleton (Shotton et al., CVPR 2011) that came with the depth: "
+    "a peer tracker's output on the same frames, not ground truth"
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,8 +139,9 @@ def sequence_of(depth_path: str | os.PathLike, skeleton_path: str | os.PathLike 
         candidates = [depth_path.with_name(name), depth_path.parent.parent / "Skeleton" / name]
         found = [p for p in candidates if p.is_file()]
         if not found:
-            raise RecordingError(f"{depth_path}: no skeleton file beside it (looked for "
-                                 f"{' and '.join(str(p) for p in candidates)})")
+            raise RecordingError(
+                f"{depth_path}: no skeleton file beside it (looked for {' and '.join(str(p) for p in candidates)})"
+            )
         skeleton_path = found[0]
     skeleton_path = Path(skeleton_path)
     if not skeleton_path.is_file():
@@ -151,8 +191,10 @@ def read_sequence(sequence: Sequence) -> Recording:
     if skeleton.ndim != 3 or skeleton.shape[:2] != (N_JOINTS, 3):
         raise RecordingError(f"{sequence.skeleton_path}: d_skel must be (20, 3, T), got {skeleton.shape}")
     if depth.shape[2] != skeleton.shape[2]:
-        raise RecordingError(f"{sequence.name}: {depth.shape[2]} depth frames but {skeleton.shape[2]} "
-                             f"skeleton frames ({sequence.depth_path.name}, {sequence.skeleton_path.name})")
+        raise RecordingError(
+            f"{sequence.name}: {depth.shape[2]} depth frames but {skeleton.shape[2]} "
+            f"skeleton frames ({sequence.depth_path.name}, {sequence.skeleton_path.name})"
+        )
     if not np.issubdtype(depth.dtype, np.integer) or depth.min(initial=0) < 0 or depth.max(initial=0) > 65535:
         raise RecordingError(f"{sequence.depth_path}: d_depth must be millimetres (uint16), got {depth.dtype}")
     frames = np.ascontiguousarray(depth.transpose(2, 0, 1)[:, :, ::-1], dtype=np.uint16)
@@ -164,16 +206,20 @@ def read_sequence(sequence: Sequence) -> Recording:
         "licence": "freely available for research; cite the paper",
         "camera": "kinect-half",
         "intrinsics": "f = 285.63 px, principal point (159, 120) at 320x240 in the camera's view "
-                      "(fitted by projecting the skeletons onto the depth)",
-        "sequence": sequence.name, "action": sequence.action, "action_name": sequence.action_name,
-        "subject": sequence.subject, "trial": sequence.trial,
+        "(fitted by projecting the skeletons onto the depth)",
+        "sequence": sequence.name,
+        "action": sequence.action,
+        "action_name": sequence.action_name,
+        "subject": sequence.subject,
+        "trial": sequence.trial,
         "files": [sequence.depth_path.name, sequence.skeleton_path.name],
         "mirrored": "stored mirrored; columns flipped to the camera's view on import",
         "background_removed": True,
         "joints": {"kind": "reference", "by": "Kinect SDK v1", "note": REFERENCE_NOTE},
     }
-    return Recording(depth=frames, timestamps=np.arange(len(frames)) / FPS, intrinsics=UTD_MHAD_CAMERA,
-                     joints=joints, meta=meta)
+    return Recording(
+        depth=frames, timestamps=np.arange(len(frames)) / FPS, intrinsics=UTD_MHAD_CAMERA, joints=joints, meta=meta
+    )
 
 
 def _load_mat_array(path: Path, key: str) -> np.ndarray:

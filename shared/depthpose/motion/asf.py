@@ -217,8 +217,9 @@ def _parse_limits(lines: _Lines, lineno: int, tokens: list[str], n_dofs: int, bo
         text += " " + " ".join(item[1])
     values = text.replace("(", " ").replace(")", " ").split()
     if len(values) != 2 * n_dofs:
-        raise lines.error(lineno, f"bone {bone!r}: expected {n_dofs} limits '(lo hi)' for its "
-                                  f"{n_dofs} dofs, got {text!r}")
+        raise lines.error(
+            lineno, f"bone {bone!r}: expected {n_dofs} limits '(lo hi)' for its {n_dofs} dofs, got {text!r}"
+        )
     numbers = _numbers(lines, lineno, values, 2 * n_dofs, f"the limits of {bone}")
     return tuple((numbers[2 * i], numbers[2 * i + 1]) for i in range(n_dofs))
 
@@ -256,25 +257,37 @@ def _parse_bone(lines: _Lines, begin_line: int, length_to_m: float, degrees: boo
     length = _numbers(lines, *entries["length"], 1, f"the length of {name}")[0]
     norm = np.linalg.norm(direction)
     if length < 0 or (length > 0 and norm < 1e-9):
-        raise lines.error(entries["length"][0], f"bone {name!r} needs a length >= 0 and a nonzero "
-                                                f"direction, got length {length} direction {direction}")
+        raise lines.error(
+            entries["length"][0],
+            f"bone {name!r} needs a length >= 0 and a nonzero direction, got length {length} direction {direction}",
+        )
     axis_line, axis_tokens = entries["axis"]
     if len(axis_tokens) != 4:
         raise lines.error(axis_line, f"'axis' of {name} is 3 angles and an order, got {' '.join(axis_tokens)!r}")
-    axis = _euler_frame(lines, axis_line, _numbers(lines, axis_line, axis_tokens[:3], 3, f"the axis of {name}"),
-                        axis_tokens[3], degrees)
+    axis = _euler_frame(
+        lines, axis_line, _numbers(lines, axis_line, axis_tokens[:3], 3, f"the axis of {name}"), axis_tokens[3], degrees
+    )
     dofs: tuple[str, ...] = ()
     if "dof" in entries:
         dof_line, dof_tokens = entries["dof"]
         dofs = tuple(t.lower() for t in dof_tokens)
         bad = [d for d in dofs if d not in _ROTATION_DOFS]
         if bad or len(set(dofs)) != len(dofs) or not dofs:
-            raise lines.error(dof_line, f"bone {name!r}: dofs must be distinct rotations rx ry rz "
-                                        f"(translations and 'l' are not supported), got {' '.join(dof_tokens)!r}")
+            raise lines.error(
+                dof_line,
+                f"bone {name!r}: dofs must be distinct rotations rx ry rz "
+                f"(translations and 'l' are not supported), got {' '.join(dof_tokens)!r}",
+            )
     if dofs and limits is None:
         limits = tuple((-np.inf, np.inf) for _ in dofs)
-    return AsfBone(name=name, direction=direction / max(norm, 1e-12), length=length * length_to_m,
-                   axis=axis, dofs=dofs, limits=limits or ())
+    return AsfBone(
+        name=name,
+        direction=direction / max(norm, 1e-12),
+        length=length * length_to_m,
+        axis=axis,
+        dofs=dofs,
+        limits=limits or (),
+    )
 
 
 def _parse_hierarchy(lines: _Lines) -> list[tuple[int, list[str]]]:
@@ -379,8 +392,9 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
     order_line, order = root.get("order", (None, list(_ROOT_CHANNELS)))
     order = [o.upper() for o in order]
     if any(o not in _ROOT_CHANNELS for o in order) or len(set(order)) != len(order):
-        raise lines.error(order_line, f":root order must be distinct channels of {' '.join(_ROOT_CHANNELS)}, "
-                                      f"got {' '.join(order)!r}")
+        raise lines.error(
+            order_line, f":root order must be distinct channels of {' '.join(_ROOT_CHANNELS)}, got {' '.join(order)!r}"
+        )
     position = np.zeros(3)
     if "position" in root:
         position = np.array(_numbers(lines, root["position"][0], root["position"][1], 3, ":root position"))
@@ -389,13 +403,21 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
         axis_line, axis_tokens = root.get("axis", (root["orientation"][0], ["XYZ"]))
         angles = _numbers(lines, root["orientation"][0], root["orientation"][1], 3, ":root orientation")
         root_axis = _euler_frame(lines, axis_line, angles, axis_tokens[0], degrees)
-    return AsfSkeleton(file=lines.file, length_to_m=length_to_m, angle_in_degrees=degrees,
-                       root_order=tuple(order), root_position=position * length_to_m, root_axis=root_axis,
-                       bones=tuple(bones), parents=np.array(parents, dtype=np.int64))
+    return AsfSkeleton(
+        file=lines.file,
+        length_to_m=length_to_m,
+        angle_in_degrees=degrees,
+        root_order=tuple(order),
+        root_position=position * length_to_m,
+        root_axis=root_axis,
+        bones=tuple(bones),
+        parents=np.array(parents, dtype=np.int64),
+    )
 
 
-def _order_bones(lines: _Lines, parsed: dict[str, AsfBone],
-                 hierarchy: list[tuple[int, list[str]]]) -> tuple[list[AsfBone], list[int]]:
+def _order_bones(
+    lines: _Lines, parsed: dict[str, AsfBone], hierarchy: list[tuple[int, list[str]]]
+) -> tuple[list[AsfBone], list[int]]:
     """Bones depth-first from the root in hierarchy order, with parent indices (-1 = root)."""
     children: dict[str, list[str]] = {}
     parent_of: dict[str, str] = {}
@@ -464,8 +486,9 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
     def close_frame(at_line: int) -> None:
         if len(seen) != n_slots:
             missing = [name for name in slots if name not in seen]
-            raise error(at_line, f"frame {numbers[-1]} (line {frame_line}) lacks "
-                                 f"{', '.join(missing)}; a truncated file?")
+            raise error(
+                at_line, f"frame {numbers[-1]} (line {frame_line}) lacks {', '.join(missing)}; a truncated file?"
+            )
         rows.append(row)
 
     lineno = 0
@@ -491,8 +514,9 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
                     close_frame(lineno)
                 number = int(head)
                 if numbers and number != numbers[-1] + 1:
-                    raise error(lineno, f"frame {number} follows frame {numbers[-1]}; "
-                                        f"frame numbers must increase by one")
+                    raise error(
+                        lineno, f"frame {number} follows frame {numbers[-1]}; frame numbers must increase by one"
+                    )
                 numbers.append(number)
                 row = [0.0] * width
                 seen = set()
@@ -502,7 +526,7 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
                 raise error(lineno, f"{head!r} before the first frame number")
             slot = slots.get(head)
             if slot is None:
-                reason = ("has no dofs" if head in skeleton.index else "is not")
+                reason = "has no dofs" if head in skeleton.index else "is not"
                 raise error(lineno, f"bone {head!r} {reason} in skeleton {skeleton.file}")
             start, count = slot
             if len(tokens) - 1 != count:
@@ -511,7 +535,7 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
                 raise error(lineno, f"bone {head!r} given twice in frame {numbers[-1]}")
             seen.add(head)
             try:
-                row[start:start + count] = [float(v) for v in tokens[1:]]
+                row[start : start + count] = [float(v) for v in tokens[1:]]
             except ValueError:
                 raise error(lineno, f"values of {head} are not numbers: {' '.join(tokens[1:])!r}") from None
     if row is None:
@@ -519,7 +543,7 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
     close_frame(lineno)
 
     values = np.array(rows, dtype=np.float64)
-    root = values[:, :len(skeleton.root_order)].copy()
+    root = values[:, : len(skeleton.root_order)].copy()
     for k, channel in enumerate(skeleton.root_order):
         if channel.startswith("T"):
             root[:, k] *= skeleton.length_to_m
@@ -528,7 +552,7 @@ def read_amc(path: str | os.PathLike, skeleton: AsfSkeleton) -> AmcClip:
     angles = {}
     for name, (start, count) in slots.items():
         if name != "root":
-            block = values[:, start:start + count]
+            block = values[:, start : start + count]
             angles[name] = np.radians(block) if degrees else block
     return AmcClip(file=file, frame_numbers=np.array(numbers, dtype=np.int64), root=root, angles=angles)
 
@@ -543,8 +567,9 @@ def _dof_rotations(axes: tuple[str, ...], angles: np.ndarray) -> np.ndarray:
     return compose_axis_rotations(letters[::-1], angles[:, ::-1])
 
 
-def asf_amc_motion(skeleton: AsfSkeleton, clip: AmcClip, *, fps: float = CMU_FPS,
-                   source: str | None = None) -> SourceMotion:
+def asf_amc_motion(
+    skeleton: AsfSkeleton, clip: AmcClip, *, fps: float = CMU_FPS, source: str | None = None
+) -> SourceMotion:
     """Forward kinematics of an AMC clip on its ASF skeleton, vectorised over frames.
 
     Parameters
@@ -595,15 +620,20 @@ def asf_amc_motion(skeleton: AsfSkeleton, clip: AmcClip, *, fps: float = CMU_FPS
         tails[:, i] = tails[:, p] + rotations[:, i] @ vector
         rest_heads[i] = rest_tails[p]
         rest_tails[i] = rest_tails[p] + vector
-    return SourceMotion(fps=float(fps), source=source or clip.file,
-                        bone_names=("root",) + tuple(b.name for b in skeleton.bones),
-                        parents=np.concatenate([[-1], skeleton.parents + 1]),
-                        rest_heads=rest_heads, rest_tails=rest_tails,
-                        heads=heads, tails=tails, rotations=rotations)
+    return SourceMotion(
+        fps=float(fps),
+        source=source or clip.file,
+        bone_names=("root",) + tuple(b.name for b in skeleton.bones),
+        parents=np.concatenate([[-1], skeleton.parents + 1]),
+        rest_heads=rest_heads,
+        rest_tails=rest_tails,
+        heads=heads,
+        tails=tails,
+        rotations=rotations,
+    )
 
 
-def load_asf_amc(asf_path: str | os.PathLike, amc_path: str | os.PathLike, *,
-                 fps: float = CMU_FPS) -> SourceMotion:
+def load_asf_amc(asf_path: str | os.PathLike, amc_path: str | os.PathLike, *, fps: float = CMU_FPS) -> SourceMotion:
     """Load a CMU ASF skeleton and one of its AMC clips as a :class:`SourceMotion`.
 
     Examples

@@ -60,7 +60,7 @@ class _Joint:
     parent: int
     line: int
     offset: np.ndarray | None = None
-    channels: tuple[tuple[str, str], ...] = ()     # (kind, axis) in file order
+    channels: tuple[tuple[str, str], ...] = ()  # (kind, axis) in file order
     end_site: np.ndarray | None = None
 
 
@@ -116,12 +116,14 @@ def _parse_joint(tokens: _Tokens, joints: list[_Joint], name: str, parent: int, 
             while tokens.pos < len(tokens.items) and tokens.items[tokens.pos][1] == line:
                 names.append(tokens.next(context)[0])
             if not count_token.isdigit() or int(count_token) != len(names):
-                raise tokens.error(line, f"CHANNELS of {name} says {count_token} but names {len(names)} "
-                                         f"channels: {' '.join(names)!r}")
+                raise tokens.error(
+                    line, f"CHANNELS of {name} says {count_token} but names {len(names)} channels: {' '.join(names)!r}"
+                )
             unknown = [t for t in names if t not in _CHANNELS]
             if unknown:
-                raise tokens.error(line, f"unknown channel {unknown[0]!r} for {name} "
-                                         f"(expected Xposition ... Zrotation)")
+                raise tokens.error(
+                    line, f"unknown channel {unknown[0]!r} for {name} (expected Xposition ... Zrotation)"
+                )
             if len(set(names)) != len(names):
                 raise tokens.error(line, f"CHANNELS of {name} repeat a channel")
             joint.channels = tuple(_CHANNELS[t] for t in names)
@@ -168,8 +170,9 @@ def _read_frames(file: str, lines: list[str], start: int, width: int) -> tuple[n
     if len(data) > n_frames:
         raise MotionFormatError(file, data[n_frames][0], f"more frame lines than 'Frames: {n_frames}'")
     if len(data) < n_frames:
-        raise MotionFormatError(file, len(lines), f"'Frames: {n_frames}' but the file ends after "
-                                                  f"{len(data)} frame lines")
+        raise MotionFormatError(
+            file, len(lines), f"'Frames: {n_frames}' but the file ends after {len(data)} frame lines"
+        )
     values = np.empty((n_frames, width))
     for k, (lineno, tokens) in enumerate(data):
         if len(tokens) != width:
@@ -280,6 +283,14 @@ def load_bvh(path: str | os.PathLike, *, scale: float | None = None) -> SourceMo
         elif j.end_site is not None:
             tails[:, i] = heads[:, i] + rotations[:, i] @ (j.end_site * scale)
             rest_tails[i] = rest_heads[i] + j.end_site
-    return SourceMotion(fps=1.0 / frame_time, source=file, bone_names=tuple(j.name for j in joints),
-                        parents=parents, rest_heads=rest_heads * scale, rest_tails=rest_tails * scale,
-                        heads=heads, tails=tails, rotations=rotations)
+    return SourceMotion(
+        fps=1.0 / frame_time,
+        source=file,
+        bone_names=tuple(j.name for j in joints),
+        parents=parents,
+        rest_heads=rest_heads * scale,
+        rest_tails=rest_tails * scale,
+        heads=heads,
+        tails=tails,
+        rotations=rotations,
+    )

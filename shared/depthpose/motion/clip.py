@@ -189,9 +189,8 @@ class Motion:
             raise ValueError(f"`fps` must be a positive number, got {fps!r}")
         last = (self.n_frames - 1) / self.fps
         n_new = int(np.floor(last * fps + TIME_TOLERANCE_S * fps)) + 1
-        position = np.arange(n_new) * (self.fps / fps)         # fractional source frame
-        i0 = np.minimum(np.floor(position + TIME_TOLERANCE_S * self.fps).astype(np.int64),
-                        max(self.n_frames - 2, 0))
+        position = np.arange(n_new) * (self.fps / fps)  # fractional source frame
+        i0 = np.minimum(np.floor(position + TIME_TOLERANCE_S * self.fps).astype(np.int64), max(self.n_frames - 2, 0))
         i1 = np.minimum(i0 + 1, self.n_frames - 1)
         w = np.clip(position - i0, 0.0, 1.0)
         w[np.abs(w) < TIME_TOLERANCE_S * self.fps] = 0.0
@@ -217,8 +216,9 @@ class Motion:
         t = self.times()
         keep = (t >= start_s - TIME_TOLERANCE_S) & (t < start_s + duration_s - TIME_TOLERANCE_S)
         if not np.any(keep):
-            raise ValueError(f"`start_s` = {start_s} s is past the end of the clip "
-                             f"({self.n_frames} frames, {self.duration:.3f} s)")
+            raise ValueError(
+                f"`start_s` = {start_s} s is past the end of the clip ({self.n_frames} frames, {self.duration:.3f} s)"
+            )
         return Motion(
             fps=self.fps,
             root_position=self.root_position[keep],
@@ -294,7 +294,7 @@ def slerp_matrices(r0: np.ndarray, r1: np.ndarray, w: np.ndarray) -> np.ndarray:
     q1 = Rotation.from_matrix(np.asarray(r1, dtype=np.float64).reshape(-1, 3, 3)).as_quat().reshape(batch + (4,))
     w = np.broadcast_to(np.asarray(w, dtype=np.float64), batch)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)                  # q and -q are the same rotation
+    q1 = np.where(dot < 0.0, -q1, q1)  # q and -q are the same rotation
     dot = np.clip(np.abs(dot), 0.0, 1.0)
     theta = np.arccos(dot)
     sin = np.sin(theta)

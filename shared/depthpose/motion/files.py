@@ -34,8 +34,7 @@ def resolve_motion_file(spec: str | Path, data_dir: str | Path | None = None) ->
     if _CLIP_NAME.match(text) and not path.exists():
         path = resolve_data_dir(data_dir) / "cmu-asfamc" / f"{text}.amc"
         if not path.is_file():
-            raise FileNotFoundError(f"no CMU clip {text!r}: {path} does not exist "
-                                    "(see `depthpose data check`)")
+            raise FileNotFoundError(f"no CMU clip {text!r}: {path} does not exist (see `depthpose data check`)")
     if not path.is_file():
         raise FileNotFoundError(f"motion file {path} does not exist")
     suffix = path.suffix.lower()
@@ -59,8 +58,9 @@ def load_source_motion(spec: str | Path, data_dir: str | Path | None = None) -> 
     return load_asf_amc(skeleton, motion_file)
 
 
-def load_motion(spec: str | Path, rest_joints: np.ndarray, *, data_dir: str | Path | None = None,
-                fps: float | None = None) -> Motion:
+def load_motion(
+    spec: str | Path, rest_joints: np.ndarray, *, data_dir: str | Path | None = None, fps: float | None = None
+) -> Motion:
     """A clip retargeted onto a body model's rest joints, optionally resampled to ``fps``."""
     motion = retarget(load_source_motion(spec, data_dir), rest_joints)
     return motion if fps is None else motion.resample(fps)

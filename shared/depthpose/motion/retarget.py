@@ -74,20 +74,27 @@ JOINT_POINTS: dict[str, tuple[str, float]] = {
     "Spine": ("lowerback", 1.0),
     "ShoulderCenter": ("lowerneck", 0.0),
     "Head": ("head", 0.5),
-    **{joint.format(side=side): (role.format(s=side[0].lower()), f)
-       for side in ("Left", "Right")
-       for joint, role, f in (("Shoulder{side}", "{s}humerus", 0.0), ("Elbow{side}", "{s}radius", 0.0),
-                              ("Wrist{side}", "{s}hand", 0.0), ("Hand{side}", "{s}hand", 0.5),
-                              ("Hip{side}", "{s}femur", 0.0), ("Knee{side}", "{s}tibia", 0.0),
-                              ("Ankle{side}", "{s}foot", 0.0), ("Foot{side}", "{s}foot", 1.0))},
+    **{
+        joint.format(side=side): (role.format(s=side[0].lower()), f)
+        for side in ("Left", "Right")
+        for joint, role, f in (
+            ("Shoulder{side}", "{s}humerus", 0.0),
+            ("Elbow{side}", "{s}radius", 0.0),
+            ("Wrist{side}", "{s}hand", 0.0),
+            ("Hand{side}", "{s}hand", 0.5),
+            ("Hip{side}", "{s}femur", 0.0),
+            ("Knee{side}", "{s}tibia", 0.0),
+            ("Ankle{side}", "{s}foot", 0.0),
+            ("Foot{side}", "{s}foot", 1.0),
+        )
+    },
 }
 
 
 def _sided(left: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     """The aliases of a left-side role and of its mirror (l -> r, Left -> Right)."""
     role, *names = left
-    return {role: (role, *names),
-            "r" + role[1:]: ("r" + role[1:], *(n.replace("Left", "Right") for n in names))}
+    return {role: (role, *names), "r" + role[1:]: ("r" + role[1:], *(n.replace("Left", "Right") for n in names))}
 
 
 #: The names a role goes by, tried in order (case-insensitive, ignoring a ``prefix:``
@@ -183,8 +190,11 @@ def map_joints(bone_names: tuple[str, ...], parents: np.ndarray, *, source: str 
     role_bone: dict[str, int] = {"root": 0}
     missing = []
     for role, names in ROLE_ALIASES.items():
-        found = [lookup[_normalise_name(n)] for n in names
-                 if _normalise_name(n) in lookup and lookup[_normalise_name(n)] not in taken]
+        found = [
+            lookup[_normalise_name(n)]
+            for n in names
+            if _normalise_name(n) in lookup and lookup[_normalise_name(n)] not in taken
+        ]
         if found:
             role_bone[role] = found[0]
             taken.add(found[0])
@@ -211,10 +221,18 @@ def map_joints(bone_names: tuple[str, ...], parents: np.ndarray, *, source: str 
     for c in range(1, N_JOINTS):
         p = PARENTS[c]
         if not is_below(int(point_bone[c]), int(twist_bone[p])):
-            raise MotionFormatError(source, None, f"{JOINT_NAMES[c]} (on {bone_names[point_bone[c]]}) is not "
-                                                  f"below {bone_names[twist_bone[p]]}, where {JOINT_NAMES[p]} is")
-    return JointMap(point_bone=point_bone, fraction=fraction, twist_bone=twist_bone,
-                    bone_names=tuple(bone_names[b] for b in point_bone))
+            raise MotionFormatError(
+                source,
+                None,
+                f"{JOINT_NAMES[c]} (on {bone_names[point_bone[c]]}) is not "
+                f"below {bone_names[twist_bone[p]]}, where {JOINT_NAMES[p]} is",
+            )
+    return JointMap(
+        point_bone=point_bone,
+        fraction=fraction,
+        twist_bone=twist_bone,
+        bone_names=tuple(bone_names[b] for b in point_bone),
+    )
 
 
 def source_joints(source: SourceMotion) -> np.ndarray:
@@ -237,8 +255,10 @@ def hip_height(rest_joints: np.ndarray) -> float:
         raise ValueError(f"`rest_joints` must be ({N_JOINTS}, 3), got {rest_joints.shape}")
     height = float(rest_joints[0, 1] - rest_joints[_FEET, 1].min())
     if not height > 0:
-        raise ValueError(f"`rest_joints` must be upright (+Y up, HipCenter above the feet), "
-                         f"got HipCenter {height:.3f} m above the lowest foot joint")
+        raise ValueError(
+            f"`rest_joints` must be upright (+Y up, HipCenter above the feet), "
+            f"got HipCenter {height:.3f} m above the lowest foot joint"
+        )
     return height
 
 
@@ -315,30 +335,32 @@ def retarget(source: SourceMotion, rest_joints: np.ndarray, *, root_scale: float
     if rest_joints.shape != (N_JOINTS, 3) or not np.all(np.isfinite(rest_joints)):
         raise ValueError(f"`rest_joints` must be ({N_JOINTS}, 3) finite, got {rest_joints.shape}")
     jm = map_joints(source.bone_names, source.parents, source=source.source)
-    points = jm.points(source.heads, source.tails)                   # (T, 20, 3)
-    rest_points = jm.points(source.rest_heads, source.rest_tails)    # (20, 3)
+    points = jm.points(source.heads, source.tails)  # (T, 20, 3)
+    rest_points = jm.points(source.rest_heads, source.rest_tails)  # (20, 3)
     if root_scale is None:
         try:
             source_height = hip_height(rest_points)
         except ValueError:
-            raise MotionFormatError(source.source, None, "the rest pose is not upright (+Y up, the hips above "
-                                                         "the feet); pass `root_scale`") from None
+            raise MotionFormatError(
+                source.source, None, "the rest pose is not upright (+Y up, the hips above the feet); pass `root_scale`"
+            ) from None
         root_scale = hip_height(rest_joints) / source_height
     elif not (np.isfinite(root_scale) and root_scale > 0):
         raise ValueError(f"`root_scale` must be > 0, got {root_scale!r}")
 
     child = np.arange(1, N_JOINTS)
     parent = PARENTS[child]
-    ours = rest_joints[child] - rest_joints[parent]                  # (19, 3) r
-    theirs_rest = rest_points[child] - rest_points[parent]           # (19, 3) s0
-    theirs = points[:, child] - points[:, parent]                    # (T, 19, 3) s(t)
-    align = rotations_between(ours, theirs_rest)                     # (19, 3, 3) A
+    ours = rest_joints[child] - rest_joints[parent]  # (19, 3) r
+    theirs_rest = rest_points[child] - rest_points[parent]  # (19, 3) s0
+    theirs = points[:, child] - points[:, parent]  # (T, 19, 3) s(t)
+    align = rotations_between(ours, theirs_rest)  # (19, 3, 3) A
     swing_twist = source.rotations[:, jm.twist_bone[child]] @ align  # (T, 19, 3, 3) D A
-    predicted = (swing_twist @ ours[:, :, None])[..., 0]             # D A r
+    predicted = (swing_twist @ ours[:, :, None])[..., 0]  # D A r
     world = np.empty((source.n_frames, N_JOINTS, 3, 3))
     world[:, child] = rotations_between(predicted, theirs) @ swing_twist
-    root_align = _best_rotation(rest_joints[_ROOT_FRAME_JOINTS] - rest_joints[0],
-                                rest_points[_ROOT_FRAME_JOINTS] - rest_points[0])
+    root_align = _best_rotation(
+        rest_joints[_ROOT_FRAME_JOINTS] - rest_joints[0], rest_points[_ROOT_FRAME_JOINTS] - rest_points[0]
+    )
     world[:, 0] = source.rotations[:, jm.twist_bone[0]] @ root_align
     # The proportion offsets turn relative to their parent as their source bone does.
     src_parent = source.rotations[:, jm.twist_bone[PARENTS[_OWN_DIRECTION]]]
@@ -348,5 +370,6 @@ def retarget(source: SourceMotion, rest_joints: np.ndarray, *, root_scale: float
     local = np.empty_like(world)
     local[:, 0] = world[:, 0]
     local[:, child] = np.swapaxes(world[:, parent], -1, -2) @ world[:, child]
-    return Motion(fps=source.fps, root_position=root_scale * points[:, 0], rotations=local,
-                  source=source.source, joints=points)
+    return Motion(
+        fps=source.fps, root_position=root_scale * points[:, 0], rotations=local, source=source.source, joints=points
+    )

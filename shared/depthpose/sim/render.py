@@ -77,8 +77,7 @@ def _rasterise(vertices, faces, fx, fy, cx, cy, near, depth, face_index, track_f
                 w0 = _canonical_edge(i1, i2, us, vs, pu, pv)
                 w1 = _canonical_edge(i2, i0, us, vs, pu, pv)
                 w2 = _canonical_edge(i0, i1, us, vs, pu, pv)
-                inside = ((w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0)
-                          or (w0 <= 0.0 and w1 <= 0.0 and w2 <= 0.0))
+                inside = (w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0) or (w0 <= 0.0 and w1 <= 0.0 and w2 <= 0.0)
                 total = w0 + w1 + w2
                 if not inside or total == 0.0:
                     continue
@@ -91,9 +90,15 @@ def _rasterise(vertices, faces, fx, fy, cx, cy, near, depth, face_index, track_f
                         face_index[v, u] = f
 
 
-def render_depth(vertices: np.ndarray, faces: np.ndarray, intrinsics: Intrinsics, *,
-                 out: np.ndarray | None = None, return_face_index: bool = False,
-                 near_m: float = NEAR_M):
+def render_depth(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    intrinsics: Intrinsics,
+    *,
+    out: np.ndarray | None = None,
+    return_face_index: bool = False,
+    near_m: float = NEAR_M,
+):
     """Depth image of a triangle mesh by z-buffer rasterisation.
 
     Every triangle is drawn whatever its winding (no back-face culling).  A pixel is
@@ -143,21 +148,28 @@ def render_depth(vertices: np.ndarray, faces: np.ndarray, intrinsics: Intrinsics
         raise ValueError(f"`faces` must be (m, 3) integer, got {faces.shape} {faces.dtype}")
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
-        raise ValueError(f"`faces` index vertices 0..{len(vertices) - 1}, "
-                         f"got {faces.min()}..{faces.max()}")
+        raise ValueError(f"`faces` index vertices 0..{len(vertices) - 1}, got {faces.min()}..{faces.max()}")
     if not near_m > 0:
         raise ValueError(f"`near_m` must be positive, got {near_m!r}")
     shape = intrinsics.shape
     if out is None:
         out = np.empty(shape, dtype=np.float32)
     elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise ValueError(f"`out` must be a C-contiguous {shape} float32 array, "
-                         f"got {out.shape} {out.dtype}")
+        raise ValueError(f"`out` must be a C-contiguous {shape} float32 array, got {out.shape} {out.dtype}")
     out.fill(np.inf)
     face_index = np.full(shape if return_face_index else (0, 0), -1, dtype=np.int32)
-    _rasterise(vertices, faces, float(intrinsics.fx), float(intrinsics.fy),
-               float(intrinsics.cx), float(intrinsics.cy), float(near_m),
-               out, face_index, return_face_index)
+    _rasterise(
+        vertices,
+        faces,
+        float(intrinsics.fx),
+        float(intrinsics.fy),
+        float(intrinsics.cx),
+        float(intrinsics.cy),
+        float(near_m),
+        out,
+        face_index,
+        return_face_index,
+    )
     if return_face_index:
         return out, face_index
     return out

@@ -55,8 +55,9 @@ class Scene:
         """
         return _background_depth(self, intrinsics)
 
-    def compose(self, actor_depth_m: np.ndarray, intrinsics: Intrinsics, *,
-                out: np.ndarray | None = None) -> np.ndarray:
+    def compose(
+        self, actor_depth_m: np.ndarray, intrinsics: Intrinsics, *, out: np.ndarray | None = None
+    ) -> np.ndarray:
         """The actor in the scene: the per-pixel minimum of actor and background depth.
 
         Parameters
@@ -76,8 +77,7 @@ class Scene:
         """
         background = self.background_depth(intrinsics)
         if actor_depth_m.shape != background.shape:
-            raise ValueError(f"`actor_depth_m` must be {background.shape} for this camera, "
-                             f"got {actor_depth_m.shape}")
+            raise ValueError(f"`actor_depth_m` must be {background.shape} for this camera, got {actor_depth_m.shape}")
         return np.minimum(actor_depth_m, background, out=out, dtype=np.float32)
 
 
@@ -115,7 +115,7 @@ def ellipsoid_mesh(center, radii, *, rings: int = 12, segments: int = 20) -> tup
         raise ValueError(f"need rings >= 2 and segments >= 3, got {rings}, {segments}")
     center = np.asarray(center, dtype=np.float64).reshape(3)
     radii = np.asarray(radii, dtype=np.float64).reshape(3)
-    theta = np.pi * np.arange(1, rings) / rings             # polar angle of the inner rings
+    theta = np.pi * np.arange(1, rings) / rings  # polar angle of the inner rings
     phi = 2.0 * np.pi * np.arange(segments) / segments
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
     ring_points = np.stack([st * np.cos(phi), ct * np.ones_like(phi), st * np.sin(phi)], axis=-1)
@@ -143,10 +143,23 @@ def box_mesh(center, size) -> tuple[np.ndarray, np.ndarray]:
     center = np.asarray(center, dtype=np.float64).reshape(3)
     half = 0.5 * np.asarray(size, dtype=np.float64).reshape(3)
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5],   # -X, +X
-                      [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],   # -Y, +Y
-                      [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],  # -Z, +Z
-                     dtype=np.int32)
+    faces = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],  # -X, +X
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],  # -Y, +Y
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ],  # -Z, +Z
+        dtype=np.int32,
+    )
     return center + half * corners, faces
 
 
@@ -160,8 +173,9 @@ def merge_meshes(meshes) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(all_vertices), np.concatenate(all_faces).astype(np.int32)
 
 
-def stand_in_body(*, distance_m: float = 2.5, floor_y: float = -1.0,
-                  height_m: float = 1.75) -> tuple[np.ndarray, np.ndarray]:
+def stand_in_body(
+    *, distance_m: float = 2.5, floor_y: float = -1.0, height_m: float = 1.75
+) -> tuple[np.ndarray, np.ndarray]:
     """A closed mesh of a standing person made of 7 ellipsoids (1,554 vertices, 3,080 faces).
 
     A stand-in of the size of the skinned body mesh, for rendering tests and
@@ -179,14 +193,13 @@ def stand_in_body(*, distance_m: float = 2.5, floor_y: float = -1.0,
     """
     s = height_m / 1.75
     parts = [  # (centre x, y above floor, radii), metres for a 1.75 m person
-        ((0.0, 1.62, 0.0), (0.10, 0.12, 0.11)),     # head
-        ((0.0, 1.25, 0.0), (0.18, 0.25, 0.11)),     # torso
-        ((0.0, 0.95, 0.0), (0.17, 0.12, 0.10)),     # pelvis
-        ((0.30, 1.12, 0.0), (0.05, 0.33, 0.05)),    # arms
+        ((0.0, 1.62, 0.0), (0.10, 0.12, 0.11)),  # head
+        ((0.0, 1.25, 0.0), (0.18, 0.25, 0.11)),  # torso
+        ((0.0, 0.95, 0.0), (0.17, 0.12, 0.10)),  # pelvis
+        ((0.30, 1.12, 0.0), (0.05, 0.33, 0.05)),  # arms
         ((-0.30, 1.12, 0.0), (0.05, 0.33, 0.05)),
-        ((0.10, 0.45, 0.0), (0.08, 0.45, 0.08)),    # legs
+        ((0.10, 0.45, 0.0), (0.08, 0.45, 0.08)),  # legs
         ((-0.10, 0.45, 0.0), (0.08, 0.45, 0.08)),
     ]
-    meshes = [ellipsoid_mesh((s * x, floor_y + s * y, distance_m + s * z), s * np.asarray(r))
-              for (x, y, z), r in parts]
+    meshes = [ellipsoid_mesh((s * x, floor_y + s * y, distance_m + s * z), s * np.asarray(r)) for (x, y, z), r in parts]
     return merge_meshes(meshes)

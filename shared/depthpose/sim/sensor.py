@@ -55,26 +55,34 @@ class SensorModel:
     #: The camera whose images this model is applied to; needed for the grazing-angle
     #: estimate and the projector shadow (pixels per metre), None if neither is used.
     camera: Intrinsics | None = None
-    sigma_a_m: float = 0.0           # constant part of the noise sigma, metres
-    sigma_b_per_m: float = 0.0       # quadratic part: sigma = a + b * z**2, 1/metre
-    bias_m: float = 0.0              # systematic offset added to every reading, metres
-    bias_scale: float = 0.0          # systematic relative scale error (0.003 = +0.3 %)
+    sigma_a_m: float = 0.0  # constant part of the noise sigma, metres
+    sigma_b_per_m: float = 0.0  # quadratic part: sigma = a + b * z**2, 1/metre
+    bias_m: float = 0.0  # systematic offset added to every reading, metres
+    bias_scale: float = 0.0  # systematic relative scale error (0.003 = +0.3 %)
     disparity_step_per_m: float = 0.0  # step of 1/z between disparity levels, 1/metre; 0 = off
-    flying_prob: float = 0.0         # chance that an edge pixel takes a mixed depth
-    edge_jump_m: float = 0.05        # a neighbour at least this much farther ...
-    edge_jump_rel: float = 0.03      # ... and this fraction of the nearer depth makes an edge
-    edge_dropout_prob: float = 0.0   # extra chance of no reading on an edge pixel
-    dropout_prob: float = 0.0        # chance of no reading anywhere
+    flying_prob: float = 0.0  # chance that an edge pixel takes a mixed depth
+    edge_jump_m: float = 0.05  # a neighbour at least this much farther ...
+    edge_jump_rel: float = 0.03  # ... and this fraction of the nearer depth makes an edge
+    edge_dropout_prob: float = 0.0  # extra chance of no reading on an edge pixel
+    dropout_prob: float = 0.0  # chance of no reading anywhere
     grazing_start_deg: float = 75.0  # incidence angle where grazing dropout starts ...
     grazing_dropout_prob: float = 0.0  # ... rising linearly to this chance at 90 degrees
-    shadow_baseline_m: float = 0.0   # projector offset along +X (camera's left); 0 = no shadow
-    min_range_m: float = 0.0         # readings nearer than this are reported as 0
-    max_range_m: float = math.inf    # readings farther than this are reported as 0
-    noise_scale: float = 1.0         # multiplies sigma and the flying/dropout chances
+    shadow_baseline_m: float = 0.0  # projector offset along +X (camera's left); 0 = no shadow
+    min_range_m: float = 0.0  # readings nearer than this are reported as 0
+    max_range_m: float = math.inf  # readings farther than this are reported as 0
+    noise_scale: float = 1.0  # multiplies sigma and the flying/dropout chances
 
     def __post_init__(self) -> None:
-        for name in ("sigma_a_m", "sigma_b_per_m", "disparity_step_per_m", "edge_jump_m",
-                     "edge_jump_rel", "shadow_baseline_m", "min_range_m", "noise_scale"):
+        for name in (
+            "sigma_a_m",
+            "sigma_b_per_m",
+            "disparity_step_per_m",
+            "edge_jump_m",
+            "edge_jump_rel",
+            "shadow_baseline_m",
+            "min_range_m",
+            "noise_scale",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"`{name}` must be finite and >= 0, got {value!r}")
@@ -83,13 +91,11 @@ class SensorModel:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"`{name}` must be a probability in [0, 1], got {value!r}")
         if not (math.isfinite(self.bias_m) and math.isfinite(self.bias_scale) and self.bias_scale > -1):
-            raise ValueError(f"bias must be finite with `bias_scale` > -1, "
-                             f"got {self.bias_m!r}, {self.bias_scale!r}")
+            raise ValueError(f"bias must be finite with `bias_scale` > -1, got {self.bias_m!r}, {self.bias_scale!r}")
         if not 0.0 <= self.grazing_start_deg < 90.0:
             raise ValueError(f"`grazing_start_deg` must be in [0, 90), got {self.grazing_start_deg!r}")
         if not self.min_range_m < self.max_range_m:
-            raise ValueError(f"need `min_range_m` < `max_range_m`, "
-                             f"got {self.min_range_m!r}, {self.max_range_m!r}")
+            raise ValueError(f"need `min_range_m` < `max_range_m`, got {self.min_range_m!r}, {self.max_range_m!r}")
         if self.camera is None and (self.shadow_baseline_m > 0 or self.grazing_dropout_prob > 0):
             raise ValueError(f"sensor {self.name!r}: projector shadow and grazing dropout need `camera`")
 
@@ -106,8 +112,10 @@ class SensorModel:
 
     def to_dict(self) -> dict:
         """The parameters as standard-JSON values (for recording metadata); no limit is None."""
-        return {key: (None if isinstance(value, float) and math.isinf(value) else value)
-                for key, value in asdict(self).items()}
+        return {
+            key: (None if isinstance(value, float) and math.isinf(value) else value)
+            for key, value in asdict(self).items()
+        }
 
     def sigma(self, depth_m) -> np.ndarray:
         """Standard deviation of the Gaussian noise at depth ``depth_m``, metres."""
@@ -122,8 +130,7 @@ class SensorModel:
         if depth_m.ndim != 2 or not np.issubdtype(depth_m.dtype, np.floating):
             raise ValueError(f"`depth_m` must be (H, W) float metres, got {depth_m.shape} {depth_m.dtype}")
         if self.camera is not None and depth_m.shape != self.camera.shape:
-            raise ValueError(f"`depth_m` must be {self.camera.shape} for sensor {self.name!r}, "
-                             f"got {depth_m.shape}")
+            raise ValueError(f"`depth_m` must be {self.camera.shape} for sensor {self.name!r}, got {depth_m.shape}")
         return depth_m
 
     def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -144,12 +151,19 @@ class SensorModel:
         """
         shape = self._checked(depth_m).shape
         noisy = self.sigma_a_m > 0 or self.sigma_b_per_m > 0
-        normal = (rng.standard_normal(shape, dtype=np.float32) if noisy and self.noise_scale > 0
-                  else np.empty((0, 0), dtype=np.float32))
-        random = (self.flying_prob > 0 or self.dropout_prob > 0 or self.edge_dropout_prob > 0
-                  or self.grazing_dropout_prob > 0)
-        uniform = (rng.random((2,) + shape, dtype=np.float32) if random and self.noise_scale > 0
-                   else np.empty((0, 0, 0), dtype=np.float32))
+        normal = (
+            rng.standard_normal(shape, dtype=np.float32)
+            if noisy and self.noise_scale > 0
+            else np.empty((0, 0), dtype=np.float32)
+        )
+        random = (
+            self.flying_prob > 0 or self.dropout_prob > 0 or self.edge_dropout_prob > 0 or self.grazing_dropout_prob > 0
+        )
+        uniform = (
+            rng.random((2,) + shape, dtype=np.float32)
+            if random and self.noise_scale > 0
+            else np.empty((0, 0, 0), dtype=np.float32)
+        )
         return self.apply_drawn(depth_m, normal, uniform)
 
     def apply_drawn(self, depth_m: np.ndarray, normal: np.ndarray, uniform: np.ndarray) -> np.ndarray:
@@ -175,15 +189,29 @@ class SensorModel:
         # Without a camera neither the shadow nor the grazing estimate is used (__post_init__).
         camera = self.camera or Intrinsics(1.0, 1.0, 0.0, 0.0, shape[1], shape[0])
         out = np.empty(shape, dtype=np.uint16)
-        _sense(depth, np.ascontiguousarray(normal, dtype=np.float32),
-               np.ascontiguousarray(uniform, dtype=np.float32),
-               (camera.cx - np.arange(shape[1])) / camera.fx, (camera.cy - np.arange(shape[0])) / camera.fy,
-               self.noise_scale * self.sigma_a_m, self.noise_scale * self.sigma_b_per_m,
-               self.bias_m, self.bias_scale, self.disparity_step_per_m,
-               self._chance(self.flying_prob), self.edge_jump_m, self.edge_jump_rel,
-               self._chance(self.edge_dropout_prob), self._chance(self.dropout_prob),
-               math.radians(self.grazing_start_deg), self._chance(self.grazing_dropout_prob),
-               camera.fx * self.shadow_baseline_m, self.min_range_m, self.max_range_m, out)
+        _sense(
+            depth,
+            np.ascontiguousarray(normal, dtype=np.float32),
+            np.ascontiguousarray(uniform, dtype=np.float32),
+            (camera.cx - np.arange(shape[1])) / camera.fx,
+            (camera.cy - np.arange(shape[0])) / camera.fy,
+            self.noise_scale * self.sigma_a_m,
+            self.noise_scale * self.sigma_b_per_m,
+            self.bias_m,
+            self.bias_scale,
+            self.disparity_step_per_m,
+            self._chance(self.flying_prob),
+            self.edge_jump_m,
+            self.edge_jump_rel,
+            self._chance(self.edge_dropout_prob),
+            self._chance(self.dropout_prob),
+            math.radians(self.grazing_start_deg),
+            self._chance(self.grazing_dropout_prob),
+            camera.fx * self.shadow_baseline_m,
+            self.min_range_m,
+            self.max_range_m,
+            out,
+        )
         return out
 
 
@@ -244,9 +272,29 @@ def _edge_partner(depth, v, u, z0, jump_m, jump_rel):
 
 
 @njit(cache=True)
-def _sense(depth, normal, uniform, ray_x, ray_y, sigma_a, sigma_b, bias_m, bias_scale,
-           disparity_step, p_flying, jump_m, jump_rel, p_edge_drop, p_drop,
-           graze_start, p_graze, shadow_k, min_range, max_range, out):
+def _sense(
+    depth,
+    normal,
+    uniform,
+    ray_x,
+    ray_y,
+    sigma_a,
+    sigma_b,
+    bias_m,
+    bias_scale,
+    disparity_step,
+    p_flying,
+    jump_m,
+    jump_rel,
+    p_edge_drop,
+    p_drop,
+    graze_start,
+    p_graze,
+    shadow_k,
+    min_range,
+    max_range,
+    out,
+):
     height, width = depth.shape
     noisy = normal.shape[0] > 0
     random = uniform.shape[0] > 0
@@ -311,14 +359,18 @@ def _sense(depth, normal, uniform, ray_x, ray_y, sigma_a, sigma_b, bias_m, bias_
 #: it gives a figure: repeatability (1 sigma) about 4 mm at 2 m, absolute accuracy
 #: +-10 mm, 5 m non-ambiguity range at 30 MHz modulation.
 _SR4000 = SensorModel(
-    name="sr4000", camera=SR4000,
-    sigma_a_m=0.002, sigma_b_per_m=0.0005,  # 4 mm at 2 m (datasheet), 12 mm at 4.5 m
-    bias_m=0.005,                           # inside the +-10 mm absolute accuracy
-    flying_prob=0.5,   # time-of-flight pixels straddling an edge mix both returns (why the paper deletes contours)
-    edge_dropout_prob=0.1,     # low-amplitude edge pixels rejected by the confidence filter
-    dropout_prob=0.002,        # isolated low-confidence pixels
-    grazing_start_deg=75.0, grazing_dropout_prob=0.5,  # little light returns at grazing incidence
-    min_range_m=0.1, max_range_m=5.0,       # beyond 5 m the phase wraps: treated as no reading
+    name="sr4000",
+    camera=SR4000,
+    sigma_a_m=0.002,
+    sigma_b_per_m=0.0005,  # 4 mm at 2 m (datasheet), 12 mm at 4.5 m
+    bias_m=0.005,  # inside the +-10 mm absolute accuracy
+    flying_prob=0.5,  # time-of-flight pixels straddling an edge mix both returns (why the paper deletes contours)
+    edge_dropout_prob=0.1,  # low-amplitude edge pixels rejected by the confidence filter
+    dropout_prob=0.002,  # isolated low-confidence pixels
+    grazing_start_deg=75.0,
+    grazing_dropout_prob=0.5,  # little light returns at grazing incidence
+    min_range_m=0.1,
+    max_range_m=5.0,  # beyond 5 m the phase wraps: treated as no reading
 )
 
 #: Microsoft Kinect v1 (structured light).  Disparity is measured in 1/8 pixel
@@ -326,16 +378,20 @@ _SR4000 = SensorModel(
 #: Sensors 2012; OpenKinect's fit gives 3.07e-3): a 2.6 cm step at 3 m.  Their random
 #: error, about 4 cm at 5 m, is half a disparity step of noise plus the quantisation.
 _KINECT = SensorModel(
-    name="kinect", camera=KINECT,
-    sigma_a_m=0.0015, sigma_b_per_m=0.001425,  # half a disparity step: 14 mm at 3 m, 37 mm at 5 m
-    bias_scale=0.003,          # illustrative residual scale error: 7.5 mm at 2.5 m
+    name="kinect",
+    camera=KINECT,
+    sigma_a_m=0.0015,
+    sigma_b_per_m=0.001425,  # half a disparity step: 14 mm at 3 m, 37 mm at 5 m
+    bias_scale=0.003,  # illustrative residual scale error: 7.5 mm at 2.5 m
     disparity_step_per_m=0.00285,
-    flying_prob=0.1,           # structured light mostly loses edge pixels rather than mixing them
-    edge_dropout_prob=0.4,     # the speckle pattern is broken at depth edges
+    flying_prob=0.1,  # structured light mostly loses edge pixels rather than mixing them
+    edge_dropout_prob=0.4,  # the speckle pattern is broken at depth edges
     dropout_prob=0.005,
-    grazing_start_deg=70.0, grazing_dropout_prob=0.8,  # speckles smear at grazing incidence
-    shadow_baseline_m=0.075,   # IR projector to IR camera, about 7.5 cm
-    min_range_m=0.5, max_range_m=8.0,  # raw (OpenNI / libfreenect) range; the SDK clamps to 0.8-4 m
+    grazing_start_deg=70.0,
+    grazing_dropout_prob=0.8,  # speckles smear at grazing incidence
+    shadow_baseline_m=0.075,  # IR projector to IR camera, about 7.5 cm
+    min_range_m=0.5,
+    max_range_m=8.0,  # raw (OpenNI / libfreenect) range; the SDK clamps to 0.8-4 m
 )
 
 SENSOR_PRESETS: dict[str, SensorModel] = {

@@ -36,7 +36,7 @@ class Placement:
     further by ``turn_deg`` (positive: to the actor's left, seen from above).
     """
 
-    distance_m: float = 3.2         # the SR4000 sees the whole body (feet to head) from ~3 m
+    distance_m: float = 3.2  # the SR4000 sees the whole body (feet to head) from ~3 m
     lateral_m: float = 0.0
     turn_deg: float = 0.0
 
@@ -47,13 +47,12 @@ class Placement:
             raise ValueError(f"`lateral_m` and `turn_deg` must be finite, got {self.lateral_m!r}, {self.turn_deg!r}")
 
 
-def place_motion(motion: Motion, actor: BodyModel, scene: Scene, placement: Placement
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def place_motion(motion: Motion, actor: BodyModel, scene: Scene, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
     """The clip's poses moved into the camera frame (root positions, rotations)."""
     joints = motion.joint_positions(actor.rest_joints)
-    facing = facing_direction(joints)                    # (T, 3) horizontal unit vectors
+    facing = facing_direction(joints)  # (T, 3) horizontal unit vectors
     mean = facing[:, [0, 2]].sum(axis=0)
-    heading = math.atan2(mean[0], mean[1])               # angle of the mean facing about +Y from +Z
+    heading = math.atan2(mean[0], mean[1])  # angle of the mean facing about +Y from +Z
     # Turn so that the facing becomes -Z (towards the camera), then by turn_deg.
     yaw = rotation_about("y", math.pi - heading + math.radians(placement.turn_deg))
     centre = motion.root_position.mean(axis=0)
@@ -68,9 +67,18 @@ def place_motion(motion: Motion, actor: BodyModel, scene: Scene, placement: Plac
     return root, rotations
 
 
-def simulate_clip(motion: Motion, actor: BodyModel, camera: Intrinsics, sensor: SensorModel, *,
-                  scene: Scene = Scene(), placement: Placement = Placement(), seed: int = 0,
-                  meta: dict | None = None, progress=None) -> Recording:
+def simulate_clip(
+    motion: Motion,
+    actor: BodyModel,
+    camera: Intrinsics,
+    sensor: SensorModel,
+    *,
+    scene: Scene = Scene(),
+    placement: Placement = Placement(),
+    seed: int = 0,
+    meta: dict | None = None,
+    progress=None,
+) -> Recording:
     """Render every frame of ``motion`` as ``sensor`` would see it, with ground truth.
 
     The recording carries the background frame (the empty scene through the same sensor)
@@ -88,9 +96,21 @@ def simulate_clip(motion: Motion, actor: BodyModel, camera: Intrinsics, sensor: 
         depth[t] = sensor.apply(scene.compose(actor_depth, camera, out=actor_depth), rng)
         if progress is not None:
             progress(t + 1)
-    description = {"motion": motion.source, "fps": motion.fps, "actor": actor.name, "seed": seed,
-                   "placement": asdict(placement), "scene": asdict(scene),
-                   "sensor": {k: v for k, v in sensor.to_dict().items() if k != "camera"}}
+    description = {
+        "motion": motion.source,
+        "fps": motion.fps,
+        "actor": actor.name,
+        "seed": seed,
+        "placement": asdict(placement),
+        "scene": asdict(scene),
+        "sensor": {k: v for k, v in sensor.to_dict().items() if k != "camera"},
+    }
     description.update(meta or {})
-    return Recording(depth=depth, timestamps=motion.times(), intrinsics=camera, background=background,
-                     joints=actor.joint_positions(root, rotations).astype(np.float32), meta=description)
+    return Recording(
+        depth=depth,
+        timestamps=motion.times(),
+        intrinsics=camera,
+        background=background,
+        joints=actor.joint_positions(root, rotations).astype(np.float32),
+        meta=description,
+    )

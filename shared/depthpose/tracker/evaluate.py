@@ -29,7 +29,7 @@ class TrackRun:
     """The tracker's estimates for every frame of a recording."""
 
     estimates: list[PoseEstimate]
-    errors: np.ndarray | None      # (T, 20) metres, NaN where no pose; None without ground truth
+    errors: np.ndarray | None  # (T, 20) metres, NaN where no pose; None without ground truth
 
     @property
     def frame_errors(self) -> np.ndarray:
@@ -42,8 +42,7 @@ class TrackRun:
     def stage_medians_ms(self, skip: int = 1) -> dict[str, float]:
         """Median time per stage over the frames (the first ``skip`` frames left out)."""
         rows = self.estimates[skip:] or self.estimates
-        return {stage: float(np.median([e.timings_ms[stage] for e in rows]))
-                for stage in STAGES + ("total",)}
+        return {stage: float(np.median([e.timings_ms[stage] for e in rows])) for stage in STAGES + ("total",)}
 
     def winner_shares(self) -> dict[str, float]:
         """Share of the frames won by each hypothesis ("none": no person found)."""
@@ -51,8 +50,9 @@ class TrackRun:
         return {w: names.count(w) / len(names) for w in sorted(set(names))}
 
 
-def track_recording(tracker: Tracker, recording: Recording, *,
-                    progress: Callable[[int], object] | None = None) -> TrackRun:
+def track_recording(
+    tracker: Tracker, recording: Recording, *, progress: Callable[[int], object] | None = None
+) -> TrackRun:
     """Track every frame of ``recording`` in order (the tracker is reset first)."""
     tracker.reset()
     estimates = []

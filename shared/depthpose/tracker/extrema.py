@@ -32,19 +32,20 @@ from depthpose.tracker.graph import DepthGraph
 class GeodesicExtrema:
     """The first ``k`` geodesic extrema of a graph, in the order they were found."""
 
-    nodes: np.ndarray        # (k,) int64, graph nodes e1..ek
-    pixels: np.ndarray       # (k, 2) int32, (row, col) of each extremum
-    points: np.ndarray       # (k, 3) float32, camera-frame points of each extremum
-    distances: np.ndarray    # (k,) float64, geodesic distance of e_i to the sources s, e1..e_(i-1)
-    visits: np.ndarray       # (k,) int64, nodes settled by the pass that found e_(i+1);
-                             #   pass 0 is the full Dijkstra from s
-    source: int              # the first source s
-    geodesic: np.ndarray     # (n,) float64, distance of every node to the sources of the last
-                             #   pass; inf where unreachable
+    nodes: np.ndarray  # (k,) int64, graph nodes e1..ek
+    pixels: np.ndarray  # (k, 2) int32, (row, col) of each extremum
+    points: np.ndarray  # (k, 3) float32, camera-frame points of each extremum
+    distances: np.ndarray  # (k,) float64, geodesic distance of e_i to the sources s, e1..e_(i-1)
+    visits: np.ndarray  # (k,) int64, nodes settled by the pass that found e_(i+1);
+    #   pass 0 is the full Dijkstra from s
+    source: int  # the first source s
+    geodesic: np.ndarray  # (n,) float64, distance of every node to the sources of the last
+    #   pass; inf where unreachable
 
 
-def geodesic_extrema(graph: DepthGraph, *, n: int = 20, source: int | None = None,
-                     eligible: np.ndarray | None = None) -> GeodesicExtrema:
+def geodesic_extrema(
+    graph: DepthGraph, *, n: int = 20, source: int | None = None, eligible: np.ndarray | None = None
+) -> GeodesicExtrema:
     """The first ``n`` geodesic extrema by the incremental Dijkstra (paper Sect. 3.2).
 
     Parameters
@@ -80,8 +81,9 @@ def geodesic_extrema(graph: DepthGraph, *, n: int = 20, source: int | None = Non
     return _extrema(graph, n, source, eligible, restart=False)
 
 
-def restarting_geodesic_extrema(graph: DepthGraph, *, n: int = 20, source: int | None = None,
-                                eligible: np.ndarray | None = None) -> GeodesicExtrema:
+def restarting_geodesic_extrema(
+    graph: DepthGraph, *, n: int = 20, source: int | None = None, eligible: np.ndarray | None = None
+) -> GeodesicExtrema:
     """The baseline of paper Fig. 3: a full multi-source Dijkstra from all sources per pass.
 
     Same parameters and result as :func:`geodesic_extrema` (identical extrema up to ties);
@@ -122,8 +124,9 @@ def multi_source_dijkstra_reference(graph: DepthGraph, sources) -> np.ndarray:
     return np.array(dist, dtype=np.float64)
 
 
-def _extrema(graph: DepthGraph, n: int, source: int | None, eligible: np.ndarray | None, *,
-             restart: bool) -> GeodesicExtrema:
+def _extrema(
+    graph: DepthGraph, n: int, source: int | None, eligible: np.ndarray | None, *, restart: bool
+) -> GeodesicExtrema:
     if not isinstance(graph, DepthGraph):
         raise TypeError(f"`graph` must be a DepthGraph, got {type(graph)!r}")
     if int(n) != n or n < 1:
@@ -150,19 +153,37 @@ def _extrema(graph: DepthGraph, n: int, source: int | None, eligible: np.ndarray
     capacity = graph.indices.shape[0] + n_nodes + 2
     heap_key = np.empty(capacity, dtype=np.float64)
     heap_node = np.empty(capacity, dtype=np.int64)
-    k = _extrema_kernel(graph.indptr, graph.indices, graph.weights, int(source), restart, eligible,
-                        dist, heap_key, heap_node, nodes, distances, visits)
+    k = _extrema_kernel(
+        graph.indptr,
+        graph.indices,
+        graph.weights,
+        int(source),
+        restart,
+        eligible,
+        dist,
+        heap_key,
+        heap_node,
+        nodes,
+        distances,
+        visits,
+    )
     nodes, distances, visits = nodes[:k], distances[:k], visits[:k]
-    return GeodesicExtrema(nodes=nodes, pixels=graph.node_pixel[nodes], points=graph.node_point[nodes],
-                           distances=distances, visits=visits, source=int(source), geodesic=dist)
+    return GeodesicExtrema(
+        nodes=nodes,
+        pixels=graph.node_pixel[nodes],
+        points=graph.node_point[nodes],
+        distances=distances,
+        visits=visits,
+        source=int(source),
+        geodesic=dist,
+    )
 
 
 def nearest_node(graph: DepthGraph, point) -> int:
     """The node whose point is nearest (3D) to ``point`` (3,) in metres."""
     point = np.asarray(point, dtype=np.float64).reshape(3)
     if graph.n_nodes == 0 or not np.isfinite(point).all():
-        raise ValueError(f"`point` must be finite and `graph` non-empty, "
-                         f"got {point} and {graph.n_nodes} nodes")
+        raise ValueError(f"`point` must be finite and `graph` non-empty, got {point} and {graph.n_nodes} nodes")
     return int(_nearest(graph.node_point, point))
 
 
@@ -170,6 +191,7 @@ def nearest_node(graph: DepthGraph, point) -> int:
 # ``key[size] = inf`` as a sentinel, so the sift-down picks the smaller child without a
 # bounds branch (the comparisons of a heap are unpredictable; a branch-free choice of the
 # child made the whole Dijkstra ~1.5x faster).  Capacity: pushes + 2.
+
 
 @njit(cache=True, inline="always")
 def _heap_push(key, node, size, k, v):
@@ -213,7 +235,7 @@ def _relax(indptr, indices, weights, dist, key, node, size):
             key[i] = k
             node[i] = v
         if d > dist[a]:
-            continue                     # stale entry (lazy deletion)
+            continue  # stale entry (lazy deletion)
         settled += 1
         for e in range(indptr[a], indptr[a + 1]):
             b = indices[e]
@@ -239,7 +261,7 @@ def _nearest(points, p):
 def _farthest(dist, eligible):
     """The eligible node of largest finite distance (lowest index on ties), -1 if none is positive."""
     best_d = 0.0
-    for a in range(dist.shape[0]):       # branch-free max, then its first node
+    for a in range(dist.shape[0]):  # branch-free max, then its first node
         d = dist[a]
         best_d = max(best_d, d if d < np.inf and eligible[a] else 0.0)
     if best_d == 0.0:
@@ -251,8 +273,9 @@ def _farthest(dist, eligible):
 
 
 @njit(cache=True)
-def _extrema_kernel(indptr, indices, weights, source, restart, eligible, dist, heap_key, heap_node,
-                    nodes, distances, visits):
+def _extrema_kernel(
+    indptr, indices, weights, source, restart, eligible, dist, heap_key, heap_node, nodes, distances, visits
+):
     dist[:] = np.inf
     dist[source] = 0.0
     size = _heap_push(heap_key, heap_node, 0, 0.0, source)
@@ -265,7 +288,7 @@ def _extrema_kernel(indptr, indices, weights, source, restart, eligible, dist, h
         distances[i] = dist[e]
         if i + 1 == nodes.shape[0]:
             break
-        if restart:                      # baseline: all sources, from scratch
+        if restart:  # baseline: all sources, from scratch
             dist[:] = np.inf
             size = 0
             dist[source] = 0.0
@@ -273,7 +296,7 @@ def _extrema_kernel(indptr, indices, weights, source, restart, eligible, dist, h
             for j in range(i + 1):
                 dist[nodes[j]] = 0.0
                 size = _heap_push(heap_key, heap_node, size, 0.0, nodes[j])
-        else:                            # incremental: the new extremum joins the sources
+        else:  # incremental: the new extremum joins the sources
             dist[e] = 0.0
             size = _heap_push(heap_key, heap_node, 0, 0.0, e)
         visits[i + 1] = _relax(indptr, indices, weights, dist, heap_key, heap_node, size)

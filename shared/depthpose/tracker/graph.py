@@ -65,12 +65,12 @@ class GraphParams:
         if self.min_component_nodes < 1:
             raise ValueError(f"`min_component_nodes` must be >= 1, got {self.min_component_nodes!r}")
         if not 0.0 <= self.min_component_fraction < 1.0:
-            raise ValueError(f"`min_component_fraction` must be in [0, 1), "
-                             f"got {self.min_component_fraction!r}")
+            raise ValueError(f"`min_component_fraction` must be in [0, 1), got {self.min_component_fraction!r}")
 
     @classmethod
-    def for_camera(cls, intrinsics: Intrinsics, *, distance_m: float = 3.0,
-                   pixels: float = 3.0, **overrides) -> GraphParams:
+    def for_camera(
+        cls, intrinsics: Intrinsics, *, distance_m: float = 3.0, pixels: float = 3.0, **overrides
+    ) -> GraphParams:
         """Parameters whose edge threshold suits the camera's resolution.
 
         ``max_edge_m = max(0.06, pixels * diagonal pixel footprint at distance_m)``: at
@@ -89,11 +89,11 @@ class DepthGraph:
     ``weights[...]`` (metres); every edge is stored in both directions.
     """
 
-    indptr: np.ndarray       # (n + 1,) int64
-    indices: np.ndarray      # (m,) int32
-    weights: np.ndarray      # (m,) float64, 3D distance in metres
-    node_pixel: np.ndarray   # (n, 2) int32, (row, col) of each node
-    node_point: np.ndarray   # (n, 3) float32, camera-frame point of each node
+    indptr: np.ndarray  # (n + 1,) int64
+    indices: np.ndarray  # (m,) int32
+    weights: np.ndarray  # (m,) float64, 3D distance in metres
+    node_pixel: np.ndarray  # (n, 2) int32, (row, col) of each node
+    node_point: np.ndarray  # (n, 3) float32, camera-frame point of each node
 
     @property
     def n_nodes(self) -> int:
@@ -109,17 +109,16 @@ class DepthGraph:
 class BodyGraph:
     """The body graph of a frame after components are dropped and joined (Sect. 3.2)."""
 
-    graph: DepthGraph        # the kept nodes, renumbered, with the join edges added
-    mask: np.ndarray         # (H, W) bool, pixels of the kept nodes
-    component: np.ndarray    # (n,) int32, kept component of each node; 0 = the torso
-    joins: np.ndarray        # (k, 2) int32 node pairs (torso node, other node) of the join edges
-    join_lengths: np.ndarray # (k,) float64, metres
-    n_components: int        # connected components before dropping any
-    n_dropped_nodes: int     # nodes of the dropped components
+    graph: DepthGraph  # the kept nodes, renumbered, with the join edges added
+    mask: np.ndarray  # (H, W) bool, pixels of the kept nodes
+    component: np.ndarray  # (n,) int32, kept component of each node; 0 = the torso
+    joins: np.ndarray  # (k, 2) int32 node pairs (torso node, other node) of the join edges
+    join_lengths: np.ndarray  # (k,) float64, metres
+    n_components: int  # connected components before dropping any
+    n_dropped_nodes: int  # nodes of the dropped components
 
 
-def pixel_graph(points: np.ndarray, mask: np.ndarray, *, max_edge_m: float = DEFAULT_MAX_EDGE_M
-                ) -> DepthGraph:
+def pixel_graph(points: np.ndarray, mask: np.ndarray, *, max_edge_m: float = DEFAULT_MAX_EDGE_M) -> DepthGraph:
     """The 8-neighbour pixel graph of the masked points (paper Sect. 3.2).
 
     Parameters
@@ -180,8 +179,7 @@ def connected_components(graph: DepthGraph) -> tuple[np.ndarray, np.ndarray]:
     return rank[labels], counts[order]
 
 
-def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParams = GraphParams()
-                     ) -> BodyGraph:
+def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParams = GraphParams()) -> BodyGraph:
     """The joined body graph of a prepared frame (paper Sect. 3.2).
 
     Builds :func:`pixel_graph`, finds :func:`connected_components`, drops components smaller
@@ -206,15 +204,22 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
     raw = pixel_graph(points, mask, max_edge_m=params.max_edge_m)
     n = raw.n_nodes
     if n == 0:
-        return BodyGraph(raw, np.zeros(mask.shape, bool), np.zeros(0, np.int32), np.zeros((0, 2), np.int32),
-                         np.zeros(0, np.float64), 0, 0)
+        return BodyGraph(
+            raw,
+            np.zeros(mask.shape, bool),
+            np.zeros(0, np.int32),
+            np.zeros((0, 2), np.int32),
+            np.zeros(0, np.float64),
+            0,
+            0,
+        )
     labels, sizes = connected_components(raw)
     min_size = max(params.min_component_nodes, int(math.ceil(params.min_component_fraction * n)))
     keep_component = sizes >= min_size
-    keep_component[0] = True                      # the torso is kept whatever its size
+    keep_component[0] = True  # the torso is kept whatever its size
 
     torso_nodes = np.flatnonzero(labels == 0)
-    boundary = np.diff(raw.indptr) < 8          # a missing neighbour: off the mask or cut
+    boundary = np.diff(raw.indptr) < 8  # a missing neighbour: off the mask or cut
     joins_old, lengths = [], []
     for comp in np.flatnonzero(keep_component[1:]) + 1:
         a, b, d2 = _closest_pair(raw.node_point, torso_nodes, np.flatnonzero(labels == comp), boundary)
@@ -225,10 +230,16 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
         joins_old.append((a, b))
         lengths.append(length)
 
-    if keep_component.all() and not joins_old:      # one component: the graph as it is
-        return BodyGraph(graph=raw, mask=mask.copy(), component=np.zeros(n, np.int32),
-                         joins=np.zeros((0, 2), np.int32), join_lengths=np.zeros(0, np.float64),
-                         n_components=1, n_dropped_nodes=0)
+    if keep_component.all() and not joins_old:  # one component: the graph as it is
+        return BodyGraph(
+            graph=raw,
+            mask=mask.copy(),
+            component=np.zeros(n, np.int32),
+            joins=np.zeros((0, 2), np.int32),
+            join_lengths=np.zeros(0, np.float64),
+            n_components=1,
+            n_dropped_nodes=0,
+        )
     keep_node = keep_component[labels]
     new_index = np.full(n, -1, dtype=np.int32)
     new_index[keep_node] = np.arange(int(np.count_nonzero(keep_node)), dtype=np.int32)
@@ -242,17 +253,22 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
     np.cumsum(degree, out=indptr[1:])
     indices = np.empty(indptr[-1], dtype=np.int32)
     weights = np.empty(indptr[-1], dtype=np.float64)
-    _compact_fill(raw.indptr, raw.indices, raw.weights, new_index, joins, join_lengths,
-                  indptr, indices, weights)
+    _compact_fill(raw.indptr, raw.indices, raw.weights, new_index, joins, join_lengths, indptr, indices, weights)
     graph = DepthGraph(indptr, indices, weights, raw.node_pixel[keep_node], raw.node_point[keep_node])
 
     kept_labels = labels[keep_node]
-    renumber = np.cumsum(keep_component) - 1        # kept components stay in size order
+    renumber = np.cumsum(keep_component) - 1  # kept components stay in size order
     body_mask = np.zeros(mask.shape, dtype=bool)
     body_mask[graph.node_pixel[:, 0], graph.node_pixel[:, 1]] = True
-    return BodyGraph(graph=graph, mask=body_mask, component=renumber[kept_labels].astype(np.int32),
-                     joins=joins, join_lengths=join_lengths, n_components=int(sizes.size),
-                     n_dropped_nodes=n - n_new)
+    return BodyGraph(
+        graph=graph,
+        mask=body_mask,
+        component=renumber[kept_labels].astype(np.int32),
+        joins=joins,
+        join_lengths=join_lengths,
+        n_components=int(sizes.size),
+        n_dropped_nodes=n - n_new,
+    )
 
 
 def _check_points_mask(points, mask) -> tuple[np.ndarray, np.ndarray]:
@@ -332,8 +348,8 @@ def _fill_edges(node_index, node_pixel, node_point, max_sq, indptr, indices, wei
 def _closest_pair(points, first, second, boundary):
     """Nodes (a, b) of ``first`` x ``second`` at the smallest 3D distance, and its square."""
     a, b, d2 = _closest_pair_brute(points, first[boundary[first]], second[boundary[second]])
-    if a < 0:                            # a side without boundary nodes: cannot happen for a
-        return _closest_pair_brute(points, first, second)   # finite component, but stay exact
+    if a < 0:  # a side without boundary nodes: cannot happen for a
+        return _closest_pair_brute(points, first, second)  # finite component, but stay exact
     bound = math.sqrt(d2)
     near_first = _near_box(points, first, second, bound)
     near_second = _near_box(points, second, near_first, bound)
@@ -384,7 +400,7 @@ def _find(parent, a):
     root = a
     while parent[root] != root:
         root = parent[root]
-    while parent[a] != root:             # path compression
+    while parent[a] != root:  # path compression
         nxt = parent[a]
         parent[a] = root
         a = nxt
@@ -399,14 +415,14 @@ def _union_find(indptr, indices, parent, labels, counts):
             b = indices[e]
             if b > a:
                 ra, rb = _find(parent, a), _find(parent, b)
-                if ra != rb:             # the smaller index becomes the root: roots come first
+                if ra != rb:  # the smaller index becomes the root: roots come first
                     if ra < rb:
                         parent[rb] = ra
                     else:
                         parent[ra] = rb
     k = 0
     for a in range(parent.shape[0]):
-        root = _find(parent, a)          # root <= a, so its label is already set
+        root = _find(parent, a)  # root <= a, so its label is already set
         if root == a:
             labels[a] = k
             k += 1
@@ -427,15 +443,14 @@ def _compact_degree(indptr, new_index, joins, degree):
 
 
 @njit(cache=True)
-def _compact_fill(old_indptr, old_indices, old_weights, new_index, joins, join_lengths,
-                  indptr, indices, weights):
+def _compact_fill(old_indptr, old_indices, old_weights, new_index, joins, join_lengths, indptr, indices, weights):
     fill = indptr[:-1].copy()
     for a in range(new_index.shape[0]):
         na = new_index[a]
         if na < 0:
             continue
         for e in range(old_indptr[a], old_indptr[a + 1]):
-            indices[fill[na]] = new_index[old_indices[e]]   # same component, hence kept
+            indices[fill[na]] = new_index[old_indices[e]]  # same component, hence kept
             weights[fill[na]] = old_weights[e]
             fill[na] += 1
     for k in range(joins.shape[0]):

@@ -70,8 +70,9 @@ class PrepParams:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_depth_m < self.max_depth_m:
-            raise ValueError(f"`min_depth_m`, `max_depth_m` must satisfy 0 <= min < max, "
-                             f"got {self.min_depth_m}, {self.max_depth_m}")
+            raise ValueError(
+                f"`min_depth_m`, `max_depth_m` must satisfy 0 <= min < max, got {self.min_depth_m}, {self.max_depth_m}"
+            )
         for name in ("background_threshold_m", "contour_jump_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
@@ -90,15 +91,15 @@ class PreparedFrame:
     node order of :func:`depthpose.tracker.graph.pixel_graph`.
     """
 
-    mask: np.ndarray         # (H, W) bool, final body pixels
-    depth_m: np.ndarray      # (H, W) float32, median-filtered depth in metres, 0 off the mask
-    points: np.ndarray       # (H, W, 3) float32, camera-frame metres, 0 off the mask
-    cloud: np.ndarray        # (n, 3) float32, points[mask]
-    pixels: np.ndarray       # (n, 2) int32, (row, col) of each cloud point
-    intrinsics: Intrinsics   # of the working resolution (after downsampling)
-    centroid: np.ndarray     # (3,) float64, mean of the cloud; NaN when the frame is empty
+    mask: np.ndarray  # (H, W) bool, final body pixels
+    depth_m: np.ndarray  # (H, W) float32, median-filtered depth in metres, 0 off the mask
+    points: np.ndarray  # (H, W, 3) float32, camera-frame metres, 0 off the mask
+    cloud: np.ndarray  # (n, 3) float32, points[mask]
+    pixels: np.ndarray  # (n, 2) int32, (row, col) of each cloud point
+    intrinsics: Intrinsics  # of the working resolution (after downsampling)
+    centroid: np.ndarray  # (3,) float64, mean of the cloud; NaN when the frame is empty
     n_points: int
-    has_person: bool         # n_points >= PrepParams.min_points
+    has_person: bool  # n_points >= PrepParams.min_points
 
 
 def downsample_depth(depth_mm: np.ndarray, factor: int) -> np.ndarray:
@@ -118,8 +119,7 @@ def downsample_depth(depth_mm: np.ndarray, factor: int) -> np.ndarray:
     depth_mm = _check_depth(depth_mm, "depth_mm", None)
     factor = int(factor)
     if factor < 1 or depth_mm.shape[0] % factor or depth_mm.shape[1] % factor:
-        raise ValueError(f"`factor` must be >= 1 and divide the image size {depth_mm.shape}, "
-                         f"got {factor}")
+        raise ValueError(f"`factor` must be >= 1 and divide the image size {depth_mm.shape}, got {factor}")
     if factor == 1:
         return depth_mm.copy()
     out = np.empty((depth_mm.shape[0] // factor, depth_mm.shape[1] // factor), dtype=np.uint16)
@@ -127,9 +127,13 @@ def downsample_depth(depth_mm: np.ndarray, factor: int) -> np.ndarray:
     return out
 
 
-def prepare_frame(depth_mm: np.ndarray, intrinsics: Intrinsics,
-                  background_mm: np.ndarray | None = None, *,
-                  params: PrepParams = PrepParams()) -> PreparedFrame:
+def prepare_frame(
+    depth_mm: np.ndarray,
+    intrinsics: Intrinsics,
+    background_mm: np.ndarray | None = None,
+    *,
+    params: PrepParams = PrepParams(),
+) -> PreparedFrame:
     """Body pixels and camera-frame points of one depth frame (paper Sect. 2).
 
     Parameters
@@ -175,11 +179,17 @@ def prepare_frame(depth_mm: np.ndarray, intrinsics: Intrinsics,
     h, w = depth_mm.shape
     use_background = background_mm is not None
     if background_mm is None:
-        background_mm = np.zeros((1, 1), dtype=np.uint16)   # not read by the kernel
+        background_mm = np.zeros((1, 1), dtype=np.uint16)  # not read by the kernel
     foreground = np.empty((h, w), dtype=np.bool_)
-    _foreground(depth_mm, background_mm, use_background,
-                int(round(params.min_depth_m * 1000.0)), int(round(params.max_depth_m * 1000.0)),
-                int(round(params.background_threshold_m * 1000.0)), foreground)
+    _foreground(
+        depth_mm,
+        background_mm,
+        use_background,
+        int(round(params.min_depth_m * 1000.0)),
+        int(round(params.max_depth_m * 1000.0)),
+        int(round(params.background_threshold_m * 1000.0)),
+        foreground,
+    )
     depth_mm = depth_mm.copy()
     _fill_dropouts(depth_mm, foreground, int(params.fill_min_neighbours))
     mask = np.empty((h, w), dtype=np.bool_)
@@ -191,12 +201,31 @@ def prepare_frame(depth_mm: np.ndarray, intrinsics: Intrinsics,
     cloud = np.empty((n, 3), dtype=np.float32)
     pixels = np.empty((n, 2), dtype=np.int32)
     total = np.zeros(3, dtype=np.float64)
-    _median_backproject(depth_mm, mask, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
-                        depth_m, points, cloud, pixels, total)
+    _median_backproject(
+        depth_mm,
+        mask,
+        intrinsics.fx,
+        intrinsics.fy,
+        intrinsics.cx,
+        intrinsics.cy,
+        depth_m,
+        points,
+        cloud,
+        pixels,
+        total,
+    )
     centroid = total / n if n else np.full(3, np.nan)
-    return PreparedFrame(mask=mask, depth_m=depth_m, points=points, cloud=cloud, pixels=pixels,
-                         intrinsics=intrinsics, centroid=centroid, n_points=n,
-                         has_person=n >= params.min_points)
+    return PreparedFrame(
+        mask=mask,
+        depth_m=depth_m,
+        points=points,
+        cloud=cloud,
+        pixels=pixels,
+        intrinsics=intrinsics,
+        centroid=centroid,
+        n_points=n,
+        has_person=n >= params.min_points,
+    )
 
 
 def _check_depth(image, name: str, shape: tuple[int, int] | None) -> np.ndarray:
@@ -289,8 +318,14 @@ def _remove_contour(depth, foreground, jump_mm, out):
                 d = np.int32(depth[r, c])
                 for i in range(r - 1, r + 2):
                     for j in range(c - 1, c + 2):
-                        if i < 0 or i >= h or j < 0 or j >= w or not foreground[i, j] \
-                                or np.int32(depth[i, j]) < d - jump_mm:
+                        if (
+                            i < 0
+                            or i >= h
+                            or j < 0
+                            or j >= w
+                            or not foreground[i, j]
+                            or np.int32(depth[i, j]) < d - jump_mm
+                        ):
                             keep = False
             out[r, c] = keep
 
@@ -305,7 +340,7 @@ def _median_backproject(depth, mask, fx, fy, cx, cy, depth_m, points, cloud, pix
             if not mask[r, c]:
                 continue
             m = _sorted_neighbours(depth, mask, r, c, buf)
-            z = 0.0005 * (buf[(m - 1) // 2] + buf[m // 2])   # median in metres
+            z = 0.0005 * (buf[(m - 1) // 2] + buf[m // 2])  # median in metres
             x = (cx - c) / fx * z
             y = (cy - r) / fy * z
             depth_m[r, c] = z

@@ -100,16 +100,16 @@ class ViewDirParams:
 class PlaneFit:
     """The plane fitted to one frame's torso points and the viewing direction it gives."""
 
-    valid: bool              # False: too few points or a near-vertical normal; phi is NaN, weight 0
-    phi: float               # radians, see the module docstring
-    normal: np.ndarray       # (3,) float64 unit normal of the refined plane, oriented towards the camera
-    centre: np.ndarray       # (3,) float64 mean of the refined plane's inliers
+    valid: bool  # False: too few points or a near-vertical normal; phi is NaN, weight 0
+    phi: float  # radians, see the module docstring
+    normal: np.ndarray  # (3,) float64 unit normal of the refined plane, oriented towards the camera
+    centre: np.ndarray  # (3,) float64 mean of the refined plane's inliers
     eigenvalues: np.ndarray  # (3,) float64 ascending, covariance of all points in the sphere (m^2)
-    n_points: int            # points inside the sphere
-    n_inliers: int           # points of the last refit
-    planarity: float         # of all points in the sphere (the paper's criterion)
+    n_points: int  # points inside the sphere
+    n_inliers: int  # points of the last refit
+    planarity: float  # of all points in the sphere (the paper's criterion)
     circularity: float
-    weight: float            # in [0, 1], how much the smoother trusts this fit
+    weight: float  # in [0, 1], how much the smoother trusts this fit
 
 
 def wrap_angle(angle):
@@ -132,8 +132,9 @@ def direction_angle(direction: np.ndarray) -> float:
     return math.atan2(-direction[0], -direction[2])
 
 
-def fit_view_direction(cloud: np.ndarray, centroid: np.ndarray | None = None, *,
-                       params: ViewDirParams = ViewDirParams()) -> PlaneFit:
+def fit_view_direction(
+    cloud: np.ndarray, centroid: np.ndarray | None = None, *, params: ViewDirParams = ViewDirParams()
+) -> PlaneFit:
     """Least-squares plane of the torso and the viewing direction (paper Sect. 2).
 
     Parameters
@@ -161,7 +162,7 @@ def fit_view_direction(cloud: np.ndarray, centroid: np.ndarray | None = None, *,
     if not np.isfinite(centroid).all():
         return PlaneFit(False, math.nan, nan3, nan3, nan3, 0, 0, 0.0, 0.0, 0.0)
     used = np.zeros(len(cloud), dtype=np.bool_)
-    n, _, centre, cov = _plane_moments(cloud, centroid, params.radius_m ** 2, centroid, nan3, np.inf, used)
+    n, _, centre, cov = _plane_moments(cloud, centroid, params.radius_m**2, centroid, nan3, np.inf, used)
     if n < params.min_points:
         return PlaneFit(False, math.nan, nan3, nan3, nan3, n, 0, 0.0, 0.0, 0.0)
     eigenvalues, normal = _plane(centre, cov)
@@ -172,17 +173,18 @@ def fit_view_direction(cloud: np.ndarray, centroid: np.ndarray | None = None, *,
     for _ in range(params.refine_iterations):
         trial = used.copy()
         count, changed, trial_centre, trial_cov = _plane_moments(
-            cloud, centroid, params.radius_m ** 2, centre, normal, params.inlier_m, trial)
+            cloud, centroid, params.radius_m**2, centre, normal, params.inlier_m, trial
+        )
         if count < params.min_points or not changed:
             break
         used, n_inliers, centre = trial, count, trial_centre
         _, normal = _plane(centre, trial_cov)
     horizontal = math.hypot(normal[0], normal[2])
     if horizontal < params.min_horizontal:
-        return PlaneFit(False, math.nan, normal, centre, eigenvalues, n, n_inliers, planarity,
-                        circularity, 0.0)
-    weight = (min(max((planarity - params.planarity_min) / (1.0 - params.planarity_min), 0.0), 1.0)
-              * min(circularity / params.circularity_ref, 1.0))
+        return PlaneFit(False, math.nan, normal, centre, eigenvalues, n, n_inliers, planarity, circularity, 0.0)
+    weight = min(max((planarity - params.planarity_min) / (1.0 - params.planarity_min), 0.0), 1.0) * min(
+        circularity / params.circularity_ref, 1.0
+    )
     phi = direction_angle(normal)
     return PlaneFit(True, phi, normal, centre, eigenvalues, n, n_inliers, planarity, circularity, weight)
 
@@ -284,8 +286,8 @@ class NormalisingTransform:
     in place.
     """
 
-    pivot: np.ndarray        # (3,) float64, camera-frame metres (e.g. the cloud's centroid)
-    phi: float               # radians, the actor's viewing direction
+    pivot: np.ndarray  # (3,) float64, camera-frame metres (e.g. the cloud's centroid)
+    phi: float  # radians, the actor's viewing direction
 
     def __post_init__(self) -> None:
         pivot = np.asarray(self.pivot, dtype=np.float64).reshape(-1)

@@ -36,8 +36,7 @@ def mesh_to_cloud_distance(distances: np.ndarray, *, truncate_m: float = TRUNCAT
     return float(np.minimum(distances, truncate_m).mean())
 
 
-def cloud_to_mesh_distance(extrema: np.ndarray, mesh_vertices: np.ndarray, *,
-                           truncate_m: float = TRUNCATE_M) -> float:
+def cloud_to_mesh_distance(extrema: np.ndarray, mesh_vertices: np.ndarray, *, truncate_m: float = TRUNCATE_M) -> float:
     """Sparse d(cloud -> mesh): mean distance from the geodesic extrema to the posed mesh.
 
     Parameters
@@ -49,8 +48,9 @@ def cloud_to_mesh_distance(extrema: np.ndarray, mesh_vertices: np.ndarray, *,
     """
     if len(extrema) == 0:
         return 0.0
-    nearest = _nearest_distances(np.ascontiguousarray(extrema, dtype=np.float64),
-                                 np.ascontiguousarray(mesh_vertices, dtype=np.float64))
+    nearest = _nearest_distances(
+        np.ascontiguousarray(extrema, dtype=np.float64), np.ascontiguousarray(mesh_vertices, dtype=np.float64)
+    )
     return float(np.minimum(nearest, truncate_m).mean())
 
 

@@ -25,31 +25,67 @@ def pose_from_wire(pose: JointRotations) -> Pose:
     return Pose(pose.root_position, pose.rotations)
 
 
-def features_to_message(features: FrameFeatures, *, camera: str, stream: int, seq: int,
-                        t_capture_ns: int) -> FeaturesMessage:
+def features_to_message(
+    features: FrameFeatures, *, camera: str, stream: int, seq: int, t_capture_ns: int
+) -> FeaturesMessage:
     """The features message of a frame's features, for the frame these header fields name."""
-    return FeaturesMessage(camera=camera, stream=stream, seq=seq, t_capture_ns=t_capture_ns,
-                           has_person=features.has_person, intrinsics=features.intrinsics,
-                           cloud=features.cloud, depth_m=features.depth_m, centroid=features.centroid,
-                           view_angle=features.view_angle, extrema=features.extrema,
-                           timings_ms=features.timings_ms)
+    return FeaturesMessage(
+        camera=camera,
+        stream=stream,
+        seq=seq,
+        t_capture_ns=t_capture_ns,
+        has_person=features.has_person,
+        intrinsics=features.intrinsics,
+        cloud=features.cloud,
+        depth_m=features.depth_m,
+        centroid=features.centroid,
+        view_angle=features.view_angle,
+        extrema=features.extrema,
+        timings_ms=features.timings_ms,
+    )
 
 
 def features_from_message(message: FeaturesMessage) -> FrameFeatures:
     """The tracker's features of a (validated) features message."""
-    return FrameFeatures(has_person=message.has_person, cloud=message.cloud, depth_m=message.depth_m,
-                         intrinsics=message.intrinsics, centroid=message.centroid,
-                         view_angle=message.view_angle, extrema=message.extrema,
-                         timings_ms=message.timings_ms)
+    return FrameFeatures(
+        has_person=message.has_person,
+        cloud=message.cloud,
+        depth_m=message.depth_m,
+        intrinsics=message.intrinsics,
+        centroid=message.centroid,
+        view_angle=message.view_angle,
+        extrema=message.extrema,
+        timings_ms=message.timings_ms,
+    )
 
 
-def estimate_to_message(frame: FeaturesMessage, estimate: PoseEstimate, *, carried: bool, local_only: bool,
-                        t_pose_ns: int, timings_ms: dict[str, float]) -> PoseMessage:
+def estimate_to_message(
+    frame: FeaturesMessage,
+    estimate: PoseEstimate,
+    *,
+    carried: bool,
+    local_only: bool,
+    t_pose_ns: int,
+    timings_ms: dict[str, float],
+) -> PoseMessage:
     """The pose message of a tracker estimate, for the frame whose features ``frame`` holds."""
-    return PoseMessage(camera=frame.camera, stream=frame.stream, seq=frame.seq, t_capture_ns=frame.t_capture_ns,
-                       t_pose_ns=t_pose_ns, latency_ms=(t_pose_ns - frame.t_capture_ns) / 1e6,
-                       has_person=estimate.has_person, joints=estimate.joints, states=tuple(estimate.states),
-                       winner=estimate.winner, local_only=local_only, carried=carried,
-                       pose=None if estimate.pose is None else pose_to_wire(estimate.pose),
-                       view_angle=estimate.view_angle, extrema=estimate.extrema20,
-                       scores=dict(estimate.scores), timings_ms=timings_ms, note=estimate.note)
+    return PoseMessage(
+        camera=frame.camera,
+        stream=frame.stream,
+        seq=frame.seq,
+        t_capture_ns=frame.t_capture_ns,
+        t_pose_ns=t_pose_ns,
+        latency_ms=(t_pose_ns - frame.t_capture_ns) / 1e6,
+        has_person=estimate.has_person,
+        joints=estimate.joints,
+        states=tuple(estimate.states),
+        winner=estimate.winner,
+        local_only=local_only,
+        carried=carried,
+        pose=None if estimate.pose is None else pose_to_wire(estimate.pose),
+        view_angle=estimate.view_angle,
+        extrema=estimate.extrema20,
+        scores=dict(estimate.scores),
+        timings_ms=timings_ms,
+        note=estimate.note,
+    )

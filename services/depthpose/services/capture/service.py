@@ -52,19 +52,19 @@ class CaptureSettings:
     """Options of the capture service (flags of the same names)."""
 
     node: bus.NodeSettings = bus.NodeSettings()
-    motion: str = "02_05"                 # simulator: CMU clip name or motion file
-    camera: str = "sr4000"                # simulator: camera preset (and its sensor model)
-    actor: str = "male1591"               # simulator: the actor's mesh
-    seconds: float | None = None          # simulator: only the clip's first seconds
-    seed: int = 0                         # simulator: sensor noise seed
-    recording: Path | None = None         # a recording file instead of the simulator
-    plugin: str | None = None             # MODULE:FACTORY of a real camera instead
+    motion: str = "02_05"  # simulator: CMU clip name or motion file
+    camera: str = "sr4000"  # simulator: camera preset (and its sensor model)
+    actor: str = "male1591"  # simulator: the actor's mesh
+    seconds: float | None = None  # simulator: only the clip's first seconds
+    seed: int = 0  # simulator: sensor noise seed
+    recording: Path | None = None  # a recording file instead of the simulator
+    plugin: str | None = None  # MODULE:FACTORY of a real camera instead
     plugin_options: dict[str, str] = field(default_factory=dict)
-    fps: float | None = None              # simulator default 30; recording default: its timestamps
+    fps: float | None = None  # simulator default 30; recording default: its timestamps
     pace: str = "realtime"
     loop: bool = True
-    pose_timeout_s: float = 5.0           # max: go on without the previous frame's pose after this
-    wait_for: tuple[str, ...] = ()        # services whose tokens must be present before the first frame
+    pose_timeout_s: float = 5.0  # max: go on without the previous frame's pose after this
+    wait_for: tuple[str, ...] = ()  # services whose tokens must be present before the first frame
     wait_timeout_s: float = 120.0
     data_dir: Path | None = None
 
@@ -84,8 +84,16 @@ class CaptureSettings:
             return plugin_source(self.plugin, self.plugin_options)
         if self.recording is not None:
             return RecordingSource.from_file(self.recording, fps=self.fps, loop=self.loop)
-        return simulated_source(self.motion, camera=self.camera, actor=self.actor, fps=self.fps or 30.0,
-                                seconds=self.seconds, seed=self.seed, loop=self.loop, data_dir=self.data_dir)
+        return simulated_source(
+            self.motion,
+            camera=self.camera,
+            actor=self.actor,
+            fps=self.fps or 30.0,
+            seconds=self.seconds,
+            seed=self.seed,
+            loop=self.loop,
+            data_dir=self.data_dir,
+        )
 
 
 def background_id(background) -> int:
@@ -108,15 +116,19 @@ class CaptureNode(bus.ServiceNode):
         self._frame_pub = self.publisher(bus.frame_key(self.camera))
         self._background = None
         if source.background is not None:
-            self._background = BackgroundMessage(camera=self.camera, background_id=background_id(source.background),
-                                                 intrinsics=source.intrinsics, depth=source.background)
+            self._background = BackgroundMessage(
+                camera=self.camera,
+                background_id=background_id(source.background),
+                intrinsics=source.intrinsics,
+                depth=source.background,
+            )
             self._background_payload = encode(self._background)
             self._background_pub = self.publisher(bus.background_key(self.camera))
             self.declare(session.declare_queryable(bus.background_key(self.camera), self._serve_background))
         self._poses = self.inbox(bus.pose_key(self.camera), "pose") if settings.pace == "max" else None
-        self._awaiting: tuple[int, float] | None = None      # max: (seq, deadline) of the frame in flight
-        self._start: float | None = None                     # monotonic time of the stream's start
-        self._next: SourceFrame | None = None                # the frame waiting for its due time
+        self._awaiting: tuple[int, float] | None = None  # max: (seq, deadline) of the frame in flight
+        self._start: float | None = None  # monotonic time of the stream's start
+        self._next: SourceFrame | None = None  # the frame waiting for its due time
 
     def _serve_background(self, query: zenoh.Query) -> None:
         query.reply(bus.background_key(self.camera), self._background_payload)
@@ -137,8 +149,12 @@ class CaptureNode(bus.ServiceNode):
                 if self.stopping:
                     return False
                 if time.monotonic() > deadline:
-                    log.error("capture[%s]: no %s service after %.0f s; giving up", self.camera, service,
-                              self.options.wait_timeout_s)
+                    log.error(
+                        "capture[%s]: no %s service after %.0f s; giving up",
+                        self.camera,
+                        service,
+                        self.options.wait_timeout_s,
+                    )
                     return False
         return True
 
@@ -157,16 +173,21 @@ class CaptureNode(bus.ServiceNode):
         if self.options.pace == "realtime" and frame.due_s is not None:
             wait = self._start + frame.due_s - time.monotonic()
             if wait > 0:
-                time.sleep(min(wait, timeout))      # pacing the stream, not synchronisation
+                time.sleep(min(wait, timeout))  # pacing the stream, not synchronisation
                 if wait > timeout:
                     return
             elif wait < -MAX_LATENESS_S:
                 self.counters.add("late")
                 self._start = time.monotonic() - frame.due_s
-        message = FrameMessage(camera=self.camera, stream=self.stream, seq=self.seq,
-                               t_capture_ns=frame.t_capture_ns or time.time_ns(),
-                               intrinsics=self.source.intrinsics, depth=frame.depth,
-                               background_id=0 if self._background is None else self._background.background_id)
+        message = FrameMessage(
+            camera=self.camera,
+            stream=self.stream,
+            seq=self.seq,
+            t_capture_ns=frame.t_capture_ns or time.time_ns(),
+            intrinsics=self.source.intrinsics,
+            depth=frame.depth,
+            background_id=0 if self._background is None else self._background.background_id,
+        )
         self._frame_pub.put(encode(message))
         self._next = None
         self.counters.add("published")
@@ -176,7 +197,7 @@ class CaptureNode(bus.ServiceNode):
 
     def _pose_returned(self, timeout: float) -> bool:
         """Whether the pose of the frame in flight came back (or its time is up)."""
-        assert self._awaiting is not None and self._poses is not None   # a frame is in flight
+        assert self._awaiting is not None and self._poses is not None  # a frame is in flight
         seq, deadline = self._awaiting
         payload = self._poses.take(min(timeout, max(0.0, deadline - time.monotonic())))
         if payload is not None:
@@ -185,8 +206,12 @@ class CaptureNode(bus.ServiceNode):
                 self._awaiting = None
                 return True
         if time.monotonic() >= deadline:
-            log.warning("capture[%s]: no pose for frame %d within %.1f s; going on", self.camera, seq,
-                        self.options.pose_timeout_s)
+            log.warning(
+                "capture[%s]: no pose for frame %d within %.1f s; going on",
+                self.camera,
+                seq,
+                self.options.pose_timeout_s,
+            )
             self.counters.add("pose_timeouts")
             self._awaiting = None
             return True
@@ -201,34 +226,73 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     d = CaptureSettings()
     sim = parser.add_argument_group("simulator (the default source)")
-    sim.add_argument("--motion", default=d.motion, metavar="CLIP",
-                     help=f"CMU clip name or .amc/.bvh file (default {d.motion})")
-    sim.add_argument("--camera", default=d.camera, choices=sorted(CAMERA_PRESETS),
-                     help=f"camera preset and sensor model (default {d.camera})")
+    sim.add_argument(
+        "--motion", default=d.motion, metavar="CLIP", help=f"CMU clip name or .amc/.bvh file (default {d.motion})"
+    )
+    sim.add_argument(
+        "--camera",
+        default=d.camera,
+        choices=sorted(CAMERA_PRESETS),
+        help=f"camera preset and sensor model (default {d.camera})",
+    )
     sim.add_argument("--actor", default=d.actor, help=f"the actor's mesh (default {d.actor})")
     sim.add_argument("--seconds", type=float, default=None, metavar="S", help="only the clip's first S seconds")
     sim.add_argument("--seed", type=int, default=d.seed, help="sensor noise seed (default 0)")
     src = parser.add_argument_group("other sources")
-    src.add_argument("--recording", type=Path, default=None, metavar="REC.npz",
-                     help="stream a recording file instead of simulating")
-    src.add_argument("--plugin", default=None, metavar="MODULE:FACTORY",
-                     help="a real camera: FACTORY(options) returns a FrameSource (see sources.py)")
-    src.add_argument("--plugin-option", nargs="+", default=[], metavar="KEY=VALUE",
-                     help="options passed to the plug-in factory")
+    src.add_argument(
+        "--recording", type=Path, default=None, metavar="REC.npz", help="stream a recording file instead of simulating"
+    )
+    src.add_argument(
+        "--plugin",
+        default=None,
+        metavar="MODULE:FACTORY",
+        help="a real camera: FACTORY(options) returns a FrameSource (see sources.py)",
+    )
+    src.add_argument(
+        "--plugin-option", nargs="+", default=[], metavar="KEY=VALUE", help="options passed to the plug-in factory"
+    )
     pace = parser.add_argument_group("pacing")
-    pace.add_argument("--fps", type=float, default=None,
-                      help="frame rate (default: 30 for the simulator, a recording's own timestamps)")
-    pace.add_argument("--pace", choices=PACES, default=d.pace,
-                      help="realtime (default), or max: as fast as every frame is processed (the next "
-                           "frame when the previous one's pose is back)")
-    pace.add_argument("--loop", action=argparse.BooleanOptionalAction, default=d.loop,
-                      help="start again after the last frame (default on)")
-    pace.add_argument("--pose-timeout", type=float, default=d.pose_timeout_s, metavar="S",
-                      help=f"max: go on without the pose after S seconds (default {d.pose_timeout_s:g})")
-    pace.add_argument("--wait-for", nargs="+", choices=PIPELINE, default=[], metavar="SERVICE",
-                      help=f"before the first frame, wait for these services ({', '.join(PIPELINE)})")
-    pace.add_argument("--wait-timeout", type=float, default=d.wait_timeout_s, metavar="S",
-                      help=f"give up waiting after S seconds (default {d.wait_timeout_s:g})")
+    pace.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help="frame rate (default: 30 for the simulator, a recording's own timestamps)",
+    )
+    pace.add_argument(
+        "--pace",
+        choices=PACES,
+        default=d.pace,
+        help="realtime (default), or max: as fast as every frame is processed (the next "
+        "frame when the previous one's pose is back)",
+    )
+    pace.add_argument(
+        "--loop",
+        action=argparse.BooleanOptionalAction,
+        default=d.loop,
+        help="start again after the last frame (default on)",
+    )
+    pace.add_argument(
+        "--pose-timeout",
+        type=float,
+        default=d.pose_timeout_s,
+        metavar="S",
+        help=f"max: go on without the pose after S seconds (default {d.pose_timeout_s:g})",
+    )
+    pace.add_argument(
+        "--wait-for",
+        nargs="+",
+        choices=PIPELINE,
+        default=[],
+        metavar="SERVICE",
+        help=f"before the first frame, wait for these services ({', '.join(PIPELINE)})",
+    )
+    pace.add_argument(
+        "--wait-timeout",
+        type=float,
+        default=d.wait_timeout_s,
+        metavar="S",
+        help=f"give up waiting after S seconds (default {d.wait_timeout_s:g})",
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> CaptureSettings:
@@ -238,11 +302,24 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Ca
         if not sep or not key:
             raise ValueError(f"`--plugin-option` takes KEY=VALUE, got {item!r}")
         options[key] = value
-    return CaptureSettings(node=bus.node_settings(ns), motion=ns.motion, camera=ns.camera, actor=ns.actor,
-                           seconds=ns.seconds, seed=ns.seed, recording=ns.recording, plugin=ns.plugin,
-                           plugin_options=options, fps=ns.fps, pace=ns.pace, loop=ns.loop,
-                           pose_timeout_s=ns.pose_timeout, wait_for=tuple(ns.wait_for),
-                           wait_timeout_s=ns.wait_timeout, data_dir=data_dir)
+    return CaptureSettings(
+        node=bus.node_settings(ns),
+        motion=ns.motion,
+        camera=ns.camera,
+        actor=ns.actor,
+        seconds=ns.seconds,
+        seed=ns.seed,
+        recording=ns.recording,
+        plugin=ns.plugin,
+        plugin_options=options,
+        fps=ns.fps,
+        pace=ns.pace,
+        loop=ns.loop,
+        pose_timeout_s=ns.pose_timeout,
+        wait_for=tuple(ns.wait_for),
+        wait_timeout_s=ns.wait_timeout,
+        data_dir=data_dir,
+    )
 
 
 def main(settings: CaptureSettings) -> int:

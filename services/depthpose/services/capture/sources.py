@@ -56,7 +56,7 @@ from depthpose.recording import Recording
 class SourceFrame:
     """One frame of a source."""
 
-    depth: np.ndarray                 # (H, W) uint16 millimetres, 0 = no reading
+    depth: np.ndarray  # (H, W) uint16 millimetres, 0 = no reading
     #: When to publish it, seconds after the stream's start (None: at once).
     due_s: float | None = None
     #: When it was captured, Unix time in ns (None: when capture publishes it).
@@ -68,7 +68,7 @@ class FrameSource(Protocol):
     """What capture needs of a source of depth frames."""
 
     intrinsics: Intrinsics
-    background: np.ndarray | None     # (H, W) uint16 millimetres of the empty scene, or None
+    background: np.ndarray | None  # (H, W) uint16 millimetres of the empty scene, or None
 
     def frames(self) -> Iterator[SourceFrame]:
         """The frames, in order; the iterator ends when the source does."""
@@ -124,9 +124,17 @@ class RecordingSource:
         pass
 
 
-def simulated_source(motion: str, *, camera: str = "sr4000", actor: str = "male1591", fps: float = 30.0,
-                     seconds: float | None = None, seed: int = 0, loop: bool = True,
-                     data_dir: str | Path | None = None) -> RecordingSource:
+def simulated_source(
+    motion: str,
+    *,
+    camera: str = "sr4000",
+    actor: str = "male1591",
+    fps: float = 30.0,
+    seconds: float | None = None,
+    seed: int = 0,
+    loop: bool = True,
+    data_dir: str | Path | None = None,
+) -> RecordingSource:
     """A motion clip simulated through a camera preset (:func:`depthpose.sim.simulate.simulate_clip`).
 
     The clip is rendered once, up front (a few seconds for a CMU clip), then streamed at
@@ -153,8 +161,9 @@ def simulated_source(motion: str, *, camera: str = "sr4000", actor: str = "male1
     clip = load_motion(motion, body.rest_joints, data_dir=data_dir, fps=fps)
     if seconds is not None:
         clip = clip.slice_time(0.0, seconds)
-    recording = simulate_clip(clip, body, camera_preset(camera), sensor_preset(camera), seed=seed,
-                              meta={"camera": camera})
+    recording = simulate_clip(
+        clip, body, camera_preset(camera), sensor_preset(camera), seed=seed, meta={"camera": camera}
+    )
     return RecordingSource(recording, fps=fps, loop=loop)
 
 
@@ -169,6 +178,8 @@ def plugin_source(spec: str, options: dict[str, str]) -> FrameSource:
         raise ValueError(f"cannot load the capture plug-in {spec!r}: {exc}") from None
     source = factory(dict(options))
     if not isinstance(source, FrameSource):
-        raise ValueError(f"capture plug-in {spec!r} returned a {type(source).__name__}, which lacks "
-                         "intrinsics, background, frames() or close()")
+        raise ValueError(
+            f"capture plug-in {spec!r} returned a {type(source).__name__}, which lacks "
+            "intrinsics, background, frames() or close()"
+        )
     return source

@@ -31,10 +31,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _add_config_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, metavar="FILE",
-                        help="TOML configuration file (default $DEPTHPOSE_CONFIG); flags win over it, "
-                             "environment variables (DEPTHPOSE_ZENOH_MODE, _CONNECT, _LISTEN, "
-                             "DEPTHPOSE_CAMERA_ID) in between")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="TOML configuration file (default $DEPTHPOSE_CONFIG); flags win over it, "
+        "environment variables (DEPTHPOSE_ZENOH_MODE, _CONNECT, _LISTEN, "
+        "DEPTHPOSE_CAMERA_ID) in between",
+    )
 
 
 # ----------------------------------------------------------------------------- service
@@ -42,15 +46,16 @@ def _add_config_option(parser: argparse.ArgumentParser) -> None:
 
 def _register_service(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "service", help="run one service (capture, features, lookup, fusion)",
+        "service",
+        help="run one service (capture, features, lookup, fusion)",
         description="Run one service of the pipeline as this process, until Ctrl-C or SIGTERM. "
-                    "Options come from flags, the environment and a TOML file (--config), in that "
-                    "precedence; the file's [NAME] table holds the service's options by flag name.")
+        "Options come from flags, the environment and a TOML file (--config), in that "
+        "precedence; the file's [NAME] table holds the service's options by flag name.",
+    )
     services = parser.add_subparsers(dest="service", metavar="NAME", required=True)
     for name, module_name in SERVICES.items():
         module = importlib.import_module(module_name)
-        sub = services.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0],
-                                  description=module.__doc__)
+        sub = services.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0], description=module.__doc__)
         module.add_options(sub)
         _add_config_option(sub)
         suppress_defaults(sub)
@@ -58,12 +63,18 @@ def _register_service(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _resolve(add_options, args: argparse.Namespace, section: str) -> argparse.Namespace:
-    explicit = {k: v for k, v in vars(args).items() if k not in ("func", "command", "service", "data", "verbose",
-                                                                 "config")}
+    explicit = {
+        k: v for k, v in vars(args).items() if k not in ("func", "command", "service", "data", "verbose", "config")
+    }
     try:
-        return resolve_options(add_options, argparse.Namespace(**explicit), section=section,
-                               config_file=getattr(args, "config", None), shared_options=bus.add_node_options,
-                               sections=(*SERVICES, "router"))
+        return resolve_options(
+            add_options,
+            argparse.Namespace(**explicit),
+            section=section,
+            config_file=getattr(args, "config", None),
+            shared_options=bus.add_node_options,
+            sections=(*SERVICES, "router"),
+        )
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
 
@@ -83,10 +94,12 @@ def run_service(args: argparse.Namespace) -> int:
 
 def _register_router(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "router", help="run a zenoh router (the hub services and clients connect to)",
+        "router",
+        help="run a zenoh router (the hub services and clients connect to)",
         description="A zenoh router (the zenoh library in router mode, no zenohd needed): services in "
-                    "client mode and game clients connect to it. Listens on loopback by default; "
-                    "give --listen tcp/0.0.0.0:7447 for other machines.")
+        "client mode and game clients connect to it. Listens on loopback by default; "
+        "give --listen tcp/0.0.0.0:7447 for other machines.",
+    )
     _add_router_options(parser)
     _add_config_option(parser)
     suppress_defaults(parser)
@@ -108,7 +121,7 @@ def run_router(args: argparse.Namespace) -> int:
         token = session.liveliness().declare_token(bus.alive_key("router", bus.instance_id("router")))
         log.info("zenoh router listening on %s", ", ".join(settings.listen))
         while not stop() and not bus.supervisor_gone():
-            time.sleep(0.2)             # idle until a signal; the router works on zenoh's threads
+            time.sleep(0.2)  # idle until a signal; the router works on zenoh's threads
         token.undeclare()
     return 0
 
@@ -118,46 +131,89 @@ def run_router(args: argparse.Namespace) -> int:
 
 def _register_up(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "up", help="start the whole system: a zenoh router and every service",
+        "up",
+        help="start the whole system: a zenoh router and every service",
         description="Start a zenoh router and the capture, features, lookup and fusion services, each "
-                    "as its own process, for one camera; print where to look; restart a service that "
-                    "dies (with back-off); stop everything on Ctrl-C or SIGTERM. Capture simulates "
-                    "--motion through --camera (default) or streams --recording.")
-    parser.add_argument("--camera", default="sr4000", choices=sorted(CAMERA_PRESETS),
-                        help="simulated camera preset (default sr4000)")
-    parser.add_argument("--motion", default="02_05", metavar="FILE",
-                        help="motion clip to simulate: CMU clip name or .amc/.bvh file (default 02_05)")
+        "as its own process, for one camera; print where to look; restart a service that "
+        "dies (with back-off); stop everything on Ctrl-C or SIGTERM. Capture simulates "
+        "--motion through --camera (default) or streams --recording.",
+    )
+    parser.add_argument(
+        "--camera", default="sr4000", choices=sorted(CAMERA_PRESETS), help="simulated camera preset (default sr4000)"
+    )
+    parser.add_argument(
+        "--motion",
+        default="02_05",
+        metavar="FILE",
+        help="motion clip to simulate: CMU clip name or .amc/.bvh file (default 02_05)",
+    )
     parser.add_argument("--recording", type=Path, metavar="REC.npz", help="stream a recording instead")
-    parser.add_argument("--fps", type=positive_float, default=None,
-                        help="frame rate (default 30 simulated; a recording's own timestamps)")
-    parser.add_argument("--camera-id", default=bus.DEFAULT_CAMERA, metavar="ID",
-                        help=f"camera id in the key expressions (default {bus.DEFAULT_CAMERA})")
-    parser.add_argument("--endpoint", default=bus.DEFAULT_ENDPOINT, metavar="ENDPOINT",
-                        help=f"where the router listens and everything connects (default {bus.DEFAULT_ENDPOINT})")
+    parser.add_argument(
+        "--fps",
+        type=positive_float,
+        default=None,
+        help="frame rate (default 30 simulated; a recording's own timestamps)",
+    )
+    parser.add_argument(
+        "--camera-id",
+        default=bus.DEFAULT_CAMERA,
+        metavar="ID",
+        help=f"camera id in the key expressions (default {bus.DEFAULT_CAMERA})",
+    )
+    parser.add_argument(
+        "--endpoint",
+        default=bus.DEFAULT_ENDPOINT,
+        metavar="ENDPOINT",
+        help=f"where the router listens and everything connects (default {bus.DEFAULT_ENDPOINT})",
+    )
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
-    parser.add_argument("--log-dir", type=Path, metavar="DIR",
-                        help="write each service's output to DIR/NAME.log (default: this terminal)")
-    parser.add_argument("--http-port", type=int, default=GatewaySettings.port, metavar="PORT",
-                        help=f"port of the gateway's HTTP API and viewer on 127.0.0.1 (default {GatewaySettings.port})")
+    parser.add_argument(
+        "--log-dir",
+        type=Path,
+        metavar="DIR",
+        help="write each service's output to DIR/NAME.log (default: this terminal)",
+    )
+    parser.add_argument(
+        "--http-port",
+        type=int,
+        default=GatewaySettings.port,
+        metavar="PORT",
+        help=f"port of the gateway's HTTP API and viewer on 127.0.0.1 (default {GatewaySettings.port})",
+    )
     _add_config_option(parser)
     parser.set_defaults(func=run_up)
 
 
-def up_specs(*, endpoint: str, camera_id: str, capture_args: list[str], db: Path | None = None,
-             config: Path | None = None, data_dir=None, verbose: int = 0,
-             http_port: int = GatewaySettings.port):
+def up_specs(
+    *,
+    endpoint: str,
+    camera_id: str,
+    capture_args: list[str],
+    db: Path | None = None,
+    config: Path | None = None,
+    data_dir=None,
+    verbose: int = 0,
+    http_port: int = GatewaySettings.port,
+):
     """The processes of ``depthpose up``: the router, then the pipeline (capture last)."""
     from depthpose.services.supervisor import ServiceSpec, depthpose_argv
 
     common = ["--connect", endpoint, "--camera-id", camera_id] + (["--config", str(config)] if config else [])
-    per_service = {"features": [], "lookup": ["--db", str(db)] if db else [], "fusion": [],
-                   "capture": [*capture_args, "--wait-for", "features", "fusion"],
-                   "gateway": ["--port", str(http_port)]}
+    per_service = {
+        "features": [],
+        "lookup": ["--db", str(db)] if db else [],
+        "fusion": [],
+        "capture": [*capture_args, "--wait-for", "features", "fusion"],
+        "gateway": ["--port", str(http_port)],
+    }
     router = ["router", "--listen", endpoint] + (["--config", str(config)] if config else [])
     specs = [ServiceSpec("router", depthpose_argv(*router, data_dir=data_dir, verbose=verbose))]
     for name in ("features", "lookup", "fusion", "gateway", "capture"):
-        specs.append(ServiceSpec(name, depthpose_argv("service", name, *common, *per_service[name],
-                                                      data_dir=data_dir, verbose=verbose)))
+        specs.append(
+            ServiceSpec(
+                name, depthpose_argv("service", name, *common, *per_service[name], data_dir=data_dir, verbose=verbose)
+            )
+        )
     return specs
 
 
@@ -183,19 +239,30 @@ def run_up(args: argparse.Namespace) -> int:
     rate = f"{args.fps:g} fps" if args.fps else ("30 fps" if args.recording is None else "its own frame rate")
     if not 1 <= args.http_port <= 65535:
         raise CommandError(f"--http-port must be 1-65535, got {args.http_port}")
-    specs = up_specs(endpoint=args.endpoint, camera_id=args.camera_id, capture_args=capture_args, db=args.db,
-                     config=args.config, data_dir=args.data, verbose=args.verbose, http_port=args.http_port)
+    specs = up_specs(
+        endpoint=args.endpoint,
+        camera_id=args.camera_id,
+        capture_args=capture_args,
+        db=args.db,
+        config=args.config,
+        data_dir=args.data,
+        verbose=args.verbose,
+        http_port=args.http_port,
+    )
     logging.getLogger("depthpose.services.supervisor").setLevel(logging.INFO)
     stop = StopFlag()
     cam = args.camera_id
-    print(f"depthpose up: camera {cam}, {source} at {rate}\n"
-          f"  router    {args.endpoint}  (zenoh; clients connect here in client mode)\n"
-          f"  poses     {bus.pose_key(cam)}  (msgpack, fields in docs/messages.md)\n"
-          f"  metrics   {bus.metrics_key(cam)}  (published every second, also queryable)\n"
-          f"  services  {bus.alive_key()}  (liveliness tokens)\n"
-          f"  viewer    http://127.0.0.1:{args.http_port}/  (HTTP API under /api/v1, docs at /docs)\n"
-          f"  watch     depthpose watch --connect {args.endpoint}\n"
-          "Ctrl-C stops everything.", flush=True)
+    print(
+        f"depthpose up: camera {cam}, {source} at {rate}\n"
+        f"  router    {args.endpoint}  (zenoh; clients connect here in client mode)\n"
+        f"  poses     {bus.pose_key(cam)}  (msgpack, fields in docs/messages.md)\n"
+        f"  metrics   {bus.metrics_key(cam)}  (published every second, also queryable)\n"
+        f"  services  {bus.alive_key()}  (liveliness tokens)\n"
+        f"  viewer    http://127.0.0.1:{args.http_port}/  (HTTP API under /api/v1, docs at /docs)\n"
+        f"  watch     depthpose watch --connect {args.endpoint}\n"
+        "Ctrl-C stops everything.",
+        flush=True,
+    )
     supervisor = Supervisor(specs, log_dir=args.log_dir)
     supervisor.start()
     try:
@@ -203,6 +270,9 @@ def run_up(args: argparse.Namespace) -> int:
     finally:
         supervisor.stop()
     restarts = {k: v for k, v in supervisor.restarts.items() if v}
-    print("depthpose up: stopped" + (f"; restarts: {', '.join(f'{k} {v}' for k, v in restarts.items())}"
-                                     if restarts else ""), flush=True)
+    print(
+        "depthpose up: stopped"
+        + (f"; restarts: {', '.join(f'{k} {v}' for k, v in restarts.items())}" if restarts else ""),
+        flush=True,
+    )
     return 0

@@ -42,7 +42,7 @@ class FeaturesSettings:
     """Options of the features service."""
 
     node: bus.NodeSettings = bus.NodeSettings()
-    downsample: int | None = None         # None: default_downsample of the frame width
+    downsample: int | None = None  # None: default_downsample of the frame width
 
     def __post_init__(self) -> None:
         if self.downsample is not None and self.downsample < 1:
@@ -86,8 +86,13 @@ class FeaturesNode(bus.ServiceNode):
         t = time.perf_counter()
         features = extractor.extract(frame.depth, frame.intrinsics, background)
         self.timings.add("features", (time.perf_counter() - t) * 1e3)
-        self._features_pub.put(encode(features_to_message(features, camera=self.camera, stream=frame.stream,
-                                                          seq=frame.seq, t_capture_ns=frame.t_capture_ns)))
+        self._features_pub.put(
+            encode(
+                features_to_message(
+                    features, camera=self.camera, stream=frame.stream, seq=frame.seq, t_capture_ns=frame.t_capture_ns
+                )
+            )
+        )
         self.counters.add("published")
 
     def _background_for(self, frame: FrameMessage) -> tuple[bool, np.ndarray | None]:
@@ -102,15 +107,23 @@ class FeaturesNode(bus.ServiceNode):
         if self._background is None or self._background.background_id != frame.background_id:
             self._background = self._query_background(frame.background_id) or self._background
         if self._background is None or self._background.background_id != frame.background_id:
-            log.warning("features[%s]: frame %d needs background %d, which capture does not serve; dropped",
-                        self.camera, frame.seq, frame.background_id)
+            log.warning(
+                "features[%s]: frame %d needs background %d, which capture does not serve; dropped",
+                self.camera,
+                frame.seq,
+                frame.background_id,
+            )
             self.counters.add("frame_no_background")
             return False, None
         if self._background.depth.shape != frame.depth.shape:
             self.counters.add("frame_rejected")
             self.counters.reject("array")
-            log.warning("features[%s]: background %s does not fit frame %s", self.camera,
-                        self._background.depth.shape, frame.depth.shape)
+            log.warning(
+                "features[%s]: background %s does not fit frame %s",
+                self.camera,
+                self._background.depth.shape,
+                frame.depth.shape,
+            )
             return False, None
         return True, self._background.depth
 
@@ -130,8 +143,13 @@ class FeaturesNode(bus.ServiceNode):
 
 def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
-    parser.add_argument("--downsample", type=int, default=None, metavar="K",
-                        help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)")
+    parser.add_argument(
+        "--downsample",
+        type=int,
+        default=None,
+        metavar="K",
+        help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)",
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> FeaturesSettings:

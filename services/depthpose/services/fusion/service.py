@@ -60,25 +60,26 @@ class FusionSettings:
 class FusionNode(bus.ServiceNode):
     service = NAME
 
-    def __init__(self, session: zenoh.Session, settings: FusionSettings, body: BodyModel,
-                 params: TrackerParams = TrackerParams()) -> None:
+    def __init__(
+        self, session: zenoh.Session, settings: FusionSettings, body: BodyModel, params: TrackerParams = TrackerParams()
+    ) -> None:
         super().__init__(session, settings.node)
         self.hypothesis_timeout_s = settings.hypothesis_timeout_ms / 1e3
         self.fusion = Fusion(body, params)
-        self._rest = DatabaseLookup(body, None, params)       # the start pose without a database
+        self._rest = DatabaseLookup(body, None, params)  # the start pose without a database
         self._features = self.inbox(bus.features_key(self.camera), "features")
         self._hypotheses = self.inbox(bus.hypothesis_key(self.camera), "hypothesis", capacity=HYPOTHESIS_BACKLOG)
         self._lookups = bus.AliveSet(self, "lookup", self.camera)
         self._pose_pub = self.publisher(bus.pose_key(self.camera))
         self._previous: Pose | None = None
         self._stream: int | None = None
-        self._pending: dict[int, HypothesisMessage] = {}      # seq -> hypothesis of the current stream
-        self._next_seq = 0                                    # hypotheses of earlier frames are stale
+        self._pending: dict[int, HypothesisMessage] = {}  # seq -> hypothesis of the current stream
+        self._next_seq = 0  # hypotheses of earlier frames are stale
 
     def step(self, timeout: float) -> None:
         payload = self._features.take(timeout)
         if payload is None:
-            for early in self._hypotheses.take_all():      # validated and counted while idle too
+            for early in self._hypotheses.take_all():  # validated and counted while idle too
                 self._keep(early, self._next_seq)
             return
         message = self.decode(payload, FeaturesMessage, "features")
@@ -114,8 +115,9 @@ class FusionNode(bus.ServiceNode):
         timings["total"] = sum(timings.values())
         timings["hypothesis_wait"] = wait_ms
         t_pose_ns = time.time_ns()
-        pose = estimate_to_message(message, estimate, carried=carry is not None, local_only=local_only,
-                                   t_pose_ns=t_pose_ns, timings_ms=timings)
+        pose = estimate_to_message(
+            message, estimate, carried=carry is not None, local_only=local_only, t_pose_ns=t_pose_ns, timings_ms=timings
+        )
         self._pose_pub.put(encode(pose))
         self.counters.add("published")
         self.timings.add("latency", pose.latency_ms)
@@ -164,14 +166,20 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     d = FusionSettings()
     parser.add_argument("--mesh", default=d.mesh, choices=MESHES, help=f"tracking body model (default {d.mesh})")
-    parser.add_argument("--hypothesis-timeout-ms", type=float, default=d.hypothesis_timeout_ms, metavar="MS",
-                        help="wait this long for the database hypothesis while a lookup is alive "
-                             f"(default {d.hypothesis_timeout_ms:g})")
+    parser.add_argument(
+        "--hypothesis-timeout-ms",
+        type=float,
+        default=d.hypothesis_timeout_ms,
+        metavar="MS",
+        help="wait this long for the database hypothesis while a lookup is alive "
+        f"(default {d.hypothesis_timeout_ms:g})",
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> FusionSettings:
-    return FusionSettings(node=bus.node_settings(ns), mesh=ns.mesh, hypothesis_timeout_ms=ns.hypothesis_timeout_ms,
-                          data_dir=data_dir)
+    return FusionSettings(
+        node=bus.node_settings(ns), mesh=ns.mesh, hypothesis_timeout_ms=ns.hypothesis_timeout_ms, data_dir=data_dir
+    )
 
 
 def main(settings: FusionSettings) -> int:

@@ -33,9 +33,14 @@ def create_app(settings: GatewaySettings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        state = GatewayState(settings.node.bus, camera=settings.node.camera, require=settings.require,
-                             depth_preview=settings.depth_preview, window=settings.window,
-                             websocket_queue=settings.websocket_queue)
+        state = GatewayState(
+            settings.node.bus,
+            camera=settings.node.camera,
+            require=settings.require,
+            depth_preview=settings.depth_preview,
+            window=settings.window,
+            websocket_queue=settings.websocket_queue,
+        )
         app.state.gateway = state
         threading.Thread(target=state.connect, name="zenoh-open", daemon=True).start()
         try:

@@ -60,7 +60,8 @@ class StageMetrics(BaseModel):
     fps: float | None = Field(description="published per second between the last two metrics messages")
     latency_ms: Percentiles | None = Field(
         description="processing time per frame, from the per-stage timings of the last poses; "
-                    "null for capture and before any pose")
+        "null for capture and before any pose"
+    )
     received: dict[str, int] = Field(description="messages received per input")
     dropped: int = Field(description="input messages dropped unprocessed (newest wins)")
     rejected: int = Field(description="input messages rejected as invalid")
@@ -68,7 +69,8 @@ class StageMetrics(BaseModel):
     counters: dict[str, int] = Field(description="every counter the service reports")
     reported_timings_ms: dict[str, dict[str, float]] = Field(
         description="the service's own timing summaries (n, p50, p99 over its window), per instance "
-                    "merged by taking the largest")
+        "merged by taking the largest"
+    )
 
 
 class CameraMetrics(BaseModel):
@@ -108,7 +110,8 @@ class Health(BaseModel):
     zenoh: Literal["connecting", "connected", "disconnected"]
     required: list[str] = Field(description="services every camera needs")
     cameras: list[CameraHealth] = Field(
-        description="the configured camera and every camera with a live pipeline service")
+        description="the configured camera and every camera with a live pipeline service"
+    )
     instances: list[ServiceInstance]
     problems: list[str] = Field(description="why the status is not ok; empty when it is")
 

@@ -34,28 +34,57 @@ SUPERVISOR_CHECK_S = 0.5
 
 def add_options(parser: argparse.ArgumentParser) -> None:
     d = GatewaySettings()
-    parser.add_argument("--camera-id", default=bus.DEFAULT_CAMERA, metavar="ID",
-                        help=f"the camera /health expects (default {bus.DEFAULT_CAMERA}); every camera on the "
-                             "network is served")
+    parser.add_argument(
+        "--camera-id",
+        default=bus.DEFAULT_CAMERA,
+        metavar="ID",
+        help=f"the camera /health expects (default {bus.DEFAULT_CAMERA}); every camera on the network is served",
+    )
     http = parser.add_argument_group("http")
     http.add_argument("--host", default=d.host, help=f"address to listen on (default {d.host})")
     http.add_argument("--port", type=int, default=d.port, help=f"port to listen on (default {d.port})")
-    http.add_argument("--require", nargs="*", choices=PIPELINE, default=list(d.require), metavar="SERVICE",
-                      help=f"services /health needs for each camera (default: {' '.join(d.require)})")
-    http.add_argument("--depth-preview", action=argparse.BooleanOptionalAction, default=d.depth_preview,
-                      help="subscribe to the depth frames to serve depth.png (default on)")
-    http.add_argument("--window", type=int, default=d.window, metavar="N",
-                      help=f"latency percentiles over the last N poses (default {d.window})")
-    http.add_argument("--websocket-queue", type=int, default=d.websocket_queue, metavar="N",
-                      help=f"poses a WebSocket client may fall behind by before losing the oldest "
-                           f"(default {d.websocket_queue})")
+    http.add_argument(
+        "--require",
+        nargs="*",
+        choices=PIPELINE,
+        default=list(d.require),
+        metavar="SERVICE",
+        help=f"services /health needs for each camera (default: {' '.join(d.require)})",
+    )
+    http.add_argument(
+        "--depth-preview",
+        action=argparse.BooleanOptionalAction,
+        default=d.depth_preview,
+        help="subscribe to the depth frames to serve depth.png (default on)",
+    )
+    http.add_argument(
+        "--window",
+        type=int,
+        default=d.window,
+        metavar="N",
+        help=f"latency percentiles over the last N poses (default {d.window})",
+    )
+    http.add_argument(
+        "--websocket-queue",
+        type=int,
+        default=d.websocket_queue,
+        metavar="N",
+        help=f"poses a WebSocket client may fall behind by before losing the oldest (default {d.websocket_queue})",
+    )
     bus.add_bus_options(parser)
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> GatewaySettings:
     node = bus.NodeSettings(bus=bus.bus_settings(ns), camera=ns.camera_id)
-    return GatewaySettings(node=node, host=ns.host, port=ns.port, require=tuple(ns.require),
-                           depth_preview=ns.depth_preview, window=ns.window, websocket_queue=ns.websocket_queue)
+    return GatewaySettings(
+        node=node,
+        host=ns.host,
+        port=ns.port,
+        require=tuple(ns.require),
+        depth_preview=ns.depth_preview,
+        window=ns.window,
+        websocket_queue=ns.websocket_queue,
+    )
 
 
 def main(settings: GatewaySettings) -> int:
@@ -64,8 +93,15 @@ def main(settings: GatewaySettings) -> int:
 
     from depthpose.services.gateway.app import create_app
 
-    config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port, log_config=None,
-                            access_log=False, lifespan="on", ws="websockets-sansio")
+    config = uvicorn.Config(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_config=None,
+        access_log=False,
+        lifespan="on",
+        ws="websockets-sansio",
+    )
     server = uvicorn.Server(config)
 
     def watch_supervisor() -> None:
@@ -82,7 +118,7 @@ def main(settings: GatewaySettings) -> int:
     previous = {s: signal.signal(s, lambda signum, frame: None) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         server.run()
-    except SystemExit as exc:           # uvicorn exits when it cannot bind
+    except SystemExit as exc:  # uvicorn exits when it cannot bind
         return int(exc.code or 1)
     finally:
         for s, handler in previous.items():

@@ -18,13 +18,13 @@ PIPELINE: tuple[str, ...] = ("capture", "features", "lookup", "fusion")
 class GatewaySettings:
     """Options of the gateway (flags of the same names)."""
 
-    node: bus.NodeSettings = bus.NodeSettings()     # zenoh, and the camera /health expects
-    host: str = "127.0.0.1"                         # loopback only by default
+    node: bus.NodeSettings = bus.NodeSettings()  # zenoh, and the camera /health expects
+    host: str = "127.0.0.1"  # loopback only by default
     port: int = 8000
-    require: tuple[str, ...] = PIPELINE             # services /health needs per camera
-    depth_preview: bool = True                      # subscribe to the depth frames for depth.png
-    window: int = 300                               # poses the latency percentiles are taken over
-    websocket_queue: int = 64                       # poses a WebSocket client may fall behind by
+    require: tuple[str, ...] = PIPELINE  # services /health needs per camera
+    depth_preview: bool = True  # subscribe to the depth frames for depth.png
+    window: int = 300  # poses the latency percentiles are taken over
+    websocket_queue: int = 64  # poses a WebSocket client may fall behind by
 
     def __post_init__(self) -> None:
         if not self.host:

@@ -97,7 +97,7 @@ class PoseListener:
         """Queue a pose (any thread)."""
         try:
             self._loop.call_soon_threadsafe(self._put, text)
-        except RuntimeError:            # the event loop is closed: the server stops
+        except RuntimeError:  # the event loop is closed: the server stops
             pass
 
     def _put(self, text: str) -> None:
@@ -124,8 +124,8 @@ class _Camera:
     stage_ms: dict[str, collections.deque] = field(init=False)
     frame: bytes | None = None
     frame_at: float = 0.0
-    decoded: tuple[bytes, FrameMessage] | None = None     # (a frame payload, its message)
-    png: tuple[bytes, bytes] | None = None                 # (a frame payload, its PNG)
+    decoded: tuple[bytes, FrameMessage] | None = None  # (a frame payload, its message)
+    png: tuple[bytes, bytes] | None = None  # (a frame payload, its PNG)
 
     def __post_init__(self) -> None:
         self.latency = collections.deque(maxlen=self.window)
@@ -158,8 +158,9 @@ class _Reported:
     def fps(self) -> float | None:
         published = self.latest.counters.get("published", 0)
         if self.previous is not None and self.latest.uptime_s > self.previous.uptime_s:
-            return ((published - self.previous.counters.get("published", 0))
-                    / (self.latest.uptime_s - self.previous.uptime_s))
+            return (published - self.previous.counters.get("published", 0)) / (
+                self.latest.uptime_s - self.previous.uptime_s
+            )
         return published / self.latest.uptime_s if self.latest.uptime_s > 0 else None
 
 
@@ -182,9 +183,16 @@ class GatewayState:
         Poses a WebSocket client may fall behind by.
     """
 
-    def __init__(self, bus_settings: bus.BusSettings, *, camera: str = bus.DEFAULT_CAMERA,
-                 require: tuple[str, ...] = PIPELINE, depth_preview: bool = True, window: int = 300,
-                 websocket_queue: int = 64) -> None:
+    def __init__(
+        self,
+        bus_settings: bus.BusSettings,
+        *,
+        camera: str = bus.DEFAULT_CAMERA,
+        require: tuple[str, ...] = PIPELINE,
+        depth_preview: bool = True,
+        window: int = 300,
+        websocket_queue: int = 64,
+    ) -> None:
         self.bus_settings = bus_settings
         self.camera = bus.check_camera_id(camera)
         self.require = tuple(require)
@@ -197,7 +205,7 @@ class GatewayState:
         self._closed = False
         self._cameras: dict[str, _Camera] = {}
         self._alive: set[tuple[str, str]] = set()
-        self._reported: dict[tuple[str, str, str], _Reported] = {}     # (camera, service, instance)
+        self._reported: dict[tuple[str, str, str], _Reported] = {}  # (camera, service, instance)
         self._listeners: set[PoseListener] = set()
         self._rejected: collections.Counter[str] = collections.Counter()
         self._websocket_dropped = 0
@@ -211,7 +219,7 @@ class GatewayState:
         """Open the session (waits for the router) and declare the subscriptions."""
         try:
             session = bus.open_session(self.bus_settings)
-        except Exception as exc:         # a bad zenoh config file, an endpoint zenoh refuses
+        except Exception as exc:  # a bad zenoh config file, an endpoint zenoh refuses
             log.exception("gateway: cannot open the zenoh session")
             self.open_error = f"{type(exc).__name__}: {exc}"
             return
@@ -232,7 +240,7 @@ class GatewayState:
             # Last: the token tells that every subscription is in place.
             declared.append(session.liveliness().declare_token(self.token_key))
         except zenoh.ZError:
-            if self._closed:            # closed while declaring: the session is gone
+            if self._closed:  # closed while declaring: the session is gone
                 return
             raise
         self._declared = declared
@@ -287,8 +295,9 @@ class GatewayState:
             message = decode(sample.payload.to_bytes(), MetricsMessage)
             bus.check_camera_id(message.camera)
         except (MessageError, ValueError) as exc:
-            self._reject("metrics", exc if isinstance(exc, MessageError) else MessageError("field", str(exc)),
-                         sample.key_expr)
+            self._reject(
+                "metrics", exc if isinstance(exc, MessageError) else MessageError("field", str(exc)), sample.key_expr
+            )
             return
         key = (message.camera, message.service, message.instance)
         with self._lock:
@@ -346,8 +355,7 @@ class GatewayState:
     def cameras(self) -> list[str]:
         """Every camera known: the expected one, those with live services, poses or frames."""
         with self._lock:
-            return sorted({self.camera, *self._alive_by_camera(), *self._cameras,
-                           *(k[0] for k in self._reported)})
+            return sorted({self.camera, *self._alive_by_camera(), *self._cameras, *(k[0] for k in self._reported)})
 
     def camera_info(self, camera: str) -> schemas.CameraInfo:
         """What is known of ``camera``; KeyError when it is not known."""
@@ -360,10 +368,15 @@ class GatewayState:
             latest = entry.latest if entry else None
             depth = self._depth_info(entry, now) if entry else None
             return schemas.CameraInfo(
-                camera=camera, services=dict(sorted(alive.items())), poses=entry.poses if entry else 0,
-                pose_fps=entry.fps(now) if entry else None, last_seq=latest.seq if latest else None,
+                camera=camera,
+                services=dict(sorted(alive.items())),
+                poses=entry.poses if entry else 0,
+                pose_fps=entry.fps(now) if entry else None,
+                last_seq=latest.seq if latest else None,
                 last_pose_age_s=now - entry.latest_at if latest else None,
-                has_person=latest.has_person if latest else None, depth=depth)
+                has_person=latest.has_person if latest else None,
+                depth=depth,
+            )
 
     def latest_pose(self, camera: str) -> tuple[SkeletonPose | None, str | None]:
         """The newest pose of ``camera`` and its JSON (None, None before the first one)."""
@@ -383,8 +396,9 @@ class GatewayState:
         if entry.frame is None:
             return None
         frame = entry.decoded[1]
-        return schemas.DepthInfo(width=frame.intrinsics.width, height=frame.intrinsics.height, seq=frame.seq,
-                                 age_s=now - entry.frame_at)
+        return schemas.DepthInfo(
+            width=frame.intrinsics.width, height=frame.intrinsics.height, seq=frame.seq, age_s=now - entry.frame_at
+        )
 
     def depth_png(self, camera: str) -> tuple[bytes, schemas.DepthInfo] | None:
         """The newest depth frame of ``camera`` as a colour-mapped PNG (None before one came).
@@ -413,19 +427,27 @@ class GatewayState:
             report = []
             for camera in cameras:
                 entry = self._cameras.get(camera)
-                stages = [self._stage(camera, service, alive.get(camera, {}).get(service, 0), entry)
-                          for service in PIPELINE]
-                report.append(schemas.CameraMetrics(
-                    camera=camera, stages=stages, poses=entry.poses if entry else 0,
-                    pose_fps=entry.fps(now) if entry else None,
-                    latency_ms=percentiles(entry.latency) if entry else None))
+                stages = [
+                    self._stage(camera, service, alive.get(camera, {}).get(service, 0), entry) for service in PIPELINE
+                ]
+                report.append(
+                    schemas.CameraMetrics(
+                        camera=camera,
+                        stages=stages,
+                        poses=entry.poses if entry else 0,
+                        pose_fps=entry.fps(now) if entry else None,
+                        latency_ms=percentiles(entry.latency) if entry else None,
+                    )
+                )
             dropped = self._websocket_dropped + sum(lst.dropped for lst in self._listeners)
             rejected = dict(self._rejected)
             if self._poses is not None and self._poses.stats["rejected"]:
                 rejected["pose"] = self._poses.stats["rejected"]
-            gateway = schemas.GatewayMetrics(rejected=dict(sorted(rejected.items())),
-                                             websocket_clients=len(self._listeners),
-                                             websocket_dropped=dropped)
+            gateway = schemas.GatewayMetrics(
+                rejected=dict(sorted(rejected.items())),
+                websocket_clients=len(self._listeners),
+                websocket_dropped=dropped,
+            )
         return schemas.MetricsReport(window=self.window, cameras=report, gateway=gateway)
 
     def _stage(self, camera: str, service: str, instances: int, entry: _Camera | None) -> schemas.StageMetrics:
@@ -443,32 +465,53 @@ class GatewayState:
                     merged[k] = max(merged.get(k, -math.inf), v)
             rates.append(r.fps())
         known_rates = [f for f in rates if f is not None]
-        received = {name.removesuffix("_received"): n for name, n in sorted(counters.items())
-                    if name.endswith("_received")}
+        received = {
+            name.removesuffix("_received"): n for name, n in sorted(counters.items()) if name.endswith("_received")
+        }
         latency = percentiles(entry.stage_ms[service]) if entry and service in STAGE_TIMINGS else None
         return schemas.StageMetrics(
-            service=service, instances=instances, reporting=len(reported), frames=counters.get("published", 0),
-            fps=sum(known_rates) if known_rates else None, latency_ms=latency, received=received,
+            service=service,
+            instances=instances,
+            reporting=len(reported),
+            frames=counters.get("published", 0),
+            fps=sum(known_rates) if known_rates else None,
+            latency_ms=latency,
+            received=received,
             dropped=sum(n for name, n in counters.items() if name.endswith("_dropped")),
-            rejected=sum(reasons.values()), rejected_by_reason=dict(sorted(reasons.items())),
-            counters=dict(sorted(counters.items())), reported_timings_ms=timings)
+            rejected=sum(reasons.values()),
+            rejected_by_reason=dict(sorted(reasons.items())),
+            counters=dict(sorted(counters.items())),
+            reported_timings_ms=timings,
+        )
 
     def health(self) -> schemas.Health:
         """Whether every required service has a live instance for every camera that should run."""
         status = self.zenoh_status()
         with self._lock:
             alive = self._alive_by_camera()
-            instances = [schemas.ServiceInstance(service=s, instance=i, camera=instance_camera(s, i))
-                         for s, i in sorted(self._alive)]
-        problems = [] if status == "connected" else [f"zenoh session {status}"
-                                                     + (f" ({self.open_error})" if self.open_error else "")]
+            instances = [
+                schemas.ServiceInstance(service=s, instance=i, camera=instance_camera(s, i))
+                for s, i in sorted(self._alive)
+            ]
+        problems = (
+            []
+            if status == "connected"
+            else [f"zenoh session {status}" + (f" ({self.open_error})" if self.open_error else "")]
+        )
         cameras = []
-        for camera in sorted({self.camera} | {c for c, counts in alive.items() if any(
-                counts.get(s) for s in PIPELINE)}):
+        for camera in sorted(
+            {self.camera} | {c for c, counts in alive.items() if any(counts.get(s) for s in PIPELINE)}
+        ):
             counts = alive.get(camera, collections.Counter())
             missing = [s for s in self.require if not counts.get(s)]
             if missing:
                 problems.append(f"camera {camera}: no live {', '.join(missing)} service")
             cameras.append(schemas.CameraHealth(camera=camera, alive=dict(sorted(counts.items())), missing=missing))
-        return schemas.Health(status="unavailable" if problems else "ok", zenoh=status, required=list(self.require),
-                              cameras=cameras, instances=instances, problems=problems)
+        return schemas.Health(
+            status="unavailable" if problems else "ok",
+            zenoh=status,
+            required=list(self.require),
+            cameras=cameras,
+            instances=instances,
+            problems=problems,
+        )

@@ -37,8 +37,8 @@ class LookupSettings:
     """Options of the lookup service."""
 
     node: bus.NodeSettings = bus.NodeSettings()
-    db: Path | None = None                # None: the default database (built on first use)
-    mesh: str = "male1591"                # the tracking body model
+    db: Path | None = None  # None: the default database (built on first use)
+    mesh: str = "male1591"  # the tracking body model
     #: The previous final pose is followed when it is at most this many frames older than the
     #: frame looked up (1: only the frame just before, as in process; the pipeline runs a frame
     #: or two ahead of fusion when frames come fast).
@@ -55,8 +55,14 @@ class LookupSettings:
 class LookupNode(bus.ServiceNode):
     service = NAME
 
-    def __init__(self, session: zenoh.Session, settings: LookupSettings, body: BodyModel,
-                 database: PoseDatabase, params: TrackerParams = TrackerParams()) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        settings: LookupSettings,
+        body: BodyModel,
+        database: PoseDatabase,
+        params: TrackerParams = TrackerParams(),
+    ) -> None:
         super().__init__(session, settings.node)
         self.follow_max_age = settings.follow_max_age
         self.lookup = DatabaseLookup(body, database, params)
@@ -81,9 +87,19 @@ class LookupNode(bus.ServiceNode):
         pose = self.lookup.hypothesis(features_from_message(message), previous)
         lookup_ms = (time.perf_counter() - t) * 1e3
         self.timings.add("lookup", lookup_ms)
-        self._hypothesis_pub.put(encode(HypothesisMessage(
-            camera=self.camera, stream=message.stream, seq=message.seq, t_capture_ns=message.t_capture_ns,
-            pose=pose_to_wire(pose), previous_seq=previous_seq, lookup_ms=lookup_ms)))
+        self._hypothesis_pub.put(
+            encode(
+                HypothesisMessage(
+                    camera=self.camera,
+                    stream=message.stream,
+                    seq=message.seq,
+                    t_capture_ns=message.t_capture_ns,
+                    pose=pose_to_wire(pose),
+                    previous_seq=previous_seq,
+                    lookup_ms=lookup_ms,
+                )
+            )
+        )
         self.counters.add("published")
 
     def _follow(self) -> None:
@@ -96,8 +112,11 @@ class LookupNode(bus.ServiceNode):
     def _previous_for(self, message: FeaturesMessage) -> tuple[Pose | None, int]:
         """The carried pose of a recent earlier frame of the same stream, and its seq (-1: none)."""
         last = self._last_pose
-        if (last is None or last.stream != message.stream
-                or not message.seq - self.follow_max_age <= last.seq < message.seq):
+        if (
+            last is None
+            or last.stream != message.stream
+            or not message.seq - self.follow_max_age <= last.seq < message.seq
+        ):
             if last is not None and last.stream == message.stream:
                 self.counters.add("previous_too_old")
             return None, -1
@@ -109,16 +128,27 @@ class LookupNode(bus.ServiceNode):
 def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     d = LookupSettings()
-    parser.add_argument("--db", type=Path, default=None, metavar="DB",
-                        help="pose database (default: the default database, built on first use)")
+    parser.add_argument(
+        "--db",
+        type=Path,
+        default=None,
+        metavar="DB",
+        help="pose database (default: the default database, built on first use)",
+    )
     parser.add_argument("--mesh", default=d.mesh, choices=MESHES, help=f"tracking body model (default {d.mesh})")
-    parser.add_argument("--follow-max-age", type=int, default=d.follow_max_age, metavar="N",
-                        help=f"follow a final pose at most N frames old (default {d.follow_max_age})")
+    parser.add_argument(
+        "--follow-max-age",
+        type=int,
+        default=d.follow_max_age,
+        metavar="N",
+        help=f"follow a final pose at most N frames old (default {d.follow_max_age})",
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> LookupSettings:
-    return LookupSettings(node=bus.node_settings(ns), db=ns.db, mesh=ns.mesh, follow_max_age=ns.follow_max_age,
-                          data_dir=data_dir)
+    return LookupSettings(
+        node=bus.node_settings(ns), db=ns.db, mesh=ns.mesh, follow_max_age=ns.follow_max_age, data_dir=data_dir
+    )
 
 
 def load_database(path: Path | None, body: BodyModel, data_dir: Path | None) -> PoseDatabase:

@@ -15,8 +15,11 @@ from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResp
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
 
 #: A camera id in a path: 1-64 letters, digits, '_' or '-' (422 otherwise).
-CameraId = Annotated[str, Path(description="camera id: 1-64 letters, digits, '_' or '-'", max_length=64),
-                     AfterValidator(bus.check_camera_id)]
+CameraId = Annotated[
+    str,
+    Path(description="camera id: 1-64 letters, digits, '_' or '-'", max_length=64),
+    AfterValidator(bus.check_camera_id),
+]
 
 #: Seconds a client should wait before asking again for what is not there yet.
 RETRY_AFTER_S = 1
@@ -37,8 +40,7 @@ def list_cameras(state: StateDep) -> CameraList:
     return CameraList(cameras=[state.camera_info(c) for c in state.cameras()])
 
 
-@router.get("/{camera}", response_model=CameraInfo, responses={404: {"model": ErrorResponse}},
-            summary="One camera")
+@router.get("/{camera}", response_model=CameraInfo, responses={404: {"model": ErrorResponse}}, summary="One camera")
 def get_camera(camera: CameraId, state: StateDep) -> CameraInfo:
     try:
         return state.camera_info(camera)
@@ -46,31 +48,48 @@ def get_camera(camera: CameraId, state: StateDep) -> CameraInfo:
         raise _unknown(state, camera) from None
 
 
-@router.get("/{camera}/pose", response_model=SkeletonPose, summary="The latest pose of a camera",
-            responses={404: {"model": ErrorResponse, "description": "unknown camera"},
-                       503: {"model": ErrorResponse, "description": "no pose yet (retry after Retry-After s)"}})
+@router.get(
+    "/{camera}/pose",
+    response_model=SkeletonPose,
+    summary="The latest pose of a camera",
+    responses={
+        404: {"model": ErrorResponse, "description": "unknown camera"},
+        503: {"model": ErrorResponse, "description": "no pose yet (retry after Retry-After s)"},
+    },
+)
 def get_pose(camera: CameraId, state: StateDep) -> Response:
     """The newest pose, the same JSON as a WebSocket message of ``/ws/pose``."""
     _, text = state.latest_pose(camera)
     if text is None:
         if camera not in state.cameras():
             raise _unknown(state, camera)
-        raise _not_yet("no_pose_yet", f"camera {camera!r} has no pose yet (services: "
-                                      f"{', '.join(state.camera_info(camera).services) or 'none alive'})")
+        raise _not_yet(
+            "no_pose_yet",
+            f"camera {camera!r} has no pose yet (services: "
+            f"{', '.join(state.camera_info(camera).services) or 'none alive'})",
+        )
     return Response(text, media_type="application/json")
 
 
-@router.get("/{camera}/depth.png", summary="The latest depth frame as a picture",
-            responses={200: {"content": {"image/png": {}}, "description": "colour-mapped depth: near red, "
-                                                                           "far blue, no reading black"},
-                       404: {"model": ErrorResponse}, 503: {"model": ErrorResponse}},
-            response_class=Response)
+@router.get(
+    "/{camera}/depth.png",
+    summary="The latest depth frame as a picture",
+    responses={
+        200: {"content": {"image/png": {}}, "description": "colour-mapped depth: near red, far blue, no reading black"},
+        404: {"model": ErrorResponse},
+        503: {"model": ErrorResponse},
+    },
+    response_class=Response,
+)
 def get_depth_png(camera: CameraId, state: StateDep) -> Response:
     found = state.depth_png(camera)
     if found is None:
         if camera not in state.cameras():
             raise _unknown(state, camera)
-        raise _not_yet("no_frame_yet", f"camera {camera!r} has no depth frame yet"
-                                       + ("" if state.depth_preview else " (the gateway runs without depth preview)"))
+        raise _not_yet(
+            "no_frame_yet",
+            f"camera {camera!r} has no depth frame yet"
+            + ("" if state.depth_preview else " (the gateway runs without depth preview)"),
+        )
     png, info = found
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store", "X-Frame-Seq": str(info.seq)})

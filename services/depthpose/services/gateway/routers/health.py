@@ -11,8 +11,12 @@ from depthpose.services.gateway.schemas import Health
 router = APIRouter(tags=["health"])
 
 
-@router.get("/health", response_model=Health, summary="Service health",
-            responses={503: {"model": Health, "description": "a required service is missing or zenoh is down"}})
+@router.get(
+    "/health",
+    response_model=Health,
+    summary="Service health",
+    responses={503: {"model": Health, "description": "a required service is missing or zenoh is down"}},
+)
 def get_health(state: StateDep) -> JSONResponse:
     """200 when the zenoh session is connected and every required service has a live instance
     for the configured camera and every camera with a live pipeline service; 503 otherwise,

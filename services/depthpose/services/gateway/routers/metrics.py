@@ -25,8 +25,12 @@ def get_metrics(state: StateDep) -> MetricsReport:
     return state.metrics()
 
 
-@router.get("/metrics", response_class=PlainTextResponse, summary="Prometheus exposition",
-            responses={200: {"content": {PROMETHEUS_CONTENT_TYPE: {}}}})
+@router.get(
+    "/metrics",
+    response_class=PlainTextResponse,
+    summary="Prometheus exposition",
+    responses={200: {"content": {PROMETHEUS_CONTENT_TYPE: {}}}},
+)
 def get_prometheus(state: StateDep) -> PlainTextResponse:
     return PlainTextResponse(render_prometheus(state.metrics(), state.health()), media_type=PROMETHEUS_CONTENT_TYPE)
 
@@ -73,38 +77,74 @@ def render_prometheus(report: MetricsReport, health: Health) -> str:
     """The Prometheus text exposition of a metrics report and the health."""
     out = _Exposition()
     out.add("depthpose_up", "gauge", "1 when /health is ok", 1.0 if health.status == "ok" else 0.0)
-    out.add("depthpose_zenoh_connected", "gauge", "1 when the gateway's zenoh session is connected",
-            1.0 if health.zenoh == "connected" else 0.0)
+    out.add(
+        "depthpose_zenoh_connected",
+        "gauge",
+        "1 when the gateway's zenoh session is connected",
+        1.0 if health.zenoh == "connected" else 0.0,
+    )
     for camera in report.cameras:
         c = camera.camera
         out.add("depthpose_poses_total", "counter", "poses the gateway received", camera.poses, camera=c)
         out.add("depthpose_pose_fps", "gauge", "poses per second over the last seconds", camera.pose_fps, camera=c)
-        out.quantiles("depthpose_pose_latency_ms", "capture-to-pose latency over the last poses, ms",
-                      camera.latency_ms, camera=c)
+        out.quantiles(
+            "depthpose_pose_latency_ms", "capture-to-pose latency over the last poses, ms", camera.latency_ms, camera=c
+        )
         for stage in camera.stages:
             labels = {"camera": c, "service": stage.service}
-            out.add("depthpose_service_instances", "gauge", "live instances of a service (liveliness)",
-                    stage.instances, **labels)
+            out.add(
+                "depthpose_service_instances",
+                "gauge",
+                "live instances of a service (liveliness)",
+                stage.instances,
+                **labels,
+            )
             if stage.reporting:
-                out.add("depthpose_stage_published_total", "counter", "messages a stage published",
-                        stage.frames, **labels)
-                out.add("depthpose_stage_dropped_total", "counter", "input messages a stage dropped unprocessed",
-                        stage.dropped, **labels)
+                out.add(
+                    "depthpose_stage_published_total", "counter", "messages a stage published", stage.frames, **labels
+                )
+                out.add(
+                    "depthpose_stage_dropped_total",
+                    "counter",
+                    "input messages a stage dropped unprocessed",
+                    stage.dropped,
+                    **labels,
+                )
                 for source, n in stage.received.items():
-                    out.add("depthpose_stage_received_total", "counter", "messages a stage received, per input",
-                            n, **labels, input=source)
-                for reason in sorted({*REASONS, *stage.rejected_by_reason}):   # every reason, 0 too
+                    out.add(
+                        "depthpose_stage_received_total",
+                        "counter",
+                        "messages a stage received, per input",
+                        n,
+                        **labels,
+                        input=source,
+                    )
+                for reason in sorted({*REASONS, *stage.rejected_by_reason}):  # every reason, 0 too
                     n = stage.rejected_by_reason.get(reason, 0)
-                    out.add("depthpose_stage_rejected_total", "counter",
-                            "input messages a stage rejected, per reason", n, **labels, reason=reason)
+                    out.add(
+                        "depthpose_stage_rejected_total",
+                        "counter",
+                        "input messages a stage rejected, per reason",
+                        n,
+                        **labels,
+                        reason=reason,
+                    )
             out.add("depthpose_stage_fps", "gauge", "messages a stage publishes per second", stage.fps, **labels)
-            out.quantiles("depthpose_stage_latency_ms", "processing time per frame over the last poses, ms",
-                          stage.latency_ms, **labels)
+            out.quantiles(
+                "depthpose_stage_latency_ms",
+                "processing time per frame over the last poses, ms",
+                stage.latency_ms,
+                **labels,
+            )
     for kind, n in report.gateway.rejected.items():
         out.add("depthpose_gateway_rejected_total", "counter", "invalid messages the gateway ignored", n, kind=kind)
-    out.add("depthpose_gateway_websocket_clients", "gauge", "WebSocket clients connected",
-            report.gateway.websocket_clients)
-    out.add("depthpose_gateway_websocket_dropped_total", "counter",
-            "poses not sent to WebSocket clients that fell behind", report.gateway.websocket_dropped)
+    out.add(
+        "depthpose_gateway_websocket_clients", "gauge", "WebSocket clients connected", report.gateway.websocket_clients
+    )
+    out.add(
+        "depthpose_gateway_websocket_dropped_total",
+        "counter",
+        "poses not sent to WebSocket clients that fell behind",
+        report.gateway.websocket_dropped,
+    )
     return out.text()
-

@@ -19,13 +19,16 @@ from depthpose.services.gateway.deps import StateDep
 
 router = APIRouter(tags=["stream"])
 
-CameraQuery = Annotated[str | None, Query(description="camera id; absent: every camera", max_length=64),
-                        AfterValidator(lambda c: c if c is None else bus.check_camera_id(c))]
+CameraQuery = Annotated[
+    str | None,
+    Query(description="camera id; absent: every camera", max_length=64),
+    AfterValidator(lambda c: c if c is None else bus.check_camera_id(c)),
+]
 
 
 @router.websocket("/ws/pose")
 async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery = None) -> None:
-    listener = state.listen(camera, asyncio.get_running_loop())     # before accepting: no pose is missed
+    listener = state.listen(camera, asyncio.get_running_loop())  # before accepting: no pose is missed
     try:
         await websocket.accept()
         sender = asyncio.create_task(_send(websocket, listener))
