@@ -173,12 +173,20 @@ class Publishers:
         self.session = session
         self._publishers: dict[str, zenoh.Publisher] = {}
 
-    def put(self, key: str, payload: bytes) -> None:
+    def _publisher(self, key: str) -> zenoh.Publisher:
         if key not in self._publishers:
             self._publishers[key] = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK
             )
-        self._publishers[key].put(payload)
+        return self._publishers[key]
+
+    def put(self, key: str, payload: bytes) -> None:
+        self._publisher(key).put(payload)
+
+    def wait_matched(self, key: str, timeout: float = 10.0) -> None:
+        """Block until a subscriber is routed to ``key`` (a new subscriber's declaration takes time to arrive)."""
+        publisher = self._publisher(key)
+        wait_until(lambda: publisher.matching_status.matching, timeout, f"a subscriber on {key}")
 
     def pose(self, message: PoseMessage) -> None:
         self.put(bus.pose_key(message.camera), encode(message))

@@ -65,6 +65,7 @@ def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_one
     publishers = Publishers(network.session)
     try:
         with PoseSubscriber("it", connect=(network.endpoint,), queue_size=64) as poses:
+            publishers.wait_matched(bus.pose_key("it"))
             for seq in range(10):
                 publishers.pose(pose_message("other", seq))  # another camera: not received
                 publishers.pose(pose_message("it", seq))
@@ -87,6 +88,7 @@ def test_a_slow_consumer_gets_the_newest_poses(network):
     publishers = Publishers(network.session)
     try:
         with PoseSubscriber("slow", connect=(network.endpoint,), queue_size=2) as poses:
+            publishers.wait_matched(bus.pose_key("slow"))
             for seq in range(6):
                 publishers.pose(pose_message("slow", seq))
             publishers.pose(pose_message("slow", 99))
