@@ -67,7 +67,11 @@ def test_turned_and_scaled_actor(body, walk):
     # Turned by 60 degrees to their left: the shoulder line is no longer parallel to the image.
     angle = np.degrees(np.arctan2(abs(left[2]), abs(left[0])))
     assert 45 < angle < 75
-    thigh = np.linalg.norm(rec.joints[:, 13] - rec.joints[:, 12], axis=1)  # HipLeft -> KneeLeft
+    # The rig's joints (the recording holds the Kinect SDK's, depthpose.body.kinect): bones scaled.
+    root, rotations = place_motion(walk.slice_time(0.0, 0.2), big, Scene(), Placement(turn_deg=60.0))
+    rig = big.joint_positions(root, rotations)
+    np.testing.assert_allclose(rec.joints, big.kinect_joints(root, rotations), atol=1e-6)
+    thigh = np.linalg.norm(rig[:, 13] - rig[:, 12], axis=1)  # HipLeft -> KneeLeft
     np.testing.assert_allclose(thigh, 1.1 * np.linalg.norm(body.rest_joints[13] - body.rest_joints[12]), rtol=1e-5)
 
 

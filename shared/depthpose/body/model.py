@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose.body import makehuman
+from depthpose.body.kinect import kinect_joints
 from depthpose.geometry import matrix_to_rotvec
 from depthpose.kinematics import forward_kinematics
 from depthpose.paths import cache_dir, resolve_data_dir
@@ -83,16 +84,16 @@ def joint_frames(rest_joints: np.ndarray) -> np.ndarray:
     flexion axis and ``z = x x y`` the abduction axis; the root's frame is the identity.
     Joint limits are boxes on the rotation vector expressed in this frame.
     """
+    rest_joints = np.asarray(rest_joints, dtype=np.float64)
     frames = np.tile(np.eye(3), (N_JOINTS, 1, 1))
-    forward = np.array([0.0, 0.0, 1.0])
-    for c in range(1, N_JOINTS):
-        y = rest_joints[c] - rest_joints[PARENTS[c]]
-        y /= np.linalg.norm(y)
-        x = np.cross(y, forward)
-        if np.linalg.norm(x) < 0.3:        # bone nearly along the view axis (the feet)
-            x = np.cross(y, np.array([0.0, 1.0, 0.0]))
-        x /= np.linalg.norm(x)
-        frames[c] = np.stack([x, y, np.cross(x, y)], axis=1)
+    y = rest_joints[1:] - rest_joints[PARENTS[1:]]
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    x = np.cross(y, [0.0, 0.0, 1.0])
+    # A bone nearly along the view axis (the feet): the flexion axis from +Y instead.
+    along_view = np.linalg.norm(x, axis=1) < 0.3
+    x[along_view] = np.cross(y[along_view], [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    frames[1:] = np.stack([x, y, np.cross(x, y)], axis=2)
     return frames
 
 
@@ -181,6 +182,12 @@ class BodyModel:
         """(..., 20, 3) joint positions of a pose (see :mod:`depthpose.kinematics`)."""
         return forward_kinematics(self.rest_joints, root_position, rotations)[0]
 
+    def kinect_joints(self, root_position: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+        """(..., 20, 3) the joints of a pose where the Kinect SDK places them
+        (:mod:`depthpose.body.kinect`): what depthpose outputs and simulates as ground truth."""
+        positions, glob = forward_kinematics(self.rest_joints, root_position, rotations)
+        return kinect_joints(positions, glob, stature_m=self.stature)
+
     def skinning_transforms(self, root_position: np.ndarray, rotations: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Joint positions and the per-joint affine maps ``v -> A[j] v + b[j]`` of LBS."""
@@ -224,15 +231,7 @@ class BodyModel:
         scales = _bone_scale_array(bone_scales)
         if height_m is not None and not (np.isfinite(height_m) and height_m > 0):
             raise ValueError(f"`height_m` must be a positive height in metres, got {height_m!r}")
-        new_joints = self.rest_joints.copy()
-        for c in range(1, N_JOINTS):
-            p = PARENTS[c]
-            new_joints[c] = new_joints[p] + scales[c] * (self.rest_joints[c] - self.rest_joints[p])
-        pivots_old = np.where((PARENTS < 0)[:, None], self.rest_joints, self.rest_joints[np.maximum(PARENTS, 0)])
-        pivots_new = np.where((PARENTS < 0)[:, None], new_joints, new_joints[np.maximum(PARENTS, 0)])
-        per_joint = (pivots_new[None] + scales[None, :, None]
-                     * (self.rest_vertices[:, None, :] - pivots_old[None]))    # (n, 20, 3)
-        vertices = np.einsum("nj,njd->nd", self.weights.astype(np.float64), per_joint)
+        new_joints, vertices = scaled_rest(self.rest_joints, self.rest_vertices, self.weights, scales)
         label = "x".join(f"{s:g}" for s in np.unique(scales))
         if height_m is not None:
             factor = height_m / np.ptp(vertices[:, 1])
@@ -241,6 +240,59 @@ class BodyModel:
             label = f"{height_m:.2f}m" if np.all(scales == 1.0) else f"{label},{height_m:.2f}m"
         return replace(self, name=f"{self.name}@{label}", rest_vertices=vertices, rest_joints=new_joints,
                        frames=joint_frames(new_joints))
+
+
+def scaled_joints(rest_joints: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """(20, 3) rest joints with bone ``c`` (parent -> c) scaled by ``scales[c]``."""
+    rest_joints = np.asarray(rest_joints, dtype=np.float64)
+    joints = rest_joints.copy()
+    for c in range(1, N_JOINTS):
+        p = PARENTS[c]
+        joints[c] = joints[p] + scales[c] * (rest_joints[c] - rest_joints[p])
+    return joints
+
+
+def scaled_rest(rest_joints: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray,
+                scales: np.ndarray, *, lengths_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Rest joints and vertices with every bone scaled (the geometry of :meth:`BodyModel.scaled`).
+
+    Bone ``c`` (parent -> c) is scaled by ``scales[c]``; each vertex follows its joints by
+    the skinning weights, every segment scaled about its pivot (the parent joint; the
+    root's about itself): ``v' = sum_j w_j (q'_j + S_j (v - q_j))``, where ``S_j`` scales by
+    ``s_j`` in every direction, or, with ``lengths_only``, along the bone only (the limb
+    longer, not thicker; the root's segment keeps its size).
+
+    Parameters
+    ----------
+    rest_joints : (20, 3) float
+    rest_vertices : (n, 3) float
+    weights : (n, 20) float
+        Skinning weights of ``rest_vertices`` (rows sum to 1).
+    scales : (20,) float
+    lengths_only : bool
+
+    Returns
+    -------
+    joints : (20, 3) float64
+    vertices : (n, 3) float64
+    """
+    rest_joints = np.asarray(rest_joints, dtype=np.float64)
+    rest_vertices = np.asarray(rest_vertices, dtype=np.float64)
+    scales = np.asarray(scales, dtype=np.float64)
+    joints = scaled_joints(rest_joints, scales)
+    pivot = np.maximum(PARENTS, 0)
+    pivots_old = np.where((PARENTS < 0)[:, None], rest_joints, rest_joints[pivot])
+    pivots_new = np.where((PARENTS < 0)[:, None], joints, joints[pivot])
+    w = np.asarray(weights, dtype=np.float64)
+    if not lengths_only:
+        ws = w * scales
+        return joints, rest_vertices * ws.sum(axis=1, keepdims=True) - ws @ pivots_old + w @ pivots_new
+    bones = rest_joints - pivots_old
+    lengths = np.linalg.norm(bones, axis=1, keepdims=True)
+    axes = np.divide(bones, lengths, out=np.zeros_like(bones), where=lengths > 0)        # (20, 3), root 0
+    # v' = v + sum_j w_j (q'_j - q_j) + sum_j w_j (s_j - 1) ((v - q_j) . a_j) a_j
+    along = rest_vertices @ axes.T - np.sum(pivots_old * axes, axis=1)                   # (n, 20)
+    return joints, rest_vertices + w @ (pivots_new - pivots_old) + (w * (scales - 1.0) * along) @ axes
 
 
 def _bone_scale_array(bone_scales) -> np.ndarray:

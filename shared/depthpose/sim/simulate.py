@@ -111,6 +111,6 @@ def simulate_clip(
         timestamps=motion.times(),
         intrinsics=camera,
         background=background,
-        joints=actor.joint_positions(root, rotations).astype(np.float32),
+        joints=actor.kinect_joints(root, rotations).astype(np.float32),
         meta=description,
     )
