@@ -2,7 +2,8 @@
 
 A motion is given as a path to an ``.amc`` file (its skeleton is the ``.asf`` of the same
 subject beside it: ``02_01.amc`` -> ``02.asf``), a ``.bvh`` file, or a bare CMU clip name
-such as ``02_01``, looked up in ``<data>/cmu-asfamc``.
+such as ``02_01``, looked up in ``<data>/cmu-asfamc`` (``02_01.amc``) and then in
+``<data>/cmu-bvh`` (``05/05_01.bvh``).
 """
 
 from __future__ import annotations
@@ -21,10 +22,36 @@ from depthpose.paths import resolve_data_dir
 _CLIP_NAME = re.compile(r"^(\d+)_(\d+)$")
 
 
+#: Where the CMU clips lie in the data directory: ASF/AMC (subjects 01-03), BVH (05-09).
+ASF_AMC_DIR = "cmu-asfamc"
+BVH_DIR = "cmu-bvh"
+
+
 def cmu_clip_names(data_dir: str | Path | None = None) -> list[str]:
-    """The CMU clip names available in the data directory, sorted (``01_01``, ...)."""
-    folder = resolve_data_dir(data_dir) / "cmu-asfamc"
-    return sorted(p.stem for p in folder.glob("*.amc") if _CLIP_NAME.match(p.stem))
+    """The CMU clip names available in the data directory, ASF/AMC and BVH, sorted
+    (``01_01``, ..., ``09_12``)."""
+    root = resolve_data_dir(data_dir)
+    names = {p.stem for p in (root / ASF_AMC_DIR).glob("*.amc") if _CLIP_NAME.match(p.stem)}
+    names |= {p.stem for p in (root / BVH_DIR).glob("*/*.bvh") if _CLIP_NAME.match(p.stem)}
+    return sorted(names)
+
+
+def cmu_clip_file(name: str, data_dir: str | Path | None = None) -> Path:
+    """The file of a CMU clip name: ``cmu-asfamc/NN_MM.amc``, else ``cmu-bvh/NN/NN_MM.bvh``.
+
+    Raises
+    ------
+    FileNotFoundError
+        Neither exists.
+    """
+    root = resolve_data_dir(data_dir)
+    amc = root / ASF_AMC_DIR / f"{name}.amc"
+    if amc.is_file():
+        return amc
+    bvh = root / BVH_DIR / name.split("_")[0] / f"{name}.bvh"
+    if bvh.is_file():
+        return bvh
+    raise FileNotFoundError(f"no CMU clip {name!r}: neither {amc} nor {bvh} exists (see `depthpose data check`)")
 
 
 def resolve_motion_file(spec: str | Path, data_dir: str | Path | None = None) -> tuple[Path, Path | None]:
@@ -32,9 +59,7 @@ def resolve_motion_file(spec: str | Path, data_dir: str | Path | None = None) ->
     text = str(spec)
     path = Path(text)
     if _CLIP_NAME.match(text) and not path.exists():
-        path = resolve_data_dir(data_dir) / "cmu-asfamc" / f"{text}.amc"
-        if not path.is_file():
-            raise FileNotFoundError(f"no CMU clip {text!r}: {path} does not exist (see `depthpose data check`)")
+        path = cmu_clip_file(text, data_dir)
     if not path.is_file():
         raise FileNotFoundError(f"motion file {path} does not exist")
     suffix = path.suffix.lower()

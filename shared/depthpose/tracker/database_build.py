@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from depthpose.motion import asf as motion_asf
+from depthpose.motion import bvh as motion_bvh
 from depthpose.motion import clip as motion_clip
 from depthpose.motion import files as motion_files
 from depthpose.motion import retarget as motion_retarget
@@ -114,7 +115,6 @@ DEFAULT_FPS = 30.0
 #: improving.
 DEFAULT_THRESHOLD_M = 0.02
 
-_CMU_DIR = "cmu-asfamc"
 
 
 def database_clips(data_dir: str | Path | None = None, *, clips: Sequence[str] | None = None,
@@ -128,10 +128,11 @@ def database_clips(data_dir: str | Path | None = None, *, clips: Sequence[str] |
     ValueError
         A name in ``clips`` or ``exclude`` that is not a clip of the data directory.
     """
-    folder = resolve_data_dir(data_dir) / _CMU_DIR
+    root = resolve_data_dir(data_dir)
+    folder = f"{root / motion_files.ASF_AMC_DIR} and {root / motion_files.BVH_DIR}"
     found = motion_files.cmu_clip_names(data_dir)
     if not found:
-        raise FileNotFoundError(f"no CMU clips (*.amc) in {folder}; run `depthpose data check` "
+        raise FileNotFoundError(f"no CMU clips (*.amc, */*.bvh) in {folder}; run `depthpose data check` "
                                 "or pass --data DIR")
     for label, names in (("clips", clips or ()), ("exclude", exclude)):
         unknown = sorted(set(names) - set(found))
@@ -153,15 +154,15 @@ def inputs_key(data_dir: str | Path | None, clips: Sequence[str], *, rest_joints
     database poses (motion loading, retargeting, normalisation, sampling, the database and
     this module).
     """
-    folder = resolve_data_dir(data_dir) / _CMU_DIR
     h = hashlib.sha256(f"pose-db-{FORMAT_VERSION} {threshold!r} {fps!r} "
                        f"{rest_joints_hash(rest_joints)}".encode())
-    for module in (motion_asf, motion_clip, motion_files, motion_retarget,
+    for module in (motion_asf, motion_bvh, motion_clip, motion_files, motion_retarget,
                    normalise_module, sampling_module, database_module):
         h.update(Path(module.__file__).read_bytes())
     h.update(Path(__file__).read_bytes())
     for name in clips:
-        for path in (folder / f"{name}.amc", folder / f"{name.split('_')[0]}.asf"):
+        motion, skeleton = motion_files.resolve_motion_file(name, data_dir)
+        for path in (motion,) if skeleton is None else (motion, skeleton):
             st = path.stat()
             h.update(f"{path.name} {st.st_size} {st.st_mtime_ns}".encode())
     return h.hexdigest()[:20]
