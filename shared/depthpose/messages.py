@@ -189,6 +189,16 @@ def _pose_to_wire(pose: JointRotations | None) -> dict | None:
     return {"root_position": pack_array(pose.root_position, "<f8"), "rotations": pack_array(pose.rotations, "<f8")}
 
 
+def _optional_bone_scales(m: dict) -> np.ndarray | None:
+    """The optional ``bone_scales`` (20,) of a pose message: finite and positive."""
+    if m.get("bone_scales") is None:
+        return None
+    scales = unpack_array(m["bone_scales"], "bone_scales", "<f8", (N_JOINTS,))
+    if not (np.all(np.isfinite(scales)) and np.all(scales > 0)):
+        raise MessageError("field", "`bone_scales` must be finite and positive")
+    return scales
+
+
 def _optional_pose_from_wire(m: dict, name: str) -> JointRotations | None:
     return None if _get(m, name, (dict, type(None))) is None else _pose_from_wire(m, name)
 
@@ -403,10 +413,14 @@ class PoseMessage(_Header):
     scores: dict[str, tuple[float, float]] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     note: str = ""
+    #: (20,) the scale of each joint's bone in the person's body against the tracking model
+    #: (the personalised body, see depthpose.tracker.personalise); None: not sent (1 each).
+    bone_scales: np.ndarray | None = None
 
     def to_wire(self) -> dict:
         return {
             **self._header(),
+            **({} if self.bone_scales is None else {"bone_scales": pack_array(self.bone_scales, "<f8")}),
             "t_pose_ns": self.t_pose_ns,
             "latency_ms": float(self.latency_ms),
             "has_person": bool(self.has_person),
@@ -456,6 +470,7 @@ class PoseMessage(_Header):
             scores={k: (float(a), float(b)) for k, (a, b) in scores.items()},
             timings_ms=_float_map(m, "timings_ms"),
             note=_str(m, "note"),
+            bone_scales=_optional_bone_scales(m),
         )
 
     @property

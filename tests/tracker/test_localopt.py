@@ -20,7 +20,7 @@ from depthpose.skeleton import JOINT_INDEX, N_JOINTS, PARENTS, descendants_mask
 from depthpose.camera import SR4000, Intrinsics
 from depthpose.tracker._localopt_kernels import (_correspondences, _damped_step, _nearest_points,
                                                  _normal_equations, _unoccluded)
-from depthpose.tracker.localopt import (N_PARAMS, CloudIndex, LocalOptimiser, LocalOptParams, Pose,
+from depthpose.tracker.localopt import (PAPER_LOCAL, N_PARAMS, CloudIndex, LocalOptimiser, LocalOptParams, Pose,
                                         _vertex_normals, clamp_to_limits, cut_edges)
 
 PIVOT_JOINT = np.where(PARENTS < 0, 0, PARENTS)
@@ -338,8 +338,9 @@ def _fast_correspondences(opt, x, normals, cloud, tree, samples):
     p = opt.params
     visible = np.flatnonzero(np.einsum("na,na->n", normals, x) < 0.0)
     dist, idx = tree.query(x[visible], distance_upper_bound=p.max_correspondence_m)
+    no_uncovered = np.full(len(samples), -2, dtype=np.int64)     # every sample covered: the paper's pairs
     return _correspondences(x, visible, dist, idx, cloud, samples, p.max_correspondence_m,
-                            p.robust_scale_m, p.cloud_weight)
+                            p.robust_scale_m, p.cloud_weight, no_uncovered, 0.0, 1.0)
 
 
 def _per_vertex(n, rows, r, w):
@@ -582,7 +583,7 @@ def test_fit_in_the_camera_image_matches_reference_with_occlusion(body):
     true.rotations[JOINT_INDEX["ShoulderLeft"]] = rotvec_to_matrix([-1.2, 0.0, 0.0])   # arm to the front
     cloud, depth = _camera_frame(body, true)
     start = _perturbed(true)
-    params = LocalOptParams(iterations=6)
+    params = replace(PAPER_LOCAL, iterations=6)
     x, normals, _, _ = reference_subset_vertices(body, start.root_position, start.rotations)
     facing = np.einsum("na,na->n", normals, x) < 0.0
     assert (reference_occluded(x, depth, SR4000, params.occlusion_margin_m) & facing).sum() >= 5

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import numpy.testing as npt
 import pytest
@@ -10,7 +12,7 @@ from scipy.spatial import cKDTree
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.lookup import (
-    ALL_PERMUTATIONS, LookupParams, candidate_permutations, lookup, nearest_poses,
+    ALL_PERMUTATIONS, PAPER_LOOKUP, LookupParams, candidate_permutations, lookup, nearest_poses,
 )
 from depthpose.tracker.sampling import pose_distance
 
@@ -74,7 +76,7 @@ def test_feet_rule_takes_the_two_lowest_extrema_in_both_orders():
 def test_without_previous_frame_feet_rule_by_default_or_all_labellings():
     perms, augmented = candidate_permutations(STANDING, None)
     assert augmented and rows(perms) == feet_rule(2, 3)
-    perms, augmented = candidate_permutations(STANDING, None, params=LookupParams(without_previous="all"))
+    perms, augmented = candidate_permutations(STANDING, None, params=replace(PAPER_LOOKUP, without_previous="all"))
     assert len(rows(perms)) == 120 and not augmented
 
 
@@ -123,7 +125,7 @@ def test_pose_is_found_from_its_shuffled_end_effectors(random_db):
         ee = random_db.joints[index, END_EFFECTOR_INDEX].astype(float)
         shuffle = rng.permutation(5)
         extrema = ee[shuffle]                        # extremum i is end effector shuffle[i]
-        result = lookup(random_db, extrema, None, None, params=LookupParams(without_previous="all"))
+        result = lookup(random_db, extrema, None, None, params=replace(PAPER_LOOKUP, without_previous="all"))
         assert result.index == index
         assert result.feature_distance == pytest.approx(0.0, abs=1e-6)
         npt.assert_array_equal(shuffle[result.permutation], np.arange(5))
@@ -135,7 +137,7 @@ def test_pose_is_found_from_its_shuffled_end_effectors(random_db):
 def test_lookup_equals_brute_force_over_all_poses(random_db):
     """With K = all poses the lookup is the exact minimiser over S x database."""
     rng = np.random.default_rng(2)
-    params = LookupParams(k=len(random_db))
+    params = replace(PAPER_LOOKUP, k=len(random_db))
     db = random_db
     for _ in range(3):
         a, b = rng.integers(len(db), size=2)
@@ -161,7 +163,7 @@ def test_temporal_term_breaks_a_tie_on_features():
     prev[[5, 9], 1] += 0.05
     for order in ([far, near], [near, far]):
         db = make_db(np.stack(order))
-        result = lookup(db, STANDING, STANDING, prev)
+        result = lookup(db, STANDING, STANDING, prev, params=PAPER_LOOKUP)
         assert np.allclose(result.joints, near)
         assert result.feature_distance == pytest.approx(0.0, abs=1e-7)
         assert result.cost == pytest.approx(0.5 * pose_distance(near, prev), rel=1e-5)
@@ -176,9 +178,9 @@ def test_temporal_weight_trades_features_against_continuity():
     exact[inner] += [0.0, 0.0, 0.1]                      # but 7.5 cm (mean) from the previous pose
     db = make_db(np.stack([exact, smooth]))
     prev = smooth.copy()
-    assert lookup(db, STANDING, STANDING, prev).index == 1
-    assert lookup(db, STANDING, STANDING, prev, params=LookupParams(temporal_weight=0.1)).index == 0
-    assert lookup(db, STANDING, STANDING, None).index == 0
+    assert lookup(db, STANDING, STANDING, prev, params=PAPER_LOOKUP).index == 1
+    assert lookup(db, STANDING, STANDING, prev, params=replace(PAPER_LOOKUP, temporal_weight=0.1)).index == 0
+    assert lookup(db, STANDING, STANDING, None, params=PAPER_LOOKUP).index == 0
 
 
 def test_pruning_gives_the_result_of_scoring_all_k_nearest(random_db):
@@ -196,7 +198,7 @@ def test_pruning_gives_the_result_of_scoring_all_k_nearest(random_db):
                               axis=-1).mean(axis=-1)
         cost = feat if prev_joints is None else feat + 0.5 * pose_distance(db.joints[idx], prev_joints)
         p, j = np.unravel_index(np.argmin(cost), cost.shape)
-        result = lookup(db, extrema, prev_ee, prev_joints)
+        result = lookup(db, extrema, prev_ee, prev_joints, params=PAPER_LOOKUP)
         assert result.index == idx[p, j]
         npt.assert_array_equal(result.permutation, perms[p])
         assert result.cost == pytest.approx(cost[p, j], rel=1e-9)
@@ -205,7 +207,7 @@ def test_pruning_gives_the_result_of_scoring_all_k_nearest(random_db):
 
 def test_k_larger_than_database_is_capped():
     db = make_db(np.zeros((3, N_JOINTS, 3)))
-    result = lookup(db, STANDING, None, None, params=LookupParams(k=10))
+    result = lookup(db, STANDING, None, None, params=replace(PAPER_LOOKUP, k=10))
     assert result.index in (0, 1, 2) and 3 <= result.n_candidates <= 3 * result.n_permutations
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from depthpose._jit import njit
+from depthpose.tracker.silhouette import silhouette_target
 
 _EPS = 1e-12              # as depthpose.geometry: guards the division by the angle
 _SMALL_SIN = 1e-6         # as depthpose.geometry.matrix_to_rotvec: sin(angle) below this is 0 or pi
@@ -150,15 +151,91 @@ def _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint, weigh
     return positions, glob, x, normals, visible[:n_visible]
 
 
+_COVER_CELL_PX = 4
+
+
 @njit(cache=True)
-def _correspondences(x, visible, dist, idx, cloud, samples, max_distance, robust_scale, cloud_weight):
+def _uncovered_samples(x, samples, camera, height, width, spacing, reach):
+    """Which cloud samples no model vertex covers in the image, and the vertex nearest in the image.
+
+    A sample is covered when some C vertex (facing or not: the body's silhouette is all of
+    it) projects within ``spacing`` (metres at the sample's depth; about the spacing of C)
+    of the sample's pixel.  For an uncovered one, the vertex projecting nearest to it within
+    ``reach`` metres, or -1.  Strategy: the vertices filed in a grid of 4-pixel cells.
+    Returns ``nearest`` (s,) int64: -2 for a covered sample, else the vertex or -1.
+    """
+    fx, fy, cx, cy = camera
+    gw, gh = width // _COVER_CELL_PX + 1, height // _COVER_CELL_PX + 1
+    k = x.shape[0]
+    u = np.empty(k)
+    v = np.empty(k)
+    cell = np.full(k, -1, dtype=np.int64)
+    start = np.zeros(gw * gh + 1, dtype=np.int64)
+    for i in range(k):
+        if x[i, 2] > _MIN_DEPTH:
+            u[i] = cx - fx * x[i, 0] / x[i, 2]
+            v[i] = cy - fy * x[i, 1] / x[i, 2]
+            gu, gv = int(np.floor(u[i] / _COVER_CELL_PX)), int(np.floor(v[i] / _COVER_CELL_PX))
+            if 0 <= gu < gw and 0 <= gv < gh:
+                cell[i] = gv * gw + gu
+                start[cell[i] + 1] += 1
+    for c in range(gw * gh):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(start[-1], dtype=np.int64)
+    for i in range(k):
+        if cell[i] >= 0:
+            order[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+    out = np.full(samples.shape[0], -2, dtype=np.int64)
+    for m in range(samples.shape[0]):
+        z = samples[m, 2]
+        if not z > _MIN_DEPTH:
+            continue
+        su, sv = cx - fx * samples[m, 0] / z, cy - fy * samples[m, 1] / z
+        radius = fx * spacing / z
+        gu0, gv0 = int(np.floor(su / _COVER_CELL_PX)), int(np.floor(sv / _COVER_CELL_PX))
+        # Covered: some vertex within the spacing (the cells it can reach).
+        ring = int(np.ceil(radius / _COVER_CELL_PX))
+        if _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, radius * radius)[0] >= 0:
+            continue
+        # Uncovered: the vertex projecting nearest, within ``reach``.
+        limit = fx * reach / z
+        out[m] = _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0,
+                                   int(np.ceil(limit / _COVER_CELL_PX)), limit * limit)[0]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, bound2):
+    """(vertex, squared distance) of the vertex projecting nearest to (su, sv) within
+    ``bound2`` among the cells ``ring`` about cell (gu0, gv0); (-1, bound2) when none."""
+    best, best_d2 = -1, bound2
+    for gv in range(max(gv0 - ring, 0), min(gv0 + ring + 1, gh)):
+        for gu in range(max(gu0 - ring, 0), min(gu0 + ring + 1, gw)):
+            c = gv * gw + gu
+            for q in range(start[c], start[c + 1]):
+                i = order[q]
+                d2 = (u[i] - su) ** 2 + (v[i] - sv) ** 2
+                if d2 < best_d2:
+                    best, best_d2 = i, d2
+    return best, best_d2
+
+
+@njit(cache=True)
+def _correspondences(x, visible, dist, idx, cloud, samples, max_distance, robust_scale, cloud_weight,
+                     uncovered, uncovered_weight, uncovered_scale):
     """Correspondence pairs summed per C vertex (paper Sect. 3.1).
 
     ``dist``, ``idx`` are the nearest-point answers for the vertices ``x[visible]`` (inf:
     none within ``max_distance``).  Each pair has a Cauchy weight ``w = 1 / (1 + (d /
     scale)^2)``; model -> cloud pairs are (vertex, its nearest cloud point), cloud -> model
     pairs are (the nearest visible vertex to a sample, the sample) with ``cloud_weight`` times
-    that weight (the exact nearest visible vertex, by a sweep in y).
+    that weight (the exact nearest visible vertex, by a sweep in y).  A sample that no model
+    vertex covers in the image (``uncovered[s] >= -1``, see `_uncovered_samples`) pulls
+    instead the vertex projecting nearest to it (if any), with ``uncovered_weight`` and the
+    Cauchy scale ``uncovered_scale``: the body seen there must be explained by the model
+    (Wei et al. 2012's silhouette term, the other way round).
 
     Returns
     -------
@@ -199,6 +276,16 @@ def _correspondences(x, visible, dist, idx, cloud, samples, max_distance, robust
     previous = -1
     for s in range(samples.shape[0]):
         sx, sy, sz = samples[s, 0], samples[s, 1], samples[s, 2]
+        if uncovered[s] > -2:
+            target = uncovered[s]
+            if target >= 0:
+                d2 = (x[target, 0] - sx) ** 2 + (x[target, 1] - sy) ** 2 + (x[target, 2] - sz) ** 2
+                w = uncovered_weight / (1.0 + d2 / (uncovered_scale * uncovered_scale))
+                vertex_weight[target] += w
+                vertex_residual[target, 0] += w * (x[target, 0] - sx)
+                vertex_residual[target, 1] += w * (x[target, 1] - sy)
+                vertex_residual[target, 2] += w * (x[target, 2] - sz)
+            continue
         best, best_d2 = -1, bound
         if previous >= 0:
             dx, dy, dz = px[previous] - sx, py[previous] - sy, pz[previous] - sz
@@ -301,6 +388,131 @@ def _normal_equations(x, vertex_weight, vertex_residual, pivots, active, n_activ
 
 
 @njit(cache=True)
+def _shape_normal_equations(x, vertex_weight, vertex_residual, glob, pivots, active, n_active, subtree_weight,
+                            weight_joint, weight_value, n_weights, rest, pivot_rest, offsets, group_of_joint):
+    """The shape blocks of the normal equations (:mod:`depthpose.tracker.personalise`).
+
+    Parameters are log group scales: bone ``c`` (parent -> c) of group ``g`` scaled by
+    ``exp(t_g)``, lengths only (:func:`depthpose.tracker.personalise.personal_body`).  At the
+    current shape a C vertex moves by ``w_c G_c a o_c + (s_c - w_c) G_c o_c`` per unit of
+    bone ``c``'s log scale: its flesh on segment ``c`` stretched along the bone ``o_c``
+    (``a o_c`` the part of ``v - q_c`` along it, ``q_c`` the pivot at rest), and everything
+    below joint ``c`` carried along the bone (``s_c`` the vertex's subtree weight, ``w_c``
+    its own weight, ``G_c`` the joint's global rotation).
+
+    Returns
+    -------
+    coupling : (63, G)
+        ``J_pose^T W J_shape`` (the pose columns as in `_normal_equations`).
+    shape : (G, G)
+        ``J_shape^T W J_shape``.
+    gradient : (G,)
+        ``J_shape^T W r``.
+    """
+    nj = pivots.shape[0]
+    n_groups = group_of_joint.shape[1]
+    coupling = np.zeros((3 + 3 * nj, n_groups))
+    shape = np.zeros((n_groups, n_groups))
+    gradient = np.zeros(n_groups)
+    js = np.empty((3, n_groups))
+    own = np.zeros(nj)
+    for v in range(x.shape[0]):
+        wv = vertex_weight[v]
+        if wv == 0.0:
+            continue
+        js[:] = 0.0
+        for i in range(n_weights[v]):
+            own[weight_joint[v, i]] = weight_value[v, i]
+        for i in range(n_active[v]):
+            c = active[v, i]
+            if c == 0:
+                continue                      # the root has no bone
+            wc = own[c]
+            carried = subtree_weight[v, c] - wc
+            # the flesh of segment c stretched along its bone only
+            ox, oy, oz = offsets[c, 0], offsets[c, 1], offsets[c, 2]
+            length2 = ox * ox + oy * oy + oz * oz
+            along = 0.0 if length2 <= 0.0 else ((rest[v, 0] - pivot_rest[c, 0]) * ox + (rest[v, 1] - pivot_rest[c, 1]) * oy
+                                               + (rest[v, 2] - pivot_rest[c, 2]) * oz) / length2
+            fx, fy, fz = along * ox, along * oy, along * oz
+            vx = wc * fx + carried * offsets[c, 0]
+            vy = wc * fy + carried * offsets[c, 1]
+            vz = wc * fz + carried * offsets[c, 2]
+            dx = glob[c, 0, 0] * vx + glob[c, 0, 1] * vy + glob[c, 0, 2] * vz
+            dy = glob[c, 1, 0] * vx + glob[c, 1, 1] * vy + glob[c, 1, 2] * vz
+            dz = glob[c, 2, 0] * vx + glob[c, 2, 1] * vy + glob[c, 2, 2] * vz
+            for g in range(n_groups):
+                m = group_of_joint[c, g]
+                if m != 0.0:
+                    js[0, g] += m * dx
+                    js[1, g] += m * dy
+                    js[2, g] += m * dz
+        for i in range(n_weights[v]):
+            own[weight_joint[v, i]] = 0.0
+        rx, ry, rz = vertex_residual[v, 0], vertex_residual[v, 1], vertex_residual[v, 2]
+        for g in range(n_groups):
+            gx, gy, gz = js[0, g], js[1, g], js[2, g]
+            gradient[g] += gx * rx + gy * ry + gz * rz
+            for h in range(g, n_groups):
+                shape[g, h] += wv * (gx * js[0, h] + gy * js[1, h] + gz * js[2, h])
+            coupling[0, g] += wv * gx
+            coupling[1, g] += wv * gy
+            coupling[2, g] += wv * gz
+            for i in range(n_active[v]):
+                k = active[v, i]
+                sk = subtree_weight[v, k]
+                ux = (x[v, 0] - pivots[k, 0]) * sk
+                uy = (x[v, 1] - pivots[k, 1]) * sk
+                uz = (x[v, 2] - pivots[k, 2]) * sk
+                col = 3 + 3 * k
+                # J_k^T J_s with J_k = -[u]_x: (u x j_s)
+                coupling[col, g] += wv * (uy * gz - uz * gy)
+                coupling[col + 1, g] += wv * (uz * gx - ux * gz)
+                coupling[col + 2, g] += wv * (ux * gy - uy * gx)
+    for g in range(n_groups):
+        for h in range(g + 1, n_groups):
+            shape[h, g] = shape[g, h]
+    return coupling, shape, gradient
+
+
+@njit(cache=True)
+def _shape_information(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera,
+                       options, group_of_joint, shape_vertices):
+    """The shape's information and gradient at a pose with the pose eliminated (Schur
+    complement): ``S = C - B^T A^-1 B``, ``g = g_s - B^T A^-1 g_p`` over the pairs of
+    `_pairs`, ``A`` the damped pose block of `_damped_factor`; (G, G) zeros and (G,) zeros
+    when fewer than 6 vertices correspond."""
+    parents, pivot_joint, active, n_active, subtree_weight, order, first, frames, limits = model
+    offsets, pivot_rest, weight_joint, weight_value, n_weights, rest = (skinning[1], skinning[3], skinning[4],
+                                                                        skinning[5], skinning[6], skinning[7])
+    n_groups = group_of_joint.shape[1]
+    seeds = np.full(rest.shape[0], -1, dtype=np.int64)
+    positions, glob, x, vertex_weight, vertex_residual, count, _ = _pairs(
+        root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds)
+    if count < _MIN_CORRESPONDENCES:
+        return np.zeros((n_groups, n_groups)), np.zeros(n_groups)
+    pivots = positions[pivot_joint]
+    jtj, jtr = _normal_equations(x, vertex_weight, vertex_residual, pivots, active, n_active, subtree_weight)
+    # Thin parts (hands, feet) mostly vanish in the contour removal: their pairs pull the
+    # shape in and are left out of its information.
+    for v in range(x.shape[0]):
+        if not shape_vertices[v]:
+            vertex_weight[v] = 0.0
+            vertex_residual[v, 0] = vertex_residual[v, 1] = vertex_residual[v, 2] = 0.0
+    coupling, shape, gradient = _shape_normal_equations(
+        x, vertex_weight, vertex_residual, glob, pivots, active, n_active, subtree_weight, weight_joint,
+        weight_value, n_weights, rest, pivot_rest, offsets, group_of_joint)
+    low, _ = _damped_factor(jtj, options[3], 0.0, order, first)
+    pose_gradient = _factor_solve(low, jtr, order, first)             # A^-1 g_p
+    for g in range(n_groups):
+        column = _factor_solve(low, coupling[:, g].copy(), order, first)   # A^-1 B_g
+        for h in range(n_groups):
+            shape[h, g] -= np.dot(coupling[:, h], column)
+        gradient[g] -= np.dot(coupling[:, g], pose_gradient)
+    return 0.5 * (shape + shape.T), gradient
+
+
+@njit(cache=True)
 def _rotation_offsets(rotations, start, glob, parents, out):
     """World rotation vectors from the start pose to the current one, joint k in out[3+3k:6+3k]."""
     rel = np.empty((3, 3))
@@ -326,30 +538,38 @@ def _damped_step(jtj, jtr, damping, stiffness, rotations, start, glob, parents, 
     """The Levenberg-Marquardt step ``(J^T J + diag(lam + prior)) step = -J^T r - prior * offset``.
 
     ``lam = damping * mean(diag)``; ``prior`` is ``stiffness * mean(diag)`` on the 19 bone
-    rotations, pulling each towards the start pose.  The matrix is symmetric positive
-    definite: Cholesky, with the parameters taken in ``order`` (leaf joints first, the
-    translation last), where row ``i`` of the factor is zero left of ``first[i]``: a joint
-    couples only with its ancestors and descendants, so eliminating leaves first fills
-    nothing in and every row's envelope is its subtree.
+    rotations, pulling each towards the start pose (see `_damped_factor` for the solve).
     """
-    n = jtr.shape[0]
+    low, stiff = _damped_factor(jtj, damping, stiffness, order, first)
+    rhs = -jtr
+    if stiff != 0.0:
+        offset = np.zeros(jtr.shape[0])
+        _rotation_offsets(rotations, start, glob, parents, offset)
+        for a in range(6, jtr.shape[0]):
+            rhs[a] -= stiff * offset[a]
+    return _factor_solve(low, rhs, order, first)
+
+
+@njit(cache=True)
+def _damped_factor(jtj, damping, stiffness, order, first):
+    """The Cholesky factor of ``J^T J + diag(lam + prior)`` and ``prior`` (see `_damped_step`).
+
+    ``lam = damping * mean(diag)``, ``prior = stiffness * mean(diag)`` on the bone rotations.
+    The matrix is symmetric positive definite: Cholesky, with the parameters taken in
+    ``order`` (leaf joints first, the translation last), where row ``i`` of the factor is
+    zero left of ``first[i]``: a joint couples only with its ancestors and descendants, so
+    eliminating leaves first fills nothing in and every row's envelope is its subtree.
+    """
+    n = jtj.shape[0]
     mean_diag = 0.0
     for a in range(n):
         mean_diag += jtj[a, a]
     mean_diag = max(mean_diag / n, 1e-9)
     lam = damping * mean_diag
     stiff = stiffness * mean_diag
-    rhs = -jtr
-    if stiff != 0.0:
-        offset = np.zeros(n)
-        _rotation_offsets(rotations, start, glob, parents, offset)
-        for a in range(6, n):
-            rhs[a] -= stiff * offset[a]
     low = np.zeros((n, n))          # the factor L, rows and columns in `order`
-    b = np.empty(n)
     for i in range(n):
         oi = order[i]
-        b[i] = rhs[oi]
         for j in range(first[i], i + 1):
             low[i, j] = jtj[oi, order[j]]
         low[i, i] += (lam + (stiff if oi >= 6 else 0.0)) + 1e-12
@@ -358,6 +578,16 @@ def _damped_step(jtj, jtr, damping, stiffness, rotations, start, glob, parents, 
         for j in range(fi, i):
             low[i, j] = (low[i, j] - _row_dot(low, i, j, max(fi, first[j]), j)) / low[j, j]
         low[i, i] = np.sqrt(low[i, i] - _row_dot(low, i, i, fi, i))
+    return low, stiff
+
+
+@njit(cache=True)
+def _factor_solve(low, rhs, order, first):
+    """``x`` with ``L L^T x = rhs`` for the factor of `_damped_factor` (in parameter order)."""
+    n = rhs.shape[0]
+    b = np.empty(n)
+    for i in range(n):
+        b[i] = rhs[order[i]]
     for i in range(n):                                   # L y = b
         b[i] = (b[i] - _row_dot_vector(low, i, b, first[i], i)) / low[i, i]
     for i in range(n - 1, -1, -1):                       # L^T x = y, by columns of L^T
@@ -455,26 +685,162 @@ def _sandwich(f, m, out, transpose_first):
 
 
 @njit(cache=True)
-def _gauss_newton_step(x, visible, dist, idx, cloud, samples, positions, glob, root, rotations, start,
-                       model, max_distance, robust_scale, cloud_weight, damping, stiffness):
-    """One damped Gauss-Newton iteration on the posed subset C, updating root and rotations in place.
+def _free_space_pairs(x, nearest, frame, depth_m, camera, margin, weight, scale, vertex_weight, vertex_residual):
+    """Adds the free-space pairs of the C vertices (Wei et al. 2012, Ganapathi et al. 2012).
 
-    ``model`` is (parents, pivot_joint, active, n_active, subtree_weight, order, first,
-    frames, limits).
-    Returns the model -> cloud pair count and their mean distance; with fewer than 6 pairs
-    the pose is left unchanged.
+    A vertex that projects off the silhouette is paired with the ray through its nearest
+    silhouette pixel at its depth; one that projects onto the body more than ``margin`` in
+    front of the measured surface (the sensor saw through it) with the point of its ray at
+    that surface less ``margin``.  Each pair has the Cauchy weight of scale ``scale`` times
+    ``weight``.  Returns the number of such vertices.
     """
-    parents, pivot_joint, active, n_active, subtree_weight, order, first, frames, limits = model
+    fx, fy, cx, cy = camera
+    height, width = depth_m.shape
+    count = 0
+    for v in range(x.shape[0]):
+        px, py, pz = x[v, 0], x[v, 1], x[v, 2]
+        tx, ty, tz, outside = silhouette_target(px, py, pz, nearest, frame, fx, fy, cx, cy)
+        if not outside:
+            if not pz > 1e-6:
+                continue
+            u = np.rint(cx - fx * px / pz)
+            r = np.rint(cy - fy * py / pz)
+            if not (0.0 <= u < width and 0.0 <= r < height):
+                continue
+            seen = depth_m[int(r), int(u)]
+            if not (seen > 0.0 and pz < seen - margin):
+                continue
+            f = (seen - margin) / pz
+            tx, ty, tz = px * f, py * f, pz * f
+        rx, ry, rz = px - tx, py - ty, pz - tz
+        w = weight / (1.0 + (rx * rx + ry * ry + rz * rz) / (scale * scale))
+        vertex_weight[v] += w
+        vertex_residual[v, 0] += w * rx
+        vertex_residual[v, 1] += w * ry
+        vertex_residual[v, 2] += w * rz
+        count += 1
+    return count
+
+
+@njit(cache=True, inline="always")
+def _torso_distance(px, py, pz, positions):
+    """Distance of a point to the torso's axis (HipCenter - Spine - ShoulderCenter) and the
+    axis point nearest to it."""
+    best, bx, by, bz = np.inf, 0.0, 0.0, 0.0
+    for s in range(2):
+        ax, ay, az = positions[s, 0], positions[s, 1], positions[s, 2]
+        dx, dy, dz = positions[s + 1, 0] - ax, positions[s + 1, 1] - ay, positions[s + 1, 2] - az
+        length2 = dx * dx + dy * dy + dz * dz
+        t = 0.0 if length2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / length2, 0.0),
+                                          1.0)
+        qx, qy, qz = ax + t * dx, ay + t * dy, az + t * dz
+        d = np.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
+        if d < best:
+            best, bx, by, bz = d, qx, qy, qz
+    return best, bx, by, bz
+
+
+@njit(cache=True)
+def _penetration_pairs(x, positions, rows, radius, weight, vertex_weight, vertex_residual):
+    """Adds, per forearm or hand vertex (``rows`` of C) inside the torso (within ``radius`` of
+    its axis), the pair (vertex, its radial projection onto the torso's surface) with
+    ``weight``: a hand may lie on the belly, not in it.  Returns the number of such vertices."""
+    count = 0
+    for m in range(rows.shape[0]):
+        v = rows[m]
+        d, qx, qy, qz = _torso_distance(x[v, 0], x[v, 1], x[v, 2], positions)
+        if d >= radius:
+            continue
+        scale = radius / max(d, 1e-6)
+        rx = x[v, 0] - (qx + (x[v, 0] - qx) * scale)
+        ry = x[v, 1] - (qy + (x[v, 1] - qy) * scale)
+        rz = x[v, 2] - (qz + (x[v, 2] - qz) * scale)
+        vertex_weight[v] += weight
+        vertex_residual[v, 0] += weight * rx
+        vertex_residual[v, 1] += weight * ry
+        vertex_residual[v, 2] += weight * rz
+        count += 1
+    return count
+
+
+@njit(cache=True)
+def _penetration_depth(x, positions, rows, radius):
+    """Mean over ``rows`` of x of how deep each lies inside the torso (``radius`` less its
+    distance to the axis, 0 outside), metres."""
+    total = 0.0
+    for m in range(rows.shape[0]):
+        v = rows[m]
+        d, _, _, _ = _torso_distance(x[v, 0], x[v, 1], x[v, 2], positions)
+        total += max(radius - d, 0.0)
+    return total / max(rows.shape[0], 1)
+
+
+@njit(cache=True)
+def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds):
+    """The correspondence pairs of the posed subset C at one pose, summed per vertex (paper
+    Sect. 3.1, with the free-space and torso terms).
+
+    The posed subset C (`_posed_subset`); its facing vertices less those hidden behind
+    nearer readings of ``depth_m`` or out of view beyond the image edges that cut the body
+    (`_unoccluded`, skipped when ``depth_m`` is empty); their nearest cloud points
+    (`_nearest_points`, warm-started from and updating ``seeds``); the model <-> cloud pairs
+    (`_correspondences`); the free-space pairs (`_free_space_pairs`) when ``free_space``
+    (nearest, frame, depth, camera, margin: a :class:`~depthpose.tracker.silhouette.Silhouette`'s
+    map and frame) holds a silhouette; the torso pairs
+    (`_penetration_pairs`) from ``collision`` (rows, torso radius, weight).
+
+    Returns
+    -------
+    positions, glob, x : the joints, global rotations and C vertices of the pose
+    vertex_weight, vertex_residual : ``W_v`` and ``R_v`` (see `_correspondences`)
+    count, residual : the model -> cloud pairs and their mean distance (0 and inf when fewer
+        than 6 vertices are in view)
+    """
+    (max_distance, robust_scale, cloud_weight, _, _, margin, _, silhouette_weight, silhouette_scale,
+     _, uncovered_weight, uncovered_scale, cover_spacing) = options
+    fx, fy, cx, cy = camera
+    nearest, frame, _, _, _ = free_space
+    cut = frame[4:]
+    parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals = skinning
+    positions, glob, x, _, visible = _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint,
+                                                   weight_value, n_weights, rest, rest_normals, root, rotations)
+    if depth_m.size > 0:
+        visible = _unoccluded(x, visible, depth_m, fx, fy, cx, cy, margin, cut)
+    if visible.shape[0] < _MIN_CORRESPONDENCES:
+        return positions, glob, x, np.zeros(x.shape[0]), np.zeros(x.shape), 0, np.inf
+    dist = np.empty(visible.shape[0])
+    idx = np.empty(visible.shape[0], dtype=np.int64)
+    _nearest_points(x, visible, index, max_distance, dist, idx, seeds)
+    if uncovered_weight > 0.0 and depth_m.size > 0:
+        uncovered = _uncovered_samples(x, samples, camera, depth_m.shape[0], depth_m.shape[1], cover_spacing,
+                                       max_distance)
+    else:
+        uncovered = np.full(samples.shape[0], -2, dtype=np.int64)
     vertex_weight, vertex_residual, count, residual = _correspondences(
-        x, visible, dist, idx, cloud, samples, max_distance, robust_scale, cloud_weight)
-    if count < _MIN_CORRESPONDENCES:
-        return count, residual
+        x, visible, dist, idx, index[0], samples, max_distance, robust_scale, cloud_weight,
+        uncovered, uncovered_weight, uncovered_scale)
+    if nearest[0, 0, 0] >= 0 and silhouette_weight > 0.0:
+        _, _, fs_depth, fs_camera, fs_margin = free_space
+        _free_space_pairs(x, nearest, frame, fs_depth, fs_camera, fs_margin, silhouette_weight, silhouette_scale,
+                          vertex_weight, vertex_residual)
+    limb_rows, torso_radius, penetration_weight = collision
+    if penetration_weight > 0.0:
+        _penetration_pairs(x, positions, limb_rows, torso_radius, penetration_weight, vertex_weight, vertex_residual)
+    return positions, glob, x, vertex_weight, vertex_residual, count, residual
+
+
+@njit(cache=True)
+def _gauss_newton_step(x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model,
+                       damping, stiffness):
+    """One damped Gauss-Newton step from the pairs of `_pairs`, updating root and rotations in
+    place.  ``model`` is (parents, pivot_joint, active, n_active, subtree_weight, order, first,
+    frames, limits)."""
+    parents, pivot_joint, active, n_active, subtree_weight, order, first, frames, limits = model
     pivots = positions[pivot_joint]
     jtj, jtr = _normal_equations(x, vertex_weight, vertex_residual, pivots, active, n_active, subtree_weight)
     step = _damped_step(jtj, jtr, damping, stiffness, rotations, start, glob, parents, order, first)
     _apply_step(root, rotations, glob, parents, step)
     _clamp_to_limits(frames, limits, rotations)
-    return count, residual
 
 
 # --- Nearest cloud points through the camera image ----------------------------------------
@@ -683,41 +1049,30 @@ def _unoccluded(x, rows, depth_m, fx, fy, cx, cy, margin, cut):
 
 
 @njit(cache=True)
-def _fit(root, rotations, skinning, model, index, samples, depth_m, cut, camera, iterations, options):
+def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera, iterations,
+         options):
     """Damped Gauss-Newton iterations of the local optimisation (paper Sect. 3.1), in place.
 
-    Per iteration: the posed subset C (`_posed_subset`), its facing vertices less those
-    hidden behind nearer readings of ``depth_m`` or out of view beyond the image edges that
-    ``cut`` marks (`_unoccluded`, skipped when ``depth_m`` is empty), their nearest
-    cloud points (`_nearest_points`) and the step (`_gauss_newton_step`).  Stops after
-    ``iterations``, when fewer than 6 vertices correspond, or when an iteration improved
-    the mean correspondence distance by less than the tolerance.  ``camera`` is
-    (fx, fy, cx, cy) of ``depth_m``; ``options`` is (max_distance, robust_scale,
-    cloud_weight, damping, stiffness, occlusion_margin, tolerance).
+    Per iteration the pairs at the current pose (`_pairs`) and one step
+    (`_gauss_newton_step`).  Stops after ``iterations``, when fewer than 6 vertices
+    correspond, or when an iteration improved the mean correspondence distance by less than
+    the tolerance.  ``camera`` is (fx, fy, cx, cy) of ``depth_m``; ``free_space`` and
+    ``collision`` as `_pairs` takes them; ``options`` is (max_distance, robust_scale,
+    cloud_weight, damping, stiffness, occlusion_margin, tolerance, silhouette_weight,
+    silhouette_scale, free_space_margin, uncovered_weight, uncovered_scale, cover_spacing).
     Returns the mean model -> cloud distance before the last step (inf: none was taken).
     """
-    max_distance, robust_scale, cloud_weight, damping, stiffness, margin, tolerance = options
-    fx, fy, cx, cy = camera
-    parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals = skinning
-    cloud = index[0]
+    damping, stiffness, tolerance = options[3], options[4], options[6]
     start = rotations.copy()
     residual = np.inf
-    nearest = np.full(rest.shape[0], -1, dtype=np.int64)     # per C vertex, its last cloud point
+    seeds = np.full(skinning[7].shape[0], -1, dtype=np.int64)     # per C vertex, its last cloud point
     for _ in range(iterations):
-        positions, glob, x, _, visible = _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint,
-                                                       weight_value, n_weights, rest, rest_normals, root, rotations)
-        if depth_m.size > 0:
-            visible = _unoccluded(x, visible, depth_m, fx, fy, cx, cy, margin, cut)
-        if visible.shape[0] < _MIN_CORRESPONDENCES:
-            break
-        dist = np.empty(visible.shape[0])
-        idx = np.empty(visible.shape[0], dtype=np.int64)
-        _nearest_points(x, visible, index, max_distance, dist, idx, nearest)
-        count, step_residual = _gauss_newton_step(x, visible, dist, idx, cloud, samples, positions, glob, root,
-                                                  rotations, start, model, max_distance, robust_scale,
-                                                  cloud_weight, damping, stiffness)
+        positions, glob, x, vertex_weight, vertex_residual, count, step_residual = _pairs(
+            root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds)
         if count < _MIN_CORRESPONDENCES:
             break
+        _gauss_newton_step(x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model,
+                           damping, stiffness)
         improved = residual - step_residual
         residual = step_residual
         if improved < tolerance:

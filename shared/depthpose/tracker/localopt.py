@@ -24,19 +24,24 @@ previous iteration's answers, about a third of that).
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from depthpose.body import BodyModel
+from depthpose.body.model import joint_frames
 from depthpose.camera import Intrinsics
-from depthpose.skeleton import N_JOINTS, PARENTS, descendants_mask
+from depthpose.skeleton import JOINT_INDEX, N_JOINTS, PARENTS, descendants_mask
+from depthpose.tracker.silhouette import Silhouette, cut_edges
 from depthpose.tracker._localopt_kernels import (_MIN_DEPTH, _bucket_cloud, _clamp_to_limits, _fit,
-                                                 _forward_kinematics, _nearest_points, _posed_subset,
+                                                 _forward_kinematics, _nearest_points, _pairs, _penetration_depth, _posed_subset,
+                                                 _shape_information,
                                                  _unoccluded)
 
 N_PARAMS = 3 + 3 * N_JOINTS
+_FOREARM_JOINTS = [JOINT_INDEX[n] for n in ("WristLeft", "HandLeft", "WristRight", "HandRight")]
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +58,13 @@ class LocalOptParams:
     stiffness: float = 0.0              # pull of every rotation towards the start pose per step
     cloud_samples: int = 400            # cloud points pulling their nearest C vertex (0: off)
     cloud_weight: float = 1.0           # weight of the cloud -> model term
+    #: A cloud sample no model vertex covers in the image (none projects within
+    #: ``cover_spacing_m`` of it, about the spacing of C) pulls the vertex projecting nearest
+    #: with this weight and Cauchy scale: the body the camera sees must be explained (the
+    #: silhouette term the other way round, Wei et al. 2012); 0 keeps the 3-D pair.
+    uncovered_weight: float = 1.0
+    uncovered_scale_m: float = 0.15
+    cover_spacing_m: float = 0.05
     #: With the depth image given, a C vertex facing the camera is still hidden when the
     #: image holds a reading nearer than the vertex by this much (an arm in front of the
     #: chest): it is left out instead of being pulled onto the occluder (metres).
@@ -61,6 +73,26 @@ class LocalOptParams:
     #: this (metres); 0 runs every iteration.
     #: Six held-out clips: 0 -> 46.2 mm, 2e-4 -> 46.5 mm, 5e-4 -> 47.6 mm (~1.5 ms faster).
     tolerance_m: float = 2e-4
+    #: With the frame's silhouette given, each C vertex that projects off it is pulled towards
+    #: the ray through its nearest silhouette pixel with this weight (relative to one
+    #: model -> cloud pair) and a Cauchy scale of ``silhouette_scale_m`` (Wei et al. 2012) ...
+    silhouette_weight: float = 1.0
+    silhouette_scale_m: float = 0.10
+    #: ... and each C vertex more than this in front of the measured surface is pushed back
+    #: to it (the sensor saw through it; metres, above the sensor's noise; Ganapathi et al.
+    #: 2012's free-space constraint).
+    free_space_margin_m: float = 0.03
+    #: The forearms and hands stay out of the torso, a capsule of this radius about the spine
+    #: (HipCenter - Spine - ShoulderCenter): each C vertex of theirs inside is pushed out with
+    #: ``penetration_weight``.  A local fit otherwise folds an arm that hangs against the side
+    #: into the chest, where the depth explains it as well (real Kinect frames: forearm or
+    #: hand within 12 cm of the spine axis in 49 % of such frames, 1 % for the Kinect SDK).
+    torso_radius_m: float = 0.10
+    penetration_weight: float = 1.0
+
+
+#: The paper's local optimisation: no free-space, torso or uncovered-body terms.
+PAPER_LOCAL = LocalOptParams(silhouette_weight=0.0, penetration_weight=0.0, uncovered_weight=0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,11 +237,86 @@ class LocalOptimiser:
                           np.ascontiguousarray(weight_value), n_weights,
                           np.ascontiguousarray(body.rest_vertices[self.subset], dtype=np.float64),
                           np.ascontiguousarray(normals, dtype=np.float64))
+        # The C vertices of the forearms and hands, kept out of the torso.
+        segment = body.segment[self.subset]
+        self._limb_rows = np.flatnonzero(np.isin(segment, _FOREARM_JOINTS)).astype(np.int64)
         # The `model` tuple of _gauss_newton_step.
         self._model = (PARENTS, pivot_joint, active, n_active, subtree_weight,
                        *_elimination_order(subtree_weight),
                        np.ascontiguousarray(body.frames, dtype=np.float64),
                        np.ascontiguousarray(body.limits, dtype=np.float64))
+
+    def reshaped(self, rest_joints: np.ndarray, rest_vertices: np.ndarray) -> "LocalOptimiser":
+        """This optimiser for the same mesh in another shape (a personalised body, see
+        :mod:`depthpose.tracker.personalise`): new rest joints (20, 3) and rest vertices
+        (n, 3) of the whole mesh.  Cheap: the skinning weights, the subset C, the parameter
+        order and the vertex normals (nearly unchanged by a bone's scale) are kept."""
+        rest_joints = np.ascontiguousarray(rest_joints, dtype=np.float64)
+        rest_vertices = np.ascontiguousarray(rest_vertices, dtype=np.float64)
+        if rest_joints.shape != (N_JOINTS, 3) or rest_vertices.shape != self.body.rest_vertices.shape:
+            raise ValueError(f"`rest_joints` must be ({N_JOINTS}, 3) and `rest_vertices` "
+                             f"{self.body.rest_vertices.shape}, got {rest_joints.shape}, {rest_vertices.shape}")
+        out = copy.copy(self)
+        frames = joint_frames(rest_joints)
+        out.body = replace(self.body, rest_joints=rest_joints, rest_vertices=rest_vertices, frames=frames)
+        pivot_joint = self._skinning[2]
+        out._skinning = (self._skinning[0], rest_joints - rest_joints[np.maximum(PARENTS, 0)], pivot_joint,
+                         np.ascontiguousarray(rest_joints[pivot_joint]), *self._skinning[4:7],
+                         np.ascontiguousarray(rest_vertices[self.subset]), self._skinning[8])
+        out._model = (*self._model[:7], frames, self._model[8])
+        return out
+
+    def pairs(self, pose: Pose, index: CloudIndex, *, depth_m: np.ndarray | None = None,
+              silhouette: Silhouette | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The correspondence pairs of the fit at ``pose``, summed per C vertex (what a next
+        Gauss-Newton step would use; the body-shape estimate of
+        :mod:`depthpose.tracker.personalise` uses them).
+
+        Returns
+        -------
+        vertices : (k, 3) float64
+            The posed C vertices.
+        weight : (k,) float64
+            ``W_v``, the summed weight of each vertex's pairs (0: none).
+        residual : (k, 3) float64
+            ``R_v``, the weighted sum of its residuals (vertex - target).
+        """
+        root, rotations = _pose_arrays(pose)
+        depth, camera = (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
+        _, _, x, weight, residual, _, _ = _pairs(root, rotations, self._skinning, index._index,
+                                                 self._samples(index.cloud), *self._evidence(depth, camera, silhouette),
+                                                 self._options, np.full(len(self.subset), -1, dtype=np.int64))
+        return x, weight, residual
+
+    def shape_information(self, pose: Pose, index: CloudIndex, group_of_joint: np.ndarray, *,
+                          depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None,
+                          vertices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """How the fit's pairs at ``pose`` inform the body's shape, the pose eliminated
+        (:mod:`depthpose.tracker.personalise`).
+
+        Parameters
+        ----------
+        group_of_joint : (20, G) float
+            Which shape parameter (a log scale) scales each joint's bone.
+        vertices : (k,) bool, optional
+            The C vertices whose pairs count (default all).
+
+        Returns
+        -------
+        information : (G, G) float64
+            The Gauss-Newton matrix of the shape parameters with the pose's own step solved
+            for (the Schur complement of the damped pose block).
+        gradient : (G,) float64
+            The gradient of the pairs' cost in the shape parameters, likewise; a joint step
+            of pose and shape would change the shape by ``-information^-1 gradient``.
+        """
+        root, rotations = _pose_arrays(pose)
+        depth, camera = (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
+        return _shape_information(root, rotations, self._skinning, self._model, index._index,
+                                  self._samples(index.cloud), *self._evidence(depth, camera, silhouette),
+                                  self._options, np.ascontiguousarray(group_of_joint, dtype=np.float64),
+                                  np.ones(len(self.subset), dtype=np.bool_) if vertices is None
+                                  else np.ascontiguousarray(vertices, dtype=np.bool_))
 
     def subset_vertices(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The posed subset C (paper Sect. 3.1) by forward kinematics and blend skinning.
@@ -228,12 +335,15 @@ class LocalOptimiser:
         return x, normals, positions, glob
 
     def facing_distances(self, pose: Pose, index: CloudIndex, *, distance_upper_bound: float,
-                         depth_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                         depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None,
+                         rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The posed C vertices facing the camera and their nearest cloud points' distances
         (the vote's mesh -> cloud term, paper Sect. 3.4).
 
         With ``depth_m`` (the prepared depth image in ``index.intrinsics``), vertices beyond
-        an image edge that cuts the body are left out: they cannot be seen (:func:`cut_edges`).
+        an image edge that cuts the body are left out: they cannot be seen (:func:`cut_edges`;
+        pass the frame's ``silhouette`` to reuse its edges).  ``rows`` (of C) restricts the
+        answer to those vertices.
 
         Returns
         -------
@@ -244,13 +354,23 @@ class LocalOptimiser:
         """
         root, rotations = _pose_arrays(pose)
         _, _, x, _, facing = _posed_subset(*self._skinning, root, rotations)
+        if rows is not None:
+            facing = facing[np.isin(facing, rows)]
         if depth_m is not None:
             depth, camera = _depth_image(depth_m, index.intrinsics)
-            facing = _unoccluded(x, facing, depth, *camera, np.inf, cut_edges(depth))
+            cut = cut_edges(depth) if silhouette is None else silhouette.cut
+            facing = _unoccluded(x, facing, depth, *camera, np.inf, cut)
         distances = np.empty(len(facing))
         _nearest_points(x, facing, index._index, float(distance_upper_bound), distances,
                         np.empty(len(facing), dtype=np.int64), np.full(len(x), -1, dtype=np.int64))
         return facing, distances
+
+    def penetration(self, pose: Pose) -> float:
+        """Mean depth of the forearm and hand C vertices inside the torso (metres, see
+        ``LocalOptParams.torso_radius_m``)."""
+        root, rotations = _pose_arrays(pose)
+        positions, _, x, _, _ = _posed_subset(*self._skinning, root, rotations)
+        return float(_penetration_depth(x, positions, self._limb_rows, self.params.torso_radius_m))
 
     def joint_positions(self, pose: Pose) -> np.ndarray:
         """(20, 3) float64 joint positions of ``pose`` (forward kinematics, as
@@ -259,7 +379,8 @@ class LocalOptimiser:
         return _forward_kinematics(self._skinning[0], self._skinning[1], root, rotations)[0]
 
     def fit(self, pose: Pose, cloud: np.ndarray, index: CloudIndex | None = None, *,
-            depth_m: np.ndarray | None = None, intrinsics: Intrinsics | None = None) -> tuple[Pose, float]:
+            depth_m: np.ndarray | None = None, intrinsics: Intrinsics | None = None,
+            silhouette: Silhouette | None = None) -> tuple[Pose, float]:
         """Refine ``pose`` against ``cloud`` by a few damped Gauss-Newton iterations (Sect. 3.1).
 
         Parameters
@@ -275,6 +396,9 @@ class LocalOptimiser:
             The depth image the cloud came from (metres, 0 = no reading) and its camera:
             C vertices hidden behind nearer readings (``occlusion_margin_m``) or beyond an
             image edge that cuts the body (:func:`cut_edges`) are left out.
+        silhouette : Silhouette, optional
+            The frame's silhouette (of ``depth_m``): C vertices off it are pulled back
+            towards it (``silhouette_weight``).
 
         Returns
         -------
@@ -295,12 +419,28 @@ class LocalOptimiser:
             index = CloudIndex(cloud, intrinsics)
         elif len(index) != len(cloud):
             raise ValueError(f"`index` holds {len(index)} points, `cloud` {len(cloud)}")
-        p = self.params
-        options = (p.max_correspondence_m, p.robust_scale_m, p.cloud_weight, p.damping, p.stiffness,
-                   p.occlusion_margin_m, p.tolerance_m)
         residual = _fit(root, rotations, self._skinning, self._model, index._index, self._samples(index.cloud),
-                        depth, cut_edges(depth), camera, p.iterations, options)
+                        *self._evidence(depth, camera, silhouette), self.params.iterations, self._options)
         return Pose(root, rotations), residual
+
+    @property
+    def _options(self) -> tuple:
+        p = self.params
+        return (p.max_correspondence_m, p.robust_scale_m, p.cloud_weight, p.damping, p.stiffness,
+                p.occlusion_margin_m, p.tolerance_m, p.silhouette_weight, p.silhouette_scale_m, p.free_space_margin_m,
+                p.uncovered_weight, p.uncovered_scale_m, p.cover_spacing_m)
+
+    def _evidence(self, depth: np.ndarray, camera: tuple, silhouette: Silhouette | None) -> tuple:
+        """(depth, free_space, collision, camera), the arguments of `_pairs` and `_fit` that
+        describe the frame."""
+        if silhouette is None:
+            frame = np.array([0, 0, *depth.shape, *cut_edges(depth)], dtype=np.int64)
+            free_space = (_NO_NEAREST, frame, depth, camera, self.params.free_space_margin_m)
+        else:
+            free_space = (silhouette.nearest, silhouette.frame, depth, silhouette.camera,
+                          self.params.free_space_margin_m)
+        collision = (self._limb_rows, self.params.torso_radius_m, self.params.penetration_weight)
+        return depth, free_space, collision, camera
 
     def _samples(self, cloud: np.ndarray) -> np.ndarray:
         """(s, 3) the cloud points of the cloud -> model term: every n-th point."""
@@ -311,10 +451,7 @@ class LocalOptimiser:
 
 
 _NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
-
-#: The preparation removes the outermost pixels as contour: a body that the image edge cuts
-#: keeps readings within this many pixels of it (legs out of view, a close upper body).
-CUT_EDGE_PX = 3
+_NO_NEAREST = np.full((1, 1, 2), -1, dtype=np.int32)     # no silhouette: no free-space pairs
 
 
 def _depth_image(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, tuple[float, float, float, float]]:
@@ -323,15 +460,6 @@ def _depth_image(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarra
         raise ValueError(f"`depth_m` must be {intrinsics.shape} for its camera, got {np.shape(depth_m)}")
     return (np.ascontiguousarray(depth_m),
             (float(intrinsics.fx), float(intrinsics.fy), float(intrinsics.cx), float(intrinsics.cy)))
-
-
-def cut_edges(depth_m: np.ndarray) -> np.ndarray:
-    """(4,) bool: whether the body in a prepared depth image (0 off the body) reaches within
-    :data:`CUT_EDGE_PX` of its top, bottom, left and right edge (all False when empty)."""
-    if depth_m.size == 0:
-        return np.zeros(4, dtype=bool)
-    k = CUT_EDGE_PX
-    return np.array([depth_m[:k].any(), depth_m[-k:].any(), depth_m[:, :k].any(), depth_m[:, -k:].any()])
 
 
 def _pose_arrays(pose: Pose) -> tuple[np.ndarray, np.ndarray]:

@@ -15,21 +15,27 @@ loss), ``db`` only the database lookup (the pose of the database, unrefined).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from depthpose.body import BodyModel
+from depthpose.body.kinect import kinect_joints
+from depthpose.body.model import scaled_joints
 from depthpose.camera import Intrinsics
-from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS, TRACKING_STATES
+from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENTS, TRACKING_STATES
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
+from depthpose.tracker.limbs import ArmChooser
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
+from depthpose.tracker.personalise import N_GROUPS, ShapeEstimator, ShapeParams, joint_scales, personal_body
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
+from depthpose.tracker.silhouette import Silhouette
 from depthpose.tracker.viewdir import (NormalisingTransform, ViewDirectionSmoother, direction_angle,
                                       fit_view_direction, wrap_angle)
 from depthpose.tracker.voting import TRUNCATE_M, cloud_to_mesh_distance, mesh_to_cloud_distance, vote
@@ -75,6 +81,23 @@ class TrackerParams:
     #: against a pose turned front to back.  Full accuracy suite, hybrid mean joint error:
     #: 0 -> 86.9 mm, 60 -> 81.8, 90 -> 80.4, 120 -> 78.8, 150 -> 78.3, 180 -> 78.3.
     previous_facing_gap_deg: float = 120.0
+    #: The top of the head lies this far above the Head joint (the head's centre; metres):
+    #: where a body cut off at the bottom of the image is placed from its highest extremum.
+    head_top_m: float = 0.10
+    #: Personalise the body model: estimate the person's bone lengths while tracking
+    #: (:mod:`depthpose.tracker.personalise`); False keeps the model's own shape.
+    personalise: bool = True
+    #: After the vote, choose each arm again among the winner's, the other hypothesis' and a
+    #: hanging arm (:mod:`depthpose.tracker.limbs`).
+    arm_alternatives: bool = True
+    shape: ShapeParams = ShapeParams()
+    #: A new shape estimate is applied to the model at most every this many frames (the
+    #: pose fits settle to it in between), and only when a group changed by more than
+    #: ``shape_change`` (relative).
+    shape_every: int = 4
+    shape_change: float = 0.003
+    #: Frames without a person after which the shape is forgotten (2 s at 30 fps).
+    shape_forget_frames: int = 60
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,6 +118,11 @@ class FrameFeatures:
     def normalising_transform(self) -> NormalisingTransform:
         return NormalisingTransform(self.centroid, self.view_angle)
 
+    @functools.cached_property
+    def silhouette(self) -> Silhouette:
+        """The body's silhouette in ``depth_m`` (made once, on first use)."""
+        return Silhouette.of(self.depth_m, self.intrinsics)
+
 
 @dataclass(frozen=True, slots=True)
 class PoseEstimate:
@@ -114,6 +142,7 @@ class PoseEstimate:
     view_angle: float = math.nan       # smoothed viewing direction phi, radians
     pose: Pose | None = None           # the full pose (root position and rotations)
     note: str = ""                     # why the tracker did what it did (lost, no database, ...)
+    bone_scales: np.ndarray | None = None  # (20,) the person's bones against the model's (personalised)
 
 
 class FeatureExtractor:
@@ -175,26 +204,57 @@ class DatabaseLookup:
         self.params = params
         self._kinematics = LocalOptimiser(body, params.local)     # numba forward kinematics
 
-    def hypothesis(self, features: FrameFeatures, previous: Pose | None) -> Pose:
-        """The chosen database pose placed in the camera frame at the root estimate."""
+    def hypothesis(self, features: FrameFeatures, previous: Pose | None,
+                   bone_scales: np.ndarray | None = None) -> Pose:
+        """The chosen database pose placed in the camera frame at the root estimate.
+
+        ``bone_scales`` (20,) are the person's bones against the model's
+        (:mod:`depthpose.tracker.personalise`; None: the model's own): the query is scaled to
+        the database's body per end effector, by the ratio of the chains root -> end
+        effector (the paper normalises for body size).  The previous pose's joints are those
+        of the database's body.
+        """
         joints = None if previous is None else self._kinematics.joint_positions(previous)
         normalise = self._normalisation(features, joints)
         root_normalised = normalise.pivot + np.asarray(self.params.root_offset_m)
+        hidden = out_of_view(features.silhouette.cut)
+        if hidden[_FEET].any() and len(features.extrema) and self.database is not None:
+            # Legs out of view: the cloud's centroid is the chest's, not the pelvis's.  The
+            # highest extremum is the top of the head; the root lies the database's mean head
+            # height and the head's half height below it.
+            top = normalise.apply(features.extrema)
+            root_normalised = root_normalised.copy()
+            root_normalised[1] = (top[:, 1].max() - self.params.head_top_m
+                                  - self.database.mean_end_effectors[_HEAD][0, 1])
         if self.database is None or len(features.extrema) < N_LOOKUP_EXTREMA:
             # No database, or too few extrema to label (a tiny or shredded body): the rest
             # pose facing the actor's viewing direction, for the local optimisation to fit.
             rotations = np.tile(np.eye(3), (N_JOINTS, 1, 1))
             rotations[0] = normalise.rotation.T @ np.diag([-1.0, 1.0, -1.0])   # model +Z -> facing
             return Pose(normalise.invert(root_normalised), rotations)
-        query = normalise.apply(features.extrema[:N_LOOKUP_EXTREMA]) - root_normalised
+        to_database = self._to_database(bone_scales)
+        query = (normalise.apply(features.extrema[:N_LOOKUP_EXTREMA]) - root_normalised) * to_database[:, None]
         prev_ee = prev_joints = None
         if joints is not None:
             prev_ee = normalise.apply(joints[END_EFFECTOR_INDEX]) - root_normalised
             prev_joints, _ = normalise_pose(previous.root_position, previous.rotations, joints)
-        result = lookup(self.database, query, prev_ee, prev_joints, params=self.params.lookup)
+        all_extrema = (normalise.apply(features.extrema) - root_normalised) * float(np.mean(to_database))
+        result = lookup(self.database, query, prev_ee, prev_joints, params=self.params.lookup,
+                        all_extrema=all_extrema, out_of_view=hidden)
         rotations = result.rotations.astype(np.float64).copy()
         rotations[0] = normalise.rotation.T @ rotations[0]
         return Pose(normalise.invert(root_normalised), rotations)
+
+    def _to_database(self, bone_scales: np.ndarray | None) -> np.ndarray:
+        """(5,) per end effector, the database body's chain root -> end effector over the person's."""
+        if bone_scales is None:
+            return np.ones(N_LOOKUP_EXTREMA)
+        person = scaled_joints(self.body.rest_joints, np.asarray(bone_scales, dtype=np.float64))
+        return _chain_lengths(self._database_joints) / _chain_lengths(person)
+
+    @functools.cached_property
+    def _database_joints(self) -> np.ndarray:
+        return self.body.rest_joints if self.database is None else self.database.rest_joints
 
     def _normalisation(self, features: FrameFeatures, previous_joints: np.ndarray | None) -> NormalisingTransform:
         """The lookup's normalisation (paper Sect. 2): the frame's plane fit, or the previous
@@ -208,17 +268,81 @@ class DatabaseLookup:
         return NormalisingTransform(plane.pivot, phi)
 
 
+_FEET = np.isin(END_EFFECTOR_INDEX, [JOINT_INDEX["FootLeft"], JOINT_INDEX["FootRight"]])
+_HEAD = END_EFFECTOR_INDEX == JOINT_INDEX["Head"]
+
+
+def out_of_view(cut: np.ndarray) -> np.ndarray:
+    """(5,) the end effectors an image that cuts the body cannot show: the feet when the
+    bottom edge cuts it (a close upper body, legs out of view), the head when the top does."""
+    return (_FEET & bool(cut[1])) | (_HEAD & bool(cut[0]))
+
+
+def _chain_lengths(rest_joints: np.ndarray) -> np.ndarray:
+    """(5,) rest length of the bone chain from the root to each end effector."""
+    bones = np.linalg.norm(rest_joints - rest_joints[np.maximum(PARENTS, 0)], axis=1)
+    out = np.zeros(len(END_EFFECTOR_INDEX))
+    for k, j in enumerate(END_EFFECTOR_INDEX):
+        while j > 0:
+            out[k] += bones[j]
+            j = PARENTS[j]
+    return out
+
+
 class Fusion:
-    """Local optimisation of the hypotheses and the vote (paper Sect. 3.1, 3.4)."""
+    """Local optimisation of the hypotheses and the vote (paper Sect. 3.1, 3.4), and the
+    person's body shape (:mod:`depthpose.tracker.personalise`) when ``params.personalise``."""
 
     def __init__(self, body: BodyModel, params: TrackerParams = TrackerParams()) -> None:
         self.body = body
         self.params = params
-        self.optimiser = LocalOptimiser(body, params.local)
-        self.database_optimiser = LocalOptimiser(body, replace(params.local, iterations=params.database_iterations))
-        # The same numba skinning over every vertex: the posed mesh of the vote.
-        self._mesh = LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices)))
+        self._base = (LocalOptimiser(body, params.local),
+                      LocalOptimiser(body, replace(params.local, iterations=params.database_iterations)),
+                      # The same numba skinning over every vertex: the posed mesh of the vote.
+                      LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))))
+        self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
+        self._arms = ArmChooser(self.optimiser)
+        self.shape = ShapeEstimator(body, params.shape) if params.personalise else None
+        self.group_scales = np.ones(N_GROUPS)
+        self._since_shape = 0
+        self._absent = 0
+
+    @property
+    def bone_scales(self) -> np.ndarray | None:
+        """(20,) the person's bones against the model's; None without personalisation."""
+        return None if self.shape is None else joint_scales(self.group_scales)
+
+    def no_person(self) -> None:
+        """A frame without a person: after ``shape_forget_frames`` of them the shape is
+        forgotten (the next person may be another)."""
+        self._absent += 1
+        if self._absent == self.params.shape_forget_frames:
+            self.reset()
+
+    def reset(self) -> None:
+        """Back to the model's own shape (a new person)."""
+        if self.shape is not None:
+            self.shape.reset()
+            self._set_shape(np.ones(N_GROUPS))
+
+    def _set_shape(self, group_scales: np.ndarray) -> None:
+        self.group_scales = np.asarray(group_scales, dtype=np.float64).copy()
+        joints, vertices = personal_body(self.body, self.group_scales)
+        self.optimiser, self.database_optimiser, self._mesh = (o.reshaped(joints, vertices) for o in self._base)
+        self._arms = ArmChooser(self.optimiser)
+        self._since_shape = 0
+
+    def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
+        """One frame for the shape estimate; a new shape applied when due and changed."""
+        self.shape.observe(self.optimiser, self.group_scales, pose, index, depth_m=features.depth_m,
+                           silhouette=silhouette)
+        self._since_shape += 1
+        if self._since_shape < self.params.shape_every:
+            return
+        estimate = self.shape.group_scales
+        if np.max(np.abs(estimate / self.group_scales - 1.0)) > self.params.shape_change:
+            self._set_shape(estimate)
 
     def fuse(self, features: FrameFeatures, previous: Pose | None, database_pose: Pose | None, *,
              refine_database: bool = True, note: str = "") -> tuple[PoseEstimate, Pose | None]:
@@ -230,12 +354,14 @@ class Fusion:
         """
         if previous is None and database_pose is None:
             raise ValueError("fuse needs the previous pose, a database pose, or both")
+        self._absent = 0
         timings = dict.fromkeys(STAGES, 0.0)
         timings.update(features.timings_ms)
         t = time.perf_counter()
         index = CloudIndex(features.cloud, features.intrinsics)      # shared by both fits and the vote
         cloud = index.cloud
-        depth = {"depth_m": features.depth_m, "intrinsics": features.intrinsics}
+        silhouette = features.silhouette
+        depth = {"depth_m": features.depth_m, "intrinsics": features.intrinsics, "silhouette": silhouette}
         hypotheses: dict[str, Pose] = {}
         if previous is not None:
             hypotheses["local"], _ = self.optimiser.fit(previous, cloud, index, **depth)
@@ -244,10 +370,17 @@ class Fusion:
                                       if refine_database else database_pose)
         timings["local_opt"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        scored = {name: self._score(pose, index, features) for name, pose in hypotheses.items()}
+        scored = {name: self._score(pose, index, features, silhouette) for name, pose in hypotheses.items()}
         scores = {name: s[0] for name, s in scored.items()}
         winner = vote(scores) if len(scores) > 1 else next(iter(scores))
         final = hypotheses[winner]
+        if self.params.arm_alternatives and scores[winner][0] <= self.params.lost_distance_m:
+            others = [pose for name, pose in hypotheses.items() if name != winner]
+            chosen = self._arms.choose(final, others, index, features.depth_m, silhouette)
+            if chosen is not final:
+                final = chosen
+                scored[winner] = self._score(final, index, features, silhouette)
+                scores[winner] = scored[winner][0]
         _, facing, distances, joints = scored[winner]
         states = self._joint_states(facing, distances)
         timings["voting"] = (time.perf_counter() - t) * 1e3
@@ -255,19 +388,23 @@ class Fusion:
         if scores[winner][0] > self.params.lost_distance_m:
             carry = None                     # lost: the next frame starts from the database
             note = (note + "; " if note else "") + "lost: the model no longer fits the cloud"
+        elif self.shape is not None and scores[winner][0] <= self.params.shape.max_fit_distance_m:
+            self._learn_shape(final, index, features, silhouette)
         estimate = PoseEstimate(joints=joints, states=states, winner=winner, has_person=True,
                                 timings_ms=timings, extrema5=features.extrema[:N_LOOKUP_EXTREMA],
                                 extrema20=features.extrema, scores=scores, view_angle=features.view_angle,
-                                pose=final, note=note)
+                                pose=final, note=note,
+                                bone_scales=None if self.shape is None else joint_scales(self.group_scales))
         return estimate, carry
 
-    def _score(self, pose: Pose, index: CloudIndex, features: FrameFeatures
+    def _score(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette
                ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray]:
         """The vote's two distances, the facing C vertices in view (rows of C) with their
         cloud distances, and the joint positions (20, 3)."""
         facing, distances = self.optimiser.facing_distances(pose, index, distance_upper_bound=TRUNCATE_M,
-                                                            depth_m=features.depth_m)
-        mesh, _, joints, _ = self._mesh.subset_vertices(pose)
+                                                            depth_m=features.depth_m, silhouette=silhouette)
+        mesh, _, positions, glob = self._mesh.subset_vertices(pose)
+        joints = kinect_joints(positions, glob, stature_m=self._mesh.body.stature)
         return ((mesh_to_cloud_distance(distances), cloud_to_mesh_distance(features.extrema, mesh)),
                 facing, distances, joints)
 
@@ -323,6 +460,7 @@ class Tracker:
         """Forget the previous pose and viewing direction (a new sequence)."""
         self._previous = None
         self.features.reset()
+        self.fusion.reset()
 
     @property
     def previous_pose(self) -> Pose | None:
@@ -335,13 +473,14 @@ class Tracker:
         features = self.features.extract(depth_mm, intrinsics, background_mm)
         if not features.has_person:
             self._previous = None
+            self.fusion.no_person()
             return no_person_estimate(features)
         previous = self._previous if self.mode in ("hybrid", "local") else None
         database_pose = None
         note = ""
         t = time.perf_counter()
         if self.mode in ("hybrid", "db") or previous is None:
-            database_pose = self.lookup.hypothesis(features, self._previous)
+            database_pose = self.lookup.hypothesis(features, self._previous, self.fusion.bone_scales)
             if self.mode == "local":
                 note = ("initialised from the database" if self.lookup.database is not None
                         else "initialised from the rest pose (no database)")

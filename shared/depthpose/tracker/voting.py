@@ -54,6 +54,13 @@ def cloud_to_mesh_distance(extrema: np.ndarray, mesh_vertices: np.ndarray, *, tr
     return float(np.minimum(nearest, truncate_m).mean())
 
 
+def nearest_distances(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(n,) distance of each of ``points`` (n, 3) to its nearest of ``targets`` (m, 3), by
+    exhaustive search (for a few hundred of each)."""
+    return _nearest_distances(np.ascontiguousarray(points, dtype=np.float64),
+                              np.ascontiguousarray(targets, dtype=np.float64))
+
+
 @njit(cache=True)
 def _nearest_distances(points, targets):
     """Distance of each point to its nearest target, by exhaustive search (20 x ~1,600)."""

@@ -78,6 +78,7 @@ def estimate_to_message(
         latency_ms=(t_pose_ns - frame.t_capture_ns) / 1e6,
         has_person=estimate.has_person,
         joints=estimate.joints,
+        bone_scales=estimate.bone_scales,
         states=tuple(estimate.states),
         winner=estimate.winner,
         local_only=local_only,

@@ -88,12 +88,14 @@ class FusionNode(bus.ServiceNode):
         if message.stream != self._stream:
             self._stream, self._previous = message.stream, None
             self._pending.clear()
+            self.fusion.reset()
         self._next_seq = message.seq + 1
         features = features_from_message(message)
         lookup_ms = wait_ms = 0.0
         local_only = False
         if not features.has_person:
             self._previous = None
+            self.fusion.no_person()
             estimate, carry = no_person_estimate(features), None
         else:
             t = time.perf_counter()

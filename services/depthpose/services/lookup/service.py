@@ -84,7 +84,8 @@ class LookupNode(bus.ServiceNode):
             return
         previous, previous_seq = self._previous_for(message)
         t = time.perf_counter()
-        pose = self.lookup.hypothesis(features_from_message(message), previous)
+        bone_scales = None if self._last_pose is None else self._last_pose.bone_scales
+        pose = self.lookup.hypothesis(features_from_message(message), previous, bone_scales)
         lookup_ms = (time.perf_counter() - t) * 1e3
         self.timings.add("lookup", lookup_ms)
         self._hypothesis_pub.put(

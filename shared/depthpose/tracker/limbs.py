@@ -1,0 +1,151 @@
+"""Late fusion per arm: the winner's arm, the other hypothesis' arm, or an arm hanging at the side.
+
+The vote (paper Sect. 3.4) picks a whole body.  On real people an arm often hangs against
+the torso: no geodesic extremum marks its hand, so the database pose places that arm
+wherever another extremum suggests, and the local optimisation, starting from an arm bent
+onto the chest, finds the chest surface there and keeps it (Kinect v1 frames of UTD-MHAD:
+with the whole-body vote's choice the arms' joints lie 188 mm from the Kinect SDK's on
+average; choosing each arm from the two hypotheses would give 173 mm; adding an arm hanging
+at the side as a third option, 126 mm).  So after the vote each arm is chosen again, among
+the winner's, the other hypothesis' and a hanging arm (:func:`hanging_arm`), by how well
+that arm alone explains the frame (:meth:`ArmChooser.score`); the rest of the body stays the
+winner's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from depthpose.body import BodyModel
+from depthpose.camera import Intrinsics
+from depthpose.geometry import rotvec_to_matrix
+from depthpose.skeleton import JOINT_INDEX
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose
+from depthpose.tracker.silhouette import Silhouette
+from depthpose.tracker.voting import nearest_distances
+
+#: The joints whose rotations make an arm (the bones shoulder -> elbow -> wrist -> hand).
+ARM_JOINTS: dict[str, tuple[int, ...]] = {
+    side: tuple(JOINT_INDEX[f"{part}{side}"] for part in ("Elbow", "Wrist", "Hand")) for side in ("Left", "Right")
+}
+#: A hanging arm: the upper arm this far out from vertical, the forearm bent forward by this.
+HANGING_OUT_DEG = 8.0
+HANGING_BEND_DEG = 15.0
+#: Distances in the arm's score count up to this (metres).
+ARM_TRUNCATE_M = 0.10
+#: Cloud points sampled for the score's cloud -> model term.
+ARM_CLOUD_SAMPLES = 300
+#: A cloud point farther than this from every C vertex but the arm's is the arm's to explain.
+ARM_OWN_POINT_M = 0.05
+#: A C vertex counts as in front of the measured surface beyond this (metres).
+ARM_FREE_SPACE_MARGIN_M = 0.03
+
+
+def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
+    """(3, 3, 3) local rotations of the elbow, wrist and hand joints that let the arm hang at
+    the body's side in the rest frame: the upper arm turned about the forward axis to
+    :data:`HANGING_OUT_DEG` from vertical, the forearm turned in line with it and bent
+    forward by :data:`HANGING_BEND_DEG`, the hand as at rest."""
+    j = body.rest_joints
+    shoulder, elbow, wrist = (j[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Wrist"))
+    upper = elbow - shoulder
+    outward = math.copysign(1.0, upper[0])                      # +X is the body's left
+    angle_now = math.atan2(abs(upper[0]), -upper[1])             # from straight down, in the frontal plane
+    turn = rotvec_to_matrix(np.array([0.0, 0.0, -outward * (angle_now - math.radians(HANGING_OUT_DEG))]))
+    # The forearm: from its rest direction (in the upper arm's frame, turned with it) onto the
+    # upper arm's new direction, then bent forward about the body's left-right axis.
+    hanging_upper = turn @ upper
+    forearm = turn @ (wrist - elbow)
+    target = rotvec_to_matrix(np.array([-math.radians(HANGING_BEND_DEG), 0.0, 0.0])) @ hanging_upper
+    align = _rotation_between(forearm, target)
+    # Local rotations: the wrist joint's is in the elbow bone's frame (already turned).
+    wrist_local = turn.T @ align @ turn
+    return np.stack([turn, wrist_local, np.eye(3)])
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation turning direction ``a`` onto direction ``b`` (about their common normal)."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    if s < 1e-9:
+        return np.eye(3)
+    return rotvec_to_matrix(axis / s * math.atan2(s, float(a @ b)))
+
+
+class ArmChooser:
+    """Chooses each arm of a pose among alternatives (module docstring).
+
+    Parameters
+    ----------
+    optimiser : LocalOptimiser
+        Of the tracking model (its subset C and skinning).
+    """
+
+    def __init__(self, optimiser: LocalOptimiser) -> None:
+        self.optimiser = optimiser
+        segment = optimiser.body.segment[optimiser.subset]
+        self._rows = {side: np.flatnonzero(np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
+        self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
+        self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
+
+    def choose(self, winner: Pose, others: list[Pose], index: CloudIndex, depth_m: np.ndarray,
+               silhouette: Silhouette) -> Pose:
+        """``winner`` with each arm replaced by the best-scoring of its own, the ``others``'
+        and the hanging arm (:meth:`score`)."""
+        cloud = index.cloud[:: max(1, len(index.cloud) // ARM_CLOUD_SAMPLES)]
+        pose = winner
+        for side, joints in ARM_JOINTS.items():
+            chosen = list(joints)
+            options = [pose.rotations[chosen]] + [o.rotations[chosen] for o in others] + [self._hanging[side]]
+            candidates = []
+            for rotations in options:
+                if candidates and any(np.allclose(rotations, c.rotations[chosen], atol=1e-3) for c in candidates):
+                    continue                     # the same arm (the hypotheses agree)
+                candidate_rotations = pose.rotations.copy()
+                candidate_rotations[chosen] = rotations
+                candidates.append(Pose(pose.root_position, candidate_rotations))
+            if len(candidates) == 1:
+                continue
+            # The cloud points the rest of the body leaves unexplained are the arm's to explain.
+            posed = [self.optimiser.subset_vertices(c)[0] for c in candidates]
+            rest = posed[0][self._others[side]]
+            samples = np.ascontiguousarray(cloud[nearest_distances(cloud, rest) > ARM_OWN_POINT_M])
+            scores = [self.score(c, x, side, index, depth_m, silhouette, samples) for c, x in zip(candidates, posed)]
+            pose = candidates[int(np.argmin(scores))]
+        return pose
+
+    def score(self, pose: Pose, x: np.ndarray, side: str, index: CloudIndex, depth_m: np.ndarray,
+              silhouette: Silhouette, samples: np.ndarray) -> float:
+        """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``) explains the frame
+        (metres, lower is better): the
+        mean distance of its facing C vertices to the cloud, of its C vertices off the
+        silhouette and in front of the measured surface, and of the cloud ``samples`` (those
+        the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
+        at :data:`ARM_TRUNCATE_M`."""
+        rows = self._rows[side]
+        _, distances = self.optimiser.facing_distances(pose, index, distance_upper_bound=ARM_TRUNCATE_M,
+                                                       depth_m=depth_m, silhouette=silhouette, rows=rows)
+        to_cloud = float(np.minimum(distances, ARM_TRUNCATE_M).mean()) if len(distances) else ARM_TRUNCATE_M
+        arm = x[rows]
+        off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
+        front = float(np.minimum(_in_front_m(arm, depth_m, silhouette.intrinsics), ARM_TRUNCATE_M).mean())
+        to_model = (float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples)
+                    else 0.0)
+        return to_cloud + off + front + to_model
+
+
+def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(n,) how far each point lies in front of the surface measured at its pixel, less
+    :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured)."""
+    uv = np.rint(intrinsics.project(points)).astype(np.int64)
+    height, width = depth_m.shape
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height) & (points[:, 2] > 0)
+    out = np.zeros(len(points))
+    seen = depth_m[uv[inside, 1], uv[inside, 0]]
+    out[inside] = np.where(seen > 0, np.maximum(seen - ARM_FREE_SPACE_MARGIN_M - points[inside, 2], 0.0), 0.0)
+    return out
+

@@ -1,0 +1,75 @@
+"""Late fusion per arm: the hanging arm, and the choice among the winner's, the other's and it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depthpose.body import load_body_model
+from depthpose.camera import camera_preset
+from depthpose.geometry import rotvec_to_matrix
+from depthpose.motion.clip import Motion
+from depthpose.sim.scene import Scene
+from depthpose.sim.sensor import sensor_preset
+from depthpose.sim.simulate import Placement, place_motion, simulate_clip
+from depthpose.skeleton import JOINT_INDEX, N_JOINTS
+from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, hanging_arm
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose
+from depthpose.tracker.tracker import FeatureExtractor
+
+
+@pytest.fixture(scope="module")
+def body(data_dir):
+    return load_body_model(data_dir)
+
+
+def hanging_rotations(model) -> np.ndarray:
+    rotations = np.tile(np.eye(3), (N_JOINTS, 1, 1))
+    for side, joints in ARM_JOINTS.items():
+        rotations[list(joints)] = hanging_arm(model, side)
+    return rotations
+
+
+def test_a_hanging_arm_hangs_at_the_side(body):
+    joints = body.joint_positions(np.zeros(3), hanging_rotations(body))
+    for side, sign in (("Left", 1.0), ("Right", -1.0)):
+        shoulder, elbow, hand = (joints[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Hand"))
+        upper = elbow - shoulder
+        # The upper arm points down, 8 degrees out; the hand below the hip, at the body's side.
+        assert np.degrees(np.arctan2(sign * upper[0], -upper[1])) == pytest.approx(8.0, abs=0.5)
+        assert hand[1] < joints[JOINT_INDEX["HipCenter"], 1]
+        assert sign * (hand[0] - joints[JOINT_INDEX[f"Hip{side}"], 0]) > 0.05
+        # The forearm bends forward (+Z) by about 15 degrees from the upper arm's line.
+        wrist = joints[JOINT_INDEX[f"Wrist{side}"]]
+        forearm = wrist - elbow
+        bend = np.degrees(np.arccos(forearm @ upper / np.linalg.norm(forearm) / np.linalg.norm(upper)))
+        assert bend == pytest.approx(15.0, abs=1.0) and forearm[2] > 0
+
+
+def test_the_hanging_arm_replaces_an_arm_folded_onto_the_chest(data_dir, body):
+    """An actor (another mesh) stands with both arms hanging against the torso.  Given the
+    true pose with the left arm folded in front of the chest instead, the chooser takes the
+    hanging arm; given the true pose, it keeps it."""
+    actor = load_body_model(data_dir, "female1605").scaled(1.0, height_m=1.66)
+    rotations = hanging_rotations(actor)
+    rotations[0] = np.diag([-1.0, 1.0, -1.0])                          # facing the camera
+    motion = Motion(fps=30.0, root_position=np.zeros((1, 3)), rotations=rotations[None], source="hanging arms")
+    placement = Placement(distance_m=3.0)
+    recording = simulate_clip(motion, actor, camera_preset("kinect-half"), sensor_preset("kinect-half"),
+                              placement=placement, seed=5)
+    root, placed = place_motion(motion, actor, Scene(), placement)
+    features = FeatureExtractor().extract(recording.depth[0], recording.intrinsics, recording.background)
+    chooser = ArmChooser(LocalOptimiser(body))
+    index = CloudIndex(features.cloud, features.intrinsics)
+    truth = Pose(root[0], placed[0])
+    folded = placed[0].copy()
+    folded[JOINT_INDEX["ElbowLeft"]] = rotvec_to_matrix([-np.radians(70), 0.0, 0.0])
+    folded[JOINT_INDEX["WristLeft"]] = rotvec_to_matrix([-np.radians(110), 0.0, 0.0])
+    chosen = chooser.choose(Pose(root[0], folded), [], index, features.depth_m, features.silhouette)
+    left = list(ARM_JOINTS["Left"])
+    np.testing.assert_allclose(chosen.rotations[left], hanging_arm(body, "Left"), atol=1e-12)
+    kept = chooser.choose(truth, [Pose(root[0], folded)], index, features.depth_m, features.silhouette)
+    hand = JOINT_INDEX["HandLeft"]
+    kept_hand = body.joint_positions(kept.root_position, kept.rotations)[hand]
+    true_hand = actor.joint_positions(root[0], placed[0])[hand]
+    assert np.linalg.norm(kept_hand - true_hand) < 0.10
