@@ -1,7 +1,8 @@
 """The benchmarks' figures as PNG (matplotlib, Agg backend), drawn from the results documents.
 
 Accuracy: :func:`sequence_bars` (per-sequence mean error of the three modes, the form of the
-paper's Fig. 5) and :func:`error_over_time` (one sequence frame by frame).  Speed:
+paper's Fig. 5) and :func:`error_over_time` (one sequence frame by frame); on real depth,
+:func:`real_bars` (per action and joint, against the Kinect SDK's skeleton).  Speed:
 :func:`stage_bars` (the paper's Table 1 as stacked bars) and :func:`extrema_passes` (nodes
 visited per pass of the geodesic extrema, the paper's Fig. 3).
 """
@@ -158,6 +159,42 @@ def extrema_passes(results: dict, path: Path) -> Path:
         ax.legend(fontsize=8, title="median time for 20 extrema", title_fontsize=8)
     axes[0][0].set_ylabel("nodes visited (median, p10-p90 band)")
     fig.suptitle("Geodesic extrema: nodes visited per pass (the paper's Fig. 3)", fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def real_bars(results: dict, path: Path) -> Path:
+    """The real-sensor benchmark (:mod:`depthpose.bench.real`): per action and per joint, the
+    distance to the Kinect SDK's skeleton of each mode, raw (full bars) and offset-corrected
+    (hatched); returns ``path``."""
+    modes = results["modes"]
+    by_mode = results["by_mode"]
+    actions = list(by_mode[modes[0]]["by_action"])
+    joints = results["joint_names"]
+    panels = [("per action", [f"{a} {by_mode[modes[0]]['by_action'][a]['name']}" for a in actions],
+               lambda m, key: [by_mode[m]["by_action"][a][key] for a in actions]),
+              ("per joint", joints,
+               lambda m, key: [by_mode[m]["overall"][f"per_joint_{key}"][n] for n in joints])]
+    within = 1000.0 * results["within_m"]
+    fig, axes = plt.subplots(2, 1, figsize=(max(9.0, 0.55 * len(actions) + 2.0), 9.0), layout="constrained")
+    width = 0.8 / len(modes)
+    for ax, (title, labels, values) in zip(axes, panels):
+        x = np.arange(len(labels))
+        for k, mode in enumerate(modes):
+            offset = (k - (len(modes) - 1) / 2) * width
+            raw = [np.nan if v is None else v for v in values(mode, "raw_mm")]
+            corr = [np.nan if v is None else v for v in values(mode, "corrected_mm")]
+            ax.bar(x + offset, raw, width, color=MODE_COLOURS.get(mode), alpha=0.45,
+                   label=f"{mode} raw")
+            ax.bar(x + offset, corr, width * 0.55, color=MODE_COLOURS.get(mode), label=f"{mode} offset-corrected")
+        ax.axhline(within, color="black", linewidth=0.8, linestyle="--")
+        ax.set_xticks(x, labels, rotation=50, ha="right", fontsize=8)
+        ax.set_ylabel("distance to the Kinect SDK skeleton (mm)")
+        ax.set_title(f"UTD-MHAD, {title}: raw (wide, light) and offset-corrected (narrow) - a peer's "
+                     "skeleton, not ground truth", fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(ncols=len(modes), fontsize=8, loc="upper right")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

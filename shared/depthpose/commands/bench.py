@@ -37,6 +37,7 @@ from depthpose.sim.simulate import Placement, place_motion
 #: Modules adding further benchmarks to the ``bench`` group.
 BENCHMARKS: tuple[Command, ...] = (
     Command("depthpose.commands.bench_accuracy", ("accuracy",), "tracker"),
+    Command("depthpose.commands.bench_real", ("real",), "tracker"),
     Command("depthpose.commands.bench_speed", ("speed",), "tracker"),
     Command("depthpose.services.commands.bench_pipeline", ("pipeline",), "server",
             "the services end to end: latency and fps"),

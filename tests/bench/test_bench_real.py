@@ -1,0 +1,87 @@
+"""``depthpose bench real``: the tracker on real Kinect v1 depth against the Kinect SDK's skeleton."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from depthpose.bench import real
+from depthpose.cli import main
+from depthpose.datasets import utd_mhad
+from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS
+
+
+def run(sequence, subject, offset=(0.0, 0.0, 0.0), frames=10) -> real.SequenceRun:
+    """A fake run: the reference a standing skeleton, the estimate it shifted by ``offset`` in
+    the torso's frame (left, up, forward)."""
+    rng = np.random.default_rng(subject)
+    height = {"HipCenter": 0.0, "Spine": 0.2, "ShoulderCenter": 0.5, "Head": 0.7, "Shoulder": 0.45, "Elbow": 0.2,
+              "Wrist": 0.0, "Hand": -0.1, "Hip": -0.05, "Knee": -0.45, "Ankle": -0.85, "Foot": -0.9}
+    reference = np.zeros((frames, N_JOINTS, 3))
+    for name, j in JOINT_INDEX.items():
+        side = -0.2 if name.endswith("Left") else 0.2 if name.endswith("Right") else 0.0
+        reference[:, j] = [side, height[name.removesuffix("Left").removesuffix("Right")], 3.0]
+    reference += rng.normal(scale=0.001, size=reference.shape)
+    # Facing the camera: the body's left at -X, up +Y, forward -Z.
+    estimated = reference - np.array([-offset[0], offset[1], -offset[2]])
+    seq = utd_mhad.Sequence(action=sequence, subject=subject, trial=1, depth_path=None, skeleton_path=None)
+    return real.SequenceRun(sequence=seq, mode="hybrid", estimated=estimated, reference=reference,
+                            ms_per_frame=np.full(frames, 5.0), global_rotations=np.tile(np.eye(3), (frames, N_JOINTS, 1, 1)))
+
+
+def test_offsets_come_from_the_other_subject_in_the_torso_frame():
+    runs = [run(1, 1, (0.0, 0.1, 0.0)), run(2, 1, (0.0, 0.1, 0.0)), run(1, 2, (0.0, 0.1, 0.0))]
+    offsets = real.cross_subject_offsets(runs)
+    np.testing.assert_allclose(offsets[1][:, 1], 0.1, atol=0.005)      # subject 1's from subject 2's frames
+    np.testing.assert_allclose(offsets[2][:, 1], 0.1, atol=0.005)
+    corrected = real.corrected_distances(runs[0], offsets[1])
+    assert np.nanmean(runs[0].raw) == pytest.approx(0.1, abs=0.005) and np.nanmean(corrected) < 0.01
+    # Only one subject: no correction (nothing to estimate it on but the frames themselves).
+    assert not real.cross_subject_offsets(runs[:2])[1].any()
+
+
+def test_implausible_reference_frames_are_flagged():
+    r = run(1, 1)
+    r.reference[3, JOINT_INDEX["HandLeft"]] += [0.0, -1.0, 0.0]           # a 1 m long hand
+    flagged = real.implausible_reference([r])[r.sequence.name]
+    assert flagged.tolist() == [k == 3 for k in range(10)]
+
+
+def test_summary_and_markdown_name_the_reference():
+    runs = [run(a, s, (0.02, 0.05, 0.0)) for a in (1, 5) for s in (1, 2)]
+    results = real.summarise(runs)
+    overall = results["by_mode"]["hybrid"]["overall"]
+    assert overall["raw_mm"] == pytest.approx(1000 * np.hypot(0.02, 0.05), abs=3)
+    assert overall["corrected_mm"] < 5 and overall["frames_per_second"] == 200.0
+    assert set(results["by_mode"]["hybrid"]["by_action"]) == {"1", "5"}
+    text = real.markdown(results)
+    assert "not ground truth" in text and "swipe left" in text and "per joint" in text.lower()
+    json.dumps(results, allow_nan=False)
+
+
+@pytest.fixture(scope="module")
+def quick_run(data_dir, tmp_path_factory):
+    if not (data_dir / "utd-mhad").is_dir():
+        pytest.fail("the utd-mhad data is missing (depthpose data check names it)")
+    out = tmp_path_factory.mktemp("real")
+    assert main(["bench", "real", "--quick", "--out", str(out)]) == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_bench_real_quick_meets_its_limits(quick_run):
+    """The quick variant (12 sequences of 6 actions, both subjects): figures measured on this
+    machine with margin; the hybrid the best of the three modes."""
+    out, doc = quick_run
+    utd = doc["utd_mhad"]
+    assert utd["sequences"] == 2 * len(real.QUICK_ACTIONS)
+    by_mode = {m: utd["by_mode"][m]["overall"] for m in utd["modes"]}
+    hybrid = by_mode["hybrid"]
+    assert hybrid["raw_mm"] < 150 and hybrid["corrected_mm"] < 125 and hybrid["hands_raw_mm"] < 290
+    assert hybrid["raw_mm"] < min(by_mode["local"]["raw_mm"], by_mode["db"]["raw_mm"])
+    assert all(set(o["per_joint_raw_mm"]) == set(JOINT_NAMES) for o in by_mode.values())
+    skeltrack = doc["skeltrack"]
+    assert skeltrack["n_frames"] == 12 and skeltrack["frames_all_on_person"] >= 5
+    for name in ("results.md", "real_bars.png", "skeltrack.png"):
+        assert (out / name).stat().st_size > 1000
