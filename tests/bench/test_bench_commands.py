@@ -82,7 +82,7 @@ def test_bench_accuracy_refuses_a_database_holding_a_suite_clip(data_dir, tmp_pa
 
 
 def test_bench_speed_writes_table1_and_fig3(tiny_db, tmp_path, monkeypatch):
-    for key, value in speed.ONE_CORE_ENV.items():       # as the child process has them: run in-process
+    for key, value in speed.ONE_CORE_ENV.items():  # as the child process has them: run in-process
         monkeypatch.setenv(key, value)
     assert main(["bench", "speed", "--frames", "3", "--db", str(tiny_db), "--out", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "speed.json").read_text())
@@ -97,7 +97,7 @@ def test_bench_speed_writes_table1_and_fig3(tiny_db, tmp_path, monkeypatch):
         # Fig. 3: after pass 0 the incremental variant visits a fraction of the nodes the others do
         assert ex["incremental"]["visits_median"][0] == ex["restarting"]["visits_median"][0]
         assert max(ex["incremental"]["visits_median"][1:]) < 0.5 * min(ex["restarting"]["visits_median"][1:])
-        assert ex["scipy"]["visits_median"] == ex["restarting"]["visits_median"]   # every node, every pass
+        assert ex["scipy"]["visits_median"] == ex["restarting"]["visits_median"]  # every node, every pass
         assert r["extrema"]["agree"]["restarting"] == 1.0
     md = (tmp_path / "speed.md").read_text()
     assert "| 176x144 | 176x144 | ours, median |" in md and "| paper | 16.6 |" in md
@@ -119,17 +119,23 @@ def test_bench_speed_runs_itself_in_a_one_thread_child(monkeypatch, tmp_path):
 
     monkeypatch.setattr(bench_speed.subprocess, "run", fake_run)
     assert main(["bench", "speed", "--frames", "7", "--out", str(tmp_path)]) == 0
-    (argv, env), = calls
-    assert argv[1:3] == ["-m", "depthpose.cli"] and argv[3:] == ["bench", "speed", "--frames", "7", "--out",
-                                                                 str(tmp_path)]
+    ((argv, env),) = calls
+    assert argv[1:3] == ["-m", "depthpose.cli"] and argv[3:] == [
+        "bench",
+        "speed",
+        "--frames",
+        "7",
+        "--out",
+        str(tmp_path),
+    ]
     assert all(env[k] == "1" for k in speed.ONE_CORE_ENV)
     assert main(["bench", "speed", "--frames", "1000", "--out", str(tmp_path)]) == 1
 
 
 def test_scipy_extrema_equal_the_incremental_ones_on_a_hand_made_graph():
     mask = np.zeros((7, 9), bool)
-    mask[3, :] = True                                   # a horizontal bar ...
-    mask[:, 4] = True                                   # ... crossed by a vertical one
+    mask[3, :] = True  # a horizontal bar ...
+    mask[:, 4] = True  # ... crossed by a vertical one
     points = np.zeros((7, 9, 3), np.float32)
     points[..., 0] = np.arange(9) / 32
     points[..., 1] = np.arange(7)[:, None] / 32
@@ -137,4 +143,4 @@ def test_scipy_extrema_equal_the_incremental_ones_on_a_hand_made_graph():
     ours = geodesic_extrema(graph, n=6)
     nodes, seconds = scipy_geodesic_extrema(graph, source=ours.source, n=6)
     assert nodes.tolist() == ours.nodes.tolist() and len(seconds) == 6
-    assert {tuple(p) for p in graph.node_pixel[nodes[:4]]} == {(3, 0), (3, 8), (0, 4), (6, 4)}   # the 4 tips
+    assert {tuple(p) for p in graph.node_pixel[nodes[:4]]} == {(3, 0), (3, 8), (0, 4), (6, 4)}  # the 4 tips

@@ -17,8 +17,20 @@ def run(sequence, subject, offset=(0.0, 0.0, 0.0), frames=10) -> real.SequenceRu
     """A fake run: the reference a standing skeleton, the estimate it shifted by ``offset`` in
     the torso's frame (left, up, forward)."""
     rng = np.random.default_rng(subject)
-    height = {"HipCenter": 0.0, "Spine": 0.2, "ShoulderCenter": 0.5, "Head": 0.7, "Shoulder": 0.45, "Elbow": 0.2,
-              "Wrist": 0.0, "Hand": -0.1, "Hip": -0.05, "Knee": -0.45, "Ankle": -0.85, "Foot": -0.9}
+    height = {
+        "HipCenter": 0.0,
+        "Spine": 0.2,
+        "ShoulderCenter": 0.5,
+        "Head": 0.7,
+        "Shoulder": 0.45,
+        "Elbow": 0.2,
+        "Wrist": 0.0,
+        "Hand": -0.1,
+        "Hip": -0.05,
+        "Knee": -0.45,
+        "Ankle": -0.85,
+        "Foot": -0.9,
+    }
     reference = np.zeros((frames, N_JOINTS, 3))
     for name, j in JOINT_INDEX.items():
         side = -0.2 if name.endswith("Left") else 0.2 if name.endswith("Right") else 0.0
@@ -27,14 +39,20 @@ def run(sequence, subject, offset=(0.0, 0.0, 0.0), frames=10) -> real.SequenceRu
     # Facing the camera: the body's left at -X, up +Y, forward -Z.
     estimated = reference - np.array([-offset[0], offset[1], -offset[2]])
     seq = utd_mhad.Sequence(action=sequence, subject=subject, trial=1, depth_path=None, skeleton_path=None)
-    return real.SequenceRun(sequence=seq, mode="hybrid", estimated=estimated, reference=reference,
-                            ms_per_frame=np.full(frames, 5.0), global_rotations=np.tile(np.eye(3), (frames, N_JOINTS, 1, 1)))
+    return real.SequenceRun(
+        sequence=seq,
+        mode="hybrid",
+        estimated=estimated,
+        reference=reference,
+        ms_per_frame=np.full(frames, 5.0),
+        global_rotations=np.tile(np.eye(3), (frames, N_JOINTS, 1, 1)),
+    )
 
 
 def test_offsets_come_from_the_other_subject_in_the_torso_frame():
     runs = [run(1, 1, (0.0, 0.1, 0.0)), run(2, 1, (0.0, 0.1, 0.0)), run(1, 2, (0.0, 0.1, 0.0))]
     offsets = real.cross_subject_offsets(runs)
-    np.testing.assert_allclose(offsets[1][:, 1], 0.1, atol=0.005)      # subject 1's from subject 2's frames
+    np.testing.assert_allclose(offsets[1][:, 1], 0.1, atol=0.005)  # subject 1's from subject 2's frames
     np.testing.assert_allclose(offsets[2][:, 1], 0.1, atol=0.005)
     corrected = real.corrected_distances(runs[0], offsets[1])
     assert np.nanmean(runs[0].raw) == pytest.approx(0.1, abs=0.005) and np.nanmean(corrected) < 0.01
@@ -44,7 +62,7 @@ def test_offsets_come_from_the_other_subject_in_the_torso_frame():
 
 def test_implausible_reference_frames_are_flagged():
     r = run(1, 1)
-    r.reference[3, JOINT_INDEX["HandLeft"]] += [0.0, -1.0, 0.0]           # a 1 m long hand
+    r.reference[3, JOINT_INDEX["HandLeft"]] += [0.0, -1.0, 0.0]  # a 1 m long hand
     flagged = real.implausible_reference([r])[r.sequence.name]
     assert flagged.tolist() == [k == 3 for k in range(10)]
 

@@ -6,8 +6,20 @@ import numpy as np
 import pytest
 
 from depthpose.bench import suite as suite_module
-from depthpose.bench.suite import (ACTORS, FULL_SUITE, OWN_BODY_SUITE, QUICK_OWN_BODY_SUITE, QUICK_SUITE, Actor,
-                                   Loss, SequenceSpec, check_split, framing, sequence_motion, simulate_sequence)
+from depthpose.bench.suite import (
+    ACTORS,
+    FULL_SUITE,
+    OWN_BODY_SUITE,
+    QUICK_OWN_BODY_SUITE,
+    QUICK_SUITE,
+    Actor,
+    Loss,
+    SequenceSpec,
+    check_split,
+    framing,
+    sequence_motion,
+    simulate_sequence,
+)
 from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.motion.files import load_motion
@@ -32,8 +44,11 @@ def test_the_default_database_clips_leave_the_suite_out(data_dir):
 def test_the_full_suite_covers_what_the_issue_asks():
     tags = {t for s in FULL_SUITE + OWN_BODY_SUITE for t in s.tags}
     documented = set(re.findall(r"^``([\w-]+)`` {2,}", suite_module.__doc__, flags=re.MULTILINE))
-    assert tags == documented == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise",
-                                  "recovery", "own-body"}
+    assert (
+        tags
+        == documented
+        == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise", "recovery", "own-body"}
+    )
     for specs in (FULL_SUITE, OWN_BODY_SUITE):
         assert {s.camera for s in specs} == set(CAMERA_PRESETS)
         assert {s.heavy_noise for s in specs} == {False, True}
@@ -51,18 +66,38 @@ def test_no_default_sequence_is_on_the_tracking_models_own_body():
     assert {s.actor.mesh for s in FULL_SUITE} == {"base", "female1605", "proxy741"} == set(ACTOR_MESHES) - {"male1591"}
     heights = sorted({s.actor.height_m for s in FULL_SUITE})
     assert heights[0] == 1.55 and heights[-1] == 1.95 and len(heights) >= 12
-    factors = {(suite_module._part(j for j, g in s.actor.bone_scales if g == f), f)
-               for s in FULL_SUITE for f in {f for _, f in s.actor.bone_scales}}
+    factors = {
+        (suite_module._part(j for j, g in s.actor.bone_scales if g == f), f)
+        for s in FULL_SUITE
+        for f in {f for _, f in s.actor.bone_scales}
+    }
     for part in ("arms", "legs", "torso"):
         off = [f - 1 for p, f in factors if p == part]
         assert min(off) <= -0.05 and max(off) >= 0.05 and max(map(abs, off)) <= 0.12 + 1e-9, part
     assert len(OWN_BODY_SUITE) == len(FULL_SUITE) == 41
     for own, other in zip(OWN_BODY_SUITE, FULL_SUITE):
         assert other.name.startswith(own.name.split("-")[0]) and other.name.endswith(other.actor.mesh)
-        assert (own.clip, own.start_s, own.duration_s, own.camera, own.heavy_noise, own.scene, own.loss, own.covers,
-                own.placement.turn_deg) == (other.clip, other.start_s, other.duration_s, other.camera,
-                                            other.heavy_noise, other.scene, other.loss, other.covers,
-                                            other.placement.turn_deg)
+        assert (
+            own.clip,
+            own.start_s,
+            own.duration_s,
+            own.camera,
+            own.heavy_noise,
+            own.scene,
+            own.loss,
+            own.covers,
+            own.placement.turn_deg,
+        ) == (
+            other.clip,
+            other.start_s,
+            other.duration_s,
+            other.camera,
+            other.heavy_noise,
+            other.scene,
+            other.loss,
+            other.covers,
+            other.placement.turn_deg,
+        )
 
 
 def test_the_own_body_set_is_the_suite_as_it_was():
@@ -70,8 +105,15 @@ def test_the_own_body_set_is_the_suite_as_it_was():
     assert sum(s.own_body for s in OWN_BODY_SUITE) == 33
     assert sum(round(30 * s.duration_s) for s in OWN_BODY_SUITE) == 4767
     assert [s.name for s in OWN_BODY_SUITE if not s.own_body] == [
-        "punch-female", "sword-proxy741", "jump-female", "punch-proxy741-kinect-half", "punch-small", "jump-tall",
-        "sword-long-arms", "walk-long-legs"]
+        "punch-female",
+        "sword-proxy741",
+        "jump-female",
+        "punch-proxy741-kinect-half",
+        "punch-small",
+        "jump-tall",
+        "sword-long-arms",
+        "walk-long-legs",
+    ]
     walk, small = OWN_BODY_SUITE[0], next(s for s in OWN_BODY_SUITE if s.name == "punch-small")
     assert (walk.name, walk.actor, walk.noise_seed, walk.placement.distance_m) == ("walk", Actor(), 2375121493, 3.95)
     assert small.description == "02_05 5-10 s, sr4000, male1591 x0.9"
@@ -91,7 +133,8 @@ def test_the_quick_suites_are_short_cuts_of_the_full_ones():
                 assert 0 < s.loss.at_s < s.duration_s
     assert {s.actor.mesh for s in QUICK_SUITE} == {"base", "female1605", "proxy741"}
     assert {t for s in QUICK_SUITE for t in s.tags} == {t for s in FULL_SUITE + OWN_BODY_SUITE for t in s.tags} - {
-        "own-body"}
+        "own-body"
+    }
     assert suite_module.suite(quick=True) is QUICK_SUITE and suite_module.suite() is FULL_SUITE
     assert suite_module.suite(actors="own") is OWN_BODY_SUITE
     assert suite_module.suite(quick=True, actors="all") == QUICK_SUITE + QUICK_OWN_BODY_SUITE
@@ -117,8 +160,9 @@ def test_sequence_and_loss_definitions_are_checked():
             Actor("base", bad)
     with pytest.raises(ValueError, match="follow from the actor"):
         SequenceSpec("x", "02_05", 0.0, 1.0, ("arms", "own-body"))
-    spec = SequenceSpec("x", "02_05", 0.0, 1.0, ("arms",), actor=Actor(bone_scales=(("HandLeft", 1.1),)),
-                        heavy_noise=True)
+    spec = SequenceSpec(
+        "x", "02_05", 0.0, 1.0, ("arms",), actor=Actor(bone_scales=(("HandLeft", 1.1),)), heavy_noise=True
+    )
     assert "HandLeft x1.1" in spec.description and "heavy noise" in spec.description
     assert spec.tags == ("arms", "actor")
     assert SequenceSpec("y", "02_05", 0.0, 1.0, ("arms",)).tags == ("arms", "own-body")
@@ -151,20 +195,21 @@ def test_injected_losses(meshes, data_dir):
     body = meshes["male1591"]
     base = SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",))
     clean = simulate_sequence(base, body, data_dir=data_dir)
-    garbage = simulate_sequence(SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",),
-                                             loss=Loss("garbage", 0.2)), body, data_dir=data_dir)
+    garbage = simulate_sequence(
+        SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",), loss=Loss("garbage", 0.2)), body, data_dir=data_dir
+    )
     k = 6
     assert len(garbage) == len(clean) == 15
     others = np.arange(15) != k
-    assert np.array_equal(garbage.depth[others], clean.depth[others])      # same seed: only frame k differs
+    assert np.array_equal(garbage.depth[others], clean.depth[others])  # same seed: only frame k differs
     assert np.array_equal(garbage.joints, clean.joints)
     frame = garbage.depth[k].astype(int)
-    assert frame.min() >= 500 and frame.max() <= 4500 and frame.std() > 500   # random readings everywhere
+    assert frame.min() >= 500 and frame.max() <= 4500 and frame.std() > 500  # random readings everywhere
     jump_spec = SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",), loss=Loss("jump", 0.2, skip_s=1.0))
     motion = sequence_motion(jump_spec, body.rest_joints, data_dir=data_dir)
     steps = np.linalg.norm(np.diff(motion.joint_positions(body.rest_joints), axis=0), axis=-1).mean(axis=1)
     assert motion.n_frames == 15
-    assert int(np.argmax(steps)) == k - 1 and steps[k - 1] > 3 * np.median(steps)   # the jump: frame 5 -> 6
+    assert int(np.argmax(steps)) == k - 1 and steps[k - 1] > 3 * np.median(steps)  # the jump: frame 5 -> 6
 
 
 def test_sequence_motion_is_the_clip_window_at_30_fps(meshes, data_dir):

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from depthpose.body import ACTOR_MESHES, build_body_model, load_body_model
-from depthpose.body import makehuman
+from depthpose.body import ACTOR_MESHES, build_body_model, load_body_model, makehuman
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.kinematics import identity_rotations
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS, descendants_mask
@@ -40,14 +39,18 @@ def test_rest_pose_reproduces_the_rig_joints(body, base_obj):
     """Joints at rest are the centroids of base.obj's joint cubes named by the rig."""
     base = base_obj
     cube = lambda name: base.vertices[base.groups[name]].mean(axis=0)  # noqa: E731
-    expected = {"HipCenter": cube("joint-pelvis"), "ShoulderLeft": cube("joint-l-shoulder"),
-                "ElbowRight": cube("joint-r-elbow"), "KneeLeft": cube("joint-l-knee"),
-                "AnkleRight": cube("joint-r-ankle"), "WristLeft": cube("joint-l-hand")}
+    expected = {
+        "HipCenter": cube("joint-pelvis"),
+        "ShoulderLeft": cube("joint-l-shoulder"),
+        "ElbowRight": cube("joint-r-elbow"),
+        "KneeLeft": cube("joint-l-knee"),
+        "AnkleRight": cube("joint-r-ankle"),
+        "WristLeft": cube("joint-l-hand"),
+    }
     positions = body.joint_positions(body.rest_joints[0], identity_rotations())
     for name, where in expected.items():
         np.testing.assert_allclose(positions[JOINT_INDEX[name]], where, atol=1e-9, err_msg=name)
-    np.testing.assert_allclose(body.skin(body.rest_joints[0], identity_rotations()), body.rest_vertices,
-                               atol=1e-9)
+    np.testing.assert_allclose(body.skin(body.rest_joints[0], identity_rotations()), body.rest_vertices, atol=1e-9)
 
 
 @pytest.mark.parametrize("mesh", ACTOR_MESHES)
@@ -56,15 +59,29 @@ def test_fitted_mesh_encloses_the_inner_joints(data_dir, mesh):
     (unfitted, the .obj sits ~5 cm off and knees and elbows poke out); so does the base
     mesh's own skin."""
     model = load_body_model(data_dir, mesh)
-    inner = ["HipCenter", "Spine", "ShoulderCenter", "Head", "ElbowLeft", "ElbowRight",
-             "KneeLeft", "KneeRight", "AnkleLeft", "AnkleRight", "HipLeft", "HipRight"]
+    inner = [
+        "HipCenter",
+        "Spine",
+        "ShoulderCenter",
+        "Head",
+        "ElbowLeft",
+        "ElbowRight",
+        "KneeLeft",
+        "KneeRight",
+        "AnkleLeft",
+        "AnkleRight",
+        "HipLeft",
+        "HipRight",
+    ]
     rng = np.random.default_rng(0)
     directions = rng.normal(size=(9, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     for name in inner:
         # The proxies have small openings (eyes, mouth): vote over several rays.
-        inside = [_ray_crossings(model.rest_joints[JOINT_INDEX[name]], d, model.rest_vertices,
-                                 model.triangles) % 2 == 1 for d in directions]
+        inside = [
+            _ray_crossings(model.rest_joints[JOINT_INDEX[name]], d, model.rest_vertices, model.triangles) % 2 == 1
+            for d in directions
+        ]
         assert sum(inside) >= 6, f"{mesh}: {name} is outside the mesh ({sum(inside)}/9 rays say inside)"
 
 
@@ -83,7 +100,7 @@ def test_the_base_mesh_actor_is_the_closed_skin_of_base_obj(data_dir, base_obj):
     skin = base_obj.groups["body"]
     assert model.n_vertices == len(skin) == 13380 and len(model.triangles) == len(base_obj.group_triangles["body"])
     others = np.unique(np.concatenate([v for g, v in base_obj.groups.items() if g != "body"]))
-    assert len(others) == len(base_obj.vertices) - len(skin)              # helpers and cubes: the rest
+    assert len(others) == len(base_obj.vertices) - len(skin)  # helpers and cubes: the rest
     np.testing.assert_array_equal(model.rest_vertices, base_obj.vertices[skin])
     np.testing.assert_allclose(model.weights.sum(axis=1), 1.0, atol=1e-5)
     assert set(model.segment[model.correspondence_vertices]) == set(range(N_JOINTS))
@@ -96,13 +113,15 @@ def test_the_base_mesh_actor_is_the_closed_skin_of_base_obj(data_dir, base_obj):
     rays = np.random.default_rng(1).normal(size=(3, 3))
     for j, name in enumerate(JOINT_INDEX):
         assert np.min(np.linalg.norm(model.rest_vertices - model.rest_joints[j], axis=1)) > 0.007, name
-        assert all(_ray_crossings(model.rest_joints[j], d / np.linalg.norm(d), model.rest_vertices,
-                                  model.triangles) % 2 == 1 for d in rays), name
+        assert all(
+            _ray_crossings(model.rest_joints[j], d / np.linalg.norm(d), model.rest_vertices, model.triangles) % 2 == 1
+            for d in rays
+        ), name
 
 
 def test_the_stature_of_an_actor_is_set_in_metres(data_dir, body):
     """Rest statures of the meshes, and an actor scaled to a height after its proportions."""
-    assert body.stature == pytest.approx(1.663, abs=0.005)          # the base mesh's default person
+    assert body.stature == pytest.approx(1.663, abs=0.005)  # the base mesh's default person
     for mesh in ACTOR_MESHES:
         model = load_body_model(data_dir, mesh)
         assert model.stature == pytest.approx(1.66, abs=0.01)
@@ -150,8 +169,9 @@ def test_scaled_actor_changes_bone_lengths_and_keeps_the_weights(body):
     assert taller.rest_vertices[:, 1].min() < body.rest_vertices[:, 1].min() - 0.05
     np.testing.assert_array_equal(taller.weights, body.weights)
     uniform = body.scaled(0.9)
-    np.testing.assert_allclose(uniform.rest_joints - uniform.rest_joints[0],
-                               0.9 * (body.rest_joints - body.rest_joints[0]), atol=1e-12)
+    np.testing.assert_allclose(
+        uniform.rest_joints - uniform.rest_joints[0], 0.9 * (body.rest_joints - body.rest_joints[0]), atol=1e-12
+    )
     with pytest.raises(ValueError, match="bone_scales"):
         body.scaled({"Knee": 1.1})
     with pytest.raises(ValueError, match="bone_scales"):
@@ -160,6 +180,7 @@ def test_scaled_actor_changes_bone_lengths_and_keeps_the_weights(body):
 
 def test_cache_is_rebuilt_when_an_input_changes(data_dir, tmp_path, monkeypatch):
     import shutil
+
     monkeypatch.setenv("DEPTHPOSE_CACHE", str(tmp_path / "cache"))
     data = tmp_path / "data"
     shutil.copytree(data_dir / "makehuman", data / "makehuman")
@@ -170,7 +191,7 @@ def test_cache_is_rebuilt_when_an_input_changes(data_dir, tmp_path, monkeypatch)
     proxy = data / "makehuman" / "proxy741.proxy"
     lines = proxy.read_text().splitlines(keepends=True)
     k = lines.index("verts 0\n") + 1
-    lines[k] = "0 1 2 1.0 0.0 0.0 0.0 0.0 0.0\n"    # bind the first vertex elsewhere
+    lines[k] = "0 1 2 1.0 0.0 0.0 0.0 0.0 0.0\n"  # bind the first vertex elsewhere
     proxy.chmod(0o644)
     proxy.write_text("".join(lines))
     changed = load_body_model(data, "proxy741")

@@ -220,7 +220,7 @@ def test_a_pose_carries_the_persons_bone_scales_when_given():
     p = dataclasses.replace(_pose_message(), bone_scales=np.linspace(0.9, 1.1, N_JOINTS))
     back = decode(encode(p), PoseMessage)
     np.testing.assert_array_equal(back.bone_scales, p.bone_scales)
-    assert decode(encode(_pose_message()), PoseMessage).bone_scales is None      # optional: absent stays absent
+    assert decode(encode(_pose_message()), PoseMessage).bone_scales is None  # optional: absent stays absent
     assert "bone_scales" not in msgpack.unpackb(encode(_pose_message()))
     negative = dataclasses.replace(p, bone_scales=-np.ones(N_JOINTS))
     with pytest.raises(MessageError, match="bone_scales"):

@@ -21,14 +21,25 @@ from depthpose.tracker.sampling import greedy_sample, greedy_sample_reference, n
 # A plausible rest pose in the model frame: +Y up, facing +Z, the body's left at +X (metres).
 REST = np.zeros((N_JOINTS, 3))
 for _name, _pos in {
-    "HipCenter": (0, 1.0, 0), "Spine": (0, 1.2, 0.01), "ShoulderCenter": (0, 1.45, 0), "Head": (0, 1.65, 0),
-    "ShoulderLeft": (0.18, 1.42, 0), "ElbowLeft": (0.45, 1.42, 0), "WristLeft": (0.7, 1.42, 0),
+    "HipCenter": (0, 1.0, 0),
+    "Spine": (0, 1.2, 0.01),
+    "ShoulderCenter": (0, 1.45, 0),
+    "Head": (0, 1.65, 0),
+    "ShoulderLeft": (0.18, 1.42, 0),
+    "ElbowLeft": (0.45, 1.42, 0),
+    "WristLeft": (0.7, 1.42, 0),
     "HandLeft": (0.78, 1.42, 0),
-    "ShoulderRight": (-0.18, 1.42, 0), "ElbowRight": (-0.45, 1.42, 0), "WristRight": (-0.7, 1.42, 0),
+    "ShoulderRight": (-0.18, 1.42, 0),
+    "ElbowRight": (-0.45, 1.42, 0),
+    "WristRight": (-0.7, 1.42, 0),
     "HandRight": (-0.78, 1.42, 0),
-    "HipLeft": (0.1, 0.95, 0), "KneeLeft": (0.1, 0.52, 0), "AnkleLeft": (0.1, 0.08, 0),
+    "HipLeft": (0.1, 0.95, 0),
+    "KneeLeft": (0.1, 0.52, 0),
+    "AnkleLeft": (0.1, 0.08, 0),
     "FootLeft": (0.1, 0.02, 0.12),
-    "HipRight": (-0.1, 0.95, 0), "KneeRight": (-0.1, 0.52, 0), "AnkleRight": (-0.1, 0.08, 0),
+    "HipRight": (-0.1, 0.95, 0),
+    "KneeRight": (-0.1, 0.52, 0),
+    "AnkleRight": (-0.1, 0.08, 0),
     "FootRight": (-0.1, 0.02, 0.12),
 }.items():
     REST[JOINT_INDEX[_name]] = _pos
@@ -38,8 +49,9 @@ def random_poses(n: int, *, seed: int = 0, spread: float = 0.6):
     """n random poses: limbs bent at random, random heading and root position."""
     rng = np.random.default_rng(seed)
     rotations = rotvec_to_matrix(rng.normal(scale=spread, size=(n, N_JOINTS, 3)))
-    torso = [JOINT_INDEX[j] for j in ("Spine", "ShoulderCenter", "ShoulderLeft", "ShoulderRight",
-                                      "HipLeft", "HipRight")]      # a rigid-ish torso
+    torso = [
+        JOINT_INDEX[j] for j in ("Spine", "ShoulderCenter", "ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight")
+    ]  # a rigid-ish torso
     rotations[:, torso] = rotvec_to_matrix(rng.normal(scale=0.1, size=(n, len(torso), 3)))
     yaw = rng.uniform(-np.pi, np.pi, n)
     tilt = rotvec_to_matrix(rng.normal(scale=0.1, size=(n, 3)))
@@ -50,6 +62,7 @@ def random_poses(n: int, *, seed: int = 0, spread: float = 0.6):
 
 
 # --- normalisation ----------------------------------------------------------------------
+
 
 def test_facing_angle_of_turned_rest_pose_is_the_turn():
     angles = np.linspace(-3.0, 3.0, 13)
@@ -62,10 +75,12 @@ def test_facing_angle_is_the_heading_of_a_leaning_torso_whatever_the_limbs():
     rng = np.random.default_rng(1)
     yaw = rng.uniform(-np.pi, np.pi, 200)
     pitch, roll = rng.uniform(-0.6, 0.6, 200), rng.uniform(-0.4, 0.4, 200)
-    rotations[:, 0] = yaw_matrix(yaw) @ np.array([rotation_about("x", p) @ rotation_about("z", r)
-                                                      for p, r in zip(pitch, roll)])
-    torso = [JOINT_INDEX[j] for j in ("Spine", "ShoulderCenter", "ShoulderLeft", "ShoulderRight",
-                                      "HipLeft", "HipRight")]
+    rotations[:, 0] = yaw_matrix(yaw) @ np.array(
+        [rotation_about("x", p) @ rotation_about("z", r) for p, r in zip(pitch, roll)]
+    )
+    torso = [
+        JOINT_INDEX[j] for j in ("Spine", "ShoulderCenter", "ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight")
+    ]
     rotations[:, torso] = np.eye(3)
     joints, _ = forward_kinematics(REST, np.zeros((200, 3)), rotations)
     # Exact but for the roll of the slightly curved rest spine (Spine 1 cm in front): < 0.06 deg.
@@ -74,7 +89,7 @@ def test_facing_angle_is_the_heading_of_a_leaning_torso_whatever_the_limbs():
 
 def test_bent_over_pose_takes_its_heading_from_the_left_right_axis():
     rotations = np.broadcast_to(np.eye(3), (N_JOINTS, 3, 3)).copy()
-    rotations[JOINT_INDEX["Spine"]] = rotation_about("x", np.pi / 2)   # upper body bent forward 90 deg
+    rotations[JOINT_INDEX["Spine"]] = rotation_about("x", np.pi / 2)  # upper body bent forward 90 deg
     rotations[0] = rotation_about("y", 0.7)
     joints, _ = forward_kinematics(REST, np.zeros(3), rotations)
     # The hips and the upper body now span no vertical plane; the heading is still 0.7.
@@ -85,11 +100,11 @@ def test_normalised_pose_faces_the_camera_with_root_at_origin():
     root, rotations, joints, _ = random_poses(100, seed=2)
     nj, nr = normalise_pose(root, rotations, joints)
     npt.assert_allclose(nj[:, 0], 0.0, atol=1e-12)
-    npt.assert_allclose(np.abs(facing_angle(nj)), np.pi, atol=1e-9)          # faces -Z
+    npt.assert_allclose(np.abs(facing_angle(nj)), np.pi, atol=1e-9)  # faces -Z
     left = nj[:, JOINT_INDEX["ShoulderLeft"], 0] - nj[:, JOINT_INDEX["ShoulderRight"], 0]
-    assert np.all(left < 0)                            # the body's left at -X (camera's right)
+    assert np.all(left < 0)  # the body's left at -X (camera's right)
     fk, _ = forward_kinematics(REST, np.zeros((100, 3)), nr)
-    npt.assert_allclose(fk, nj, atol=1e-12)            # rotations reproduce the joints
+    npt.assert_allclose(fk, nj, atol=1e-12)  # rotations reproduce the joints
     npt.assert_array_equal(nr[:, 1:], rotations[:, 1:])  # only the root turns
 
 
@@ -115,17 +130,18 @@ def test_normalise_rejects_mismatched_shapes():
 
 # --- pose distance and sampling ---------------------------------------------------------
 
+
 def test_pose_distance_is_mean_joint_distance():
     a = np.zeros((N_JOINTS, 3))
     b = a.copy()
-    b[:10, 0] = 0.3                     # half the joints 0.3 m away
+    b[:10, 0] = 0.3  # half the joints 0.3 m away
     assert pose_distance(a, b) == pytest.approx(0.15)
 
 
 @pytest.fixture(scope="module")
 def cloud():
     _, _, joints, _ = random_poses(400, seed=4, spread=0.35)
-    return joints - joints[:, :1]       # root at the origin; the heading still varies
+    return joints - joints[:, :1]  # root at the origin; the heading still varies
 
 
 @pytest.mark.parametrize("threshold", [0.15, 0.3])
@@ -169,14 +185,25 @@ def test_greedy_sample_rejects_bad_threshold(cloud):
 
 # --- the database -----------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def database():
     root, rotations, joints, _ = random_poses(600, seed=5)
     clip_index = np.repeat([0, 1], 300)
     frame_index = np.concatenate([np.arange(300), np.arange(300)])
-    return build_database(joints, rotations, root, clip_index=clip_index, frame_index=frame_index,
-                          clips=("a_01", "b_02"), rest_joints=REST, body_model="test",
-                          threshold=0.25, fps=30.0, inputs_key="k")
+    return build_database(
+        joints,
+        rotations,
+        root,
+        clip_index=clip_index,
+        frame_index=frame_index,
+        clips=("a_01", "b_02"),
+        rest_joints=REST,
+        body_model="test",
+        threshold=0.25,
+        fps=30.0,
+        inputs_key="k",
+    )
 
 
 def test_built_database_is_consistent(database):
@@ -185,8 +212,16 @@ def test_built_database_is_consistent(database):
     npt.assert_allclose(db.joints[:, 0], 0.0, atol=1e-6)
     fk, _ = forward_kinematics(REST, np.zeros((len(db), 3)), db.rotations)
     npt.assert_allclose(fk, db.joints, atol=1e-5)
-    hands = db.joints[:, [JOINT_INDEX["HandLeft"], JOINT_INDEX["HandRight"], JOINT_INDEX["FootLeft"],
-                          JOINT_INDEX["FootRight"], JOINT_INDEX["Head"]]]
+    hands = db.joints[
+        :,
+        [
+            JOINT_INDEX["HandLeft"],
+            JOINT_INDEX["HandRight"],
+            JOINT_INDEX["FootLeft"],
+            JOINT_INDEX["FootRight"],
+            JOINT_INDEX["Head"],
+        ],
+    ]
     npt.assert_array_equal(db.features, hands.reshape(-1, 15))
     clip, frame = db.provenance(3)
     assert clip in ("a_01", "b_02") and 0 <= frame < 300
@@ -198,8 +233,13 @@ def test_save_load_round_trip(database, tmp_path):
     back = PoseDatabase.load(path)
     for name in ("joints", "rotations", "clip_index", "frame_index", "rest_joints", "features"):
         npt.assert_array_equal(getattr(back, name), getattr(database, name))
-    assert (back.clips, back.threshold, back.fps, back.body_model, back.inputs_key) == \
-        (database.clips, database.threshold, database.fps, database.body_model, database.inputs_key)
+    assert (back.clips, back.threshold, back.fps, back.body_model, back.inputs_key) == (
+        database.clips,
+        database.threshold,
+        database.fps,
+        database.body_model,
+        database.inputs_key,
+    )
 
 
 def test_load_missing_file(tmp_path):
@@ -228,7 +268,7 @@ def test_load_wrong_version(database, tmp_path):
 
 def test_body_model_check(database, caplog):
     assert database.check_body_model(REST)
-    assert database.check_body_model(REST + 2e-4)             # float noise of a rebuilt model
+    assert database.check_body_model(REST + 2e-4)  # float noise of a rebuilt model
     other = REST * 1.05
     with pytest.raises(ValueError, match="rebuild it for this body"):
         database.check_body_model(other)
@@ -238,17 +278,19 @@ def test_body_model_check(database, caplog):
 
 # --- building from the CMU clips (reference data), the default database, the command ----
 
-SHORT_CLIPS = ("02_01", "03_02")       # two walks, 343 and 365 frames at 120 fps
+SHORT_CLIPS = ("02_01", "03_02")  # two walks, 343 and 365 frames at 120 fps
 
 
 @pytest.fixture(scope="module")
 def body(data_dir):
     from depthpose.body import load_body_model
+
     return load_body_model(data_dir)
 
 
 def test_database_clips_default_split(data_dir):
     from depthpose.motion.files import cmu_clip_names
+
     found = cmu_clip_names(data_dir)
     assert set(build.EVALUATION_CLIPS) <= set(found)
     assert build.database_clips(data_dir) == [c for c in found if c not in build.EVALUATION_CLIPS]
@@ -275,22 +317,22 @@ def walk_db(data_dir, body):
 def test_database_from_clips(walk_db, body):
     db = walk_db
     assert db.clips == SHORT_CLIPS and db.fps == build.DEFAULT_FPS and db.body_model == body.name
-    assert db.n_input_frames == 86 + 92                     # both clips at 30 fps
+    assert db.n_input_frames == 86 + 92  # both clips at 30 fps
     assert 10 < len(db) < db.n_input_frames
     assert db.check_body_model(body.rest_joints)
     fk, _ = forward_kinematics(body.rest_joints, np.zeros((len(db), 3)), db.rotations)
     npt.assert_allclose(fk, db.joints, atol=1e-5)
     npt.assert_allclose(np.abs(facing_angle(db.joints)), np.pi, atol=1e-5)
     head = db.joints[:, JOINT_INDEX["Head"], 1]
-    assert np.all(head > 0.4)                               # upright walkers, +Y up
+    assert np.all(head > 0.4)  # upright walkers, +Y up
     assert {db.provenance(i)[0] for i in range(len(db))} == set(SHORT_CLIPS)
 
 
 def test_coverage_error_of_a_training_clip_is_below_threshold(walk_db, data_dir):
     errors = build.coverage_error(walk_db, ["02_01", "02_02"], data_dir=data_dir)
     assert len(errors["02_01"]) == 86
-    assert errors["02_01"].max() < walk_db.threshold        # its poses were sampled
-    assert 0.005 < errors["02_02"].mean() < 0.10            # another walk: close, not identical
+    assert errors["02_01"].max() < walk_db.threshold  # its poses were sampled
+    assert 0.005 < errors["02_02"].mean() < 0.10  # another walk: close, not identical
 
 
 def test_default_database_is_cached_and_rebuilt_when_inputs_change(data_dir, body, tmp_cache, monkeypatch):
@@ -302,25 +344,43 @@ def test_default_database_is_cached_and_rebuilt_when_inputs_change(data_dir, bod
 
     def no_build(*args, **kwargs):
         raise AssertionError("rebuilt although the inputs did not change")
+
     with monkeypatch.context() as m:
         m.setattr(build, "build_database_from_clips", no_build)
         again = build.load_or_build_default_database(body, data_dir=data_dir)
     npt.assert_array_equal(again.joints, built.joints)
 
-    monkeypatch.setattr(build, "DEFAULT_THRESHOLD_M", 0.08)    # other inputs: rebuilt
+    monkeypatch.setattr(build, "DEFAULT_THRESHOLD_M", 0.08)  # other inputs: rebuilt
     coarser = build.load_or_build_default_database(body, data_dir=data_dir)
     assert coarser.threshold == 0.08 and len(coarser) < len(built)
     assert PoseDatabase.load(path).threshold == 0.08
 
-    path.write_bytes(b"garbage")                              # unreadable: rebuilt
+    path.write_bytes(b"garbage")  # unreadable: rebuilt
     assert len(build.load_or_build_default_database(body, data_dir=data_dir)) == len(coarser)
 
 
 def test_db_build_and_info_commands(data_dir, tmp_path, capsys):
     from depthpose.cli import main
+
     out = tmp_path / "walks.npz"
-    assert main(["--data", str(data_dir), "db", "build", "--clips", *SHORT_CLIPS, "--exclude",
-                 "--threshold", "0.05", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--data",
+                str(data_dir),
+                "db",
+                "build",
+                "--clips",
+                *SHORT_CLIPS,
+                "--exclude",
+                "--threshold",
+                "0.05",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     db = PoseDatabase.load(out)
     assert f"poses kept: {len(db)} (threshold 0.05 m)" in text
@@ -328,13 +388,13 @@ def test_db_build_and_info_commands(data_dir, tmp_path, capsys):
     assert main(["--data", str(data_dir), "db", "info", str(out), "--coverage", "02_02"]) == 0
     text = capsys.readouterr().out
     assert f"poses: {len(db)} (threshold 0.05 m, from 178 frames at 30 fps)" in text
-    assert "  02_02 75 " in text                              # 298 frames at 120 fps -> 75 at 30
+    assert "  02_02 75 " in text  # 298 frames at 120 fps -> 75 at 30
 
 
 def test_db_commands_report_user_errors(data_dir, tmp_path, capsys):
     from depthpose.cli import main
-    assert main(["--data", str(data_dir), "db", "build", "--clips", "02_99", "--out",
-                 str(tmp_path / "x.npz")]) == 1
+
+    assert main(["--data", str(data_dir), "db", "build", "--clips", "02_99", "--out", str(tmp_path / "x.npz")]) == 1
     assert "unknown clip(s) 02_99" in capsys.readouterr().err
     assert main(["--data", str(tmp_path / "nowhere"), "db", "build", "--out", str(tmp_path / "x.npz")]) == 1
     assert "no CMU clips" in capsys.readouterr().err

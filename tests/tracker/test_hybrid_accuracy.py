@@ -17,7 +17,7 @@ from depthpose.tracker.database_build import EVALUATION_CLIPS, load_or_build_def
 from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.tracker import Tracker
 
-CLIPS = EVALUATION_CLIPS        # every held-out clip, its first 3 seconds
+CLIPS = EVALUATION_CLIPS  # every held-out clip, its first 3 seconds
 
 
 @pytest.fixture(scope="module")

@@ -52,11 +52,12 @@ def test_the_hanging_arm_replaces_an_arm_folded_onto_the_chest(data_dir, body):
     hanging arm; given the true pose, it keeps it."""
     actor = load_body_model(data_dir, "female1605").scaled(1.0, height_m=1.66)
     rotations = hanging_rotations(actor)
-    rotations[0] = np.diag([-1.0, 1.0, -1.0])                          # facing the camera
+    rotations[0] = np.diag([-1.0, 1.0, -1.0])  # facing the camera
     motion = Motion(fps=30.0, root_position=np.zeros((1, 3)), rotations=rotations[None], source="hanging arms")
     placement = Placement(distance_m=3.0)
-    recording = simulate_clip(motion, actor, camera_preset("kinect-half"), sensor_preset("kinect-half"),
-                              placement=placement, seed=5)
+    recording = simulate_clip(
+        motion, actor, camera_preset("kinect-half"), sensor_preset("kinect-half"), placement=placement, seed=5
+    )
     root, placed = place_motion(motion, actor, Scene(), placement)
     features = FeatureExtractor().extract(recording.depth[0], recording.intrinsics, recording.background)
     chooser = ArmChooser(LocalOptimiser(body))

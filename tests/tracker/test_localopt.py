@@ -14,14 +14,28 @@ import pytest
 from scipy.spatial import cKDTree
 
 from depthpose.body import load_body_model
+from depthpose.camera import SR4000
 from depthpose.geometry import matrix_to_rotvec, rotation_about, rotvec_to_matrix
 from depthpose.kinematics import identity_rotations
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS, PARENTS, descendants_mask
-from depthpose.camera import SR4000, Intrinsics
-from depthpose.tracker._localopt_kernels import (_correspondences, _damped_step, _nearest_points,
-                                                 _normal_equations, _unoccluded)
-from depthpose.tracker.localopt import (PAPER_LOCAL, N_PARAMS, CloudIndex, LocalOptimiser, LocalOptParams, Pose,
-                                        _vertex_normals, clamp_to_limits, cut_edges)
+from depthpose.tracker._localopt_kernels import (
+    _correspondences,
+    _damped_step,
+    _nearest_points,
+    _normal_equations,
+    _unoccluded,
+)
+from depthpose.tracker.localopt import (
+    N_PARAMS,
+    PAPER_LOCAL,
+    CloudIndex,
+    LocalOptimiser,
+    LocalOptParams,
+    Pose,
+    _vertex_normals,
+    clamp_to_limits,
+    cut_edges,
+)
 
 PIVOT_JOINT = np.where(PARENTS < 0, 0, PARENTS)
 
@@ -33,7 +47,7 @@ def body(data_dir):
 
 def _posed(body):
     rot = identity_rotations()
-    rot[0] = rotation_about("y", np.pi)                 # facing the camera
+    rot[0] = rotation_about("y", np.pi)  # facing the camera
     rot[JOINT_INDEX["ElbowLeft"]] = rotvec_to_matrix([0.3, 0.0, 0.8])
     rot[JOINT_INDEX["WristLeft"]] = rotvec_to_matrix([-0.9, 0.0, 0.0])
     rot[JOINT_INDEX["KneeRight"]] = rotvec_to_matrix([-0.5, 0.0, 0.0])
@@ -65,6 +79,7 @@ def _front_surface_cloud(body, pose, rng, per_triangle=2):
 
 # --- The numpy reference -------------------------------------------------------------------
 
+
 def _subtree_weight(body):
     weights = body.weights[body.correspondence_vertices].astype(np.float64)
     return weights @ descendants_mask().T.astype(np.float64)
@@ -87,7 +102,7 @@ def reference_jacobian(x, pivots, subtree_weight):
     m = len(x)
     jac = np.zeros((m, 3, N_PARAMS))
     jac[:, 0, 0] = jac[:, 1, 1] = jac[:, 2, 2] = 1.0
-    v = (x[:, None, :] - pivots[None, :, :]) * subtree_weight[:, :, None]   # (m, 20, 3)
+    v = (x[:, None, :] - pivots[None, :, :]) * subtree_weight[:, :, None]  # (m, 20, 3)
     vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
     block = jac[:, :, 3:].reshape(m, 3, N_JOINTS, 3)
     # d x / d w_a = e_a x v
@@ -102,7 +117,7 @@ def reference_rotation_offsets(rotations, start, glob):
     out = np.zeros(N_PARAMS)
     parent_glob = glob[np.maximum(PARENTS, 0)]
     parent_glob[0] = np.eye(3)
-    rel = np.einsum("jab,jbc->jac", rotations, np.transpose(start, (0, 2, 1)))   # R S^T
+    rel = np.einsum("jab,jbc->jac", rotations, np.transpose(start, (0, 2, 1)))  # R S^T
     world = np.einsum("jab,jbc,jdc->jad", parent_glob, rel, parent_glob)
     out[3:] = matrix_to_rotvec(world).reshape(-1)
     return out
@@ -141,10 +156,13 @@ def reference_occluded(x, depth_m, intrinsics, margin_m, cut=None):
     with np.errstate(all="ignore"):
         uv = np.rint(intrinsics.project(x))
     ahead = x[:, 2] > 0
-    beyond = ahead & ((cut[0] & (uv[:, 1] < 0)) | (cut[1] & (uv[:, 1] >= intrinsics.height))
-                      | (cut[2] & (uv[:, 0] < 0)) | (cut[3] & (uv[:, 0] >= intrinsics.width)))
-    inside = ((uv[:, 0] >= 0) & (uv[:, 0] < intrinsics.width) & (uv[:, 1] >= 0)
-              & (uv[:, 1] < intrinsics.height) & ahead)
+    beyond = ahead & (
+        (cut[0] & (uv[:, 1] < 0))
+        | (cut[1] & (uv[:, 1] >= intrinsics.height))
+        | (cut[2] & (uv[:, 0] < 0))
+        | (cut[3] & (uv[:, 0] >= intrinsics.width))
+    )
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < intrinsics.width) & (uv[:, 1] >= 0) & (uv[:, 1] < intrinsics.height) & ahead
     uv = np.where(inside[:, None], uv, 0).astype(np.int64)
     seen = np.where(inside, depth_m[uv[:, 1], uv[:, 0]], 0.0)
     return ((seen > 0) & (seen < x[:, 2] - margin_m)) | beyond
@@ -154,16 +172,16 @@ def reference_correspondences(p, x, normals, cloud, tree, samples, depth=None):
     """(rows, residuals, weights, mean model -> cloud distance, model -> cloud pair count).
 
     ``depth`` (depth_m, intrinsics) leaves out the facing vertices it occludes."""
-    visible = np.einsum("na,na->n", normals, x) < 0.0   # faces the camera at the origin
+    visible = np.einsum("na,na->n", normals, x) < 0.0  # faces the camera at the origin
     if depth is not None:
         visible &= ~reference_occluded(x, *depth, p.occlusion_margin_m)
     dist, idx = tree.query(x[visible], distance_upper_bound=p.max_correspondence_m)
     ok = np.isfinite(dist)
     rows = np.flatnonzero(visible)[ok]
-    r = x[rows] - cloud[idx[ok]]                         # (m, 3) model -> cloud
+    r = x[rows] - cloud[idx[ok]]  # (m, 3) model -> cloud
     d = dist[ok]
     residual = float(d.mean()) if ok.any() else np.inf
-    w = 1.0 / (1.0 + (d / p.robust_scale_m) ** 2)        # Cauchy weights
+    w = 1.0 / (1.0 + (d / p.robust_scale_m) ** 2)  # Cauchy weights
     if len(samples):
         vis_rows = np.flatnonzero(visible)
         d2, j2 = cKDTree(x[vis_rows]).query(samples, distance_upper_bound=p.max_correspondence_m)
@@ -228,6 +246,7 @@ def _random_rotations(rng, n_poses, scale):
 
 # --- Behaviour -----------------------------------------------------------------------------
 
+
 def test_jacobian_matches_finite_differences(body):
     opt = LocalOptimiser(body)
     pose = _posed(body)
@@ -262,14 +281,14 @@ def test_recovers_a_known_pose_from_a_perturbed_start(body):
 
 def test_joint_limits_are_enforced(body):
     rot = identity_rotations()
-    knee = JOINT_INDEX["AnkleLeft"]           # the shin: the knee bends one way only
-    rot[knee] = rotvec_to_matrix([-1.2, 0.0, 0.0])   # world -X: the shin swings forwards
+    knee = JOINT_INDEX["AnkleLeft"]  # the shin: the knee bends one way only
+    rot[knee] = rotvec_to_matrix([-1.2, 0.0, 0.0])  # world -X: the shin swings forwards
     clamped = clamp_to_limits(body, rot)
     local = body.frames[knee].T @ clamped[knee] @ body.frames[knee]
     rv = matrix_to_rotvec(local)
     assert np.all(rv >= body.limits[knee, :, 0] - 1e-9) and np.all(rv <= body.limits[knee, :, 1] + 1e-9)
     bent = identity_rotations()
-    bent[knee] = rotvec_to_matrix([1.2, 0.0, 0.0])   # a real knee bend is left alone
+    bent[knee] = rotvec_to_matrix([1.2, 0.0, 0.0])  # a real knee bend is left alone
     np.testing.assert_allclose(clamp_to_limits(body, bent), bent, atol=1e-9)
 
 
@@ -295,6 +314,7 @@ def test_rejects_malformed_input(body):
 
 # --- The numba path against the reference --------------------------------------------------
 
+
 def test_subset_vertices_match_reference(body):
     rng = np.random.default_rng(1)
     opt = LocalOptimiser(body)
@@ -310,14 +330,15 @@ def test_joint_positions_match_the_body_model(body):
     opt = LocalOptimiser(body)
     for rotations in [_posed(body).rotations, *_random_rotations(rng, 3, 0.5)]:
         pose = Pose(rng.normal(size=3), rotations)
-        np.testing.assert_allclose(opt.joint_positions(pose), body.joint_positions(pose.root_position, rotations),
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            opt.joint_positions(pose), body.joint_positions(pose.root_position, rotations), rtol=0, atol=1e-12
+        )
 
 
 def test_clamp_matches_reference(body):
     rng = np.random.default_rng(2)
-    rotations = _random_rotations(rng, 20, 1.2)          # most joints beyond some limit
-    rotations[0, 5] = rotvec_to_matrix([0.0, np.pi - 1e-8, 0.0])   # an angle near pi
+    rotations = _random_rotations(rng, 20, 1.2)  # most joints beyond some limit
+    rotations[0, 5] = rotvec_to_matrix([0.0, np.pi - 1e-8, 0.0])  # an angle near pi
     clamped = 0
     for rot in rotations:
         got, want = clamp_to_limits(body, rot), reference_clamp_to_limits(body, rot)
@@ -338,9 +359,21 @@ def _fast_correspondences(opt, x, normals, cloud, tree, samples):
     p = opt.params
     visible = np.flatnonzero(np.einsum("na,na->n", normals, x) < 0.0)
     dist, idx = tree.query(x[visible], distance_upper_bound=p.max_correspondence_m)
-    no_uncovered = np.full(len(samples), -2, dtype=np.int64)     # every sample covered: the paper's pairs
-    return _correspondences(x, visible, dist, idx, cloud, samples, p.max_correspondence_m,
-                            p.robust_scale_m, p.cloud_weight, no_uncovered, 0.0, 1.0)
+    no_uncovered = np.full(len(samples), -2, dtype=np.int64)  # every sample covered: the paper's pairs
+    return _correspondences(
+        x,
+        visible,
+        dist,
+        idx,
+        cloud,
+        samples,
+        p.max_correspondence_m,
+        p.robust_scale_m,
+        p.cloud_weight,
+        no_uncovered,
+        0.0,
+        1.0,
+    )
 
 
 def _per_vertex(n, rows, r, w):
@@ -362,10 +395,9 @@ def test_correspondences_match_reference(body, scene):
     for order in (np.arange(len(samples)), shuffle):
         rows_o, r_o, w_o, _, _ = reference_correspondences(opt.params, x, normals, cloud, tree, samples[order])
         want_weight, want_res = _per_vertex(len(x), rows_o, r_o, w_o)
-        weight, res_sum, got_count, got_residual = _fast_correspondences(opt, x, normals, cloud, tree,
-                                                                         samples[order])
+        weight, res_sum, got_count, got_residual = _fast_correspondences(opt, x, normals, cloud, tree, samples[order])
         assert got_count == count > 50
-        assert len(rows) > count                             # the cloud -> model term took part
+        assert len(rows) > count  # the cloud -> model term took part
         assert got_residual == pytest.approx(residual, rel=1e-12)
         np.testing.assert_allclose(weight, want_weight, rtol=1e-12, atol=0)
         np.testing.assert_allclose(res_sum, want_res, rtol=0, atol=1e-14)
@@ -387,14 +419,14 @@ def test_normal_equations_and_step_match_reference(body, scene):
     np.testing.assert_allclose(jtr, want_jtr, rtol=0, atol=1e-13 * np.abs(want_jtr).max())
     # The damped step, with the pull towards a start pose other than the current one.
     other = _posed(body).rotations
-    step = _damped_step(want_jtj, want_jtr, p.damping, p.stiffness, start.rotations, other, glob,
-                        parents, order, first)
+    step = _damped_step(want_jtj, want_jtr, p.damping, p.stiffness, start.rotations, other, glob, parents, order, first)
     want = reference_damped_step(p, want_jtj, want_jtr, start.rotations, other, glob)
     np.testing.assert_allclose(step, want, rtol=0, atol=1e-10 * np.abs(want).max())
 
 
-@pytest.mark.parametrize("params", [LocalOptParams(), LocalOptParams(stiffness=0.3, cloud_samples=0)],
-                         ids=["default", "stiff-no-samples"])
+@pytest.mark.parametrize(
+    "params", [LocalOptParams(), LocalOptParams(stiffness=0.3, cloud_samples=0)], ids=["default", "stiff-no-samples"]
+)
 def test_iterations_match_reference(body, scene, params):
     _, cloud, tree, start = scene
     np.testing.assert_array_equal(LocalOptimiser(body, params)._samples(cloud), reference_samples(params, cloud))
@@ -416,8 +448,17 @@ def test_iterations_match_reference(body, scene, params):
 
 def _occluded(x, depth_m, intrinsics, margin_m, cut=(False, False, False, False)):
     """(k,) bool from the kernel's kept rows."""
-    kept = _unoccluded(x, np.arange(len(x)), depth_m, intrinsics.fx, intrinsics.fy, intrinsics.cx,
-                       intrinsics.cy, margin_m, np.array(cut))
+    kept = _unoccluded(
+        x,
+        np.arange(len(x)),
+        depth_m,
+        intrinsics.fx,
+        intrinsics.fy,
+        intrinsics.cx,
+        intrinsics.cy,
+        margin_m,
+        np.array(cut),
+    )
     hidden = np.ones(len(x), dtype=bool)
     hidden[kept] = False
     return hidden
@@ -425,11 +466,15 @@ def _occluded(x, depth_m, intrinsics, margin_m, cut=(False, False, False, False)
 
 def test_vertices_behind_nearer_readings_are_occluded():
     depth = np.zeros(SR4000.shape)
-    depth[72, 88] = 2.0                       # a reading at 2 m in the image centre
-    x = np.array([[0.0, 0.0, 2.5],            # behind it by 0.5 m: hidden
-                  [0.0, 0.0, 2.03],           # within the margin: seen
-                  [0.5, 0.5, 2.5],            # elsewhere, no reading: seen (may pull to the cloud)
-                  [0.0, 0.0, -1.0]])          # behind the camera: not judged
+    depth[72, 88] = 2.0  # a reading at 2 m in the image centre
+    x = np.array(
+        [
+            [0.0, 0.0, 2.5],  # behind it by 0.5 m: hidden
+            [0.0, 0.0, 2.03],  # within the margin: seen
+            [0.5, 0.5, 2.5],  # elsewhere, no reading: seen (may pull to the cloud)
+            [0.0, 0.0, -1.0],
+        ]
+    )  # behind the camera: not judged
     np.testing.assert_array_equal(_occluded(x, depth, SR4000, 0.06), [True, False, False, False])
     np.testing.assert_array_equal(reference_occluded(x, depth, SR4000, 0.06), [True, False, False, False])
     # Many vertices, against the numpy reference, with and without cut edges.
@@ -446,15 +491,18 @@ def test_vertices_beyond_an_edge_that_cuts_the_body_are_out_of_view():
     """Legs out of view: the body reaches the bottom edge, so a vertex below the image is not
     seen (no correspondence pulls it into view); one above the (uncut) top edge is kept."""
     depth = np.zeros(SR4000.shape)
-    depth[40:SR4000.height - 1, 70:100] = 2.5        # down to the last row but the contour's
+    depth[40 : SR4000.height - 1, 70:100] = 2.5  # down to the last row but the contour's
     np.testing.assert_array_equal(cut_edges(depth), [False, True, False, False])
     assert not cut_edges(np.zeros(SR4000.shape)).any() and not cut_edges(np.zeros((0, 0))).any()
-    x = np.array([[0.0, -1.5, 2.5],                  # below the image: out of view
-                  [0.0, 1.5, 2.5],                   # above it: kept
-                  [1.5, 0.0, 2.5],                   # off the left or right edge: kept
-                  [0.0, -0.3, 2.5]])                 # on the body's pixels, at their depth: seen
-    np.testing.assert_array_equal(_occluded(x, depth, SR4000, 0.06, cut_edges(depth)),
-                                  [True, False, False, False])
+    x = np.array(
+        [
+            [0.0, -1.5, 2.5],  # below the image: out of view
+            [0.0, 1.5, 2.5],  # above it: kept
+            [1.5, 0.0, 2.5],  # off the left or right edge: kept
+            [0.0, -0.3, 2.5],
+        ]
+    )  # on the body's pixels, at their depth: seen
+    np.testing.assert_array_equal(_occluded(x, depth, SR4000, 0.06, cut_edges(depth)), [True, False, False, False])
     np.testing.assert_array_equal(reference_occluded(x, depth, SR4000, 0.06), [True, False, False, False])
 
 
@@ -483,6 +531,7 @@ def test_fit_stops_when_an_iteration_no_longer_helps(body):
 
 
 # --- The image-based nearest-neighbour index against cKDTree -------------------------------
+
 
 def _camera_frame(body, pose, intrinsics=SR4000):
     """What the camera sees of the posed mesh: (cloud (n, 3), depth image (H, W) metres), one
@@ -513,12 +562,14 @@ def test_cloud_index_finds_what_the_kd_tree_finds(body):
     assert len(cloud) > 1000
     index, tree = CloudIndex(cloud, SR4000), cKDTree(cloud)
     x = LocalOptimiser(body).subset_vertices(_perturbed(_posed(body)))[0]
-    queries = np.concatenate([
-        x,                                                            # near the surface, both sides
-        cloud[rng.integers(len(cloud), size=300)] + rng.normal(scale=0.1, size=(300, 3)),
-        rng.normal(size=(100, 3)) * [1.5, 1.5, 1.0] + [0.0, 0.0, 2.5],   # far, some off the image
-        rng.normal(size=(20, 3)) * 0.3,                               # at and behind the camera
-    ])
+    queries = np.concatenate(
+        [
+            x,  # near the surface, both sides
+            cloud[rng.integers(len(cloud), size=300)] + rng.normal(scale=0.1, size=(300, 3)),
+            rng.normal(size=(100, 3)) * [1.5, 1.5, 1.0] + [0.0, 0.0, 2.5],  # far, some off the image
+            rng.normal(size=(20, 3)) * 0.3,  # at and behind the camera
+        ]
+    )
     assert _assert_same_answers(index, tree, queries, 0.3) > 0.8
     assert _assert_same_answers(index, tree, queries, np.inf) == 1.0
     assert 0.1 < _assert_same_answers(index, tree, queries, 0.03) < 0.8
@@ -544,8 +595,9 @@ def test_facing_distances_match_reference(body):
     x, normals, _, _ = reference_subset_vertices(body, start.root_position, start.rotations)
     want_facing = np.flatnonzero(np.einsum("na,na->n", normals, x) < 0.0)
     want, _ = cKDTree(cloud).query(x[want_facing], distance_upper_bound=0.1)
-    facing, distances = LocalOptimiser(body).facing_distances(start, CloudIndex(cloud, SR4000),
-                                                              distance_upper_bound=0.1)
+    facing, distances = LocalOptimiser(body).facing_distances(
+        start, CloudIndex(cloud, SR4000), distance_upper_bound=0.1
+    )
     np.testing.assert_array_equal(facing, want_facing)
     np.testing.assert_array_equal(np.isinf(distances), np.isinf(want))
     assert 0 < np.isinf(want).sum() < len(want) // 2
@@ -554,7 +606,7 @@ def test_facing_distances_match_reference(body):
 
 def test_cloud_index_without_a_camera_frames_any_cloud():
     rng = np.random.default_rng(9)
-    for shift in (2.5, 0.5, -3.0):                 # in front of, around and behind the origin
+    for shift in (2.5, 0.5, -3.0):  # in front of, around and behind the origin
         cloud = rng.normal(size=(2000, 3)) * [0.5, 0.8, 0.3] + [0.0, 0.0, shift]
         index = CloudIndex(cloud)
         queries = rng.normal(size=(300, 3)) * [0.7, 1.0, 0.5] + [0.0, 0.0, shift]
@@ -580,15 +632,16 @@ def test_cloud_index_rejects_malformed_input(body):
 def test_fit_in_the_camera_image_matches_reference_with_occlusion(body):
     """The tracker's case: the camera's cloud, its index and depth image (occlusion on)."""
     true = _posed(body)
-    true.rotations[JOINT_INDEX["ShoulderLeft"]] = rotvec_to_matrix([-1.2, 0.0, 0.0])   # arm to the front
+    true.rotations[JOINT_INDEX["ShoulderLeft"]] = rotvec_to_matrix([-1.2, 0.0, 0.0])  # arm to the front
     cloud, depth = _camera_frame(body, true)
     start = _perturbed(true)
     params = replace(PAPER_LOCAL, iterations=6)
     x, normals, _, _ = reference_subset_vertices(body, start.root_position, start.rotations)
     facing = np.einsum("na,na->n", normals, x) < 0.0
     assert (reference_occluded(x, depth, SR4000, params.occlusion_margin_m) & facing).sum() >= 5
-    fitted, residual = LocalOptimiser(body, params).fit(start, cloud, CloudIndex(cloud, SR4000),
-                                                         depth_m=depth, intrinsics=SR4000)
+    fitted, residual = LocalOptimiser(body, params).fit(
+        start, cloud, CloudIndex(cloud, SR4000), depth_m=depth, intrinsics=SR4000
+    )
     want, want_residual = fit_reference(body, params, start, cloud, cKDTree(cloud), (depth, SR4000))
     assert residual == pytest.approx(want_residual, rel=1e-12)
     np.testing.assert_allclose(fitted.root_position, want.root_position, rtol=0, atol=1e-11)

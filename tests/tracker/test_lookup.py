@@ -12,15 +12,18 @@ from scipy.spatial import cKDTree
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.lookup import (
-    ALL_PERMUTATIONS, PAPER_LOOKUP, LookupParams, candidate_permutations, lookup, nearest_poses,
+    ALL_PERMUTATIONS,
+    PAPER_LOOKUP,
+    candidate_permutations,
+    lookup,
+    nearest_poses,
 )
 from depthpose.tracker.sampling import pose_distance
 
 # End effectors of a person standing with the feet apart, in the normalised frame (root at
 # the origin, facing -Z, the body's left at -X): left hand, right hand, left foot, right foot,
 # head; all pairwise more than 0.5 m apart.
-STANDING = np.array([[-0.7, 0.3, 0.0], [0.7, 0.3, 0.0], [-0.35, -0.9, -0.1],
-                     [0.35, -0.9, -0.1], [0.0, 0.65, 0.0]])
+STANDING = np.array([[-0.7, 0.3, 0.0], [0.7, 0.3, 0.0], [-0.35, -0.9, -0.1], [0.35, -0.9, -0.1], [0.0, 0.65, 0.0]])
 
 
 def rows(perms):
@@ -34,8 +37,9 @@ def feet_rule(lowest_a, lowest_b):
 
 # --- the permutation set S --------------------------------------------------------------
 
+
 def test_half_metre_rule_keeps_only_the_consistent_labelling():
-    order = np.array([3, 0, 4, 1, 2])                 # extremum i is end effector order[i]
+    order = np.array([3, 0, 4, 1, 2])  # extremum i is end effector order[i]
     extrema = np.empty((5, 3))
     extrema[np.arange(5)] = STANDING[order] + 0.05
     perms, augmented = candidate_permutations(extrema, STANDING)
@@ -46,7 +50,7 @@ def test_half_metre_rule_keeps_only_the_consistent_labelling():
 
 def test_half_metre_rule_keeps_both_labellings_of_close_hands():
     prev = STANDING.copy()
-    prev[0] = [-0.1, 0.1, -0.3]                     # hands together in front of the belly
+    prev[0] = [-0.1, 0.1, -0.3]  # hands together in front of the belly
     prev[1] = [0.1, 0.1, -0.3]
     extrema = prev.copy()
     perms, augmented = candidate_permutations(extrema, prev)
@@ -56,16 +60,17 @@ def test_half_metre_rule_keeps_both_labellings_of_close_hands():
 
 def test_half_metre_rule_is_a_strict_radius():
     extrema = STANDING.copy()
-    extrema[4, 1] += 0.49                            # head 0.49 m up: still within 0.5 m
+    extrema[4, 1] += 0.49  # head 0.49 m up: still within 0.5 m
     assert rows(candidate_permutations(extrema, STANDING)[0]) == {(0, 1, 2, 3, 4)}
-    extrema[4, 1] += 0.02                            # 0.51 m: no labelling keeps it
+    extrema[4, 1] += 0.02  # 0.51 m: no labelling keeps it
     perms, augmented = candidate_permutations(extrema, STANDING)
     assert augmented and rows(perms) == feet_rule(2, 3)
 
 
 def test_feet_rule_takes_the_two_lowest_extrema_in_both_orders():
-    extrema = np.array([[0.0, 0.6, 0.0], [0.3, -0.9, 0.0], [-0.6, 0.2, 0.0],
-                        [0.5, 0.1, 0.0], [-0.2, -0.7, 0.2]])      # lowest: 1, then 4
+    extrema = np.array(
+        [[0.0, 0.6, 0.0], [0.3, -0.9, 0.0], [-0.6, 0.2, 0.0], [0.5, 0.1, 0.0], [-0.2, -0.7, 0.2]]
+    )  # lowest: 1, then 4
     perms, augmented = candidate_permutations(extrema, None)
     assert augmented and len(perms) == 12
     assert rows(perms) == feet_rule(1, 4)
@@ -90,7 +95,7 @@ def test_augmentation_triggers_on_a_jump():
 
 def test_large_moves_within_radius_keep_the_labelling_without_augmentation():
     extrema = STANDING.copy()
-    extrema[:2, 1] += 0.45                           # both hands 0.45 m up: within 0.5 m
+    extrema[:2, 1] += 0.45  # both hands 0.45 m up: within 0.5 m
     perms, augmented = candidate_permutations(extrema, STANDING)
     assert not augmented and rows(perms) == {(0, 1, 2, 3, 4)}
 
@@ -104,11 +109,20 @@ def test_bad_extrema_are_rejected():
 
 # --- candidate choice -------------------------------------------------------------------
 
+
 def make_db(joints):
     n = len(joints)
-    return PoseDatabase(joints=joints, rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
-                        clip_index=np.zeros(n), frame_index=np.arange(n), clips=("synthetic",),
-                        threshold=0.05, fps=30.0, body_model="test", rest_joints=np.zeros((N_JOINTS, 3)))
+    return PoseDatabase(
+        joints=joints,
+        rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
+        clip_index=np.zeros(n),
+        frame_index=np.arange(n),
+        clips=("synthetic",),
+        threshold=0.05,
+        fps=30.0,
+        body_model="test",
+        rest_joints=np.zeros((N_JOINTS, 3)),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +138,7 @@ def test_pose_is_found_from_its_shuffled_end_effectors(random_db):
     for index in rng.integers(len(random_db), size=20):
         ee = random_db.joints[index, END_EFFECTOR_INDEX].astype(float)
         shuffle = rng.permutation(5)
-        extrema = ee[shuffle]                        # extremum i is end effector shuffle[i]
+        extrema = ee[shuffle]  # extremum i is end effector shuffle[i]
         result = lookup(random_db, extrema, None, None, params=replace(PAPER_LOOKUP, without_previous="all"))
         assert result.index == index
         assert result.feature_distance == pytest.approx(0.0, abs=1e-6)
@@ -145,8 +159,12 @@ def test_lookup_equals_brute_force_over_all_poses(random_db):
         prev_ee = prev_joints[END_EFFECTOR_INDEX]
         extrema = db.joints[b, END_EFFECTOR_INDEX] + rng.normal(scale=0.2, size=(5, 3))
         perms, _ = candidate_permutations(extrema, prev_ee, params=params)
-        feat = np.array([[np.linalg.norm(db.features[i].reshape(5, 3) - extrema[p], axis=1).mean()
-                          for i in range(len(db))] for p in perms])
+        feat = np.array(
+            [
+                [np.linalg.norm(db.features[i].reshape(5, 3) - extrema[p], axis=1).mean() for i in range(len(db))]
+                for p in perms
+            ]
+        )
         cost = feat + 0.5 * pose_distance(db.joints, prev_joints)[None]
         result = lookup(db, extrema, prev_ee, prev_joints, params=params)
         assert result.cost == pytest.approx(cost.min(), rel=1e-6)
@@ -173,9 +191,9 @@ def test_temporal_weight_trades_features_against_continuity():
     base = np.zeros((N_JOINTS, 3))
     base[END_EFFECTOR_INDEX] = STANDING
     exact, smooth = base.copy(), base.copy()
-    smooth[END_EFFECTOR_INDEX] += [0.0, 0.02, 0.0]       # features 2 cm off
+    smooth[END_EFFECTOR_INDEX] += [0.0, 0.02, 0.0]  # features 2 cm off
     inner = np.setdiff1d(np.arange(1, N_JOINTS), END_EFFECTOR_INDEX)
-    exact[inner] += [0.0, 0.0, 0.1]                      # but 7.5 cm (mean) from the previous pose
+    exact[inner] += [0.0, 0.0, 0.1]  # but 7.5 cm (mean) from the previous pose
     db = make_db(np.stack([exact, smooth]))
     prev = smooth.copy()
     assert lookup(db, STANDING, STANDING, prev, params=PAPER_LOOKUP).index == 1
@@ -194,8 +212,9 @@ def test_pruning_gives_the_result_of_scoring_all_k_nearest(random_db):
         extrema = db.joints[b, END_EFFECTOR_INDEX] + rng.normal(scale=0.1, size=(5, 3))
         perms, _ = candidate_permutations(extrema, prev_ee)
         _, idx = cKDTree(db.features).query(extrema[perms].reshape(-1, 15), k=10)
-        feat = np.linalg.norm(db.features[idx].reshape(len(perms), 10, 5, 3) - extrema[perms][:, None],
-                              axis=-1).mean(axis=-1)
+        feat = np.linalg.norm(db.features[idx].reshape(len(perms), 10, 5, 3) - extrema[perms][:, None], axis=-1).mean(
+            axis=-1
+        )
         cost = feat if prev_joints is None else feat + 0.5 * pose_distance(db.joints[idx], prev_joints)
         p, j = np.unravel_index(np.argmin(cost), cost.shape)
         result = lookup(db, extrema, prev_ee, prev_joints, params=PAPER_LOOKUP)
@@ -213,8 +232,9 @@ def test_k_larger_than_database_is_capped():
 
 def test_candidate_scores_match_reference(random_db):
     from depthpose.tracker.lookup import score_candidates, score_candidates_reference
+
     rng = np.random.default_rng(4)
-    idx = rng.integers(len(random_db) + 1, size=(7, 12))        # len(db) marks pruned ones
+    idx = rng.integers(len(random_db) + 1, size=(7, 12))  # len(db) marks pruned ones
     idx[0, 0] = len(random_db)
     labelled = rng.normal(size=(7, 5, 3))
     for prev in (None, rng.normal(size=(N_JOINTS, 3))):
@@ -241,7 +261,7 @@ def test_nearest_poses_answer_as_the_kd_tree(random_db):
         found = np.isfinite(want_dist)
         npt.assert_allclose(dist[found], want_dist[found], rtol=1e-12)
         if bound == 2.0:
-            assert 0 < found.mean() < 1                  # the bound cut some rows short
+            assert 0 < found.mean() < 1  # the bound cut some rows short
     with pytest.raises(ValueError, match="`queries`"):
         nearest_poses(db, np.zeros((2, 14)), k=3)
     with pytest.raises(ValueError, match="`k`"):

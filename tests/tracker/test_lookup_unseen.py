@@ -23,7 +23,7 @@ from depthpose.tracker.lookup import (
     score_candidates,
 )
 
-HAND_L, HAND_R, FOOT_L, FOOT_R, HEAD = range(5)      # positions in END_EFFECTORS
+HAND_L, HAND_R, FOOT_L, FOOT_R, HEAD = range(5)  # positions in END_EFFECTORS
 
 
 @pytest.fixture(scope="module")
@@ -56,15 +56,23 @@ def poses(body):
 
 def make_db(joints: np.ndarray) -> PoseDatabase:
     n = len(joints)
-    return PoseDatabase(joints=joints, rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
-                        clip_index=np.zeros(n), frame_index=np.arange(n), clips=("synthetic",),
-                        threshold=0.05, fps=30.0, body_model="test", rest_joints=np.zeros((N_JOINTS, 3)))
+    return PoseDatabase(
+        joints=joints,
+        rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
+        clip_index=np.zeros(n),
+        frame_index=np.arange(n),
+        clips=("synthetic",),
+        threshold=0.05,
+        fps=30.0,
+        body_model="test",
+        rest_joints=np.zeros((N_JOINTS, 3)),
+    )
 
 
 def test_a_hand_may_be_unseen_the_head_may_not(poses):
     ee = poses[0, END_EFFECTOR_INDEX]
     extrema = ee.copy()
-    extrema[HAND_L] = poses[0, JOINT_INDEX["KneeLeft"]]          # no extremum at the left hand: one at a knee
+    extrema[HAND_L] = poses[0, JOINT_INDEX["KneeLeft"]]  # no extremum at the left hand: one at a knee
     labels, _ = candidate_labellings(extrema, ee, params=LookupParams())
     labels = {tuple(int(i) for i in row) for row in labels}
     assert (UNSEEN, HAND_R, FOOT_L, FOOT_R, HEAD) in labels
@@ -104,7 +112,7 @@ def test_a_hand_against_the_body_is_found_without_its_extremum(poses):
 def test_coverage_and_dropped_extrema_match_a_reference(poses, body):
     db = make_db(poses)
     extrema = poses[0, END_EFFECTOR_INDEX] + np.array([0.0, 0.0, 0.03])
-    spurious = np.array([[0.6, 0.2, 0.0]])                         # off the body to the side
+    spurious = np.array([[0.6, 0.2, 0.0]])  # off the body to the side
     all_extrema = np.concatenate([extrema, spurious])
     idx = np.array([[0, 1, 2]])
     labelled = extrema[None]
@@ -112,16 +120,29 @@ def test_coverage_and_dropped_extrema_match_a_reference(poses, body):
     dropped = np.array([[True, False, False, False, False]])
     unseen_cost = np.where(seen, 0.0, 0.1)
     params = replace(LookupParams(), coverage_weight=1.0, dropped_weight=1.0)
-    feat, _, cost = score_candidates(db, idx, labelled, None, temporal_weight=0.5, seen=seen,
-                                     unseen_cost=unseen_cost, coverage_points=all_extrema,
-                                     coverage_weight=params.coverage_weight, extrema=extrema, dropped=dropped,
-                                     dropped_weight=params.dropped_weight)
+    feat, _, cost = score_candidates(
+        db,
+        idx,
+        labelled,
+        None,
+        temporal_weight=0.5,
+        seen=seen,
+        unseen_cost=unseen_cost,
+        coverage_points=all_extrema,
+        coverage_weight=params.coverage_weight,
+        extrema=extrema,
+        dropped=dropped,
+        dropped_weight=params.dropped_weight,
+    )
     for c, i in enumerate(idx[0]):
         joints = db.joints[i].astype(np.float64)
         distances = np.linalg.norm(db.features[i].reshape(5, 3) - extrema, axis=1)
         hand_away = _distance_to_other_bones(joints, JOINT_INDEX["HandLeft"]) > 0.15
-        want = (distances[1:].sum() + 0.1 * (4.0 if hand_away else 1.0)
-                + min(max(_bone_distance(joints, extrema[0]) - 0.06, 0.0), 0.3)) / 5
+        want = (
+            distances[1:].sum()
+            + 0.1 * (4.0 if hand_away else 1.0)
+            + min(max(_bone_distance(joints, extrema[0]) - 0.06, 0.0), 0.3)
+        ) / 5
         assert feat[0, c] == pytest.approx(want, abs=1e-9)
         if np.isfinite(cost[0, c]):
             assert cost[0, c] == pytest.approx(want + extrema_coverage(joints, all_extrema), abs=1e-9)
@@ -136,11 +157,12 @@ def _segment_distance(p, a, b):
 
 def _bone_distance(joints, point):
     from depthpose.skeleton import BONES
+
     return min(_segment_distance(point, joints[p], joints[c]) for p, c in BONES)
 
 
 def _distance_to_other_bones(joints, effector):
     from depthpose.skeleton import BONES
+
     own = {JOINT_INDEX[f"{p}Left"] for p in ("Shoulder", "Elbow", "Wrist", "Hand")}
     return min(_segment_distance(joints[effector], joints[p], joints[c]) for p, c in BONES if c not in own)
-

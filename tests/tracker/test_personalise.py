@@ -40,7 +40,7 @@ def test_groups_cover_every_bone_once():
 
 def test_lengths_only_scaling_keeps_the_limbs_thickness(body):
     scales = np.ones(N_JOINTS)
-    scales[JOINT_INDEX["KneeLeft"]] = 1.2                               # the left thigh 20 % longer
+    scales[JOINT_INDEX["KneeLeft"]] = 1.2  # the left thigh 20 % longer
     joints, vertices = scaled_rest(body.rest_joints, body.rest_vertices, body.weights, scales, lengths_only=True)
     hip, knee = joints[JOINT_INDEX["HipLeft"]], joints[JOINT_INDEX["KneeLeft"]]
     rest_hip, rest_knee = body.rest_joints[JOINT_INDEX["HipLeft"]], body.rest_joints[JOINT_INDEX["KneeLeft"]]
@@ -51,15 +51,18 @@ def test_lengths_only_scaling_keeps_the_limbs_thickness(body):
         axis = (b - a) / np.linalg.norm(b - a)
         rel = v - a
         return np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
-    np.testing.assert_allclose(radius(vertices[thigh], hip, knee), radius(body.rest_vertices[thigh], rest_hip, rest_knee),
-                               atol=0.012)   # blended vertices near the joints move a little
+
+    np.testing.assert_allclose(
+        radius(vertices[thigh], hip, knee), radius(body.rest_vertices[thigh], rest_hip, rest_knee), atol=0.012
+    )  # blended vertices near the joints move a little
 
 
 def test_shape_derivative_matches_finite_differences(data_dir, body):
     motion = load_motion("02_05", body.rest_joints, data_dir=data_dir, fps=30.0).slice_time(0.0, 0.1)
     actor = body.scaled(1.1)
-    recording = simulate_clip(motion, actor, camera_preset("sr4000"), sensor_preset("sr4000"),
-                              placement=Placement(distance_m=3.5), seed=2)
+    recording = simulate_clip(
+        motion, actor, camera_preset("sr4000"), sensor_preset("sr4000"), placement=Placement(distance_m=3.5), seed=2
+    )
     features = FeatureExtractor().extract(recording.depth[0], recording.intrinsics, recording.background)
     optimiser = LocalOptimiser(body)
     index = CloudIndex(features.cloud, features.intrinsics)
@@ -78,8 +81,22 @@ def test_shape_derivative_matches_finite_differences(data_dir, body):
     positions, glob, _, _, _ = kernels._posed_subset(*optimiser._skinning, root, rotations)
     sk, model = optimiser._skinning, optimiser._model
     _, shape, gradient = kernels._shape_normal_equations(
-        x, weight, residual, glob, positions[model[1]], model[2], model[3], model[4], sk[4], sk[5], sk[6], sk[7],
-        sk[3], sk[1], GROUP_OF_JOINT)
+        x,
+        weight,
+        residual,
+        glob,
+        positions[model[1]],
+        model[2],
+        model[3],
+        model[4],
+        sk[4],
+        sk[5],
+        sk[6],
+        sk[7],
+        sk[3],
+        sk[1],
+        GROUP_OF_JOINT,
+    )
     want_gradient = np.einsum("kag,ka->g", derivative, residual)
     want_shape = np.einsum("k,kag,kah->gh", weight, derivative, derivative)
     np.testing.assert_allclose(gradient, want_gradient, rtol=0.02, atol=1e-3 * np.abs(want_gradient).max())
@@ -93,8 +110,9 @@ def test_tracking_a_person_of_another_size(data_dir, body, size):
     database = load_or_build_default_database(body, data_dir=data_dir)
     actor = body.scaled(size)
     motion = load_motion("02_05", actor.rest_joints, data_dir=data_dir, fps=30.0).slice_time(0.0, 3.0)
-    recording = simulate_clip(motion, actor, camera_preset("sr4000"), sensor_preset("sr4000"),
-                              placement=Placement(distance_m=3.7), seed=1)
+    recording = simulate_clip(
+        motion, actor, camera_preset("sr4000"), sensor_preset("sr4000"), placement=Placement(distance_m=3.7), seed=1
+    )
     errors, scales = {}, None
     for personalise in (False, True):
         tracker = Tracker(body, database, params=replace(TrackerParams(), personalise=personalise))

@@ -25,8 +25,8 @@ def point_at(u: float, v: float, z: float) -> np.ndarray:
 def test_nearest_map_matches_brute_force():
     rng = np.random.default_rng(0)
     depth = body_depth()
-    depth[rng.integers(30, 90, 40), rng.integers(60, 100, 40)] = 0.0     # holes inside: grown over
-    depth[100, 20] = 2.0                                                 # a speck far from the body
+    depth[rng.integers(30, 90, 40), rng.integers(60, 100, 40)] = 0.0  # holes inside: grown over
+    depth[100, 20] = 2.0  # a speck far from the body
     sil = Silhouette.of(depth, CAMERA)
     grown = np.zeros(CAMERA.shape, dtype=bool)
     on = np.argwhere(depth > 0)
@@ -36,7 +36,7 @@ def test_nearest_map_matches_brute_force():
             grown[r, c] = True
     row0, col0 = sil.frame[:2]
     h, w = sil.nearest.shape[:2]
-    assert row0 == max(30 - MAP_MARGIN_PX - SILHOUETTE_GROWTH_PX, 0) and col0 == 0   # the map holds the speck
+    assert row0 == max(30 - MAP_MARGIN_PX - SILHOUETTE_GROWTH_PX, 0) and col0 == 0  # the map holds the speck
     targets = np.argwhere(grown)
     for r, c in [(row0, col0), (row0 + h - 1, col0 + w - 1), (60, 55), (60, 120), (40, 80)]:
         got = sil.nearest[r - row0, c - col0]
@@ -49,22 +49,24 @@ def test_nearest_map_matches_brute_force():
 def test_outside_distance_on_off_and_behind():
     sil = Silhouette.of(body_depth(), CAMERA)
     z = 3.0
-    assert sil.outside_m(point_at(80, 60, z)[None])[0] == 0.0                   # on the body
-    off = sil.outside_m(np.stack([point_at(100 + SILHOUETTE_GROWTH_PX + 10, 60, z),
-                                  point_at(80, 20, z), point_at(80, 60, -1.0)]))
+    assert sil.outside_m(point_at(80, 60, z)[None])[0] == 0.0  # on the body
+    off = sil.outside_m(
+        np.stack([point_at(100 + SILHOUETTE_GROWTH_PX + 10, 60, z), point_at(80, 20, z), point_at(80, 60, -1.0)])
+    )
     # 10 pixels right of the grown silhouette at 3 m and f = 200: 15 cm; above it by
     # 30 - 20 - growth pixels; behind the camera: not off.
-    np.testing.assert_allclose(off[:2], [10 * z / CAMERA.fx, (30 - SILHOUETTE_GROWTH_PX - 20) * z / CAMERA.fy],
-                               atol=1.6 * z / CAMERA.fx)
+    np.testing.assert_allclose(
+        off[:2], [10 * z / CAMERA.fx, (30 - SILHOUETTE_GROWTH_PX - 20) * z / CAMERA.fy], atol=1.6 * z / CAMERA.fx
+    )
     assert off[2] == 0.0
 
 
 def test_points_beyond_a_cut_edge_are_out_of_view_not_off():
-    depth = body_depth(rows=slice(40, 120))                       # the bottom edge cuts the body
+    depth = body_depth(rows=slice(40, 120))  # the bottom edge cuts the body
     sil = Silhouette.of(depth, CAMERA)
     assert sil.cut.tolist() == [False, True, False, False]
-    below = point_at(80, 140, 3.0)                               # below the image: out of view
-    right = point_at(180, 80, 3.0)                               # beyond an edge that does not cut it
+    below = point_at(80, 140, 3.0)  # below the image: out of view
+    right = point_at(180, 80, 3.0)  # beyond an edge that does not cut it
     got = sil.outside_m(np.stack([below, right]))
     assert got[0] == 0.0 and got[1] > 0.5
 

@@ -76,8 +76,8 @@ def test_a_lost_actor_resets_and_returns(body, boxing):
 def test_joint_errors_on_a_hand_made_case():
     truth = np.zeros((2, N_JOINTS, 3))
     est = truth.copy()
-    est[0, 3] = [0.3, 0.4, 0.0]               # one joint 0.5 m off
-    est[1] = np.nan                           # no pose in frame 1
+    est[0, 3] = [0.3, 0.4, 0.0]  # one joint 0.5 m off
+    est[1] = np.nan  # no pose in frame 1
     err = joint_errors(est, truth)
     assert err[0, 3] == pytest.approx(0.5) and err[0].sum() == pytest.approx(0.5)
     assert np.isnan(err[1]).all()
@@ -92,7 +92,7 @@ def test_a_frame_with_fewer_than_five_extrema_does_not_raise(body, data_dir):
     from depthpose.tracker.tracker import DatabaseLookup, FeatureExtractor
 
     depth = np.zeros(SR4000.shape, np.uint16)
-    depth[60:74, 80:94] = 2500                          # a 14x14 blob: few geodesic extrema
+    depth[60:74, 80:94] = 2500  # a 14x14 blob: few geodesic extrema
     features = FeatureExtractor().extract(depth, SR4000)
     assert features.has_person
     database = load_or_build_default_database(body, data_dir=data_dir)
@@ -108,14 +108,14 @@ def test_the_lookup_normalises_by_the_previous_pose_within_the_gap(body, turn_de
     """The lookup's viewing direction is the previous pose's facing when it lies within
     ``previous_facing_gap_deg`` (120) of the frame's plane fit, else the plane fit: seen in the
     rest-pose hypothesis (no database), which faces the normalisation's direction."""
-    from depthpose.tracker.normalise import facing_direction, yaw_matrix
     from depthpose.tracker.localopt import Pose
+    from depthpose.tracker.normalise import facing_direction, yaw_matrix
     from depthpose.tracker.tracker import DatabaseLookup, FeatureExtractor, TrackerParams
 
     depth = np.zeros(SR4000.shape, np.uint16)
     depth[30:120, 70:110] = 2500
     features = FeatureExtractor().extract(depth, SR4000)
-    features = type(features)(**{**features.__dict__, "view_angle": 0.0})     # the plane fit: facing the camera
+    features = type(features)(**{**features.__dict__, "view_angle": 0.0})  # the plane fit: facing the camera
 
     def facing_deg(pose):
         d = facing_direction(body.joint_positions(pose.root_position, pose.rotations))

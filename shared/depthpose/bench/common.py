@@ -18,6 +18,7 @@ def stepper(progress: Progress | None, label: str) -> Callable[[int], None] | No
     def step(count: int) -> None:
         progress(count - done[0], label)
         done[0] = count
+
     return step
 
 

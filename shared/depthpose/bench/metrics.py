@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from depthpose.camera import Intrinsics
 from depthpose.skeleton import END_EFFECTORS, JOINT_NAMES, N_JOINTS
 
@@ -39,25 +40,29 @@ class ErrorSummary:
     the means and count as misses in ``within_share``.
     """
 
-    frames: int                       # frames counted
+    frames: int  # frames counted
     frames_without_pose: int
-    mean_mm: float                    # mean over the joints of the frames with a pose; NaN if none
-    median_frame_mm: float            # median over frames of the per-frame mean error
-    per_joint_mm: tuple[float, ...]   # (20,) mean error of each joint, JOINT_NAMES order
-    within_share: float               # share of the frames x 20 joint estimates within the threshold
-    worst_frame: int                  # frame index (of the whole run) of the largest mean error; -1 if none
+    mean_mm: float  # mean over the joints of the frames with a pose; NaN if none
+    median_frame_mm: float  # median over frames of the per-frame mean error
+    per_joint_mm: tuple[float, ...]  # (20,) mean error of each joint, JOINT_NAMES order
+    within_share: float  # share of the frames x 20 joint estimates within the threshold
+    worst_frame: int  # frame index (of the whole run) of the largest mean error; -1 if none
     worst_frame_mm: float
 
     def to_dict(self) -> dict:
-        return {"frames": self.frames, "frames_without_pose": self.frames_without_pose,
-                "mean_mm": _json_float(self.mean_mm), "median_frame_mm": _json_float(self.median_frame_mm),
-                "per_joint_mm": {n: _json_float(v) for n, v in zip(JOINT_NAMES, self.per_joint_mm)},
-                "within_share": _json_float(self.within_share),
-                "worst_frame": self.worst_frame, "worst_frame_mm": _json_float(self.worst_frame_mm)}
+        return {
+            "frames": self.frames,
+            "frames_without_pose": self.frames_without_pose,
+            "mean_mm": _json_float(self.mean_mm),
+            "median_frame_mm": _json_float(self.median_frame_mm),
+            "per_joint_mm": {n: _json_float(v) for n, v in zip(JOINT_NAMES, self.per_joint_mm)},
+            "within_share": _json_float(self.within_share),
+            "worst_frame": self.worst_frame,
+            "worst_frame_mm": _json_float(self.worst_frame_mm),
+        }
 
 
-def error_summary(errors: np.ndarray, *, counted: np.ndarray | None = None,
-                  within_m: float = WITHIN_M) -> ErrorSummary:
+def error_summary(errors: np.ndarray, *, counted: np.ndarray | None = None, within_m: float = WITHIN_M) -> ErrorSummary:
     """Summary of per-joint errors (paper Sect. 4, Fig. 5).
 
     Parameters
@@ -108,9 +113,16 @@ def error_summary(errors: np.ndarray, *, counted: np.ndarray | None = None,
         worst, worst_mm = -1, float("nan")
         per_joint = (float("nan"),) * N_JOINTS
         mean = median = float("nan")
-    return ErrorSummary(frames=len(rows), frames_without_pose=int(np.count_nonzero(~has_pose)),
-                        mean_mm=mean, median_frame_mm=median, per_joint_mm=tuple(float(v) for v in per_joint),
-                        within_share=float(within), worst_frame=worst, worst_frame_mm=worst_mm)
+    return ErrorSummary(
+        frames=len(rows),
+        frames_without_pose=int(np.count_nonzero(~has_pose)),
+        mean_mm=mean,
+        median_frame_mm=median,
+        per_joint_mm=tuple(float(v) for v in per_joint),
+        within_share=float(within),
+        worst_frame=worst,
+        worst_frame_mm=worst_mm,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,9 +155,14 @@ class VisibilityParams:
                 raise ValueError(f"`{name}` must be > 0 metres, got {value!r}")
 
 
-def end_effector_visibility(depth_mm: np.ndarray, background_mm: np.ndarray | None, intrinsics: Intrinsics,
-                            end_effectors: np.ndarray, *,
-                            params: VisibilityParams = VisibilityParams()) -> np.ndarray:
+def end_effector_visibility(
+    depth_mm: np.ndarray,
+    background_mm: np.ndarray | None,
+    intrinsics: Intrinsics,
+    end_effectors: np.ndarray,
+    *,
+    params: VisibilityParams = VisibilityParams(),
+) -> np.ndarray:
     """Whether each true end effector is visible in its frame (for the paper's feature check).
 
     An end effector is visible when it projects into the image in front of the camera and,
@@ -172,16 +189,19 @@ def end_effector_visibility(depth_mm: np.ndarray, background_mm: np.ndarray | No
     """
     depth_mm = np.asarray(depth_mm)
     if depth_mm.ndim != 3 or depth_mm.dtype != np.uint16 or depth_mm.shape[1:] != intrinsics.shape:
-        raise ValueError(f"`depth_mm` must be (T, {intrinsics.height}, {intrinsics.width}) uint16, "
-                         f"got {depth_mm.shape} {depth_mm.dtype}")
+        raise ValueError(
+            f"`depth_mm` must be (T, {intrinsics.height}, {intrinsics.width}) uint16, "
+            f"got {depth_mm.shape} {depth_mm.dtype}"
+        )
     points = np.asarray(end_effectors, dtype=np.float64)
     if points.ndim != 3 or points.shape[0] != depth_mm.shape[0] or points.shape[2] != 3:
         raise ValueError(f"`end_effectors` must be ({depth_mm.shape[0]}, k, 3) metres, got {points.shape}")
     if background_mm is not None:
         background_mm = np.asarray(background_mm)
         if background_mm.dtype != np.uint16 or background_mm.shape != intrinsics.shape:
-            raise ValueError(f"`background_mm` must be {intrinsics.shape} uint16, "
-                             f"got {background_mm.shape} {background_mm.dtype}")
+            raise ValueError(
+                f"`background_mm` must be {intrinsics.shape} uint16, got {background_mm.shape} {background_mm.dtype}"
+            )
     # Strategy: one gather per window offset over all frames and joints at once.
     z = points[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -211,10 +231,10 @@ def end_effector_visibility(depth_mm: np.ndarray, background_mm: np.ndarray | No
 class FeatureCheck:
     """The paper's feature check (Sect. 4) over the frames with all five end effectors visible."""
 
-    frames: int                       # frames counted: all 5 end effectors visible
-    hits: tuple[int, ...]             # (5,) per end effector: frames with some extremum within the radius
-    all_five: int                     # frames where the 5 extrema match the 5 end effectors one to one,
-                                      #   each within the radius
+    frames: int  # frames counted: all 5 end effectors visible
+    hits: tuple[int, ...]  # (5,) per end effector: frames with some extremum within the radius
+    all_five: int  # frames where the 5 extrema match the 5 end effectors one to one,
+    #   each within the radius
     radius_m: float
 
     @property
@@ -227,13 +247,17 @@ class FeatureCheck:
         return self.all_five / self.frames if self.frames else float("nan")
 
     def to_dict(self) -> dict:
-        return {"frames": self.frames, "radius_m": self.radius_m,
-                "per_end_effector": {n: _json_float(s) for n, s in self.shares.items()},
-                "all_five_share": _json_float(self.all_five_share)}
+        return {
+            "frames": self.frames,
+            "radius_m": self.radius_m,
+            "per_end_effector": {n: _json_float(s) for n, s in self.shares.items()},
+            "all_five_share": _json_float(self.all_five_share),
+        }
 
 
-def feature_check(extrema: Sequence[np.ndarray], end_effectors: np.ndarray, visible: np.ndarray, *,
-                  radius_m: float = FEATURE_RADIUS_M) -> FeatureCheck:
+def feature_check(
+    extrema: Sequence[np.ndarray], end_effectors: np.ndarray, visible: np.ndarray, *, radius_m: float = FEATURE_RADIUS_M
+) -> FeatureCheck:
     """How often the first five geodesic extrema lie on the true end effectors (paper Sect. 4).
 
     The extrema carry no labels: an end effector is *hit* when some of the frame's five
@@ -269,7 +293,7 @@ def feature_check(extrema: Sequence[np.ndarray], end_effectors: np.ndarray, visi
     found = np.full((n, k, 3), np.nan)
     for t, points in enumerate(extrema):
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)[:k]
-        found[t, :len(points)] = points
+        found[t, : len(points)] = points
     counted = visible.all(axis=1)
     found, truth = found[counted], truth[counted]
     with np.errstate(invalid="ignore"):
@@ -277,8 +301,12 @@ def feature_check(extrema: Sequence[np.ndarray], end_effectors: np.ndarray, visi
         close = np.linalg.norm(truth[:, :, None, :] - found[:, None, :, :], axis=-1) <= radius_m
     hits = close.any(axis=2).sum(axis=0)
     matched = close[:, np.arange(k)[None, :], _PERMUTATIONS].all(axis=2).any(axis=1)
-    return FeatureCheck(frames=int(counted.sum()), hits=tuple(int(h) for h in hits),
-                        all_five=int(matched.sum()), radius_m=float(radius_m))
+    return FeatureCheck(
+        frames=int(counted.sum()),
+        hits=tuple(int(h) for h in hits),
+        all_five=int(matched.sum()),
+        radius_m=float(radius_m),
+    )
 
 
 def recovery_frames(frame_errors: np.ndarray, *, start: int, threshold_m: float = WITHIN_M) -> int | None:

@@ -57,8 +57,15 @@ REFERENCE_BONE_TOLERANCE = 0.25
 HAND_JOINTS: tuple[str, ...] = ("WristLeft", "HandLeft", "WristRight", "HandRight")
 
 #: The joints the Skeltrack check asks to be on the person.
-SKELTRACK_JOINTS: tuple[str, ...] = ("Head", "HandLeft", "HandRight", "ElbowLeft", "ElbowRight",
-                                     "ShoulderLeft", "ShoulderRight")
+SKELTRACK_JOINTS: tuple[str, ...] = (
+    "Head",
+    "HandLeft",
+    "HandRight",
+    "ElbowLeft",
+    "ElbowRight",
+    "ShoulderLeft",
+    "ShoulderRight",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,9 +74,9 @@ class SequenceRun:
 
     sequence: utd_mhad.Sequence
     mode: str
-    estimated: np.ndarray        # (T, 20, 3) camera frame, metres; NaN without a pose
-    reference: np.ndarray        # (T, 20, 3) the Kinect SDK's skeleton; NaN where it has none
-    ms_per_frame: np.ndarray     # (T,) the tracker's time per frame
+    estimated: np.ndarray  # (T, 20, 3) camera frame, metres; NaN without a pose
+    reference: np.ndarray  # (T, 20, 3) the Kinect SDK's skeleton; NaN where it has none
+    ms_per_frame: np.ndarray  # (T,) the tracker's time per frame
     global_rotations: np.ndarray  # (T, 20, 3, 3) of the estimated pose's joints; NaN without a pose
 
     @property
@@ -82,8 +89,7 @@ def select_sequences(data_dir: str | Path, *, quick: bool = False) -> list[utd_m
     """The UTD-MHAD sequences of the data directory (the quick variant's subset with ``quick``)."""
     folder = Path(data_dir) / "utd-mhad"
     if not folder.is_dir():
-        raise FileNotFoundError(f"no UTD-MHAD data in {folder}; `depthpose data fetch --only utd-mhad` "
-                                "fetches it")
+        raise FileNotFoundError(f"no UTD-MHAD data in {folder}; `depthpose data fetch --only utd-mhad` fetches it")
     sequences = utd_mhad.find_sequences([folder])
     if quick:
         sequences = [s for s in sequences if s.action in QUICK_ACTIONS and s.trial in QUICK_TRIALS]
@@ -92,23 +98,32 @@ def select_sequences(data_dir: str | Path, *, quick: bool = False) -> list[utd_m
     return sequences
 
 
-def run_utd(sequences: Sequence[utd_mhad.Sequence], *, body: BodyModel, database: PoseDatabase,
-            modes: Sequence[str] = MODES, params: TrackerParams = TrackerParams(),
-            progress: Progress | None = None) -> list[SequenceRun]:
+def run_utd(
+    sequences: Sequence[utd_mhad.Sequence],
+    *,
+    body: BodyModel,
+    database: PoseDatabase,
+    modes: Sequence[str] = MODES,
+    params: TrackerParams = TrackerParams(),
+    progress: Progress | None = None,
+) -> list[SequenceRun]:
     """Track every sequence in every mode (a fresh tracker state per sequence)."""
     trackers = {mode: Tracker(body, database, mode=mode, params=params) for mode in modes}
     runs = []
     for sequence in sequences:
         recording = utd_mhad.read_sequence(sequence)
         for mode in modes:
-            run = track_recording(trackers[mode], recording,
-                                  progress=stepper(progress, f"{sequence.name}: {mode}"))
-            runs.append(SequenceRun(sequence=sequence, mode=mode,
-                                    estimated=np.stack([e.joints for e in run.estimates]),
-                                    reference=recording.joints.astype(np.float64),
-                                    ms_per_frame=np.array([e.timings_ms["total"] for e in run.estimates]),
-                                    global_rotations=np.stack([_global_rotations(body, e.pose)
-                                                               for e in run.estimates])))
+            run = track_recording(trackers[mode], recording, progress=stepper(progress, f"{sequence.name}: {mode}"))
+            runs.append(
+                SequenceRun(
+                    sequence=sequence,
+                    mode=mode,
+                    estimated=np.stack([e.joints for e in run.estimates]),
+                    reference=np.asarray(recording.joints, dtype=np.float64),
+                    ms_per_frame=np.array([e.timings_ms["total"] for e in run.estimates]),
+                    global_rotations=np.stack([_global_rotations(body, e.pose) for e in run.estimates]),
+                )
+            )
     return runs
 
 
@@ -143,8 +158,12 @@ def torso_frames(joints: np.ndarray) -> np.ndarray:
     body faces).  NaN where a joint is unknown.
     """
     j = np.asarray(joints, dtype=np.float64)
-    left = (j[:, JOINT_INDEX["ShoulderLeft"]] - j[:, JOINT_INDEX["ShoulderRight"]]
-            + j[:, JOINT_INDEX["HipLeft"]] - j[:, JOINT_INDEX["HipRight"]])
+    left = (
+        j[:, JOINT_INDEX["ShoulderLeft"]]
+        - j[:, JOINT_INDEX["ShoulderRight"]]
+        + j[:, JOINT_INDEX["HipLeft"]]
+        - j[:, JOINT_INDEX["HipRight"]]
+    )
     left /= np.linalg.norm(left, axis=1, keepdims=True)
     up = j[:, JOINT_INDEX["ShoulderCenter"]] - j[:, JOINT_INDEX["HipCenter"]]
     up -= np.sum(up * left, axis=1, keepdims=True) * left
@@ -173,8 +192,9 @@ def cross_subject_offsets(runs: Sequence[SequenceRun]) -> dict[int, np.ndarray]:
         if not others:
             out[subject] = np.zeros((N_JOINTS, 3))
             continue
-        out[subject], _ = torso_offsets(np.concatenate([r.estimated for r in others]),
-                                        np.concatenate([r.reference for r in others]))
+        out[subject], _ = torso_offsets(
+            np.concatenate([r.estimated for r in others]), np.concatenate([r.reference for r in others])
+        )
     return out
 
 
@@ -216,14 +236,20 @@ def summarise(runs: Sequence[SequenceRun], *, within_m: float = WITHIN_M) -> dic
     first = [r for r in runs if r.mode == modes[0]]
     flagged = implausible_reference(first)
     results: dict = {
-        "format": RESULTS_FORMAT, "modes": modes, "joint_names": list(JOINT_NAMES), "within_m": within_m,
-        "sequences": len(first), "frames": int(sum(len(r.reference) for r in first)),
+        "format": RESULTS_FORMAT,
+        "modes": modes,
+        "joint_names": list(JOINT_NAMES),
+        "within_m": within_m,
+        "sequences": len(first),
+        "frames": int(sum(len(r.reference) for r in first)),
         "subjects": sorted({r.sequence.subject for r in first}),
         "implausible_reference_frames": int(sum(f.sum() for f in flagged.values())),
         "reference": utd_mhad.REFERENCE_NOTE,
-        "offsets": ("per joint, a constant vector in the estimate's torso frame (left, up, forward), the "
-                    "mean of R^T (reference - estimate) over every frame of the other subject(s); never "
-                    "estimated on the frames it corrects"),
+        "offsets": (
+            "per joint, a constant vector in the estimate's torso frame (left, up, forward), the "
+            "mean of R^T (reference - estimate) over every frame of the other subject(s); never "
+            "estimated on the frames it corrects"
+        ),
         "by_mode": {},
     }
     for mode in modes:
@@ -232,23 +258,35 @@ def summarise(runs: Sequence[SequenceRun], *, within_m: float = WITHIN_M) -> dic
         raw = [r.raw for r in mine]
         corr = [corrected_distances(r, offsets[r.sequence.subject]) for r in mine]
         results["by_mode"][mode] = {
-            "overall": _figures(np.concatenate(raw), np.concatenate(corr), np.concatenate([r.ms_per_frame for r in mine]),
-                                within_m),
-            "by_subject": {str(s): _figures(*_pick(mine, raw, corr, lambda r: r.sequence.subject == s), within_m)
-                           for s in sorted({r.sequence.subject for r in mine})},
-            "by_action": {str(a): {"name": utd_mhad.ACTIONS[a - 1] if 1 <= a <= len(utd_mhad.ACTIONS) else str(a),
-                                   **_figures(*_pick(mine, raw, corr, lambda r: r.sequence.action == a), within_m)}
-                          for a in sorted({r.sequence.action for r in mine})},
-            "offsets_mm": {str(s): {n: [round(1000 * float(c), 1) for c in o] for n, o in zip(JOINT_NAMES, off)}
-                           for s, off in offsets.items()},
+            "overall": _figures(
+                np.concatenate(raw), np.concatenate(corr), np.concatenate([r.ms_per_frame for r in mine]), within_m
+            ),
+            "by_subject": {
+                str(s): _figures(*_pick(mine, raw, corr, lambda r, s=s: r.sequence.subject == s), within_m)
+                for s in sorted({r.sequence.subject for r in mine})
+            },
+            "by_action": {
+                str(a): {
+                    "name": utd_mhad.ACTIONS[a - 1] if 1 <= a <= len(utd_mhad.ACTIONS) else str(a),
+                    **_figures(*_pick(mine, raw, corr, lambda r, a=a: r.sequence.action == a), within_m),
+                }
+                for a in sorted({r.sequence.action for r in mine})
+            },
+            "offsets_mm": {
+                str(s): {n: [round(1000 * float(c), 1) for c in o] for n, o in zip(JOINT_NAMES, off)}
+                for s, off in offsets.items()
+            },
         }
     return results
 
 
-def _pick(runs, raw, corr, keep):
+def _pick(runs, raw, corr, keep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     chosen = [k for k, r in enumerate(runs) if keep(r)]
-    return (np.concatenate([raw[k] for k in chosen]), np.concatenate([corr[k] for k in chosen]),
-            np.concatenate([runs[k].ms_per_frame for k in chosen]))
+    return (
+        np.concatenate([raw[k] for k in chosen]),
+        np.concatenate([corr[k] for k in chosen]),
+        np.concatenate([runs[k].ms_per_frame for k in chosen]),
+    )
 
 
 def _figures(raw: np.ndarray, corr: np.ndarray, ms: np.ndarray, within_m: float) -> dict:
@@ -257,10 +295,13 @@ def _figures(raw: np.ndarray, corr: np.ndarray, ms: np.ndarray, within_m: float)
     hands = [JOINT_INDEX[n] for n in HAND_JOINTS]
     median_ms = float(np.median(ms)) if len(ms) else float("nan")
     return {
-        "frames": int(len(raw)), "frames_without_pose": int(np.count_nonzero(~known.any(axis=1))),
-        "raw_mm": _mm(np.nanmean(raw)), "corrected_mm": _mm(np.nanmean(corr)),
-        "hands_raw_mm": _mm(np.nanmean(raw[:, hands])), "hands_corrected_mm": _mm(np.nanmean(corr[:, hands])),
-        "within_share": round(float(np.count_nonzero(raw < within_m) / max(np.count_nonzero(known), 1)), 4),
+        "frames": int(len(raw)),
+        "frames_without_pose": int(np.count_nonzero(~known.any(axis=1))),
+        "raw_mm": _mm(np.nanmean(raw)),
+        "corrected_mm": _mm(np.nanmean(corr)),
+        "hands_raw_mm": _mm(np.nanmean(raw[:, hands])),
+        "hands_corrected_mm": _mm(np.nanmean(corr[:, hands])),
+        "within_share": round(float(np.count_nonzero(raw < within_m)) / max(int(np.count_nonzero(known)), 1), 4),
         "per_joint_raw_mm": {n: _mm(np.nanmean(raw[:, j])) for j, n in enumerate(JOINT_NAMES)},
         "per_joint_corrected_mm": {n: _mm(np.nanmean(corr[:, j])) for j, n in enumerate(JOINT_NAMES)},
         "median_ms_per_frame": round(median_ms, 3),
@@ -275,8 +316,15 @@ def _mm(value: float) -> float | None:
 # ----------------------------------------------------------------------------- Skeltrack
 
 
-def on_person(joints: np.ndarray, depth_m: np.ndarray, recording_intrinsics, *, margin_px: int = 3,
-              in_front_m: float = 0.05, behind_m: float = 0.25) -> np.ndarray:
+def on_person(
+    joints: np.ndarray,
+    depth_m: np.ndarray,
+    recording_intrinsics,
+    *,
+    margin_px: int = 3,
+    in_front_m: float = 0.05,
+    behind_m: float = 0.25,
+) -> np.ndarray:
     """(20,) whether each joint lies on the person: it projects within ``margin_px`` of a
     body pixel of the prepared depth ``depth_m`` (metres, 0 off the body) and sits at most
     ``in_front_m`` in front of and ``behind_m`` behind the surface seen there (a joint lies
@@ -299,14 +347,15 @@ def on_person(joints: np.ndarray, depth_m: np.ndarray, recording_intrinsics, *, 
     return out
 
 
-def run_skeltrack(recording: Recording, *, body: BodyModel, database: PoseDatabase,
-                  params: TrackerParams = TrackerParams()) -> dict:
+def run_skeltrack(
+    recording: Recording, *, body: BodyModel, database: PoseDatabase, params: TrackerParams = TrackerParams()
+) -> dict:
     """The Skeltrack check (module docstring): per frame the joints on the person and the
     first five extrema's distances to the fitted Head and hands; the estimates for drawing.
     The frames are snapshots minutes apart, not a video: each is tracked from scratch."""
     tracker = Tracker(body, database, params=params)
     estimates = []
-    for frame in recording:              # snapshots, not a video: each frame from scratch
+    for frame in recording:  # snapshots, not a video: each frame from scratch
         tracker.reset()
         estimates.append(tracker.track(frame.depth, recording.intrinsics, recording.background))
     frames = []
@@ -317,16 +366,29 @@ def run_skeltrack(recording: Recording, *, body: BodyModel, database: PoseDataba
         near = {}
         for name in ("Head", "HandLeft", "HandRight"):
             if len(estimate.extrema5) and np.isfinite(estimate.joints).all():
-                near[name] = _mm(float(np.min(np.linalg.norm(estimate.extrema5 - estimate.joints[JOINT_INDEX[name]],
-                                                                axis=1))))
+                near[name] = _mm(
+                    float(np.min(np.linalg.norm(estimate.extrema5 - estimate.joints[JOINT_INDEX[name]], axis=1)))
+                )
             else:
                 near[name] = None
-        frames.append({"index": k, "has_person": estimate.has_person, "winner": estimate.winner,
-                       "on_person": checked, "all_on_person": all(checked.values()),
-                       "nearest_extremum_mm": near, "ms": round(estimate.timings_ms["total"], 2)})
-    return {"frames": frames, "frames_all_on_person": sum(f["all_on_person"] for f in frames),
-            "n_frames": len(frames), "joints_checked": list(SKELTRACK_JOINTS),
-            "estimates": estimates}
+        frames.append(
+            {
+                "index": k,
+                "has_person": estimate.has_person,
+                "winner": estimate.winner,
+                "on_person": checked,
+                "all_on_person": all(checked.values()),
+                "nearest_extremum_mm": near,
+                "ms": round(estimate.timings_ms["total"], 2),
+            }
+        )
+    return {
+        "frames": frames,
+        "frames_all_on_person": sum(f["all_on_person"] for f in frames),
+        "n_frames": len(frames),
+        "joints_checked": list(SKELTRACK_JOINTS),
+        "estimates": estimates,
+    }
 
 
 def skeltrack_params(recording: Recording, params: TrackerParams = TrackerParams()) -> TrackerParams:
@@ -344,50 +406,105 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
     """The results as Markdown tables (``header`` first: command, date, machine)."""
     modes = results["modes"]
     lines = [header] if header else []
-    lines += ["## UTD-MHAD: distance to the Kinect SDK's skeleton",
-              "",
-              f"{results['sequences']} sequences, {results['frames']} frames, subjects "
-              f"{', '.join(map(str, results['subjects']))}. The reference is {results['reference']}: "
-              "these are distances to a peer tracker, not errors. Offset-corrected: "
-              f"{results['offsets']}. Reference frames with a bone more than "
-              f"{round(100 * REFERENCE_BONE_TOLERANCE)} % off the subject's median: "
-              f"{results['implausible_reference_frames']} (kept in the figures).",
-              ""]
-    header_row = ["mode", "raw (mm)", "corrected (mm)", "hands+wrists raw", "hands+wrists corr.",
-                  "within 10 cm (raw)", "ms/frame (median)", "frames/s"]
+    lines += [
+        "## UTD-MHAD: distance to the Kinect SDK's skeleton",
+        "",
+        f"{results['sequences']} sequences, {results['frames']} frames, subjects "
+        f"{', '.join(map(str, results['subjects']))}. The reference is {results['reference']}: "
+        "these are distances to a peer tracker, not errors. Offset-corrected: "
+        f"{results['offsets']}. Reference frames with a bone more than "
+        f"{round(100 * REFERENCE_BONE_TOLERANCE)} % off the subject's median: "
+        f"{results['implausible_reference_frames']} (kept in the figures).",
+        "",
+    ]
+    header_row = [
+        "mode",
+        "raw (mm)",
+        "corrected (mm)",
+        "hands+wrists raw",
+        "hands+wrists corr.",
+        "within 10 cm (raw)",
+        "ms/frame (median)",
+        "frames/s",
+    ]
     rows = []
     for m in modes:
         o = results["by_mode"][m]["overall"]
-        rows.append([m, _f(o["raw_mm"]), _f(o["corrected_mm"]), _f(o["hands_raw_mm"]), _f(o["hands_corrected_mm"]),
-                     _pct(o["within_share"]), f"{o['median_ms_per_frame']:.1f}", _f(o["frames_per_second"])])
+        rows.append(
+            [
+                m,
+                _f(o["raw_mm"]),
+                _f(o["corrected_mm"]),
+                _f(o["hands_raw_mm"]),
+                _f(o["hands_corrected_mm"]),
+                _pct(o["within_share"]),
+                f"{o['median_ms_per_frame']:.1f}",
+                _f(o["frames_per_second"]),
+            ]
+        )
     lines += markdown_table(header_row, rows) + [""]
     lines += ["Per subject, raw / corrected (mm):", ""]
     subjects = list(results["by_mode"][modes[0]]["by_subject"])
-    lines += markdown_table(["subject"] + modes, [
-        [s] + [f"{_f(results['by_mode'][m]['by_subject'][s]['raw_mm'])} / "
-               f"{_f(results['by_mode'][m]['by_subject'][s]['corrected_mm'])}" for m in modes]
-        for s in subjects]) + [""]
+    lines += markdown_table(
+        ["subject"] + modes,
+        [
+            [s]
+            + [
+                f"{_f(results['by_mode'][m]['by_subject'][s]['raw_mm'])} / "
+                f"{_f(results['by_mode'][m]['by_subject'][s]['corrected_mm'])}"
+                for m in modes
+            ]
+            for s in subjects
+        ],
+    ) + [""]
     lines += ["Per action, raw / corrected (mm):", ""]
     actions = results["by_mode"][modes[0]]["by_action"]
-    lines += markdown_table(["action"] + modes, [
-        [f"{a} {actions[a]['name']}"] + [f"{_f(results['by_mode'][m]['by_action'][a]['raw_mm'])} / "
-                                         f"{_f(results['by_mode'][m]['by_action'][a]['corrected_mm'])}"
-                                         for m in modes]
-        for a in actions]) + [""]
+    lines += markdown_table(
+        ["action"] + modes,
+        [
+            [f"{a} {actions[a]['name']}"]
+            + [
+                f"{_f(results['by_mode'][m]['by_action'][a]['raw_mm'])} / "
+                f"{_f(results['by_mode'][m]['by_action'][a]['corrected_mm'])}"
+                for m in modes
+            ]
+            for a in actions
+        ],
+    ) + [""]
     lines += ["Per joint, raw / corrected (mm):", ""]
-    lines += markdown_table(["joint"] + modes, [
-        [n] + [f"{_f(results['by_mode'][m]['overall']['per_joint_raw_mm'][n])} / "
-               f"{_f(results['by_mode'][m]['overall']['per_joint_corrected_mm'][n])}" for m in modes]
-        for n in JOINT_NAMES]) + [""]
+    lines += markdown_table(
+        ["joint"] + modes,
+        [
+            [n]
+            + [
+                f"{_f(results['by_mode'][m]['overall']['per_joint_raw_mm'][n])} / "
+                f"{_f(results['by_mode'][m]['overall']['per_joint_corrected_mm'][n])}"
+                for m in modes
+            ]
+            for n in JOINT_NAMES
+        ],
+    ) + [""]
     if skeltrack is not None:
-        lines += ["## Skeltrack: 12 real Kinect v1 frames of a close upper body (no reference skeleton)", "",
-                  f"Frames with {', '.join(skeltrack['joints_checked'])} all on the person (projected within 3 px "
-                  f"of a body pixel, at most 5 cm in front of and 25 cm behind its surface): "
-                  f"{skeltrack['frames_all_on_person']} of {skeltrack['n_frames']}.", ""]
-        lines += markdown_table(["frame", "winner", "off the person", "extremum to Head / HandLeft / HandRight (mm)"], [
-            [str(f["index"]), f["winner"], ", ".join(n for n, ok in f["on_person"].items() if not ok) or "-",
-             " / ".join(_f(f["nearest_extremum_mm"][n]) for n in ("Head", "HandLeft", "HandRight"))]
-            for f in skeltrack["frames"]]) + [""]
+        lines += [
+            "## Skeltrack: 12 real Kinect v1 frames of a close upper body (no reference skeleton)",
+            "",
+            f"Frames with {', '.join(skeltrack['joints_checked'])} all on the person (projected within 3 px "
+            f"of a body pixel, at most 5 cm in front of and 25 cm behind its surface): "
+            f"{skeltrack['frames_all_on_person']} of {skeltrack['n_frames']}.",
+            "",
+        ]
+        lines += markdown_table(
+            ["frame", "winner", "off the person", "extremum to Head / HandLeft / HandRight (mm)"],
+            [
+                [
+                    str(f["index"]),
+                    f["winner"],
+                    ", ".join(n for n, ok in f["on_person"].items() if not ok) or "-",
+                    " / ".join(_f(f["nearest_extremum_mm"][n]) for n in ("Head", "HandLeft", "HandRight")),
+                ]
+                for f in skeltrack["frames"]
+            ],
+        ) + [""]
     return "\n".join(lines) + "\n"
 
 
@@ -410,13 +527,17 @@ def skeltrack_sheet(recording: Recording, skeltrack: dict, path: Path, *, column
         if estimate.has_person:
             draw.draw_skeleton(image, recording.intrinsics.project(estimate.joints))
             if len(estimate.extrema5):
-                draw.draw_points(image, recording.intrinsics.project(estimate.extrema5),
-                                 labels=[str(i + 1) for i in range(len(estimate.extrema5))])
+                draw.draw_points(
+                    image,
+                    recording.intrinsics.project(estimate.extrema5),
+                    labels=[str(i + 1) for i in range(len(estimate.extrema5))],
+                )
         off = [n for n, ok in frame["on_person"].items() if not ok]
-        draw.draw_text(image, f"frame {frame['index']}: " + ("all on the person" if not off
-                                                             else "off: " + ", ".join(off)))
+        draw.draw_text(
+            image, f"frame {frame['index']}: " + ("all on the person" if not off else "off: " + ", ".join(off))
+        )
         tiles.append(image)
     blank = np.zeros_like(tiles[0])
     tiles += [blank] * (-len(tiles) % columns)
-    rows = [np.concatenate(tiles[i:i + columns], axis=1) for i in range(0, len(tiles), columns)]
+    rows = [np.concatenate(tiles[i : i + columns], axis=1) for i in range(0, len(tiles), columns)]
     return draw.save_png(path, np.concatenate(rows, axis=0))

@@ -30,6 +30,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
 from depthpose.bench.common import Progress, markdown_table, stepper
 from depthpose.bench.suite import FPS
 from depthpose.body import BodyModel
@@ -44,12 +47,14 @@ from depthpose.tracker.extrema import geodesic_extrema, restarting_geodesic_extr
 from depthpose.tracker.graph import DepthGraph, GraphParams, build_body_graph
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
 from depthpose.tracker.tracker import STAGES, Tracker, TrackerParams
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 #: Environment of a one-core measurement (thread pools of BLAS, OpenMP and numba).
-ONE_CORE_ENV: dict[str, str] = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                                "NUMBA_NUM_THREADS": "1"}
+ONE_CORE_ENV: dict[str, str] = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
 
 #: The paper's Table 1 (ms per frame, one 2.6 GHz core, C++).
 PAPER_TABLE1: dict[str, dict[str, float]] = {
@@ -70,10 +75,10 @@ N_EXTREMA = 20
 class Resolution:
     """One row of the Table 1 form: the camera simulated and the tracker's block size."""
 
-    label: str          # the row's name, e.g. "176x144"
-    camera: str         # camera preset of the simulated frames
-    downsample: int     # PrepParams.downsample
-    paper: str | None   # key of PAPER_TABLE1, or None without a paper figure
+    label: str  # the row's name, e.g. "176x144"
+    camera: str  # camera preset of the simulated frames
+    downsample: int  # PrepParams.downsample
+    paper: str | None  # key of PAPER_TABLE1, or None without a paper figure
 
     @property
     def working_size(self) -> str:
@@ -88,14 +93,14 @@ RESOLUTIONS: tuple[Resolution, ...] = (
 )
 
 
-def speed_recording(camera: str, n_frames: int, *, body: BodyModel,
-                    data_dir: str | Path | None = None, progress=None) -> Recording:
+def speed_recording(
+    camera: str, n_frames: int, *, body: BodyModel, data_dir: str | Path | None = None, progress=None
+) -> Recording:
     """``n_frames`` simulated frames of :data:`SPEED_CLIP` through ``camera`` (actor: ``body``)."""
     if SPEED_CLIP not in EVALUATION_CLIPS:
         raise AssertionError(f"{SPEED_CLIP} must be a held-out clip")
     if not 1 <= n_frames <= SPEED_CLIP_FRAMES:
-        raise ValueError(f"`n_frames` must be in [1, {SPEED_CLIP_FRAMES}] (the length of {SPEED_CLIP}), "
-                         f"got {n_frames}")
+        raise ValueError(f"`n_frames` must be in [1, {SPEED_CLIP_FRAMES}] (the length of {SPEED_CLIP}), got {n_frames}")
     motion = load_motion(SPEED_CLIP, body.rest_joints, data_dir=data_dir, fps=FPS)
     motion = motion.slice_time(0.0, (n_frames - 0.5) / FPS)
     return simulate_clip(motion, body, camera_preset(camera), sensor_preset(camera), seed=7, progress=progress)
@@ -103,12 +108,22 @@ def speed_recording(camera: str, n_frames: int, *, body: BodyModel,
 
 def _stats(values_ms) -> dict:
     values = np.asarray(values_ms, dtype=np.float64)
-    return {"median_ms": round(float(np.median(values)), 4), "p95_ms": round(float(np.percentile(values, 95)), 4),
-            "mean_ms": round(float(values.mean()), 4)}
+    return {
+        "median_ms": round(float(np.median(values)), 4),
+        "p95_ms": round(float(np.percentile(values, 95)), 4),
+        "mean_ms": round(float(values.mean()), 4),
+    }
 
 
-def time_tracker(recording: Recording, *, body: BodyModel, database: PoseDatabase, downsample: int,
-                 warmup: int = WARMUP_FRAMES, progress: Callable[[int], None] | None = None) -> dict:
+def time_tracker(
+    recording: Recording,
+    *,
+    body: BodyModel,
+    database: PoseDatabase,
+    downsample: int,
+    warmup: int = WARMUP_FRAMES,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
     """Per-stage times of the hybrid tracker over ``recording``, the first ``warmup`` frames left out.
 
     Returns
@@ -136,12 +151,15 @@ def time_tracker(recording: Recording, *, body: BodyModel, database: PoseDatabas
             values.append(estimate.timings_ms[stage])
         cpu.append(1e3 * (c1 - c0))
         winners.append(estimate.winner)
-    return {"frames": len(cpu), "stages": {s: _stats(v) for s, v in stages.items()}, "cpu_total": _stats(cpu),
-            "winner_shares": {w: round(winners.count(w) / len(winners), 4) for w in sorted(set(winners))}}
+    return {
+        "frames": len(cpu),
+        "stages": {s: _stats(v) for s, v in stages.items()},
+        "cpu_total": _stats(cpu),
+        "winner_shares": {w: round(winners.count(w) / len(winners), 4) for w in sorted(set(winners))},
+    }
 
 
-def scipy_geodesic_extrema(graph: DepthGraph, *, source: int, n: int = N_EXTREMA
-                           ) -> tuple[np.ndarray, np.ndarray]:
+def scipy_geodesic_extrema(graph: DepthGraph, *, source: int, n: int = N_EXTREMA) -> tuple[np.ndarray, np.ndarray]:
     """Geodesic extrema by scipy's Dijkstra, one full multi-source run per pass.
 
     Pass ``k`` runs ``scipy.sparse.csgraph.dijkstra`` from ``source`` and the ``k`` extrema so
@@ -178,8 +196,14 @@ def _timed(fn, *args, **kwargs):
     return result, time.perf_counter() - t0
 
 
-def extrema_passes(recording: Recording, *, downsample: int, warmup: int = WARMUP_FRAMES,
-                   n: int = N_EXTREMA, progress: Callable[[int], None] | None = None) -> dict:
+def extrema_passes(
+    recording: Recording,
+    *,
+    downsample: int,
+    warmup: int = WARMUP_FRAMES,
+    n: int = N_EXTREMA,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
     """Nodes visited and time per pass of three geodesic-extrema variants (paper Fig. 3).
 
     On the body graph of every frame after ``warmup`` (:func:`~depthpose.tracker.graph.build_body_graph`
@@ -218,7 +242,7 @@ def extrema_passes(recording: Recording, *, downsample: int, warmup: int = WARMU
         if not prepared.has_person:
             continue
         graph = build_body_graph(prepared.points, prepared.mask, params=graph_params).graph
-        if not warm:                     # compile or load the kernels before timing anything
+        if not warm:  # compile or load the kernels before timing anything
             geodesic_extrema(graph, n=n)
             restarting_geodesic_extrema(graph, n=n)
             warm = True
@@ -226,7 +250,7 @@ def extrema_passes(recording: Recording, *, downsample: int, warmup: int = WARMU
                 continue
         runs = {}
         kernels = [("incremental", geodesic_extrema), ("restarting", restarting_geodesic_extrema)]
-        for name, fn in kernels[::1 if k % 2 else -1]:      # alternate which runs first on a new graph
+        for name, fn in kernels[:: 1 if k % 2 else -1]:  # alternate which runs first on a new graph
             _, t1 = _timed(fn, graph, n=1)
             runs[name], tn = _timed(fn, graph, n=n)
             visits[name].append(_padded(runs[name].visits, n))
@@ -253,14 +277,20 @@ def extrema_passes(recording: Recording, *, downsample: int, warmup: int = WARMU
             "visits_p90": _rounded_list(np.nanpercentile(table, 90, axis=0)),
             "first_pass_ms": round(1e3 * float(np.median(first[name])), 4),
             "later_pass_ms": round(1e3 * float(np.nanmedian(later[name])), 4),
-            "total_ms": round(1e3 * float(np.median(total[name])), 4)}
-    return {"frames": frames, "nodes": round(float(np.median(sizes))), "n_extrema": n, "variants": variants,
-            "agree": {name: round(count / frames, 4) for name, count in agree.items()}}
+            "total_ms": round(1e3 * float(np.median(total[name])), 4),
+        }
+    return {
+        "frames": frames,
+        "nodes": round(float(np.median(sizes))),
+        "n_extrema": n,
+        "variants": variants,
+        "agree": {name: round(count / frames, 4) for name, count in agree.items()},
+    }
 
 
 def _padded(values: np.ndarray, n: int) -> np.ndarray:
     out = np.full(n, np.nan)
-    out[:len(values)] = values
+    out[: len(values)] = values
     return out
 
 
@@ -268,9 +298,16 @@ def _rounded_list(values: np.ndarray) -> list[float | None]:
     return [None if not np.isfinite(v) else round(float(v), 1) for v in values]
 
 
-def run_speed(*, body: BodyModel, database: PoseDatabase, frames: int, data_dir: str | Path | None = None,
-              resolutions: tuple[Resolution, ...] = RESOLUTIONS, warmup: int = WARMUP_FRAMES,
-              progress: Progress | None = None) -> dict:
+def run_speed(
+    *,
+    body: BodyModel,
+    database: PoseDatabase,
+    frames: int,
+    data_dir: str | Path | None = None,
+    resolutions: tuple[Resolution, ...] = RESOLUTIONS,
+    warmup: int = WARMUP_FRAMES,
+    progress: Progress | None = None,
+) -> dict:
     """The speed results document: per resolution the tracker's stage times and Fig. 3's measures.
 
     ``frames`` frames are timed per resolution after ``warmup`` frames; ``progress(k, label)``
@@ -284,29 +321,61 @@ def run_speed(*, body: BodyModel, database: PoseDatabase, frames: int, data_dir:
     rows = []
     for res in resolutions:
         if res.camera not in recordings:
-            recordings[res.camera] = speed_recording(res.camera, frames + warmup, body=body, data_dir=data_dir,
-                                                     progress=stepper(progress, f"{res.camera}: simulate"))
+            recordings[res.camera] = speed_recording(
+                res.camera,
+                frames + warmup,
+                body=body,
+                data_dir=data_dir,
+                progress=stepper(progress, f"{res.camera}: simulate"),
+            )
         recording = recordings[res.camera]
-        timing = time_tracker(recording, body=body, database=database, downsample=res.downsample, warmup=warmup,
-                              progress=stepper(progress, f"{res.label}: track"))
-        passes = extrema_passes(recording, downsample=res.downsample, warmup=warmup,
-                                progress=stepper(progress, f"{res.label}: extrema"))
-        rows.append({"label": res.label, "camera": res.camera, "downsample": res.downsample,
-                     "working_size": res.working_size, "paper": PAPER_TABLE1.get(res.paper) if res.paper else None,
-                     **timing, "extrema": passes})
-    return {"clip": SPEED_CLIP, "frames": frames, "warmup": warmup, "paper_machine": "one 2.6 GHz core, C++",
-            "resolutions": rows}
+        timing = time_tracker(
+            recording,
+            body=body,
+            database=database,
+            downsample=res.downsample,
+            warmup=warmup,
+            progress=stepper(progress, f"{res.label}: track"),
+        )
+        passes = extrema_passes(
+            recording, downsample=res.downsample, warmup=warmup, progress=stepper(progress, f"{res.label}: extrema")
+        )
+        rows.append(
+            {
+                "label": res.label,
+                "camera": res.camera,
+                "downsample": res.downsample,
+                "working_size": res.working_size,
+                "paper": PAPER_TABLE1.get(res.paper) if res.paper else None,
+                **timing,
+                "extrema": passes,
+            }
+        )
+    return {
+        "clip": SPEED_CLIP,
+        "frames": frames,
+        "warmup": warmup,
+        "paper_machine": "one 2.6 GHz core, C++",
+        "resolutions": rows,
+    }
 
 
-def progress_total(frames: int, *, resolutions: tuple[Resolution, ...] = RESOLUTIONS,
-                   warmup: int = WARMUP_FRAMES) -> int:
+def progress_total(
+    frames: int, *, resolutions: tuple[Resolution, ...] = RESOLUTIONS, warmup: int = WARMUP_FRAMES
+) -> int:
     """Progress total of :func:`run_speed`."""
     cameras = len({r.camera for r in resolutions})
     return (frames + warmup) * (cameras + 2 * len(resolutions))
 
 
-_STAGE_HEADINGS = {"total": "total", "prep": "prep", "local_opt": "local opt", "extrema": "extrema",
-                   "lookup": "lookup", "voting": "voting"}
+_STAGE_HEADINGS = {
+    "total": "total",
+    "prep": "prep",
+    "local_opt": "local opt",
+    "extrema": "extrema",
+    "lookup": "lookup",
+    "voting": "voting",
+}
 
 
 def markdown(results: dict, *, header: str = "") -> str:
@@ -314,48 +383,92 @@ def markdown(results: dict, *, header: str = "") -> str:
     lines = ["# Speed: time per frame and stage (the form of the paper's Table 1)", ""]
     if header:
         lines += [header, ""]
-    lines += [f"Hybrid tracker over {results['frames']} frames of the held-out clip {results['clip']} (punches, "
-              f"simulated) per resolution, after {results['warmup']} warm-up frames; one thread. Milliseconds "
-              f"per frame: our median and 95th percentile (wall clock, the tracker's own stage timings) and the "
-              f"paper's figures ({results['paper_machine']}). 'total' is the whole `Tracker.track` call; "
-              f"'extrema' includes building the body graph. Half resolution is 88x72: the SR4000's 176x144 "
-              f"frames downsampled 2x2 by the preparation (`PrepParams(downsample=2)`), so 'prep' includes "
-              f"the downsampling; 320x240 is the Kinect simulated at half resolution.", ""]
+    lines += [
+        f"Hybrid tracker over {results['frames']} frames of the held-out clip {results['clip']} (punches, "
+        f"simulated) per resolution, after {results['warmup']} warm-up frames; one thread. Milliseconds "
+        f"per frame: our median and 95th percentile (wall clock, the tracker's own stage timings) and the "
+        f"paper's figures ({results['paper_machine']}). 'total' is the whole `Tracker.track` call; "
+        f"'extrema' includes building the body graph. Half resolution is 88x72: the SR4000's 176x144 "
+        f"frames downsampled 2x2 by the preparation (`PrepParams(downsample=2)`), so 'prep' includes "
+        f"the downsampling; 320x240 is the Kinect simulated at half resolution.",
+        "",
+    ]
     keys = ("total",) + STAGES
     head = ["resolution", "works at", "row"] + [_STAGE_HEADINGS[k] for k in keys]
     rows = []
     for r in results["resolutions"]:
-        rows.append([r["label"], r["working_size"], "ours, median"] + [f"{r['stages'][k]['median_ms']:.1f}"
-                                                                       for k in keys])
+        rows.append(
+            [r["label"], r["working_size"], "ours, median"] + [f"{r['stages'][k]['median_ms']:.1f}" for k in keys]
+        )
         rows.append(["", "", "ours, p95"] + [f"{r['stages'][k]['p95_ms']:.1f}" for k in keys])
         if r["paper"]:
             rows.append(["", "", "paper"] + [f"{r['paper'][k]:.1f}" for k in keys])
     lines += markdown_table(head, rows, left=3)
-    lines += ["", "Process CPU time per frame (what one core spent; equal to the wall clock when the core was "
-              "not shared), and the hybrid's voting split:", ""]
-    lines += markdown_table(["resolution", "CPU median (ms)", "CPU p95 (ms)", "frames/s (CPU median)", "won by local",
-                     "won by database"],
-                    [[r["label"], f"{r['cpu_total']['median_ms']:.1f}", f"{r['cpu_total']['p95_ms']:.1f}",
-                      f"{1e3 / r['cpu_total']['median_ms']:.0f}", f"{100 * r['winner_shares'].get('local', 0):.0f}%",
-                      f"{100 * r['winner_shares'].get('database', 0):.0f}%"] for r in results["resolutions"]])
-    lines += ["", "## Geodesic extrema: nodes visited per pass (the paper's Fig. 3)", "",
-              "Per frame, 20 extrema on the body graph. Pass 0 is the full Dijkstra from the centroid; a later pass "
-              "adds the last extremum as a source. Incremental: our kernel, which relaxes only the nodes that get "
-              "closer to the new source; restarting: the same kernel run from scratch from all sources each pass; "
-              "scipy: `scipy.sparse.csgraph.dijkstra(indices=sources, min_only=True)` each pass (a full run "
-              "settles every node). Medians over frames; 'agree' is the share of frames with the same 20 extrema "
-              "as the incremental variant.", ""]
+    lines += [
+        "",
+        "Process CPU time per frame (what one core spent; equal to the wall clock when the core was "
+        "not shared), and the hybrid's voting split:",
+        "",
+    ]
+    lines += markdown_table(
+        ["resolution", "CPU median (ms)", "CPU p95 (ms)", "frames/s (CPU median)", "won by local", "won by database"],
+        [
+            [
+                r["label"],
+                f"{r['cpu_total']['median_ms']:.1f}",
+                f"{r['cpu_total']['p95_ms']:.1f}",
+                f"{1e3 / r['cpu_total']['median_ms']:.0f}",
+                f"{100 * r['winner_shares'].get('local', 0):.0f}%",
+                f"{100 * r['winner_shares'].get('database', 0):.0f}%",
+            ]
+            for r in results["resolutions"]
+        ],
+    )
+    lines += [
+        "",
+        "## Geodesic extrema: nodes visited per pass (the paper's Fig. 3)",
+        "",
+        "Per frame, 20 extrema on the body graph. Pass 0 is the full Dijkstra from the centroid; a later pass "
+        "adds the last extremum as a source. Incremental: our kernel, which relaxes only the nodes that get "
+        "closer to the new source; restarting: the same kernel run from scratch from all sources each pass; "
+        "scipy: `scipy.sparse.csgraph.dijkstra(indices=sources, min_only=True)` each pass (a full run "
+        "settles every node). Medians over frames; 'agree' is the share of frames with the same 20 extrema "
+        "as the incremental variant.",
+        "",
+    ]
     rows = []
     for r in results["resolutions"]:
         ex = r["extrema"]
         for name, v in ex["variants"].items():
             later = [x for x in v["visits_median"][1:] if x is not None]
-            rows.append([r["label"], name, str(ex["nodes"]), _num(v["visits_median"][0]),
-                         _num(float(np.mean(later)) if later else None), f"{v['first_pass_ms']:.3f}",
-                         f"{v['later_pass_ms']:.3f}", f"{v['total_ms']:.2f}",
-                         "-" if name == "incremental" else f"{100 * ex['agree'][name]:.0f}%"])
-    lines += markdown_table(["resolution", "variant", "graph nodes", "pass 0 visits", "later pass visits (mean)",
-                     "pass 0 (ms)", "later pass (ms)", "20 extrema (ms)", "agree"], rows, left=2)
+            rows.append(
+                [
+                    r["label"],
+                    name,
+                    str(ex["nodes"]),
+                    _num(v["visits_median"][0]),
+                    _num(float(np.mean(later)) if later else None),
+                    f"{v['first_pass_ms']:.3f}",
+                    f"{v['later_pass_ms']:.3f}",
+                    f"{v['total_ms']:.2f}",
+                    "-" if name == "incremental" else f"{100 * ex['agree'][name]:.0f}%",
+                ]
+            )
+    lines += markdown_table(
+        [
+            "resolution",
+            "variant",
+            "graph nodes",
+            "pass 0 visits",
+            "later pass visits (mean)",
+            "pass 0 (ms)",
+            "later pass (ms)",
+            "20 extrema (ms)",
+            "agree",
+        ],
+        rows,
+        left=2,
+    )
     return "\n".join(lines) + "\n"
 
 

@@ -55,6 +55,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+
 from depthpose.body import ACTOR_MESHES, BodyModel
 from depthpose.camera import Intrinsics, camera_preset
 from depthpose.motion.clip import Motion, SourceMotion
@@ -84,10 +85,9 @@ PLACEMENT = Placement(distance_m=3.5)
 #: The room unless a sequence says otherwise: the simulator's floor and back wall at 4.5 m.
 ROOM = Scene()
 
-_ARMS = ("ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-         "ShoulderRight", "ElbowRight", "WristRight", "HandRight")
+_ARMS = ("ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight")
 _LEGS = ("KneeLeft", "AnkleLeft", "FootLeft", "KneeRight", "AnkleRight", "FootRight")
-_TORSO = ("Spine", "ShoulderCenter")       # the lower and the upper back
+_TORSO = ("Spine", "ShoulderCenter")  # the lower and the upper back
 
 #: The tags that follow from a sequence's actor (:attr:`SequenceSpec.tags`).
 BODY_TAGS = ("actor", "own-body")
@@ -113,8 +113,7 @@ class Loss:
         if not (math.isfinite(self.at_s) and self.at_s > 0):
             raise ValueError(f"`at_s` must be > 0 seconds, got {self.at_s!r}")
         if (self.kind == "jump") != (self.skip_s > 0):
-            raise ValueError(f"`skip_s` must be > 0 for a jump and 0 otherwise, got {self.skip_s!r} "
-                             f"for {self.kind!r}")
+            raise ValueError(f"`skip_s` must be > 0 for a jump and 0 otherwise, got {self.skip_s!r} for {self.kind!r}")
 
     @property
     def frame(self) -> int:
@@ -176,8 +175,11 @@ class Actor:
             return head
         if len(self.bone_scales) == len(JOINT_NAMES) and len(factors) == 1:
             return f"{head} x{factors[0]:g}"
-        return head + (" " if self.height_m is None else ", ") + ", ".join(
-            f"{_part(j for j, f in self.bone_scales if f == v)} x{v:g}" for v in factors)
+        return (
+            head
+            + (" " if self.height_m is None else ", ")
+            + ", ".join(f"{_part(j for j, f in self.bone_scales if f == v)} x{v:g}" for v in factors)
+        )
 
     def body(self, mesh_model: BodyModel) -> BodyModel:
         """This actor, from the unscaled model of its mesh."""
@@ -234,13 +236,14 @@ class SequenceSpec:
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        camera_preset(self.camera)                       # raises on an unknown preset
+        camera_preset(self.camera)  # raises on an unknown preset
         if set(self.covers) & set(BODY_TAGS):
-            raise ValueError(f"`covers` of {self.name!r}: the tags {' and '.join(BODY_TAGS)} follow from "
-                             f"the actor, got {self.covers}")
+            raise ValueError(
+                f"`covers` of {self.name!r}: the tags {' and '.join(BODY_TAGS)} follow from "
+                f"the actor, got {self.covers}"
+            )
         if self.loss is not None and not self.loss.at_s < self.duration_s:
-            raise ValueError(f"the loss of {self.name!r} at {self.loss.at_s} s is past the end "
-                             f"({self.duration_s} s)")
+            raise ValueError(f"the loss of {self.name!r} at {self.loss.at_s} s is past the end ({self.duration_s} s)")
 
     @property
     def noise_seed(self) -> int:
@@ -259,15 +262,16 @@ class SequenceSpec:
     @property
     def description(self) -> str:
         """One line: clip window, camera, actor, noise, turn, loss."""
-        parts = [f"{self.clip} {self.start_s:g}-{self.start_s + self.duration_s:g} s", self.camera,
-                 self.actor.label]
+        parts = [f"{self.clip} {self.start_s:g}-{self.start_s + self.duration_s:g} s", self.camera, self.actor.label]
         if self.heavy_noise:
             parts.append("heavy noise")
         if self.placement.turn_deg:
             parts.append(f"turned {self.placement.turn_deg:+g} deg")
         if self.loss is not None:
-            parts.append(f"{self.loss.kind} at {self.loss.at_s:g} s"
-                         + (f" (skips {self.loss.skip_s:g} s)" if self.loss.kind == "jump" else ""))
+            parts.append(
+                f"{self.loss.kind} at {self.loss.at_s:g} s"
+                + (f" (skips {self.loss.skip_s:g} s)" if self.loss.kind == "jump" else "")
+            )
         return ", ".join(parts)
 
 
@@ -295,7 +299,7 @@ _HIGH = Placement(distance_m=3.8)
 #: start near 5 m, in front of a wall moved back to 5.5 m (beyond the SR4000's 5 m range).
 _WALK = Placement(distance_m=3.95)
 _DEEP_ROOM = Scene(wall_z=5.5)
-_KINECT_WALK = Placement(distance_m=4.2)   # the Kinect sees the feet from 2.5 m: a 2.4 s walk
+_KINECT_WALK = Placement(distance_m=4.2)  # the Kinect sees the feet from 2.5 m: a 2.4 s walk
 _KINECT_ROOM = Scene(wall_z=6.5)
 
 
@@ -322,48 +326,117 @@ OWN_BODY_SUITE: tuple[SequenceSpec, ...] = (
     SequenceSpec("punch-turn+60", "02_05", 0.0, 4.0, ("turn", "occlusion"), placement=_turned(60)),
     SequenceSpec("punch-turn+90", "02_05", 0.0, 4.0, ("turn", "occlusion"), placement=_turned(90)),
     SequenceSpec("punch-turn-90", "02_05", 5.0, 4.0, ("turn", "occlusion"), placement=_turned(-90)),
-    SequenceSpec("sword-turn+45", "02_08", 0.0, 4.0, ("arms", "turn", "occlusion"),
-                 placement=replace(_SWORD, turn_deg=45)),
+    SequenceSpec(
+        "sword-turn+45", "02_08", 0.0, 4.0, ("arms", "turn", "occlusion"), placement=replace(_SWORD, turn_deg=45)
+    ),
     # cameras
-    SequenceSpec("walk-kinect-half", "02_01", 0.2, 2.4, ("walk", "camera"), camera="kinect-half",
-                 placement=_KINECT_WALK, scene=_KINECT_ROOM),
+    SequenceSpec(
+        "walk-kinect-half",
+        "02_01",
+        0.2,
+        2.4,
+        ("walk", "camera"),
+        camera="kinect-half",
+        placement=_KINECT_WALK,
+        scene=_KINECT_ROOM,
+    ),
     SequenceSpec("punch-kinect-half", "02_05", 10.0, 5.0, ("arms", "camera"), camera="kinect-half"),
-    SequenceSpec("sword-kinect", "02_08", 4.0, 4.0, ("arms", "turn", "camera"), camera="kinect",
-                 placement=_SWORD),
+    SequenceSpec("sword-kinect", "02_08", 4.0, 4.0, ("arms", "turn", "camera"), camera="kinect", placement=_SWORD),
     SequenceSpec("jump-kinect", "02_04", 0.0, 4.0, ("fast", "camera"), camera="kinect", placement=_HIGH),
-    SequenceSpec("hops-kinect-half", "01_01", 2.0, 2.5, ("fast", "camera"), camera="kinect-half",
-                 placement=_KINECT_WALK, scene=_KINECT_ROOM),
-    SequenceSpec("turn-around-kinect", "01_01", 7.0, 5.0, ("turn", "occlusion", "camera"), camera="kinect",
-                 placement=_SWORD),
+    SequenceSpec(
+        "hops-kinect-half",
+        "01_01",
+        2.0,
+        2.5,
+        ("fast", "camera"),
+        camera="kinect-half",
+        placement=_KINECT_WALK,
+        scene=_KINECT_ROOM,
+    ),
+    SequenceSpec(
+        "turn-around-kinect", "01_01", 7.0, 5.0, ("turn", "occlusion", "camera"), camera="kinect", placement=_SWORD
+    ),
     # actors
     SequenceSpec("punch-female", "02_05", 10.0, 5.0, ("arms",), actor=Actor("female1605")),
     SequenceSpec("sword-proxy741", "02_08", 8.0, 4.0, ("arms",), actor=Actor("proxy741"), placement=_SWORD),
     SequenceSpec("jump-female", "02_04", 0.0, 4.0, ("fast",), actor=Actor("female1605"), placement=_HIGH),
-    SequenceSpec("punch-proxy741-kinect-half", "02_05", 0.0, 5.0, ("arms", "camera"), actor=Actor("proxy741"),
-                 camera="kinect-half"),
+    SequenceSpec(
+        "punch-proxy741-kinect-half",
+        "02_05",
+        0.0,
+        5.0,
+        ("arms", "camera"),
+        actor=Actor("proxy741"),
+        camera="kinect-half",
+    ),
     SequenceSpec("punch-small", "02_05", 5.0, 5.0, ("arms",), actor=Actor(bone_scales=_scales(0.9))),
-    SequenceSpec("jump-tall", "02_04", 0.0, 4.0, ("fast",), actor=Actor(bone_scales=_scales(1.1)),
-                 placement=Placement(distance_m=4.0)),      # 2 m tall, 0.5 m jumps
-    SequenceSpec("sword-long-arms", "02_08", 0.0, 4.0, ("arms",),
-                 actor=Actor(bone_scales=_scales(1.1, _ARMS) + _scales(0.9, _LEGS)), placement=_SWORD),
-    SequenceSpec("walk-long-legs", "03_02", 0.5, 1.8, ("walk",),
-                 actor=Actor(bone_scales=_scales(0.9, _ARMS) + _scales(1.1, _LEGS)), placement=_WALK,
-                 scene=_DEEP_ROOM),
+    SequenceSpec(
+        "jump-tall",
+        "02_04",
+        0.0,
+        4.0,
+        ("fast",),
+        actor=Actor(bone_scales=_scales(1.1)),
+        placement=Placement(distance_m=4.0),
+    ),  # 2 m tall, 0.5 m jumps
+    SequenceSpec(
+        "sword-long-arms",
+        "02_08",
+        0.0,
+        4.0,
+        ("arms",),
+        actor=Actor(bone_scales=_scales(1.1, _ARMS) + _scales(0.9, _LEGS)),
+        placement=_SWORD,
+    ),
+    SequenceSpec(
+        "walk-long-legs",
+        "03_02",
+        0.5,
+        1.8,
+        ("walk",),
+        actor=Actor(bone_scales=_scales(0.9, _ARMS) + _scales(1.1, _LEGS)),
+        placement=_WALK,
+        scene=_DEEP_ROOM,
+    ),
     # heavy noise
     SequenceSpec("punch-heavy", "02_05", 0.0, 5.0, ("arms", "noise"), heavy_noise=True),
     SequenceSpec("sword-heavy", "02_08", 8.0, 4.0, ("arms", "noise"), heavy_noise=True, placement=_SWORD),
     SequenceSpec("jump-heavy", "02_04", 0.0, 4.0, ("fast", "noise"), heavy_noise=True, placement=_HIGH),
-    SequenceSpec("walk-heavy", "02_01", 0.3, 1.2, ("walk", "noise"), heavy_noise=True, placement=_WALK,
-                 scene=_DEEP_ROOM),
-    SequenceSpec("sword-kinect-half-heavy", "02_08", 4.0, 4.0, ("arms", "camera", "noise"),
-                 camera="kinect-half", heavy_noise=True, placement=_SWORD),
+    SequenceSpec(
+        "walk-heavy", "02_01", 0.3, 1.2, ("walk", "noise"), heavy_noise=True, placement=_WALK, scene=_DEEP_ROOM
+    ),
+    SequenceSpec(
+        "sword-kinect-half-heavy",
+        "02_08",
+        4.0,
+        4.0,
+        ("arms", "camera", "noise"),
+        camera="kinect-half",
+        heavy_noise=True,
+        placement=_SWORD,
+    ),
     # recovery after an injected loss
     SequenceSpec("recover-garbage", "02_05", 0.0, 4.0, ("recovery",), loss=Loss("garbage", 2.0)),
     SequenceSpec("recover-jump", "02_05", 0.0, 4.0, ("recovery",), loss=Loss("jump", 2.0, skip_s=1.0)),
-    SequenceSpec("recover-garbage-sword", "02_08", 0.0, 4.0, ("recovery", "arms"),
-                 camera="kinect-half", placement=_SWORD, loss=Loss("garbage", 2.0)),
-    SequenceSpec("recover-jump-sword", "02_08", 0.0, 4.0, ("recovery", "arms"), placement=_SWORD,
-                 loss=Loss("jump", 2.0, skip_s=1.5)),
+    SequenceSpec(
+        "recover-garbage-sword",
+        "02_08",
+        0.0,
+        4.0,
+        ("recovery", "arms"),
+        camera="kinect-half",
+        placement=_SWORD,
+        loss=Loss("garbage", 2.0),
+    ),
+    SequenceSpec(
+        "recover-jump-sword",
+        "02_08",
+        0.0,
+        4.0,
+        ("recovery", "arms"),
+        placement=_SWORD,
+        loss=Loss("jump", 2.0, skip_s=1.5),
+    ),
 )
 
 #: The actors of the default suite, given in turn to the own-body set's sequences on the model's
@@ -428,8 +501,19 @@ _TWINS = _other_bodies(OWN_BODY_SUITE)
 FULL_SUITE: tuple[SequenceSpec, ...] = tuple(_TWINS.values())
 
 QUICK_DURATION_S = 2.0
-_QUICK_NAMES = ("walk", "punch-a", "jump", "punch-turn+45", "punch-turn+90", "sword-kinect",
-                "punch-female", "sword-long-arms", "punch-heavy", "recover-garbage", "recover-jump")
+_QUICK_NAMES = (
+    "walk",
+    "punch-a",
+    "jump",
+    "punch-turn+45",
+    "punch-turn+90",
+    "sword-kinect",
+    "punch-female",
+    "sword-long-arms",
+    "punch-heavy",
+    "recover-garbage",
+    "recover-jump",
+)
 
 
 def _shortened(spec: SequenceSpec, duration_s: float) -> SequenceSpec:
@@ -443,7 +527,8 @@ def _shortened(spec: SequenceSpec, duration_s: float) -> SequenceSpec:
 QUICK_SUITE: tuple[SequenceSpec, ...] = tuple(_shortened(_TWINS[name], QUICK_DURATION_S) for name in _QUICK_NAMES)
 #: The quick suite of the own-body set (as it was up to 2026-12-17).
 QUICK_OWN_BODY_SUITE: tuple[SequenceSpec, ...] = tuple(
-    _shortened(next(s for s in OWN_BODY_SUITE if s.name == name), QUICK_DURATION_S) for name in _QUICK_NAMES)
+    _shortened(next(s for s in OWN_BODY_SUITE if s.name == name), QUICK_DURATION_S) for name in _QUICK_NAMES
+)
 
 #: What ``bench accuracy --actors`` selects: the other bodies (the default), the own-body set,
 #: or both.
@@ -472,9 +557,11 @@ def check_split(specs, database: PoseDatabase) -> None:
     shared = sorted({s.clip for s in specs} & set(database.clips))
     if shared:
         users = [s.name for s in specs if s.clip in shared]
-        raise ValueError(f"the pose database holds clip(s) {', '.join(shared)} of the evaluation suite "
-                         f"(sequences {', '.join(users)}); build it without them "
-                         f"(the default database excludes {', '.join(EVALUATION_CLIPS)})")
+        raise ValueError(
+            f"the pose database holds clip(s) {', '.join(shared)} of the evaluation suite "
+            f"(sequences {', '.join(users)}); build it without them "
+            f"(the default database excludes {', '.join(EVALUATION_CLIPS)})"
+        )
 
 
 def tracking_downsample(intrinsics: Intrinsics) -> int:
@@ -489,8 +576,7 @@ def _source_motion(clip: str, data_dir: str | None) -> SourceMotion:
     return load_source_motion(clip, data_dir)
 
 
-def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *,
-                    data_dir: str | Path | None = None) -> Motion:
+def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *, data_dir: str | Path | None = None) -> Motion:
     """The clip window of ``spec`` at :data:`FPS`, with a jump's skipped stretch cut out."""
     skip = spec.loss.skip_s if spec.loss is not None else 0.0
     source = _source_motion(spec.clip, None if data_dir is None else str(data_dir))
@@ -499,13 +585,18 @@ def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *,
         return motion
     t = motion.times()
     keep = (t < spec.loss.at_s - 0.5 / FPS) | (t >= spec.loss.at_s + skip - 0.5 / FPS)
-    return Motion(fps=motion.fps, root_position=motion.root_position[keep], rotations=motion.rotations[keep],
-                  source=f"{motion.source} (jump: {skip:g} s cut at {spec.loss.at_s:g} s)",
-                  joints=None if motion.joints is None else motion.joints[keep])
+    return Motion(
+        fps=motion.fps,
+        root_position=motion.root_position[keep],
+        rotations=motion.rotations[keep],
+        source=f"{motion.source} (jump: {skip:g} s cut at {spec.loss.at_s:g} s)",
+        joints=None if motion.joints is None else motion.joints[keep],
+    )
 
 
-def simulate_sequence(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path | None = None,
-                      progress=None) -> Recording:
+def simulate_sequence(
+    spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path | None = None, progress=None
+) -> Recording:
     """The recording of one sequence, with ground truth and the loss injected.
 
     Parameters
@@ -524,9 +615,17 @@ def simulate_sequence(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: st
     if spec.heavy_noise:
         sensor = sensor.heavy()
     meta = {"sequence": spec.name, "suite_description": spec.description}
-    recording = simulate_clip(motion, actor, camera, sensor, scene=spec.scene, placement=spec.placement,
-                              seed=spec.noise_seed,
-                              meta=meta, progress=progress)
+    recording = simulate_clip(
+        motion,
+        actor,
+        camera,
+        sensor,
+        scene=spec.scene,
+        placement=spec.placement,
+        seed=spec.noise_seed,
+        meta=meta,
+        progress=progress,
+    )
     if spec.loss is None or spec.loss.kind != "garbage":
         return recording
     depth = recording.depth.copy()
@@ -535,8 +634,12 @@ def simulate_sequence(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: st
     return replace(recording, depth=depth)
 
 
-def framing(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path | None = None,
-            ) -> float:
+def framing(
+    spec: SequenceSpec,
+    mesh_model: BodyModel,
+    *,
+    data_dir: str | Path | None = None,
+) -> float:
     """Share of the frames in which every true joint is in the image and before the wall.
 
     A check of the suite's placements (no rendering).
@@ -547,6 +650,11 @@ def framing(spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path |
     joints = actor.joint_positions(root, rotations)
     camera = camera_preset(spec.camera)
     uv = camera.project(joints)
-    inside = ((uv[..., 0] >= 0) & (uv[..., 0] <= camera.width - 1) & (uv[..., 1] >= 0)
-              & (uv[..., 1] <= camera.height - 1) & (joints[..., 2] < spec.scene.wall_z))
+    inside = (
+        (uv[..., 0] >= 0)
+        & (uv[..., 0] <= camera.width - 1)
+        & (uv[..., 1] >= 0)
+        & (uv[..., 1] <= camera.height - 1)
+        & (joints[..., 2] < spec.scene.wall_z)
+    )
     return float(np.mean(inside.all(axis=1)))

@@ -6,9 +6,10 @@ HipCenter is the pelvis's centre between the hip joints, the hips are the thigh 
 heads, the knees the knees' centres.  The Kinect SDK (Shotton et al., CVPR 2011) puts some
 joints elsewhere: its HipCenter sits about 15 cm higher, near the top of the pelvis; its hip
 joints 9-10 cm higher and closer together, its knees and ankles 5-7 cm higher along the
-legs; its ShoulderCenter and Head 4 cm higher.  :data:`KINECT_OFFSETS_M` holds those definitional offsets, one vector per joint in
-the frame of the joint's own bone (the bone parent -> joint as posed; the root's frame for
-HipCenter), for a body of :data:`REFERENCE_STATURE_M`, scaled with the body's stature.
+legs; its ShoulderCenter and Head 4 cm higher.  :data:`KINECT_OFFSETS_M` holds those
+definitional offsets, one vector per joint in the frame of the joint's own bone (the bone
+parent -> joint as posed; the root's frame for HipCenter), for a body of
+:data:`REFERENCE_STATURE_M`, scaled with the body's stature.
 
 Measured on real Kinect v1 depth with the Kinect SDK's skeleton (UTD-MHAD, subject 1, all
 27 actions x 4 trials; ``depthpose bench real --measure-offsets``): the median over frames of
@@ -64,8 +65,9 @@ def _offsets_array() -> np.ndarray:
 KINECT_OFFSETS_M: np.ndarray = _offsets_array()
 
 
-def kinect_joints(positions: np.ndarray, global_rotations: np.ndarray, *, stature_m: float = REFERENCE_STATURE_M
-                  ) -> np.ndarray:
+def kinect_joints(
+    positions: np.ndarray, global_rotations: np.ndarray, *, stature_m: float = REFERENCE_STATURE_M
+) -> np.ndarray:
     """The joints as the Kinect SDK places them, from the rig's joints of a pose.
 
     Parameters

@@ -42,14 +42,31 @@ ACTOR_MESHES: tuple[str, ...] = MESHES + ("base",)
 RIG_BONE_TO_JOINT: dict[str, str] = {
     "Hips": "HipCenter",
     "LowerBack": "Spine",
-    "Spine": "ShoulderCenter", "Spine1": "ShoulderCenter",
-    "Neck": "Head", "Neck1": "Head", "Head": "Head",
-    **{f"{side}{bone}": f"{joint}{side}" for side in ("Left", "Right") for bone, joint in (
-        ("Shoulder", "Shoulder"), ("Arm", "Elbow"), ("ForeArm", "Wrist"), ("Hand", "Hand"),
-        ("FingerBase", "Hand"), ("HandFinger1", "Hand"), ("UpLeg", "Knee"), ("Leg", "Ankle"),
-        ("Foot", "Foot"), ("ToeBase", "Foot"))},
-    "LThumb": "HandLeft", "RThumb": "HandRight",
-    "LHipJoint": "HipLeft", "RHipJoint": "HipRight",
+    "Spine": "ShoulderCenter",
+    "Spine1": "ShoulderCenter",
+    "Neck": "Head",
+    "Neck1": "Head",
+    "Head": "Head",
+    **{
+        f"{side}{bone}": f"{joint}{side}"
+        for side in ("Left", "Right")
+        for bone, joint in (
+            ("Shoulder", "Shoulder"),
+            ("Arm", "Elbow"),
+            ("ForeArm", "Wrist"),
+            ("Hand", "Hand"),
+            ("FingerBase", "Hand"),
+            ("HandFinger1", "Hand"),
+            ("UpLeg", "Knee"),
+            ("Leg", "Ankle"),
+            ("Foot", "Foot"),
+            ("ToeBase", "Foot"),
+        )
+    },
+    "LThumb": "HandLeft",
+    "RThumb": "HandRight",
+    "LHipJoint": "HipLeft",
+    "RHipJoint": "HipRight",
 }
 
 
@@ -62,8 +79,10 @@ def _rig_joint_positions(rig: makehuman.Rig) -> np.ndarray:
     """
     mid = lambda b: 0.5 * (rig.heads[b] + rig.tails[b])  # noqa: E731
     where = {
-        "HipCenter": rig.heads["Hips"], "Spine": rig.heads["Spine"],
-        "ShoulderCenter": rig.heads["Neck"], "Head": mid("Head"),
+        "HipCenter": rig.heads["Hips"],
+        "Spine": rig.heads["Spine"],
+        "ShoulderCenter": rig.heads["Neck"],
+        "Head": mid("Head"),
     }
     for side in ("Left", "Right"):
         where[f"Shoulder{side}"] = rig.heads[f"{side}Arm"]
@@ -131,7 +150,7 @@ JOINT_LIMITS_DEG: dict[str, tuple[tuple[float, float], ...]] = {
 
 def _limits_array() -> np.ndarray:
     limits = np.zeros((N_JOINTS, 3, 2))
-    limits[0] = [[-np.pi, np.pi]] * 3            # the root is free
+    limits[0] = [[-np.pi, np.pi]] * 3  # the root is free
     for name, box in JOINT_LIMITS_DEG.items():
         limits[JOINT_INDEX[name]] = np.radians(np.asarray(box, dtype=np.float64))
     return limits
@@ -188,8 +207,9 @@ class BodyModel:
         positions, glob = forward_kinematics(self.rest_joints, root_position, rotations)
         return kinect_joints(positions, glob, stature_m=self.stature)
 
-    def skinning_transforms(self, root_position: np.ndarray, rotations: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def skinning_transforms(
+        self, root_position: np.ndarray, rotations: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Joint positions and the per-joint affine maps ``v -> A[j] v + b[j]`` of LBS."""
         positions, glob = forward_kinematics(self.rest_joints, root_position, rotations)
         pivot_rest = self.rest_joints[np.maximum(PARENTS, 0)]
@@ -199,8 +219,7 @@ class BodyModel:
         b = pivot - np.einsum("...jab,jb->...ja", glob, pivot_rest)
         return positions, glob, b
 
-    def skin(self, root_position: np.ndarray, rotations: np.ndarray,
-             vertices: np.ndarray | None = None) -> np.ndarray:
+    def skin(self, root_position: np.ndarray, rotations: np.ndarray, vertices: np.ndarray | None = None) -> np.ndarray:
         """Linear blend skinning: (n, 3) posed vertices (or of the given vertex subset).
 
         Each joint's segment turns about its parent joint:
@@ -209,7 +228,7 @@ class BodyModel:
         _, glob, b = self.skinning_transforms(root_position, rotations)
         idx = slice(None) if vertices is None else vertices
         w = self.weights[idx].astype(np.float64)
-        blended = w @ np.concatenate([glob.reshape(N_JOINTS, 9), b], axis=1)   # (n, 12)
+        blended = w @ np.concatenate([glob.reshape(N_JOINTS, 9), b], axis=1)  # (n, 12)
         rest = self.rest_vertices[idx]
         return np.einsum("nab,nb->na", blended[:, :9].reshape(-1, 3, 3), rest) + blended[:, 9:]
 
@@ -218,8 +237,9 @@ class BodyModel:
         local = np.einsum("jba,...jbc,jcd->...jad", self.frames, rotations, self.frames)
         return matrix_to_rotvec(local)
 
-    def scaled(self, bone_scales: float | dict[str, float] | np.ndarray = 1.0, *,
-               height_m: float | None = None) -> "BodyModel":
+    def scaled(
+        self, bone_scales: float | dict[str, float] | np.ndarray = 1.0, *, height_m: float | None = None
+    ) -> BodyModel:
         """An actor of other proportions: each bone (and the flesh it carries) scaled.
 
         ``bone_scales`` is one factor for the whole body, a mapping joint name -> factor
@@ -238,8 +258,13 @@ class BodyModel:
             vertices = new_joints[0] + factor * (vertices - new_joints[0])
             new_joints = new_joints[0] + factor * (new_joints - new_joints[0])
             label = f"{height_m:.2f}m" if np.all(scales == 1.0) else f"{label},{height_m:.2f}m"
-        return replace(self, name=f"{self.name}@{label}", rest_vertices=vertices, rest_joints=new_joints,
-                       frames=joint_frames(new_joints))
+        return replace(
+            self,
+            name=f"{self.name}@{label}",
+            rest_vertices=vertices,
+            rest_joints=new_joints,
+            frames=joint_frames(new_joints),
+        )
 
 
 def scaled_joints(rest_joints: np.ndarray, scales: np.ndarray) -> np.ndarray:
@@ -252,8 +277,14 @@ def scaled_joints(rest_joints: np.ndarray, scales: np.ndarray) -> np.ndarray:
     return joints
 
 
-def scaled_rest(rest_joints: np.ndarray, rest_vertices: np.ndarray, weights: np.ndarray,
-                scales: np.ndarray, *, lengths_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def scaled_rest(
+    rest_joints: np.ndarray,
+    rest_vertices: np.ndarray,
+    weights: np.ndarray,
+    scales: np.ndarray,
+    *,
+    lengths_only: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
     """Rest joints and vertices with every bone scaled (the geometry of :meth:`BodyModel.scaled`).
 
     Bone ``c`` (parent -> c) is scaled by ``scales[c]``; each vertex follows its joints by
@@ -289,9 +320,9 @@ def scaled_rest(rest_joints: np.ndarray, rest_vertices: np.ndarray, weights: np.
         return joints, rest_vertices * ws.sum(axis=1, keepdims=True) - ws @ pivots_old + w @ pivots_new
     bones = rest_joints - pivots_old
     lengths = np.linalg.norm(bones, axis=1, keepdims=True)
-    axes = np.divide(bones, lengths, out=np.zeros_like(bones), where=lengths > 0)        # (20, 3), root 0
+    axes = np.divide(bones, lengths, out=np.zeros_like(bones), where=lengths > 0)  # (20, 3), root 0
     # v' = v + sum_j w_j (q'_j - q_j) + sum_j w_j (s_j - 1) ((v - q_j) . a_j) a_j
-    along = rest_vertices @ axes.T - np.sum(pivots_old * axes, axis=1)                   # (n, 20)
+    along = rest_vertices @ axes.T - np.sum(pivots_old * axes, axis=1)  # (n, 20)
     return joints, rest_vertices + w @ (pivots_new - pivots_old) + (w * (scales - 1.0) * along) @ axes
 
 
@@ -326,8 +357,9 @@ def _normalise_rows(weights: np.ndarray) -> np.ndarray:
     return weights / total
 
 
-def correspondence_subset(vertices: np.ndarray, segment: np.ndarray, *, size: int = 450,
-                          min_per_joint: int = 3) -> np.ndarray:
+def correspondence_subset(
+    vertices: np.ndarray, segment: np.ndarray, *, size: int = 450, min_per_joint: int = 3
+) -> np.ndarray:
     """The vertex subset C (paper Sect. 3.1), spread evenly over the body's surface.
 
     Farthest-point sampling over all vertices gives ``size`` vertices about evenly apart in
@@ -336,6 +368,7 @@ def correspondence_subset(vertices: np.ndarray, segment: np.ndarray, *, size: in
     then every joint's segment is topped up to ``min_per_joint`` by farthest-point
     sampling within it, so every body part gets some.
     """
+
     def farthest(points: np.ndarray, k: int, chosen: list[int]) -> list[int]:
         if not chosen:
             centre = points.mean(axis=0)
@@ -357,9 +390,13 @@ def correspondence_subset(vertices: np.ndarray, segment: np.ndarray, *, size: in
     return np.array(sorted(chosen), dtype=np.int64)
 
 
-def _transfer_to_unbound_mesh(mesh: makehuman.ObjMesh, donor_obj: makehuman.ObjMesh,
-                              donor_fitted: np.ndarray, donor_weights: np.ndarray, k: int = 4
-                              ) -> tuple[np.ndarray, np.ndarray]:
+def _transfer_to_unbound_mesh(
+    mesh: makehuman.ObjMesh,
+    donor_obj: makehuman.ObjMesh,
+    donor_fitted: np.ndarray,
+    donor_weights: np.ndarray,
+    k: int = 4,
+) -> tuple[np.ndarray, np.ndarray]:
     """Fit a proxy that ships without a ``.proxy`` binding (``female1605``) through a donor.
 
     The donor (``male1591``) is known both as its ``.obj`` and fitted to the base mesh.
@@ -378,8 +415,9 @@ def _transfer_to_unbound_mesh(mesh: makehuman.ObjMesh, donor_obj: makehuman.ObjM
     return vertices, weights
 
 
-def _fit_proxy(data: Path, name: str, base: makehuman.ObjMesh,
-               base_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _fit_proxy(
+    data: Path, name: str, base: makehuman.ObjMesh, base_weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rest vertices, triangles and reduced weights of proxy mesh ``name``."""
     mesh = makehuman.read_obj(data / f"{name}.obj")
     proxy_path = data / f"{name}.proxy"
@@ -387,7 +425,8 @@ def _fit_proxy(data: Path, name: str, base: makehuman.ObjMesh,
         binding = makehuman.read_proxy(proxy_path)
         if len(binding.refs) != len(mesh.vertices):
             raise makehuman.AssetError(
-                f"{proxy_path}: binds {len(binding.refs)} vertices, {name}.obj has {len(mesh.vertices)}")
+                f"{proxy_path}: binds {len(binding.refs)} vertices, {name}.obj has {len(mesh.vertices)}"
+            )
         if binding.refs.max() >= len(base.vertices):
             raise makehuman.AssetError(f"{proxy_path}: refers to a vertex beyond base.obj")
         vertices = binding.fit(base.vertices)
@@ -399,8 +438,7 @@ def _fit_proxy(data: Path, name: str, base: makehuman.ObjMesh,
     return vertices, mesh.triangles, weights
 
 
-def _base_skin(base: makehuman.ObjMesh, base_weights: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _base_skin(base: makehuman.ObjMesh, base_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rest vertices, triangles and reduced weights of the base mesh's skin.
 
     The skin is the ``body`` face group: the ``helper-*`` groups (tights, skirt, hair, eyes,
@@ -413,8 +451,7 @@ def _base_skin(base: makehuman.ObjMesh, base_weights: np.ndarray
 
 
 #: Files the body model is built from (relative to the data directory).
-BODY_INPUTS: tuple[str, ...] = ("makehuman/base.obj", "makehuman/rig.cmu_mb.json",
-                                "makehuman/weights.cmu_mb.json")
+BODY_INPUTS: tuple[str, ...] = ("makehuman/base.obj", "makehuman/rig.cmu_mb.json", "makehuman/weights.cmu_mb.json")
 _CACHE_FORMAT = 1
 
 
@@ -423,7 +460,7 @@ def _inputs_digest(data: Path, mesh: str) -> str:
     names = list(BODY_INPUTS)
     if mesh in MESHES:
         names += [f"makehuman/{mesh}.obj", f"makehuman/{mesh}.proxy"]
-    if mesh not in ("male1591", "base"):           # fitted through the male1591 donor if unbound
+    if mesh not in ("male1591", "base"):  # fitted through the male1591 donor if unbound
         names += ["makehuman/male1591.obj", "makehuman/male1591.proxy"]
     h = hashlib.sha1(f"body-cache-{_CACHE_FORMAT}".encode())
     h.update(Path(__file__).read_bytes())
@@ -447,8 +484,9 @@ def build_body_model(data: Path, mesh: str = "male1591") -> BodyModel:
     mh = Path(data) / "makehuman"
     base = makehuman.read_obj(mh / "base.obj")
     rig = makehuman.read_rig(mh / "rig.cmu_mb.json", base)
-    base_weights = _reduce_weights(makehuman.read_weights(mh / "weights.cmu_mb.json", len(base.vertices)),
-                                   len(base.vertices))
+    base_weights = _reduce_weights(
+        makehuman.read_weights(mh / "weights.cmu_mb.json", len(base.vertices)), len(base.vertices)
+    )
     if mesh == "base":
         vertices, triangles, weights = _base_skin(base, base_weights)
     else:
@@ -456,10 +494,15 @@ def build_body_model(data: Path, mesh: str = "male1591") -> BodyModel:
     weights = _normalise_rows(weights)
     rest_joints = _rig_joint_positions(rig)
     return BodyModel(
-        name=mesh, rest_vertices=vertices, triangles=np.ascontiguousarray(triangles, dtype=np.int32),
-        weights=weights.astype(np.float32), rest_joints=rest_joints,
+        name=mesh,
+        rest_vertices=vertices,
+        triangles=np.ascontiguousarray(triangles, dtype=np.int32),
+        weights=weights.astype(np.float32),
+        rest_joints=rest_joints,
         correspondence_vertices=correspondence_subset(vertices, np.argmax(weights, axis=1)),
-        frames=joint_frames(rest_joints), limits=_limits_array())
+        frames=joint_frames(rest_joints),
+        limits=_limits_array(),
+    )
 
 
 def load_body_model(data_dir: str | Path | None = None, mesh: str = "male1591") -> BodyModel:
@@ -470,22 +513,35 @@ def load_body_model(data_dir: str | Path | None = None, mesh: str = "male1591") 
     if not (data / "makehuman").is_dir():
         raise FileNotFoundError(
             f"no MakeHuman assets in {data / 'makehuman'}; run `depthpose data check` "
-            "(and `depthpose data fetch`) or pass --data DIR")
+            "(and `depthpose data fetch`) or pass --data DIR"
+        )
     cache = cache_dir() / "body" / f"{mesh}-{_inputs_digest(data, mesh)}.npz"
     if cache.is_file():
         try:
             with np.load(cache, allow_pickle=False) as z:
                 rest_joints = z["rest_joints"]
-                return BodyModel(name=mesh, rest_vertices=z["rest_vertices"], triangles=z["triangles"],
-                                 weights=z["weights"], rest_joints=rest_joints,
-                                 correspondence_vertices=z["correspondence_vertices"],
-                                 frames=joint_frames(rest_joints), limits=_limits_array())
+                return BodyModel(
+                    name=mesh,
+                    rest_vertices=z["rest_vertices"],
+                    triangles=z["triangles"],
+                    weights=z["weights"],
+                    rest_joints=rest_joints,
+                    correspondence_vertices=z["correspondence_vertices"],
+                    frames=joint_frames(rest_joints),
+                    limits=_limits_array(),
+                )
         except (OSError, KeyError, ValueError) as exc:
             log.warning("body model cache %s unreadable (%s); rebuilding", cache, exc)
     model = build_body_model(data, mesh)
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(".tmp.npz")
-    np.savez(tmp, rest_vertices=model.rest_vertices, triangles=model.triangles, weights=model.weights,
-             rest_joints=model.rest_joints, correspondence_vertices=model.correspondence_vertices)
+    np.savez(
+        tmp,
+        rest_vertices=model.rest_vertices,
+        triangles=model.triangles,
+        weights=model.weights,
+        rest_joints=model.rest_joints,
+        correspondence_vertices=model.correspondence_vertices,
+    )
     tmp.replace(cache)
     return model

@@ -5,8 +5,8 @@ benchmark defined elsewhere is a module (``depthpose.commands.<name>``, or
 ``depthpose.services.commands.<name>`` for those that start services) listed in
 :data:`BENCHMARKS` whose ``register(benchmarks)`` adds its sub-parser to the
 ``bench`` group (as :mod:`depthpose.cli` does for command groups, with a stand-in when its
-extra is not installed) and which reuses the helpers below: :func:`time_calls`, :func:`timing_summary`, :func:`print_table`,
-:func:`write_report` and :func:`add_output_option`.
+extra is not installed) and which reuses the helpers below: :func:`time_calls`,
+:func:`timing_summary`, :func:`print_table`, :func:`write_report` and :func:`add_output_option`.
 """
 
 from __future__ import annotations
@@ -39,10 +39,18 @@ BENCHMARKS: tuple[Command, ...] = (
     Command("depthpose.commands.bench_accuracy", ("accuracy",), "tracker"),
     Command("depthpose.commands.bench_real", ("real",), "tracker"),
     Command("depthpose.commands.bench_speed", ("speed",), "tracker"),
-    Command("depthpose.services.commands.bench_pipeline", ("pipeline",), "server",
-            "the services end to end: latency and fps"),
-    Command("depthpose.services.commands.bench_soak", ("soak",), "server",
-            "the services for minutes: memory, drops, poses per second"),
+    Command(
+        "depthpose.services.commands.bench_pipeline",
+        ("pipeline",),
+        "server",
+        "the services end to end: latency and fps",
+    ),
+    Command(
+        "depthpose.services.commands.bench_soak",
+        ("soak",),
+        "server",
+        "the services for minutes: memory, drops, poses per second",
+    ),
 )
 
 #: Default output directory of the JSON reports.
@@ -51,8 +59,10 @@ DEFAULT_OUT = Path("out") / "bench"
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "bench", help="benchmarks: render speed, ...",
-        description="Run a benchmark; each prints a table and writes a JSON report.")
+        "bench",
+        help="benchmarks: render speed, ...",
+        description="Run a benchmark; each prints a table and writes a JSON report.",
+    )
     benchmarks = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     _register_render(benchmarks)
     register_commands(benchmarks, BENCHMARKS)
@@ -63,8 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def add_output_option(parser: argparse.ArgumentParser) -> None:
     """The ``--out DIR`` option every benchmark takes."""
-    parser.add_argument("--out", metavar="DIR", type=Path, default=DEFAULT_OUT,
-                        help=f"directory of the JSON report (default {DEFAULT_OUT})")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"directory of the JSON report (default {DEFAULT_OUT})",
+    )
 
 
 def time_calls(fn: Callable[[int], object], n: int, *, warmup: int = 3) -> np.ndarray:
@@ -89,10 +104,16 @@ def timing_summary(seconds: np.ndarray) -> dict:
     """Medians (the figures to quote), spread and rates of :func:`time_calls` timings."""
     wall_ms, cpu_ms = 1e3 * np.asarray(seconds)
     median, cpu_median = float(np.median(wall_ms)), float(np.median(cpu_ms))
-    return {"n": int(wall_ms.size), "median_ms": median, "p10_ms": float(np.percentile(wall_ms, 10)),
-            "p90_ms": float(np.percentile(wall_ms, 90)), "min_ms": float(wall_ms.min()),
-            "per_s": 1e3 / median if median > 0 else float("inf"),
-            "cpu_median_ms": cpu_median, "cpu_per_s": 1e3 / cpu_median if cpu_median > 0 else float("inf")}
+    return {
+        "n": int(wall_ms.size),
+        "median_ms": median,
+        "p10_ms": float(np.percentile(wall_ms, 10)),
+        "p90_ms": float(np.percentile(wall_ms, 90)),
+        "min_ms": float(wall_ms.min()),
+        "per_s": 1e3 / median if median > 0 else float("inf"),
+        "cpu_median_ms": cpu_median,
+        "cpu_per_s": 1e3 / cpu_median if cpu_median > 0 else float("inf"),
+    }
 
 
 def print_table(rows: Sequence[dict], columns: Sequence[tuple[str, str, str]]) -> None:
@@ -101,8 +122,7 @@ def print_table(rows: Sequence[dict], columns: Sequence[tuple[str, str, str]]) -
     cells += [[format(row[key], spec) for key, _, spec in columns] for row in rows]
     widths = [max(len(line[i]) for line in cells) for i in range(len(columns))]
     for line in cells:  # first column left-aligned, the others right-aligned
-        print("  ".join(cell.ljust(w) if i == 0 else cell.rjust(w)
-                        for i, (cell, w) in enumerate(zip(line, widths))))
+        print("  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(line, widths))))
 
 
 def machine_info() -> dict:
@@ -113,10 +133,16 @@ def machine_info() -> dict:
             cpu = next((line.split(":", 1)[1].strip() for line in handle if line.startswith("model name")), cpu)
     except OSError:
         pass
-    return {"depthpose": __version__, "python": platform.python_version(), "numpy": np.__version__,
-            "numba": numba.__version__, "cpu": cpu, "cpu_count": os.cpu_count(),
-            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    return {
+        "depthpose": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
 
 
 def write_report(out_dir: Path, name: str, results: dict) -> Path:
@@ -124,8 +150,7 @@ def write_report(out_dir: Path, name: str, results: dict) -> Path:
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / f"{name}.json"
-        path.write_text(json.dumps({"benchmark": name, "machine": machine_info(), "results": results},
-                                   indent=2) + "\n")
+        path.write_text(json.dumps({"benchmark": name, "machine": machine_info(), "results": results}, indent=2) + "\n")
     except OSError as exc:
         raise CommandError(f"cannot write the report in {out_dir}: {exc.strerror or exc}") from None
     return path
@@ -145,8 +170,15 @@ def turning_meshes(vertices: np.ndarray, *, n: int = 16, max_angle_deg: float = 
     return [(vertices - centre) @ rotvec_to_matrix(np.array([0.0, a, 0.0])).T + centre for a in angles]
 
 
-def bench_render(meshes: Sequence[np.ndarray], faces: np.ndarray, *, presets: Sequence[str],
-                 frames: int, scene: Scene = Scene(), seed: int = 0) -> list[dict]:
+def bench_render(
+    meshes: Sequence[np.ndarray],
+    faces: np.ndarray,
+    *,
+    presets: Sequence[str],
+    frames: int,
+    scene: Scene = Scene(),
+    seed: int = 0,
+) -> list[dict]:
     """Frames per second of the simulator, per camera preset.
 
     Three stages are timed separately over ``frames`` frames each (median quoted):
@@ -176,31 +208,36 @@ def bench_render(meshes: Sequence[np.ndarray], faces: np.ndarray, *, presets: Se
     list of dict, one per preset: name, size, actor pixels, and per stage the
     :func:`timing_summary`.
     """
-    rows = []
-    for name in presets:
-        camera = camera_preset(name)
-        sensor = sensor_preset(name)
-        rng = np.random.default_rng(seed)
-        buffer = np.empty(camera.shape, dtype=np.float32)
-        scene.background_depth(camera)  # cached before timing, as in a simulation run
+    return [_simulation_row(name, meshes, faces, frames, scene, seed) for name in presets]
 
-        def rasterise(k):
-            return render_depth(meshes[k % len(meshes)], faces, camera, out=buffer)
 
-        def frame(k):
-            depth = render_depth(meshes[k % len(meshes)], faces, camera, out=buffer)
-            return sensor.apply(scene.compose(depth, camera, out=depth), rng)
+def _simulation_row(name: str, meshes, faces, frames: int, scene, seed: int) -> dict:
+    """:func:`simulation_timings` for one camera preset."""
+    camera = camera_preset(name)
+    sensor = sensor_preset(name)
+    rng = np.random.default_rng(seed)
+    buffer = np.empty(camera.shape, dtype=np.float32)
+    scene.background_depth(camera)  # cached before timing, as in a simulation run
 
-        composed = scene.compose(rasterise(0).copy(), camera)
-        rows.append({
-            "preset": name, "width": camera.width, "height": camera.height,
-            "vertices": int(len(meshes[0])), "faces": int(len(faces)),
-            "actor_pixels": int(np.isfinite(rasterise(0)).sum()),
-            "rasterise": timing_summary(time_calls(rasterise, frames)),
-            "sensor": timing_summary(time_calls(lambda k: sensor.apply(composed, rng), frames)),
-            "frame": timing_summary(time_calls(frame, frames)),
-        })
-    return rows
+    def rasterise(k):
+        return render_depth(meshes[k % len(meshes)], faces, camera, out=buffer)
+
+    def frame(k):
+        depth = render_depth(meshes[k % len(meshes)], faces, camera, out=buffer)
+        return sensor.apply(scene.compose(depth, camera, out=depth), rng)
+
+    composed = scene.compose(rasterise(0).copy(), camera)
+    return {
+        "preset": name,
+        "width": camera.width,
+        "height": camera.height,
+        "vertices": int(len(meshes[0])),
+        "faces": int(len(faces)),
+        "actor_pixels": int(np.isfinite(rasterise(0)).sum()),
+        "rasterise": timing_summary(time_calls(rasterise, frames)),
+        "sensor": timing_summary(time_calls(lambda k: sensor.apply(composed, rng), frames)),
+        "frame": timing_summary(time_calls(frame, frames)),
+    }
 
 
 def _posed_body(args: argparse.Namespace) -> tuple[list[np.ndarray], np.ndarray, dict]:
@@ -213,31 +250,43 @@ def _posed_body(args: argparse.Namespace) -> tuple[list[np.ndarray], np.ndarray,
         raise CommandError(f"{exc} (use --stand-in to benchmark without the data)") from None
     root, rotations = place_motion(motion, actor, Scene(), Placement(distance_m=args.distance))
     meshes = [actor.skin(r, rot) for r, rot in zip(root, rotations)]
-    skin = timing_summary(time_calls(lambda k: actor.skin(root[k % len(root)], rotations[k % len(root)]),
-                                     args.frames))
+    skin = timing_summary(time_calls(lambda k: actor.skin(root[k % len(root)], rotations[k % len(root)]), args.frames))
     return meshes, actor.triangles, skin
 
 
 def _register_render(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "render", help="simulator speed: rasteriser, sensor model and whole frame, per camera",
+        "render",
+        help="simulator speed: rasteriser, sensor model and whole frame, per camera",
         description="Frames per second of the depth simulator per camera preset (median over "
-                    "--frames frames, one core): the rasteriser alone, the sensor model alone, "
-                    "and the whole frame (actor mesh + scene + sensor). The actor is the body model "
-                    "posed by a motion clip (skinning is timed on its own), or with --stand-in a "
-                    "closed mesh of body size (1,554 vertices, 3,080 triangles) turning by up to "
-                    "30 degrees.")
+        "--frames frames, one core): the rasteriser alone, the sensor model alone, "
+        "and the whole frame (actor mesh + scene + sensor). The actor is the body model "
+        "posed by a motion clip (skinning is timed on its own), or with --stand-in a "
+        "closed mesh of body size (1,554 vertices, 3,080 triangles) turning by up to "
+        "30 degrees.",
+    )
     parser.add_argument("--frames", metavar="N", type=int, default=300, help="timed frames per stage (default 300)")
-    parser.add_argument("--presets", metavar="NAME", nargs="+", default=list(CAMERA_PRESETS),
-                        choices=list(CAMERA_PRESETS), help="camera presets (default: all)")
-    parser.add_argument("--distance", metavar="M", type=float, default=2.5,
-                        help="actor distance from the camera, metres (default 2.5)")
-    parser.add_argument("--actor", default="male1591", choices=ACTOR_MESHES,
-                        help="body mesh (default male1591; base: the MakeHuman base mesh)")
-    parser.add_argument("--motion", default="02_05", metavar="CLIP",
-                        help="clip that poses the actor (default 02_05)")
-    parser.add_argument("--stand-in", action="store_true",
-                        help="render the stand-in mesh instead of the body model (needs no data)")
+    parser.add_argument(
+        "--presets",
+        metavar="NAME",
+        nargs="+",
+        default=list(CAMERA_PRESETS),
+        choices=list(CAMERA_PRESETS),
+        help="camera presets (default: all)",
+    )
+    parser.add_argument(
+        "--distance", metavar="M", type=float, default=2.5, help="actor distance from the camera, metres (default 2.5)"
+    )
+    parser.add_argument(
+        "--actor",
+        default="male1591",
+        choices=ACTOR_MESHES,
+        help="body mesh (default male1591; base: the MakeHuman base mesh)",
+    )
+    parser.add_argument("--motion", default="02_05", metavar="CLIP", help="clip that poses the actor (default 02_05)")
+    parser.add_argument(
+        "--stand-in", action="store_true", help="render the stand-in mesh instead of the body model (needs no data)"
+    )
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run_render)
@@ -247,8 +296,9 @@ def run_render(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise CommandError(f"--frames must be at least 1, got {args.frames}")
     if not 0.5 <= args.distance < Scene().wall_z:
-        raise CommandError(f"--distance must be in [0.5, {Scene().wall_z}) m (in front of the wall), "
-                           f"got {args.distance}")
+        raise CommandError(
+            f"--distance must be in [0.5, {Scene().wall_z}) m (in front of the wall), got {args.distance}"
+        )
     skin_timing = None
     if args.stand_in:
         vertices, faces = stand_in_body(distance_m=args.distance)
@@ -257,20 +307,50 @@ def run_render(args: argparse.Namespace) -> int:
         meshes, faces, skin_timing = _posed_body(args)
         mesh_name = f"{args.actor} posed by {args.motion}"
     rows = bench_render(meshes, faces, presets=args.presets, frames=args.frames)
-    flat = [{"preset": r["preset"], "size": f"{r['width']}x{r['height']}", "pixels": r["actor_pixels"],
-             **{f"{stage}_{key}": r[stage][key] for stage in ("rasterise", "sensor", "frame")
-                for key in ("median_ms", "per_s", "cpu_median_ms", "cpu_per_s")}} for r in rows]
-    print(f"bench render: {rows[0]['vertices']} vertices, {rows[0]['faces']} triangles at "
-          f"{args.distance:g} m, median of {args.frames} frames per stage; CPU = process time "
-          f"(one core), wall = elapsed, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print_table(flat, [("preset", "preset", "s"), ("size", "size", "s"), ("pixels", "actor px", "d"),
-                       ("rasterise_cpu_median_ms", "raster CPU ms", ".3f"),
-                       ("sensor_cpu_median_ms", "sensor CPU ms", ".3f"),
-                       ("frame_cpu_median_ms", "frame CPU ms", ".3f"), ("frame_cpu_per_s", "frames/s CPU", ".0f"),
-                       ("frame_median_ms", "frame wall ms", ".3f"), ("frame_per_s", "frames/s wall", ".0f")])
+    flat = [
+        {
+            "preset": r["preset"],
+            "size": f"{r['width']}x{r['height']}",
+            "pixels": r["actor_pixels"],
+            **{
+                f"{stage}_{key}": r[stage][key]
+                for stage in ("rasterise", "sensor", "frame")
+                for key in ("median_ms", "per_s", "cpu_median_ms", "cpu_per_s")
+            },
+        }
+        for r in rows
+    ]
+    print(
+        f"bench render: {rows[0]['vertices']} vertices, {rows[0]['faces']} triangles at "
+        f"{args.distance:g} m, median of {args.frames} frames per stage; CPU = process time "
+        f"(one core), wall = elapsed, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
+    print_table(
+        flat,
+        [
+            ("preset", "preset", "s"),
+            ("size", "size", "s"),
+            ("pixels", "actor px", "d"),
+            ("rasterise_cpu_median_ms", "raster CPU ms", ".3f"),
+            ("sensor_cpu_median_ms", "sensor CPU ms", ".3f"),
+            ("frame_cpu_median_ms", "frame CPU ms", ".3f"),
+            ("frame_cpu_per_s", "frames/s CPU", ".0f"),
+            ("frame_median_ms", "frame wall ms", ".3f"),
+            ("frame_per_s", "frames/s wall", ".0f"),
+        ],
+    )
     if skin_timing is not None:
         print(f"skinning ({len(meshes[0])} vertices): median {skin_timing['cpu_median_ms']:.3f} ms CPU")
-    path = write_report(args.out, "render", {"distance_m": args.distance, "frames": args.frames,
-                                             "mesh": mesh_name, "skinning": skin_timing, "presets": rows})
+    path = write_report(
+        args.out,
+        "render",
+        {
+            "distance_m": args.distance,
+            "frames": args.frames,
+            "mesh": mesh_name,
+            "skinning": skin_timing,
+            "presets": rows,
+        },
+    )
     print(f"wrote {path}")
     return 0

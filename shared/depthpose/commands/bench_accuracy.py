@@ -18,26 +18,39 @@ from depthpose.commands.bench import add_output_option, machine_info, print_tabl
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "accuracy", help="tracking accuracy on the evaluation suite, per mode (paper Sect. 4)",
+        "accuracy",
+        help="tracking accuracy on the evaluation suite, per mode (paper Sect. 4)",
         description="Simulate the evaluation suite (held-out CMU clips: walks, punches, swordplay, jumps, "
-                    "turns, every camera preset, heavy noise, injected losses; by default on bodies other "
-                    "than the tracking model's: the MakeHuman base mesh, female1605 and proxy741 at "
-                    "1.55-1.95 m with other proportions; see depthpose.bench.suite) and track every sequence "
-                    "in the modes hybrid, local and db. Writes results.json, results.md (per sequence, per "
-                    "actor and overall, other bodies and the model's own body apart: mean and per-joint "
-                    "error, share within 10 cm, worst frame, voting split; the feature check of the "
-                    "geodesic extrema; recovery after a loss) and PNG figures into --out.")
-    parser.add_argument("--quick", action="store_true",
-                        help="the quick suite (every kind of sequence, at most 2 s each; well under 3 minutes) "
-                             "instead of the full one (about 4,800 frames)")
-    parser.add_argument("--actors", default="other", choices=suite.ACTOR_SETS,
-                        help="other: the suite on bodies other than the tracking model's (default); own: the "
-                             "own-body set, the suite as it was up to 2026-12-17 (33 sequences on the model's own "
-                             "body, 8 on other meshes and scales), to compare with figures measured before; "
-                             "all: both (twice the time)")
-    parser.add_argument("--db", type=Path, metavar="DB",
-                        help="pose database (default: the default database, built on first use from the "
-                             "clips outside the evaluation split)")
+        "turns, every camera preset, heavy noise, injected losses; by default on bodies other "
+        "than the tracking model's: the MakeHuman base mesh, female1605 and proxy741 at "
+        "1.55-1.95 m with other proportions; see depthpose.bench.suite) and track every sequence "
+        "in the modes hybrid, local and db. Writes results.json, results.md (per sequence, per "
+        "actor and overall, other bodies and the model's own body apart: mean and per-joint "
+        "error, share within 10 cm, worst frame, voting split; the feature check of the "
+        "geodesic extrema; recovery after a loss) and PNG figures into --out.",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="the quick suite (every kind of sequence, at most 2 s each; well under 3 minutes) "
+        "instead of the full one (about 4,800 frames)",
+    )
+    parser.add_argument(
+        "--actors",
+        default="other",
+        choices=suite.ACTOR_SETS,
+        help="other: the suite on bodies other than the tracking model's (default); own: the "
+        "own-body set, the suite as it was up to 2026-12-17 (33 sequences on the model's own "
+        "body, 8 on other meshes and scales), to compare with figures measured before; "
+        "all: both (twice the time)",
+    )
+    parser.add_argument(
+        "--db",
+        type=Path,
+        metavar="DB",
+        help="pose database (default: the default database, built on first use from the "
+        "clips outside the evaluation split)",
+    )
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)
@@ -56,13 +69,18 @@ def load_tracking_setup(args: argparse.Namespace):
         body = load_body_model(data)
         if args.db is not None:
             return body, dbm.PoseDatabase.load(args.db)
-        with tqdm(desc="pose database: load clips", unit="clip", disable=None, leave=False) as load_bar, \
-                tqdm(desc="pose database: sample poses", unit="pose", disable=None, leave=False) as sample_bar:
+        with (
+            tqdm(desc="pose database: load clips", unit="clip", disable=None, leave=False) as load_bar,
+            tqdm(desc="pose database: sample poses", unit="pose", disable=None, leave=False) as sample_bar,
+        ):
             database = database_build.load_or_build_default_database(
-                body, data_dir=data, load_progress=lambda name, n: load_bar.update(),
-                sample_progress=lambda n, d: sample_bar.update(n - sample_bar.n))
+                body,
+                data_dir=data,
+                load_progress=lambda name, n: load_bar.update(),
+                sample_progress=lambda n, d: sample_bar.update(n - sample_bar.n),
+            )
         return body, database
-    except (FileNotFoundError, ValueError) as exc:       # DatabaseFormatError is a ValueError
+    except (FileNotFoundError, ValueError) as exc:  # DatabaseFormatError is a ValueError
         raise CommandError(str(exc)) from None
 
 
@@ -80,35 +98,55 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
     with tqdm(total=accuracy.frames_to_run(specs), desc="bench accuracy", unit="frame", disable=None) as bar:
+
         def progress(frames: int, label: str) -> None:
             bar.set_postfix_str(label, refresh=False)
             bar.update(frames)
-        runs = accuracy.run_suite(specs, body=body, database=database, data_dir=getattr(args, "data", None),
-                                  progress=progress)
+
+        runs = accuracy.run_suite(
+            specs, body=body, database=database, data_dir=getattr(args, "data", None), progress=progress
+        )
     results = accuracy.summarise(runs, suite_name=name, database=database)
     machine = machine_info()
-    command = ("depthpose bench accuracy" + (" --quick" if args.quick else "")
-               + ("" if args.actors == "other" else f" --actors {args.actors}") + f" --out {args.out}"
-               + (f" --db {args.db}" if args.db else ""))
+    command = (
+        "depthpose bench accuracy"
+        + (" --quick" if args.quick else "")
+        + ("" if args.actors == "other" else f" --actors {args.actors}")
+        + f" --out {args.out}"
+        + (f" --db {args.db}" if args.db else "")
+    )
     elapsed = time.perf_counter() - t0
-    header = (f"`{command}`, {machine['date']}, {elapsed / 60:.1f} min; {machine['cpu']} "
-              f"({machine['cpu_count']} cores, load average {machine['load_average'][0]:.1f}), "
-              f"depthpose {machine['depthpose']}, numpy {machine['numpy']}, numba {machine['numba']}.")
+    header = (
+        f"`{command}`, {machine['date']}, {elapsed / 60:.1f} min; {machine['cpu']} "
+        f"({machine['cpu_count']} cores, load average {machine['load_average'][0]:.1f}), "
+        f"depthpose {machine['depthpose']}, numpy {machine['numpy']}, numba {machine['numba']}."
+    )
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "results.json").write_text(json.dumps(
-            {"benchmark": "accuracy", "command": command, "seconds": round(elapsed, 1), "machine": machine,
-             "results": results}, indent=1, allow_nan=False) + "\n")
+        (args.out / "results.json").write_text(
+            json.dumps(
+                {
+                    "benchmark": "accuracy",
+                    "command": command,
+                    "seconds": round(elapsed, 1),
+                    "machine": machine,
+                    "results": results,
+                },
+                indent=1,
+                allow_nan=False,
+            )
+            + "\n"
+        )
         (args.out / "results.md").write_text(accuracy.markdown(results, header=header))
         figures = [plots.sequence_bars(results, args.out / "fig5_sequences.png")]
         if results["hardest_sequence"] is not None:
-            figures.append(plots.error_over_time(results, results["hardest_sequence"],
-                                                 args.out / "error_over_time.png"))
+            figures.append(
+                plots.error_over_time(results, results["hardest_sequence"], args.out / "error_over_time.png")
+            )
     except OSError as exc:
         raise CommandError(f"cannot write the results in {args.out}: {exc.strerror or exc}") from None
     _print_summary(results)
-    print(f"{elapsed:.0f} s; wrote {args.out / 'results.json'}, results.md, "
-          + ", ".join(p.name for p in figures))
+    print(f"{elapsed:.0f} s; wrote {args.out / 'results.json'}, results.md, " + ", ".join(p.name for p in figures))
     return 0
 
 
@@ -121,13 +159,28 @@ def _print_summary(results: dict) -> None:
         rows = []
         for mode in results["modes"]:
             m = overall["modes"][mode]
-            rows.append({"mode": mode, "mean": m["mean_mm"] or float("nan"),
-                         "within": 100 * (m["within_share"] or 0.0), "local": 100 * m["voting"].get("local", 0.0),
-                         "database": 100 * m["voting"].get("database", 0.0)})
+            rows.append(
+                {
+                    "mode": mode,
+                    "mean": m["mean_mm"] or float("nan"),
+                    "within": 100 * (m["within_share"] or 0.0),
+                    "local": 100 * m["voting"].get("local", 0.0),
+                    "database": 100 * m["voting"].get("database", 0.0),
+                }
+            )
         fc = overall["feature_check"]
-        print(f"{results['suite']} suite, {BODY_SHORT[kind]}: {len(overall['sequences'])} sequences without a loss, "
-              f"{overall['frames']} frames (feature check: all five extrema on the end effectors in "
-              f"{100 * (fc['all_five_share'] or 0):.0f}% of {fc['frames']} frames)")
-        print_table(rows, [("mode", "mode", "s"), ("mean", "mean error (mm)", ".1f"),
-                           ("within", "within 10 cm (%)", ".1f"), ("local", "won by local (%)", ".0f"),
-                           ("database", "won by database (%)", ".0f")])
+        print(
+            f"{results['suite']} suite, {BODY_SHORT[kind]}: {len(overall['sequences'])} sequences without a loss, "
+            f"{overall['frames']} frames (feature check: all five extrema on the end effectors in "
+            f"{100 * (fc['all_five_share'] or 0):.0f}% of {fc['frames']} frames)"
+        )
+        print_table(
+            rows,
+            [
+                ("mode", "mode", "s"),
+                ("mean", "mean error (mm)", ".1f"),
+                ("within", "within 10 cm (%)", ".1f"),
+                ("local", "won by local (%)", ".0f"),
+                ("database", "won by database (%)", ".0f"),
+            ],
+        )

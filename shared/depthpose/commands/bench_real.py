@@ -19,20 +19,26 @@ from depthpose.tracker.tracker import MODES
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "real", help="tracking on real Kinect v1 depth against the Kinect SDK's skeleton (UTD-MHAD)",
+        "real",
+        help="tracking on real Kinect v1 depth against the Kinect SDK's skeleton (UTD-MHAD)",
         description="Track every UTD-MHAD sequence of the data directory (real Kinect v1 depth, 320x240) in "
-                    "the modes hybrid, local and db and compare with the Kinect SDK's skeleton that came with "
-                    "it (a peer tracker's output, not ground truth): per action, per joint and overall the mean "
-                    "distance, raw and with a per-joint constant offset removed (estimated in the torso's frame "
-                    "on the other subject's sequences), the share within 10 cm, frames per second; and the 12 "
-                    "Skeltrack frames (joints on the person, extrema near head and hands, a figure of each "
-                    "fit). Writes results.json, results.md, real_bars.png and skeltrack.png into --out.")
-    parser.add_argument("--quick", action="store_true",
-                        help="six actions of both subjects, trial 1 (12 sequences, under a minute)")
+        "the modes hybrid, local and db and compare with the Kinect SDK's skeleton that came with "
+        "it (a peer tracker's output, not ground truth): per action, per joint and overall the mean "
+        "distance, raw and with a per-joint constant offset removed (estimated in the torso's frame "
+        "on the other subject's sequences), the share within 10 cm, frames per second; and the 12 "
+        "Skeltrack frames (joints on the person, extrema near head and hands, a figure of each "
+        "fit). Writes results.json, results.md, real_bars.png and skeltrack.png into --out.",
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="six actions of both subjects, trial 1 (12 sequences, under a minute)"
+    )
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated modes (default: all three)")
-    parser.add_argument("--measure-offsets", action="store_true",
-                        help="also print the Kinect SDK joints' definitional offsets measured on subject 1 "
-                             "(hybrid mode; the table of depthpose.body.kinect)")
+    parser.add_argument(
+        "--measure-offsets",
+        action="store_true",
+        help="also print the Kinect SDK joints' definitional offsets measured on subject 1 "
+        "(hybrid mode; the table of depthpose.body.kinect)",
+    )
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
     add_output_option(parser)
@@ -61,9 +67,12 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     total = sum(len(utd_mhad.read_sequence(s)) for s in sequences) * len(modes)
     with tqdm(total=total, desc="bench real", unit="frame", disable=None) as bar:
+
+        def advance(frames: int, label: str) -> None:
+            bar.update(frames)
+
         try:
-            runs = real.run_utd(sequences, body=body, database=database, modes=modes,
-                                progress=lambda n, label: bar.update(n))
+            runs = real.run_utd(sequences, body=body, database=database, modes=modes, progress=advance)
         except RecordingError as exc:
             raise CommandError(str(exc)) from None
     results = real.summarise(runs)
@@ -79,28 +88,46 @@ def run(args: argparse.Namespace) -> int:
     skeltrack_dir = data / "skeltrack-kinect"
     if skeltrack_dir.is_dir():
         recording = read_skeltrack(skeltrack_dir)
-        skeltrack = real.run_skeltrack(recording, body=body, database=database,
-                                       params=real.skeltrack_params(recording))
+        skeltrack = real.run_skeltrack(recording, body=body, database=database, params=real.skeltrack_params(recording))
     elapsed = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
-    document = {"benchmark": "real", "variant": "quick" if args.quick else "full", "machine": machine_info(),
-                "seconds": round(elapsed, 1), "utd_mhad": results,
-                "skeltrack": None if skeltrack is None else {k: v for k, v in skeltrack.items() if k != "estimates"}}
+    machine = machine_info()
+    skeltrack_summary = None if skeltrack is None else {k: v for k, v in skeltrack.items() if k != "estimates"}
+    document = {
+        "benchmark": "real",
+        "variant": "quick" if args.quick else "full",
+        "machine": machine,
+        "seconds": round(elapsed, 1),
+        "utd_mhad": results,
+        "skeltrack": skeltrack_summary,
+    }
     (args.out / "results.json").write_text(json.dumps(document, indent=1, allow_nan=False))
-    header = (f"# depthpose bench real{' --quick' if args.quick else ''}\n\n"
-              f"{time.strftime('%Y-%m-%d')}, {document['machine']['cpu']}, {elapsed:.0f} s\n")
-    (args.out / "results.md").write_text(real.markdown(results, document["skeltrack"], header=header))
+    header = (
+        f"# depthpose bench real{' --quick' if args.quick else ''}\n\n"
+        f"{time.strftime('%Y-%m-%d')}, {machine['cpu']}, {elapsed:.0f} s\n"
+    )
+    (args.out / "results.md").write_text(real.markdown(results, skeltrack_summary, header=header))
     plots.real_bars(results, args.out / "real_bars.png")
     written = ["results.json", "results.md", "real_bars.png"]
     if skeltrack is not None:
         real.skeltrack_sheet(recording, skeltrack, args.out / "skeltrack.png")
         written.append("skeltrack.png")
     rows = [{"mode": m, **results["by_mode"][m]["overall"]} for m in modes]
-    print_table(rows, [("mode", "mode", "s"), ("raw_mm", "raw (mm)", ".1f"), ("corrected_mm", "corrected (mm)", ".1f"),
-                       ("hands_raw_mm", "hands+wrists raw (mm)", ".1f"), ("within_share", "within 10 cm", ".1%"),
-                       ("median_ms_per_frame", "ms/frame", ".2f")])
+    print_table(
+        rows,
+        [
+            ("mode", "mode", "s"),
+            ("raw_mm", "raw (mm)", ".1f"),
+            ("corrected_mm", "corrected (mm)", ".1f"),
+            ("hands_raw_mm", "hands+wrists raw (mm)", ".1f"),
+            ("within_share", "within 10 cm", ".1%"),
+            ("median_ms_per_frame", "ms/frame", ".2f"),
+        ],
+    )
     if skeltrack is not None:
-        print(f"Skeltrack: {skeltrack['frames_all_on_person']} of {skeltrack['n_frames']} frames with "
-              f"{', '.join(skeltrack['joints_checked'])} on the person")
+        print(
+            f"Skeltrack: {skeltrack['frames_all_on_person']} of {skeltrack['n_frames']} frames with "
+            f"{', '.join(skeltrack['joints_checked'])} on the person"
+        )
     print(f"{elapsed:.0f} s; wrote {args.out}/{', '.join(written)}")
     return 0

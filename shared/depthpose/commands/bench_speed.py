@@ -26,18 +26,24 @@ DEFAULT_FRAMES = 300
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "speed", help="tracker time per stage at 176x144, 88x72 and 320x240 (paper Table 1, Fig. 3)",
+        "speed",
+        help="tracker time per stage at 176x144, 88x72 and 320x240 (paper Table 1, Fig. 3)",
         description="Time the hybrid tracker per stage (median and p95 over --frames frames, one thread) at "
-                    "176x144 (SR4000), half resolution 88x72 (the SR4000 frames downsampled 2x2 by the "
-                    "preparation) and 320x240 (Kinect half), beside the paper's Table 1; and the geodesic "
-                    "extrema's nodes visited and time per pass: the incremental Dijkstra, a restarting one "
-                    "and scipy's csgraph Dijkstra per pass (the paper's Fig. 3). Writes speed.json, speed.md "
-                    "and PNG figures into --out.")
-    parser.add_argument("--frames", type=positive_int, default=DEFAULT_FRAMES, metavar="N",
-                        help=f"timed frames per resolution (default {DEFAULT_FRAMES}; at most 454, the "
-                             "length of the clip after the warm-up)")
-    parser.add_argument("--db", type=Path, metavar="DB",
-                        help="pose database (default: the default database)")
+        "176x144 (SR4000), half resolution 88x72 (the SR4000 frames downsampled 2x2 by the "
+        "preparation) and 320x240 (Kinect half), beside the paper's Table 1; and the geodesic "
+        "extrema's nodes visited and time per pass: the incremental Dijkstra, a restarting one "
+        "and scipy's csgraph Dijkstra per pass (the paper's Fig. 3). Writes speed.json, speed.md "
+        "and PNG figures into --out.",
+    )
+    parser.add_argument(
+        "--frames",
+        type=positive_int,
+        default=DEFAULT_FRAMES,
+        metavar="N",
+        help=f"timed frames per resolution (default {DEFAULT_FRAMES}; at most 454, the "
+        "length of the clip after the warm-up)",
+    )
+    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)
@@ -66,11 +72,14 @@ def run(args: argparse.Namespace) -> int:
     from depthpose.bench import speed
 
     if args.frames > speed.SPEED_CLIP_FRAMES - speed.WARMUP_FRAMES:
-        raise CommandError(f"--frames must be at most {speed.SPEED_CLIP_FRAMES - speed.WARMUP_FRAMES} "
-                           f"(the clip {speed.SPEED_CLIP} has {speed.SPEED_CLIP_FRAMES} frames), got {args.frames}")
+        raise CommandError(
+            f"--frames must be at most {speed.SPEED_CLIP_FRAMES - speed.WARMUP_FRAMES} "
+            f"(the clip {speed.SPEED_CLIP} has {speed.SPEED_CLIP_FRAMES} frames), got {args.frames}"
+        )
     if not _one_core():
-        print("bench speed: running in a child process with " + " ".join(f"{k}=1" for k in speed.ONE_CORE_ENV),
-              flush=True)
+        print(
+            "bench speed: running in a child process with " + " ".join(f"{k}=1" for k in speed.ONE_CORE_ENV), flush=True
+        )
         return _run_in_child(args)
     from tqdm import tqdm
 
@@ -79,42 +88,79 @@ def run(args: argparse.Namespace) -> int:
     body, database = load_tracking_setup(args)
     t0 = time.perf_counter()
     with tqdm(total=speed.progress_total(args.frames), desc="bench speed", unit="frame", disable=None) as bar:
+
         def progress(frames: int, label: str) -> None:
             bar.set_postfix_str(label, refresh=False)
             bar.update(frames)
+
         try:
-            results = speed.run_speed(body=body, database=database, frames=args.frames,
-                                      data_dir=getattr(args, "data", None), progress=progress)
+            results = speed.run_speed(
+                body=body,
+                database=database,
+                frames=args.frames,
+                data_dir=getattr(args, "data", None),
+                progress=progress,
+            )
         except ValueError as exc:
             raise CommandError(str(exc)) from None
     elapsed = time.perf_counter() - t0
     machine = machine_info()
-    command = f"depthpose bench speed --frames {args.frames} --out {args.out}" + (
-        f" --db {args.db}" if args.db else "")
-    header = (f"`{command}`, {machine['date']}; {machine['cpu']} ({machine['cpu_count']} cores, load average "
-              f"{machine['load_average'][0]:.1f} after the run), Python {machine['python']}, numpy "
-              f"{machine['numpy']}, numba {machine['numba']}; " + ", ".join(f"{k}=1" for k in speed.ONE_CORE_ENV)
-              + ".")
+    command = f"depthpose bench speed --frames {args.frames} --out {args.out}" + (f" --db {args.db}" if args.db else "")
+    header = (
+        f"`{command}`, {machine['date']}; {machine['cpu']} ({machine['cpu_count']} cores, load average "
+        f"{machine['load_average'][0]:.1f} after the run), Python {machine['python']}, numpy "
+        f"{machine['numpy']}, numba {machine['numba']}; " + ", ".join(f"{k}=1" for k in speed.ONE_CORE_ENV) + "."
+    )
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "speed.json").write_text(json.dumps(
-            {"benchmark": "speed", "command": command, "seconds": round(elapsed, 1), "machine": machine,
-             "environment": {k: os.environ.get(k) for k in speed.ONE_CORE_ENV}, "results": results},
-            indent=1, allow_nan=False) + "\n")
+        (args.out / "speed.json").write_text(
+            json.dumps(
+                {
+                    "benchmark": "speed",
+                    "command": command,
+                    "seconds": round(elapsed, 1),
+                    "machine": machine,
+                    "environment": {k: os.environ.get(k) for k in speed.ONE_CORE_ENV},
+                    "results": results,
+                },
+                indent=1,
+                allow_nan=False,
+            )
+            + "\n"
+        )
         (args.out / "speed.md").write_text(speed.markdown(results, header=header))
-        figures = [plots.stage_bars(results, args.out / "table1_stages.png"),
-                   plots.extrema_passes(results, args.out / "fig3_extrema.png")]
+        figures = [
+            plots.stage_bars(results, args.out / "table1_stages.png"),
+            plots.extrema_passes(results, args.out / "fig3_extrema.png"),
+        ]
     except OSError as exc:
         raise CommandError(f"cannot write the results in {args.out}: {exc.strerror or exc}") from None
     rows = []
     for r in results["resolutions"]:
-        rows.append({"res": r["label"], **{k: r["stages"][k]["median_ms"] for k in ("total",) + speed.STAGES},
-                     "p95": r["stages"]["total"]["p95_ms"], "cpu": r["cpu_total"]["median_ms"]})
+        rows.append(
+            {
+                "res": r["label"],
+                **{k: r["stages"][k]["median_ms"] for k in ("total",) + speed.STAGES},
+                "p95": r["stages"]["total"]["p95_ms"],
+                "cpu": r["cpu_total"]["median_ms"],
+            }
+        )
         if r["paper"]:
             rows.append({"res": "  paper", **r["paper"], "p95": float("nan"), "cpu": float("nan")})
     print(f"bench speed: median ms per frame over {args.frames} frames, one thread")
-    print_table(rows, [("res", "resolution", "s"), ("total", "total", ".1f"), ("p95", "total p95", ".1f"),
-                       ("cpu", "CPU", ".1f"), ("prep", "prep", ".2f"), ("local_opt", "local opt", ".2f"),
-                       ("extrema", "extrema", ".2f"), ("lookup", "lookup", ".2f"), ("voting", "voting", ".2f")])
+    print_table(
+        rows,
+        [
+            ("res", "resolution", "s"),
+            ("total", "total", ".1f"),
+            ("p95", "total p95", ".1f"),
+            ("cpu", "CPU", ".1f"),
+            ("prep", "prep", ".2f"),
+            ("local_opt", "local opt", ".2f"),
+            ("extrema", "extrema", ".2f"),
+            ("lookup", "lookup", ".2f"),
+            ("voting", "voting", ".2f"),
+        ],
+    )
     print(f"{elapsed:.0f} s; wrote {args.out / 'speed.json'}, speed.md, " + ", ".join(p.name for p in figures))
     return 0

@@ -29,8 +29,8 @@ import numpy as np
 from depthpose._jit import njit
 from depthpose.tracker.silhouette import silhouette_target
 
-_EPS = 1e-12              # as depthpose.geometry: guards the division by the angle
-_SMALL_SIN = 1e-6         # as depthpose.geometry.matrix_to_rotvec: sin(angle) below this is 0 or pi
+_EPS = 1e-12  # as depthpose.geometry: guards the division by the angle
+_SMALL_SIN = 1e-6  # as depthpose.geometry.matrix_to_rotvec: sin(angle) below this is 0 or pi
 _MIN_CORRESPONDENCES = 6  # fewer model -> cloud pairs: the step is not attempted
 #: Points nearer the camera plane than this (metres) are not projected: they spill (the
 #: index scans them for every query), and a query sphere reaching this near searches the
@@ -49,7 +49,7 @@ def _rotvec_to_matrix(rv, out):
     scale = max(theta, _EPS)
     kx, ky, kz = rv[0] / scale, rv[1] / scale, rv[2] / scale
     s, c = np.sin(theta), 1.0 - np.cos(theta)
-    kk = kx * kx + ky * ky + kz * kz           # K @ K = k k^T - |k|^2 I
+    kk = kx * kx + ky * ky + kz * kz  # K @ K = k k^T - |k|^2 I
     out[0, 0] = 1.0 + c * (kx * kx - kk)
     out[0, 1] = -s * kz + c * kx * ky
     out[0, 2] = s * ky + c * kx * kz
@@ -98,16 +98,31 @@ def _forward_kinematics(parents, offsets, root, rotations):
         p = parents[c]
         for a in range(3):
             for b in range(3):
-                glob[c, a, b] = (glob[p, a, 0] * rotations[c, 0, b] + glob[p, a, 1] * rotations[c, 1, b]
-                                 + glob[p, a, 2] * rotations[c, 2, b])
-            positions[c, a] = positions[p, a] + (glob[c, a, 0] * offsets[c, 0] + glob[c, a, 1] * offsets[c, 1]
-                                                 + glob[c, a, 2] * offsets[c, 2])
+                glob[c, a, b] = (
+                    glob[p, a, 0] * rotations[c, 0, b]
+                    + glob[p, a, 1] * rotations[c, 1, b]
+                    + glob[p, a, 2] * rotations[c, 2, b]
+                )
+            positions[c, a] = positions[p, a] + (
+                glob[c, a, 0] * offsets[c, 0] + glob[c, a, 1] * offsets[c, 1] + glob[c, a, 2] * offsets[c, 2]
+            )
     return positions, glob
 
 
 @njit(cache=True)
-def _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights,
-                  rest, rest_normals, root, rotations):
+def _posed_subset(
+    parents,
+    offsets,
+    pivot_joint,
+    pivot_rest,
+    weight_joint,
+    weight_value,
+    n_weights,
+    rest,
+    rest_normals,
+    root,
+    rotations,
+):
     """Forward kinematics and linear blend skinning of the subset C (paper Sect. 2, 3.1).
 
     Returns joint positions (20, 3), global rotations (20, 3, 3), vertices (k, 3),
@@ -120,9 +135,9 @@ def _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint, weigh
     for j in range(nj):
         q = pivot_joint[j]
         for a in range(3):
-            shift[j, a] = positions[q, a] - (glob[j, a, 0] * pivot_rest[j, 0]
-                                             + glob[j, a, 1] * pivot_rest[j, 1]
-                                             + glob[j, a, 2] * pivot_rest[j, 2])
+            shift[j, a] = positions[q, a] - (
+                glob[j, a, 0] * pivot_rest[j, 0] + glob[j, a, 1] * pivot_rest[j, 1] + glob[j, a, 2] * pivot_rest[j, 2]
+            )
     k = rest.shape[0]
     x = np.empty((k, 3))
     normals = np.empty((k, 3))
@@ -142,8 +157,9 @@ def _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint, weigh
         facing = 0.0
         for a in range(3):
             x[v, a] = blend[a, 0] * rest[v, 0] + blend[a, 1] * rest[v, 1] + blend[a, 2] * rest[v, 2] + t[a]
-            normals[v, a] = (blend[a, 0] * rest_normals[v, 0] + blend[a, 1] * rest_normals[v, 1]
-                             + blend[a, 2] * rest_normals[v, 2])
+            normals[v, a] = (
+                blend[a, 0] * rest_normals[v, 0] + blend[a, 1] * rest_normals[v, 1] + blend[a, 2] * rest_normals[v, 2]
+            )
             facing += normals[v, a] * x[v, a]
         if facing < 0.0:
             visible[n_visible] = v
@@ -201,8 +217,9 @@ def _uncovered_samples(x, samples, camera, height, width, spacing, reach):
             continue
         # Uncovered: the vertex projecting nearest, within ``reach``.
         limit = fx * reach / z
-        out[m] = _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0,
-                                   int(np.ceil(limit / _COVER_CELL_PX)), limit * limit)[0]
+        out[m] = _nearest_in_cells(
+            u, v, order, start, gw, gh, su, sv, gu0, gv0, int(np.ceil(limit / _COVER_CELL_PX)), limit * limit
+        )[0]
     return out
 
 
@@ -223,8 +240,20 @@ def _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, bound2
 
 
 @njit(cache=True)
-def _correspondences(x, visible, dist, idx, cloud, samples, max_distance, robust_scale, cloud_weight,
-                     uncovered, uncovered_weight, uncovered_scale):
+def _correspondences(
+    x,
+    visible,
+    dist,
+    idx,
+    cloud,
+    samples,
+    max_distance,
+    robust_scale,
+    cloud_weight,
+    uncovered,
+    uncovered_weight,
+    uncovered_scale,
+):
     """Correspondence pairs summed per C vertex (paper Sect. 3.1).
 
     ``dist``, ``idx`` are the nearest-point answers for the vertices ``x[visible]`` (inf:
@@ -299,7 +328,7 @@ def _correspondences(x, visible, dist, idx, cloud, samples, max_distance, robust
         for i in range(hi, nv):
             gap = py[i] - sy
             if gap * gap >= best_d2:
-                break                        # every vertex above is farther in y alone
+                break  # every vertex above is farther in y alone
             dx, dz = px[i] - sx, pz[i] - sz
             d2 = dx * dx + gap * gap + dz * dz
             if d2 < best_d2:
@@ -381,15 +410,30 @@ def _normal_equations(x, vertex_weight, vertex_residual, pivots, active, n_activ
                 jtj[ci + 2, cj] -= jz * ix
                 jtj[ci + 2, cj + 1] -= jz * iy
                 jtj[ci + 2, cj + 2] += dot - jz * iz
-    for a in range(n):                   # only blocks (i <= j) were summed: mirror them
+    for a in range(n):  # only blocks (i <= j) were summed: mirror them
         for b in range(a + 1, n):
             jtj[b, a] = jtj[a, b]
     return jtj, jtr
 
 
 @njit(cache=True)
-def _shape_normal_equations(x, vertex_weight, vertex_residual, glob, pivots, active, n_active, subtree_weight,
-                            weight_joint, weight_value, n_weights, rest, pivot_rest, offsets, group_of_joint):
+def _shape_normal_equations(
+    x,
+    vertex_weight,
+    vertex_residual,
+    glob,
+    pivots,
+    active,
+    n_active,
+    subtree_weight,
+    weight_joint,
+    weight_value,
+    n_weights,
+    rest,
+    pivot_rest,
+    offsets,
+    group_of_joint,
+):
     """The shape blocks of the normal equations (:mod:`depthpose.tracker.personalise`).
 
     Parameters are log group scales: bone ``c`` (parent -> c) of group ``g`` scaled by
@@ -426,14 +470,22 @@ def _shape_normal_equations(x, vertex_weight, vertex_residual, glob, pivots, act
         for i in range(n_active[v]):
             c = active[v, i]
             if c == 0:
-                continue                      # the root has no bone
+                continue  # the root has no bone
             wc = own[c]
             carried = subtree_weight[v, c] - wc
             # the flesh of segment c stretched along its bone only
             ox, oy, oz = offsets[c, 0], offsets[c, 1], offsets[c, 2]
             length2 = ox * ox + oy * oy + oz * oz
-            along = 0.0 if length2 <= 0.0 else ((rest[v, 0] - pivot_rest[c, 0]) * ox + (rest[v, 1] - pivot_rest[c, 1]) * oy
-                                               + (rest[v, 2] - pivot_rest[c, 2]) * oz) / length2
+            along = (
+                0.0
+                if length2 <= 0.0
+                else (
+                    (rest[v, 0] - pivot_rest[c, 0]) * ox
+                    + (rest[v, 1] - pivot_rest[c, 1]) * oy
+                    + (rest[v, 2] - pivot_rest[c, 2]) * oz
+                )
+                / length2
+            )
             fx, fy, fz = along * ox, along * oy, along * oz
             vx = wc * fx + carried * offsets[c, 0]
             vy = wc * fy + carried * offsets[c, 1]
@@ -476,19 +528,39 @@ def _shape_normal_equations(x, vertex_weight, vertex_residual, glob, pivots, act
 
 
 @njit(cache=True)
-def _shape_information(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera,
-                       options, group_of_joint, shape_vertices):
+def _shape_information(
+    root,
+    rotations,
+    skinning,
+    model,
+    index,
+    samples,
+    depth_m,
+    free_space,
+    collision,
+    camera,
+    options,
+    group_of_joint,
+    shape_vertices,
+):
     """The shape's information and gradient at a pose with the pose eliminated (Schur
     complement): ``S = C - B^T A^-1 B``, ``g = g_s - B^T A^-1 g_p`` over the pairs of
     `_pairs`, ``A`` the damped pose block of `_damped_factor`; (G, G) zeros and (G,) zeros
     when fewer than 6 vertices correspond."""
     parents, pivot_joint, active, n_active, subtree_weight, order, first, frames, limits = model
-    offsets, pivot_rest, weight_joint, weight_value, n_weights, rest = (skinning[1], skinning[3], skinning[4],
-                                                                        skinning[5], skinning[6], skinning[7])
+    offsets, pivot_rest, weight_joint, weight_value, n_weights, rest = (
+        skinning[1],
+        skinning[3],
+        skinning[4],
+        skinning[5],
+        skinning[6],
+        skinning[7],
+    )
     n_groups = group_of_joint.shape[1]
     seeds = np.full(rest.shape[0], -1, dtype=np.int64)
     positions, glob, x, vertex_weight, vertex_residual, count, _ = _pairs(
-        root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds)
+        root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds
+    )
     if count < _MIN_CORRESPONDENCES:
         return np.zeros((n_groups, n_groups)), np.zeros(n_groups)
     pivots = positions[pivot_joint]
@@ -500,12 +572,26 @@ def _shape_information(root, rotations, skinning, model, index, samples, depth_m
             vertex_weight[v] = 0.0
             vertex_residual[v, 0] = vertex_residual[v, 1] = vertex_residual[v, 2] = 0.0
     coupling, shape, gradient = _shape_normal_equations(
-        x, vertex_weight, vertex_residual, glob, pivots, active, n_active, subtree_weight, weight_joint,
-        weight_value, n_weights, rest, pivot_rest, offsets, group_of_joint)
+        x,
+        vertex_weight,
+        vertex_residual,
+        glob,
+        pivots,
+        active,
+        n_active,
+        subtree_weight,
+        weight_joint,
+        weight_value,
+        n_weights,
+        rest,
+        pivot_rest,
+        offsets,
+        group_of_joint,
+    )
     low, _ = _damped_factor(jtj, options[3], 0.0, order, first)
-    pose_gradient = _factor_solve(low, jtr, order, first)             # A^-1 g_p
+    pose_gradient = _factor_solve(low, jtr, order, first)  # A^-1 g_p
     for g in range(n_groups):
-        column = _factor_solve(low, coupling[:, g].copy(), order, first)   # A^-1 B_g
+        column = _factor_solve(low, coupling[:, g].copy(), order, first)  # A^-1 B_g
         for h in range(n_groups):
             shape[h, g] -= np.dot(coupling[:, h], column)
         gradient[g] -= np.dot(coupling[:, g], pose_gradient)
@@ -518,19 +604,22 @@ def _rotation_offsets(rotations, start, glob, parents, out):
     rel = np.empty((3, 3))
     world = np.empty((3, 3))
     for j in range(rotations.shape[0]):
-        for a in range(3):                    # rel = R S^T
+        for a in range(3):  # rel = R S^T
             for b in range(3):
-                rel[a, b] = (rotations[j, a, 0] * start[j, b, 0] + rotations[j, a, 1] * start[j, b, 1]
-                             + rotations[j, a, 2] * start[j, b, 2])
+                rel[a, b] = (
+                    rotations[j, a, 0] * start[j, b, 0]
+                    + rotations[j, a, 1] * start[j, b, 1]
+                    + rotations[j, a, 2] * start[j, b, 2]
+                )
         if parents[j] < 0:
             world[:] = rel
-        else:                                 # world = P rel P^T
+        else:  # world = P rel P^T
             p = glob[parents[j]]
             tmp = p @ rel
             for a in range(3):
                 for b in range(3):
                     world[a, b] = tmp[a, 0] * p[b, 0] + tmp[a, 1] * p[b, 1] + tmp[a, 2] * p[b, 2]
-        _matrix_to_rotvec(world, out[3 + 3 * j:6 + 3 * j])
+        _matrix_to_rotvec(world, out[3 + 3 * j : 6 + 3 * j])
 
 
 @njit(cache=True)
@@ -567,7 +656,7 @@ def _damped_factor(jtj, damping, stiffness, order, first):
     mean_diag = max(mean_diag / n, 1e-9)
     lam = damping * mean_diag
     stiff = stiffness * mean_diag
-    low = np.zeros((n, n))          # the factor L, rows and columns in `order`
+    low = np.zeros((n, n))  # the factor L, rows and columns in `order`
     for i in range(n):
         oi = order[i]
         for j in range(first[i], i + 1):
@@ -588,9 +677,9 @@ def _factor_solve(low, rhs, order, first):
     b = np.empty(n)
     for i in range(n):
         b[i] = rhs[order[i]]
-    for i in range(n):                                   # L y = b
+    for i in range(n):  # L y = b
         b[i] = (b[i] - _row_dot_vector(low, i, b, first[i], i)) / low[i, i]
-    for i in range(n - 1, -1, -1):                       # L^T x = y, by columns of L^T
+    for i in range(n - 1, -1, -1):  # L^T x = y, by columns of L^T
         b[i] /= low[i, i]
         for m in range(first[i], i):
             b[m] -= low[i, m] * b[i]
@@ -636,8 +725,8 @@ def _apply_step(root, rotations, glob, parents, step):
     previous = np.empty((3, 3))
     eye = np.eye(3)
     for j in range(rotations.shape[0]):
-        _rotvec_to_matrix(step[3 + 3 * j:6 + 3 * j], turn)
-        _sandwich(eye if parents[j] < 0 else glob[parents[j]], turn, world, True)   # P^T turn P
+        _rotvec_to_matrix(step[3 + 3 * j : 6 + 3 * j], turn)
+        _sandwich(eye if parents[j] < 0 else glob[parents[j]], turn, world, True)  # P^T turn P
         previous[:] = rotations[j]
         _matmul_into(world, previous, rotations[j])
 
@@ -649,7 +738,7 @@ def _clamp_to_limits(frames, limits, rotations):
     local = np.empty((3, 3))
     fixed = np.empty((3, 3))
     for j in range(1, rotations.shape[0]):
-        _sandwich(frames[j], rotations[j], local, True)      # F^T R F
+        _sandwich(frames[j], rotations[j], local, True)  # F^T R F
         _matrix_to_rotvec(local, rv)
         changed = False
         for a in range(3):
@@ -731,8 +820,7 @@ def _torso_distance(px, py, pz, positions):
         ax, ay, az = positions[s, 0], positions[s, 1], positions[s, 2]
         dx, dy, dz = positions[s + 1, 0] - ax, positions[s + 1, 1] - ay, positions[s + 1, 2] - az
         length2 = dx * dx + dy * dy + dz * dz
-        t = 0.0 if length2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / length2, 0.0),
-                                          1.0)
+        t = 0.0 if length2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / length2, 0.0), 1.0)
         qx, qy, qz = ax + t * dx, ay + t * dy, az + t * dz
         d = np.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
         if d < best:
@@ -796,14 +884,38 @@ def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, colli
     count, residual : the model -> cloud pairs and their mean distance (0 and inf when fewer
         than 6 vertices are in view)
     """
-    (max_distance, robust_scale, cloud_weight, _, _, margin, _, silhouette_weight, silhouette_scale,
-     _, uncovered_weight, uncovered_scale, cover_spacing) = options
+    (
+        max_distance,
+        robust_scale,
+        cloud_weight,
+        _,
+        _,
+        margin,
+        _,
+        silhouette_weight,
+        silhouette_scale,
+        _,
+        uncovered_weight,
+        uncovered_scale,
+        cover_spacing,
+    ) = options
     fx, fy, cx, cy = camera
     nearest, frame, _, _, _ = free_space
     cut = frame[4:]
     parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals = skinning
-    positions, glob, x, _, visible = _posed_subset(parents, offsets, pivot_joint, pivot_rest, weight_joint,
-                                                   weight_value, n_weights, rest, rest_normals, root, rotations)
+    positions, glob, x, _, visible = _posed_subset(
+        parents,
+        offsets,
+        pivot_joint,
+        pivot_rest,
+        weight_joint,
+        weight_value,
+        n_weights,
+        rest,
+        rest_normals,
+        root,
+        rotations,
+    )
     if depth_m.size > 0:
         visible = _unoccluded(x, visible, depth_m, fx, fy, cx, cy, margin, cut)
     if visible.shape[0] < _MIN_CORRESPONDENCES:
@@ -812,17 +924,39 @@ def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, colli
     idx = np.empty(visible.shape[0], dtype=np.int64)
     _nearest_points(x, visible, index, max_distance, dist, idx, seeds)
     if uncovered_weight > 0.0 and depth_m.size > 0:
-        uncovered = _uncovered_samples(x, samples, camera, depth_m.shape[0], depth_m.shape[1], cover_spacing,
-                                       max_distance)
+        uncovered = _uncovered_samples(
+            x, samples, camera, depth_m.shape[0], depth_m.shape[1], cover_spacing, max_distance
+        )
     else:
         uncovered = np.full(samples.shape[0], -2, dtype=np.int64)
     vertex_weight, vertex_residual, count, residual = _correspondences(
-        x, visible, dist, idx, index[0], samples, max_distance, robust_scale, cloud_weight,
-        uncovered, uncovered_weight, uncovered_scale)
+        x,
+        visible,
+        dist,
+        idx,
+        index[0],
+        samples,
+        max_distance,
+        robust_scale,
+        cloud_weight,
+        uncovered,
+        uncovered_weight,
+        uncovered_scale,
+    )
     if nearest[0, 0, 0] >= 0 and silhouette_weight > 0.0:
         _, _, fs_depth, fs_camera, fs_margin = free_space
-        _free_space_pairs(x, nearest, frame, fs_depth, fs_camera, fs_margin, silhouette_weight, silhouette_scale,
-                          vertex_weight, vertex_residual)
+        _free_space_pairs(
+            x,
+            nearest,
+            frame,
+            fs_depth,
+            fs_camera,
+            fs_margin,
+            silhouette_weight,
+            silhouette_scale,
+            vertex_weight,
+            vertex_residual,
+        )
     limb_rows, torso_radius, penetration_weight = collision
     if penetration_weight > 0.0:
         _penetration_pairs(x, positions, limb_rows, torso_radius, penetration_weight, vertex_weight, vertex_residual)
@@ -830,8 +964,9 @@ def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, colli
 
 
 @njit(cache=True)
-def _gauss_newton_step(x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model,
-                       damping, stiffness):
+def _gauss_newton_step(
+    x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model, damping, stiffness
+):
     """One damped Gauss-Newton step from the pairs of `_pairs`, updating root and rotations in
     place.  ``model`` is (parents, pivot_joint, active, n_active, subtree_weight, order, first,
     frames, limits)."""
@@ -852,8 +987,8 @@ def _gauss_newton_step(x, vertex_weight, vertex_residual, positions, glob, root,
 # bounds the answer: every point within ``r`` lies in the cube of half-side ``r`` about the
 # query, whose projection is an axis-aligned pixel box (from its corners' extreme ratios
 # X/Z, Y/Z; a pixel is ``rint`` of the projection, which keeps the order).  Scanning the
-# box's rows, the box shrinking as ``r`` does, makes the answer exact.  On a prepared frame each pixel holds one point and a vertex 2 cm from
-# the surface scans ~25 pixels.
+# box's rows, the box shrinking as ``r`` does, makes the answer exact.  On a prepared frame
+# each pixel holds one point and a vertex 2 cm from the surface scans ~25 pixels.
 
 
 @njit(cache=True)
@@ -921,7 +1056,7 @@ def _sphere_box(qx, qy, qz, radius, fx, fy, cx, cy, width, height):
     if not (near > _MIN_DEPTH and radius < np.inf):
         return 0, height - 1, 0, width - 1
     far = qz + radius
-    a_max = (qx + radius) / (near if qx + radius > 0.0 else far)   # extremes of X / Z on the cube
+    a_max = (qx + radius) / (near if qx + radius > 0.0 else far)  # extremes of X / Z on the cube
     a_min = (qx - radius) / (far if qx - radius > 0.0 else near)
     b_max = (qy + radius) / (near if qy + radius > 0.0 else far)
     b_min = (qy - radius) / (far if qy - radius > 0.0 else near)
@@ -988,7 +1123,7 @@ def _nearest_point(qx, qy, qz, index, bound2, seed):
                 for r in range(r0, r1 + 1):
                     found, best_d2 = _scan_row(qx, qy, qz, filed, start, width, r, c0, c1, found, best_d2)
             if found < 0 and r0 == row0 and r1 == row1 and c0 == col0 and c1 == col1:
-                return best, best_d2          # nothing nearer than the bound
+                return best, best_d2  # nothing nearer than the bound
             w = 2.0 * w + 1.0
         row0, row1, col0, col1 = _sphere_box(qx, qy, qz, np.sqrt(best_d2), fx, fy, cx, cy, width, height)
     # The box's rows in order, the box shrinking with the best distance.
@@ -1049,8 +1184,7 @@ def _unoccluded(x, rows, depth_m, fx, fy, cx, cy, margin, cut):
 
 
 @njit(cache=True)
-def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera, iterations,
-         options):
+def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera, iterations, options):
     """Damped Gauss-Newton iterations of the local optimisation (paper Sect. 3.1), in place.
 
     Per iteration the pairs at the current pose (`_pairs`) and one step
@@ -1065,14 +1199,16 @@ def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, 
     damping, stiffness, tolerance = options[3], options[4], options[6]
     start = rotations.copy()
     residual = np.inf
-    seeds = np.full(skinning[7].shape[0], -1, dtype=np.int64)     # per C vertex, its last cloud point
+    seeds = np.full(skinning[7].shape[0], -1, dtype=np.int64)  # per C vertex, its last cloud point
     for _ in range(iterations):
         positions, glob, x, vertex_weight, vertex_residual, count, step_residual = _pairs(
-            root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds)
+            root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds
+        )
         if count < _MIN_CORRESPONDENCES:
             break
-        _gauss_newton_step(x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model,
-                           damping, stiffness)
+        _gauss_newton_step(
+            x, vertex_weight, vertex_residual, positions, glob, root, rotations, start, model, damping, stiffness
+        )
         improved = residual - step_residual
         residual = step_residual
         if improved < tolerance:

@@ -41,6 +41,7 @@ log = logging.getLogger(__name__)
 #: Version of the ``.npz`` layout written by :meth:`PoseDatabase.save`; bumped on every change.
 FORMAT_VERSION = 1
 
+
 class DatabaseFormatError(ValueError):
     """A pose database file that is not a valid database of this format version."""
 
@@ -48,6 +49,7 @@ class DatabaseFormatError(ValueError):
 # ---------------------------------------------------------------------------------------
 # The database
 # ---------------------------------------------------------------------------------------
+
 
 def end_effector_features(joints: NDArray) -> NDArray[np.float32]:
     """The 15-D feature vectors of normalised poses (paper Sect. 2).
@@ -69,7 +71,7 @@ def end_effector_features(joints: NDArray) -> NDArray[np.float32]:
 
 def rest_joints_hash(rest_joints: NDArray) -> str:
     """A short fingerprint of a body model's rest joints (their float32 values)."""
-    rest = np.ascontiguousarray(rest_joints, dtype="<f4") + np.float32(0.0)   # + 0: no -0.0
+    rest = np.ascontiguousarray(rest_joints, dtype="<f4") + np.float32(0.0)  # + 0: no -0.0
     return hashlib.sha256(rest.tobytes()).hexdigest()[:16]
 
 
@@ -129,10 +131,20 @@ class PoseDatabase:
 
     def __post_init__(self) -> None:
         n = len(self.joints)
-        expected = {"joints": (n, N_JOINTS, 3), "rotations": (n, N_JOINTS, 3, 3),
-                    "clip_index": (n,), "frame_index": (n,), "rest_joints": (N_JOINTS, 3)}
-        dtypes = {"joints": np.float32, "rotations": np.float32, "clip_index": np.int32,
-                  "frame_index": np.int32, "rest_joints": np.float32}
+        expected = {
+            "joints": (n, N_JOINTS, 3),
+            "rotations": (n, N_JOINTS, 3, 3),
+            "clip_index": (n,),
+            "frame_index": (n,),
+            "rest_joints": (N_JOINTS, 3),
+        }
+        dtypes = {
+            "joints": np.float32,
+            "rotations": np.float32,
+            "clip_index": np.int32,
+            "frame_index": np.int32,
+            "rest_joints": np.float32,
+        }
         for name in _ARRAYS:
             value = np.ascontiguousarray(getattr(self, name), dtype=dtypes[name])
             if value.shape != expected[name]:
@@ -143,8 +155,10 @@ class PoseDatabase:
             raise ValueError("a pose database needs at least one pose, got 0")
         object.__setattr__(self, "clips", tuple(str(c) for c in self.clips))
         if n and not (0 <= self.clip_index.min() and self.clip_index.max() < len(self.clips)):
-            raise ValueError(f"`clip_index` must index the {len(self.clips)} clips, "
-                             f"got values in [{self.clip_index.min()}, {self.clip_index.max()}]")
+            raise ValueError(
+                f"`clip_index` must index the {len(self.clips)} clips, "
+                f"got values in [{self.clip_index.min()}, {self.clip_index.max()}]"
+            )
         features = end_effector_features(self.joints)
         features.setflags(write=False)
         object.__setattr__(self, "features", features)
@@ -176,10 +190,12 @@ class PoseDatabase:
         worst = float(np.linalg.norm(rest_joints - self.rest_joints, axis=1).max())
         if worst <= REST_JOINTS_TOLERANCE_M:
             return True
-        message = (f"pose database built for body model {self.body_model!r} "
-                   f"(rest joints {self.rest_joints_hash}), used with rest joints "
-                   f"{rest_joints_hash(rest_joints)} (a joint {worst * 100:.1f} cm away): "
-                   "rebuild it for this body")
+        message = (
+            f"pose database built for body model {self.body_model!r} "
+            f"(rest joints {self.rest_joints_hash}), used with rest joints "
+            f"{rest_joints_hash(rest_joints)} (a joint {worst * 100:.1f} cm away): "
+            "rebuild it for this body"
+        )
         if strict:
             raise ValueError(message)
         log.warning(message)
@@ -192,17 +208,22 @@ class PoseDatabase:
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"format_version": FORMAT_VERSION, "clips": list(self.clips),
-                "threshold": float(self.threshold), "fps": float(self.fps),
-                "body_model": self.body_model, "rest_joints_hash": self.rest_joints_hash,
-                "inputs_key": self.inputs_key, "n_input_frames": int(self.n_input_frames)}
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "clips": list(self.clips),
+            "threshold": float(self.threshold),
+            "fps": float(self.fps),
+            "body_model": self.body_model,
+            "rest_joints_hash": self.rest_joints_hash,
+            "inputs_key": self.inputs_key,
+            "n_input_frames": int(self.n_input_frames),
+        }
         # A unique temporary file, then a rename: readers never see a half-written file and
         # two processes building the same database at once do not mix their bytes.
         fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
         try:
-            with os.fdopen(fd, "wb") as fh:    # an open file: np.savez adds no ".npz" suffix
-                np.savez(fh, meta=np.array(json.dumps(meta)),
-                         **{name: getattr(self, name) for name in _ARRAYS})
+            with os.fdopen(fd, "wb") as fh:  # an open file: np.savez adds no ".npz" suffix
+                np.savez(fh, meta=np.array(json.dumps(meta)), **{name: getattr(self, name) for name in _ARRAYS})
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -230,12 +251,18 @@ class PoseDatabase:
                 if version != FORMAT_VERSION:
                     raise DatabaseFormatError(
                         f"pose database {path} has format version {version!r}, this depthpose "
-                        f"reads version {FORMAT_VERSION}: rebuild it with `depthpose db build`")
+                        f"reads version {FORMAT_VERSION}: rebuild it with `depthpose db build`"
+                    )
                 arrays = {name: npz[name] for name in _ARRAYS}
-            db = cls(clips=tuple(meta["clips"]), threshold=float(meta["threshold"]),
-                     fps=float(meta["fps"]), body_model=str(meta["body_model"]),
-                     inputs_key=str(meta["inputs_key"]), n_input_frames=int(meta["n_input_frames"]),
-                     **arrays)
+            db = cls(
+                clips=tuple(meta["clips"]),
+                threshold=float(meta["threshold"]),
+                fps=float(meta["fps"]),
+                body_model=str(meta["body_model"]),
+                inputs_key=str(meta["inputs_key"]),
+                n_input_frames=int(meta["n_input_frames"]),
+                **arrays,
+            )
         except DatabaseFormatError:
             raise
         except (KeyError, ValueError, TypeError, OSError, zipfile.BadZipFile, EOFError) as exc:

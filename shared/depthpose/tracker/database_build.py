@@ -40,11 +40,21 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def build_database(joints: NDArray, rotations: NDArray, root_positions: NDArray, *,
-                   clip_index: NDArray, frame_index: NDArray, clips: tuple[str, ...],
-                   rest_joints: NDArray, body_model: str, threshold: float, fps: float,
-                   inputs_key: str = "",
-                   progress: Callable[[int, float], None] | None = None) -> PoseDatabase:
+def build_database(
+    joints: NDArray,
+    rotations: NDArray,
+    root_positions: NDArray,
+    *,
+    clip_index: NDArray,
+    frame_index: NDArray,
+    clips: tuple[str, ...],
+    rest_joints: NDArray,
+    body_model: str,
+    threshold: float,
+    fps: float,
+    inputs_key: str = "",
+    progress: Callable[[int, float], None] | None = None,
+) -> PoseDatabase:
     """Normalise poses, keep a greedy truncated sample and index it (paper Sect. 2).
 
     Parameters
@@ -64,11 +74,19 @@ def build_database(joints: NDArray, rotations: NDArray, root_positions: NDArray,
     """
     norm_joints, norm_rotations = normalise_pose(root_positions, rotations, joints)
     keep = greedy_sample(norm_joints, threshold=threshold, progress=progress)
-    return PoseDatabase(joints=norm_joints[keep], rotations=norm_rotations[keep],
-                        clip_index=np.asarray(clip_index)[keep],
-                        frame_index=np.asarray(frame_index)[keep], clips=tuple(clips),
-                        threshold=float(threshold), fps=float(fps), body_model=body_model,
-                        rest_joints=rest_joints, inputs_key=inputs_key, n_input_frames=len(norm_joints))
+    return PoseDatabase(
+        joints=norm_joints[keep].astype(np.float32),
+        rotations=norm_rotations[keep].astype(np.float32),
+        clip_index=np.asarray(clip_index)[keep],
+        frame_index=np.asarray(frame_index)[keep],
+        clips=tuple(clips),
+        threshold=float(threshold),
+        fps=float(fps),
+        body_model=body_model,
+        rest_joints=rest_joints,
+        inputs_key=inputs_key,
+        n_input_frames=len(norm_joints),
+    )
 
 
 #: Clips held out of the default database, for evaluation (descriptions from the CMU index,
@@ -76,12 +94,12 @@ def build_database(joints: NDArray, rotations: NDArray, root_positions: NDArray,
 #: punches, which test poses the database has not seen; the data has no kicks, the jumps are
 #: its fast leg motions. 7,296 of the 77,754 frames (at 120 fps).
 EVALUATION_CLIPS: tuple[str, ...] = (
-    "01_01",   # playground: forward jumps, turn around (subject 1; 23 s, 3 m travelled)
-    "02_01",   # walk (subject 2; 3 s; 02_02 walk stays in)
-    "02_04",   # jump, balance (crouch and jump in place, the root rises 0.5 m; hands to 3.4 m/s)
-    "02_05",   # punch/strike (15 s of fast arm motion; nothing like it stays in)
-    "02_08",   # swordplay (12 s of arm motion, lunges; 02_07 and 02_09 stay in)
-    "03_02",   # walk on uneven terrain (subject 3; 3 s, steps up; 03_01, 03_03, 03_04 stay in)
+    "01_01",  # playground: forward jumps, turn around (subject 1; 23 s, 3 m travelled)
+    "02_01",  # walk (subject 2; 3 s; 02_02 walk stays in)
+    "02_04",  # jump, balance (crouch and jump in place, the root rises 0.5 m; hands to 3.4 m/s)
+    "02_05",  # punch/strike (15 s of fast arm motion; nothing like it stays in)
+    "02_08",  # swordplay (12 s of arm motion, lunges; 02_07 and 02_09 stay in)
+    "03_02",  # walk on uneven terrain (subject 3; 3 s, steps up; 03_01, 03_03, 03_04 stay in)
 )
 
 #: Frame rate the clips are resampled to before sampling. CMU is 120 fps; at 30 fps the
@@ -116,9 +134,9 @@ DEFAULT_FPS = 30.0
 DEFAULT_THRESHOLD_M = 0.02
 
 
-
-def database_clips(data_dir: str | Path | None = None, *, clips: Sequence[str] | None = None,
-                   exclude: Sequence[str] = EVALUATION_CLIPS) -> list[str]:
+def database_clips(
+    data_dir: str | Path | None = None, *, clips: Sequence[str] | None = None, exclude: Sequence[str] = EVALUATION_CLIPS
+) -> list[str]:
     """The CMU clip names a database is built from: ``clips`` (default all found) minus ``exclude``.
 
     Raises
@@ -132,21 +150,25 @@ def database_clips(data_dir: str | Path | None = None, *, clips: Sequence[str] |
     folder = f"{root / motion_files.ASF_AMC_DIR} and {root / motion_files.BVH_DIR}"
     found = motion_files.cmu_clip_names(data_dir)
     if not found:
-        raise FileNotFoundError(f"no CMU clips (*.amc, */*.bvh) in {folder}; run `depthpose data check` "
-                                "or pass --data DIR")
+        raise FileNotFoundError(
+            f"no CMU clips (*.amc, */*.bvh) in {folder}; run `depthpose data check` or pass --data DIR"
+        )
     for label, names in (("clips", clips or ()), ("exclude", exclude)):
         unknown = sorted(set(names) - set(found))
         if unknown:
-            raise ValueError(f"`{label}`: unknown clip(s) {', '.join(unknown)} in {folder} "
-                             f"(there: {found[0]} ... {found[-1]}, {len(found)} clips)")
+            raise ValueError(
+                f"`{label}`: unknown clip(s) {', '.join(unknown)} in {folder} "
+                f"(there: {found[0]} ... {found[-1]}, {len(found)} clips)"
+            )
     chosen = [c for c in (found if clips is None else list(dict.fromkeys(clips))) if c not in set(exclude)]
     if not chosen:
         raise ValueError("no clips left to build a database from (all excluded)")
     return chosen
 
 
-def inputs_key(data_dir: str | Path | None, clips: Sequence[str], *, rest_joints: NDArray,
-               threshold: float, fps: float) -> str:
+def inputs_key(
+    data_dir: str | Path | None, clips: Sequence[str], *, rest_joints: NDArray, threshold: float, fps: float
+) -> str:
     """Fingerprint of everything a database build depends on.
 
     The clip files (name, size, modification time), the body's rest joints, the threshold
@@ -154,11 +176,18 @@ def inputs_key(data_dir: str | Path | None, clips: Sequence[str], *, rest_joints
     database poses (motion loading, retargeting, normalisation, sampling, the database and
     this module).
     """
-    h = hashlib.sha256(f"pose-db-{FORMAT_VERSION} {threshold!r} {fps!r} "
-                       f"{rest_joints_hash(rest_joints)}".encode())
-    for module in (motion_asf, motion_bvh, motion_clip, motion_files, motion_retarget,
-                   normalise_module, sampling_module, database_module):
-        h.update(Path(module.__file__).read_bytes())
+    h = hashlib.sha256(f"pose-db-{FORMAT_VERSION} {threshold!r} {fps!r} {rest_joints_hash(rest_joints)}".encode())
+    for module in (
+        motion_asf,
+        motion_bvh,
+        motion_clip,
+        motion_files,
+        motion_retarget,
+        normalise_module,
+        sampling_module,
+        database_module,
+    ):
+        h.update(Path(str(module.__file__)).read_bytes())
     h.update(Path(__file__).read_bytes())
     for name in clips:
         motion, skeleton = motion_files.resolve_motion_file(name, data_dir)
@@ -168,9 +197,14 @@ def inputs_key(data_dir: str | Path | None, clips: Sequence[str], *, rest_joints
     return h.hexdigest()[:20]
 
 
-def load_clip_poses(clips: Sequence[str], rest_joints: NDArray, *, data_dir: str | Path | None = None,
-                    fps: float = DEFAULT_FPS,
-                    progress: Callable[[str, int], None] | None = None) -> dict[str, NDArray]:
+def load_clip_poses(
+    clips: Sequence[str],
+    rest_joints: NDArray,
+    *,
+    data_dir: str | Path | None = None,
+    fps: float = DEFAULT_FPS,
+    progress: Callable[[str, int], None] | None = None,
+) -> dict[str, NDArray]:
     """Retarget CMU clips onto a body and stack their frames.
 
     Parameters
@@ -191,8 +225,9 @@ def load_clip_poses(clips: Sequence[str], rest_joints: NDArray, *, data_dir: str
         ``joints (n, 20, 3)``, ``rotations (n, 20, 3, 3)``, ``root_positions (n, 3)``,
         ``clip_index (n,)`` (into ``clips``), ``frame_index (n,)`` (at ``fps``).
     """
-    parts: dict[str, list[NDArray]] = {k: [] for k in ("joints", "rotations", "root_positions",
-                                                      "clip_index", "frame_index")}
+    parts: dict[str, list[NDArray]] = {
+        k: [] for k in ("joints", "rotations", "root_positions", "clip_index", "frame_index")
+    }
     for i, name in enumerate(clips):
         motion = motion_files.load_motion(name, rest_joints, data_dir=data_dir, fps=fps)
         parts["joints"].append(motion.joint_positions(rest_joints))
@@ -205,26 +240,41 @@ def load_clip_poses(clips: Sequence[str], rest_joints: NDArray, *, data_dir: str
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
-def build_database_from_clips(clips: Sequence[str], body: BodyModel, *,
-                              data_dir: str | Path | None = None,
-                              threshold: float = DEFAULT_THRESHOLD_M, fps: float = DEFAULT_FPS,
-                              load_progress: Callable[[str, int], None] | None = None,
-                              sample_progress: Callable[[int, float], None] | None = None
-                              ) -> PoseDatabase:
+def build_database_from_clips(
+    clips: Sequence[str],
+    body: BodyModel,
+    *,
+    data_dir: str | Path | None = None,
+    threshold: float = DEFAULT_THRESHOLD_M,
+    fps: float = DEFAULT_FPS,
+    load_progress: Callable[[str, int], None] | None = None,
+    sample_progress: Callable[[int, float], None] | None = None,
+) -> PoseDatabase:
     """The pose database of CMU clips for one body model (paper Sect. 2).
 
     Loads and retargets the clips (:func:`load_clip_poses`), then :func:`build_database`.
     """
     key = inputs_key(data_dir, clips, rest_joints=body.rest_joints, threshold=threshold, fps=fps)
     poses = load_clip_poses(clips, body.rest_joints, data_dir=data_dir, fps=fps, progress=load_progress)
-    return build_database(poses["joints"], poses["rotations"], poses["root_positions"],
-                          clip_index=poses["clip_index"], frame_index=poses["frame_index"],
-                          clips=tuple(clips), rest_joints=body.rest_joints, body_model=body.name,
-                          threshold=threshold, fps=fps, inputs_key=key, progress=sample_progress)
+    return build_database(
+        poses["joints"],
+        poses["rotations"],
+        poses["root_positions"],
+        clip_index=poses["clip_index"],
+        frame_index=poses["frame_index"],
+        clips=tuple(clips),
+        rest_joints=body.rest_joints,
+        body_model=body.name,
+        threshold=threshold,
+        fps=fps,
+        inputs_key=key,
+        progress=sample_progress,
+    )
 
 
-def coverage_error(db: PoseDatabase, clips: Sequence[str], *,
-                   data_dir: str | Path | None = None) -> dict[str, NDArray[np.float64]]:
+def coverage_error(
+    db: PoseDatabase, clips: Sequence[str], *, data_dir: str | Path | None = None
+) -> dict[str, NDArray[np.float64]]:
     """Per clip, the distance of each of its poses to the nearest database pose, metres.
 
     The clips are retargeted onto the database's rest joints and resampled at its frame rate,
@@ -241,10 +291,13 @@ def default_database_path(body_name: str = "male1591") -> Path:
     return cache_dir() / "pose-db" / f"{body_name.replace(os.sep, '_')}.npz"
 
 
-def load_or_build_default_database(body: BodyModel, *, data_dir: str | Path | None = None,
-                                   load_progress: Callable[[str, int], None] | None = None,
-                                   sample_progress: Callable[[int, float], None] | None = None
-                                   ) -> PoseDatabase:
+def load_or_build_default_database(
+    body: BodyModel,
+    *,
+    data_dir: str | Path | None = None,
+    load_progress: Callable[[str, int], None] | None = None,
+    sample_progress: Callable[[int, float], None] | None = None,
+) -> PoseDatabase:
     """The default pose database of ``body``: cached, (re)built when its inputs change.
 
     Default inputs: every CMU clip of the data directory but :data:`EVALUATION_CLIPS`, at
@@ -254,8 +307,7 @@ def load_or_build_default_database(body: BodyModel, *, data_dir: str | Path | No
     ``depthpose db build`` with other options.
     """
     clips = database_clips(data_dir)
-    key = inputs_key(data_dir, clips, rest_joints=body.rest_joints,
-                     threshold=DEFAULT_THRESHOLD_M, fps=DEFAULT_FPS)
+    key = inputs_key(data_dir, clips, rest_joints=body.rest_joints, threshold=DEFAULT_THRESHOLD_M, fps=DEFAULT_FPS)
     path = default_database_path(body.name)
     if path.is_file():
         try:
@@ -266,8 +318,14 @@ def load_or_build_default_database(body: BodyModel, *, data_dir: str | Path | No
         except DatabaseFormatError as exc:
             log.warning("%s; rebuilding", exc)
     log.info("building the default pose database for %s from %d clips", body.name, len(clips))
-    db = build_database_from_clips(clips, body, data_dir=data_dir, threshold=DEFAULT_THRESHOLD_M,
-                                   fps=DEFAULT_FPS, load_progress=load_progress,
-                                   sample_progress=sample_progress)
+    db = build_database_from_clips(
+        clips,
+        body,
+        data_dir=data_dir,
+        threshold=DEFAULT_THRESHOLD_M,
+        fps=DEFAULT_FPS,
+        load_progress=load_progress,
+        sample_progress=sample_progress,
+    )
     db.save(path)
     return db

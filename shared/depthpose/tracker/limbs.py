@@ -51,8 +51,8 @@ def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
     j = body.rest_joints
     shoulder, elbow, wrist = (j[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Wrist"))
     upper = elbow - shoulder
-    outward = math.copysign(1.0, upper[0])                      # +X is the body's left
-    angle_now = math.atan2(abs(upper[0]), -upper[1])             # from straight down, in the frontal plane
+    outward = math.copysign(1.0, upper[0])  # +X is the body's left
+    angle_now = math.atan2(abs(upper[0]), -upper[1])  # from straight down, in the frontal plane
     turn = rotvec_to_matrix(np.array([0.0, 0.0, -outward * (angle_now - math.radians(HANGING_OUT_DEG))]))
     # The forearm: from its rest direction (in the upper arm's frame, turned with it) onto the
     # upper arm's new direction, then bent forward about the body's left-right axis.
@@ -92,8 +92,9 @@ class ArmChooser:
         self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
 
-    def choose(self, winner: Pose, others: list[Pose], index: CloudIndex, depth_m: np.ndarray,
-               silhouette: Silhouette) -> Pose:
+    def choose(
+        self, winner: Pose, others: list[Pose], index: CloudIndex, depth_m: np.ndarray, silhouette: Silhouette
+    ) -> Pose:
         """``winner`` with each arm replaced by the best-scoring of its own, the ``others``'
         and the hanging arm (:meth:`score`)."""
         cloud = index.cloud[:: max(1, len(index.cloud) // ARM_CLOUD_SAMPLES)]
@@ -101,10 +102,10 @@ class ArmChooser:
         for side, joints in ARM_JOINTS.items():
             chosen = list(joints)
             options = [pose.rotations[chosen]] + [o.rotations[chosen] for o in others] + [self._hanging[side]]
-            candidates = []
+            candidates: list[Pose] = []
             for rotations in options:
                 if candidates and any(np.allclose(rotations, c.rotations[chosen], atol=1e-3) for c in candidates):
-                    continue                     # the same arm (the hypotheses agree)
+                    continue  # the same arm (the hypotheses agree)
                 candidate_rotations = pose.rotations.copy()
                 candidate_rotations[chosen] = rotations
                 candidates.append(Pose(pose.root_position, candidate_rotations))
@@ -118,8 +119,16 @@ class ArmChooser:
             pose = candidates[int(np.argmin(scores))]
         return pose
 
-    def score(self, pose: Pose, x: np.ndarray, side: str, index: CloudIndex, depth_m: np.ndarray,
-              silhouette: Silhouette, samples: np.ndarray) -> float:
+    def score(
+        self,
+        pose: Pose,
+        x: np.ndarray,
+        side: str,
+        index: CloudIndex,
+        depth_m: np.ndarray,
+        silhouette: Silhouette,
+        samples: np.ndarray,
+    ) -> float:
         """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``) explains the frame
         (metres, lower is better): the
         mean distance of its facing C vertices to the cloud, of its C vertices off the
@@ -127,14 +136,14 @@ class ArmChooser:
         the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
         at :data:`ARM_TRUNCATE_M`."""
         rows = self._rows[side]
-        _, distances = self.optimiser.facing_distances(pose, index, distance_upper_bound=ARM_TRUNCATE_M,
-                                                       depth_m=depth_m, silhouette=silhouette, rows=rows)
+        _, distances = self.optimiser.facing_distances(
+            pose, index, distance_upper_bound=ARM_TRUNCATE_M, depth_m=depth_m, silhouette=silhouette, rows=rows
+        )
         to_cloud = float(np.minimum(distances, ARM_TRUNCATE_M).mean()) if len(distances) else ARM_TRUNCATE_M
         arm = x[rows]
         off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
         front = float(np.minimum(_in_front_m(arm, depth_m, silhouette.intrinsics), ARM_TRUNCATE_M).mean())
-        to_model = (float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples)
-                    else 0.0)
+        to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
         return to_cloud + off + front + to_model
 
 
@@ -148,4 +157,3 @@ def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics)
     seen = depth_m[uv[inside, 1], uv[inside, 0]]
     out[inside] = np.where(seen > 0, np.maximum(seen - ARM_FREE_SPACE_MARGIN_M - points[inside, 2], 0.0), 0.0)
     return out
-

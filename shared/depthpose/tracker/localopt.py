@@ -34,11 +34,20 @@ from depthpose.body import BodyModel
 from depthpose.body.model import joint_frames
 from depthpose.camera import Intrinsics
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS, PARENTS, descendants_mask
+from depthpose.tracker._localopt_kernels import (
+    _MIN_DEPTH,
+    _bucket_cloud,
+    _clamp_to_limits,
+    _fit,
+    _forward_kinematics,
+    _nearest_points,
+    _pairs,
+    _penetration_depth,
+    _posed_subset,
+    _shape_information,
+    _unoccluded,
+)
 from depthpose.tracker.silhouette import Silhouette, cut_edges
-from depthpose.tracker._localopt_kernels import (_MIN_DEPTH, _bucket_cloud, _clamp_to_limits, _fit,
-                                                 _forward_kinematics, _nearest_points, _pairs, _penetration_depth, _posed_subset,
-                                                 _shape_information,
-                                                 _unoccluded)
 
 N_PARAMS = 3 + 3 * N_JOINTS
 _FOREARM_JOINTS = [JOINT_INDEX[n] for n in ("WristLeft", "HandLeft", "WristRight", "HandRight")]
@@ -48,16 +57,16 @@ _FOREARM_JOINTS = [JOINT_INDEX[n] for n in ("WristLeft", "HandLeft", "WristRight
 class LocalOptParams:
     """Parameters of the local optimisation (paper Sect. 3.1)."""
 
-    iterations: int = 4                 # "a few" Gauss-Newton iterations per frame
+    iterations: int = 4  # "a few" Gauss-Newton iterations per frame
     max_correspondence_m: float = 0.30  # farther pairs are outliers (another limb, background)
-    robust_scale_m: float = 0.05        # Cauchy weight 1 / (1 + (d / scale)^2) per pair
+    robust_scale_m: float = 0.05  # Cauchy weight 1 / (1 + (d / scale)^2) per pair
     #: Levenberg-Marquardt damping, relative to mean(diag JtJ).  Six held-out sr4000 clips,
     #: hybrid mean joint error: 0.002 -> 62.1 mm, 0.01 -> 50.6, 0.02 -> 49.2, 0.03 -> 48.6,
     #: 0.05 -> 49.6 (lighter damping lets joints with few correspondences swing wildly).
     damping: float = 0.03
-    stiffness: float = 0.0              # pull of every rotation towards the start pose per step
-    cloud_samples: int = 400            # cloud points pulling their nearest C vertex (0: off)
-    cloud_weight: float = 1.0           # weight of the cloud -> model term
+    stiffness: float = 0.0  # pull of every rotation towards the start pose per step
+    cloud_samples: int = 400  # cloud points pulling their nearest C vertex (0: off)
+    cloud_weight: float = 1.0  # weight of the cloud -> model term
     #: A cloud sample no model vertex covers in the image (none projects within
     #: ``cover_spacing_m`` of it, about the spacing of C) pulls the vertex projecting nearest
     #: with this weight and Cauchy scale: the body the camera sees must be explained (the
@@ -99,8 +108,8 @@ PAPER_LOCAL = LocalOptParams(silhouette_weight=0.0, penetration_weight=0.0, unco
 class Pose:
     """A pose of the 20-joint chain in the camera frame (see depthpose.kinematics)."""
 
-    root_position: np.ndarray   # (3,) float64 metres
-    rotations: np.ndarray       # (20, 3, 3) float64
+    root_position: np.ndarray  # (3,) float64 metres
+    rotations: np.ndarray  # (20, 3, 3) float64
 
 
 def clamp_to_limits(body: BodyModel, rotations: np.ndarray) -> np.ndarray:
@@ -119,8 +128,9 @@ def clamp_to_limits(body: BodyModel, rotations: np.ndarray) -> np.ndarray:
         A new array; joints within their limits are unchanged.
     """
     out = _rotations_array(rotations, "rotations")
-    _clamp_to_limits(np.ascontiguousarray(body.frames, dtype=np.float64),
-                     np.ascontiguousarray(body.limits, dtype=np.float64), out)
+    _clamp_to_limits(
+        np.ascontiguousarray(body.frames, dtype=np.float64), np.ascontiguousarray(body.limits, dtype=np.float64), out
+    )
     return out
 
 
@@ -160,14 +170,24 @@ class CloudIndex:
         c = self.intrinsics
         start, filed, order, spill = _bucket_cloud(cloud, c.fx, c.fy, c.cx, c.cy, c.width, c.height)
         # The `index` tuple of the kernels.
-        self._index = (cloud, start, filed, order, spill, float(c.fx), float(c.fy), float(c.cx), float(c.cy),
-                       int(c.width), int(c.height))
+        self._index = (
+            cloud,
+            start,
+            filed,
+            order,
+            spill,
+            float(c.fx),
+            float(c.fy),
+            float(c.cx),
+            float(c.cy),
+            int(c.width),
+            int(c.height),
+        )
 
     def __len__(self) -> int:
         return len(self.cloud)
 
-    def query(self, points: np.ndarray, *, distance_upper_bound: float = np.inf
-              ) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, points: np.ndarray, *, distance_upper_bound: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """The nearest cloud point of each point, as ``cKDTree.query`` answers it.
 
         Parameters
@@ -190,8 +210,15 @@ class CloudIndex:
             raise ValueError(f"`distance_upper_bound` must be > 0 metres, got {distance_upper_bound!r}")
         dist = np.empty(len(points))
         idx = np.empty(len(points), dtype=np.int64)
-        _nearest_points(points, np.arange(len(points)), self._index, float(distance_upper_bound), dist, idx,
-                        np.full(len(points), -1, dtype=np.int64))
+        _nearest_points(
+            points,
+            np.arange(len(points)),
+            self._index,
+            float(distance_upper_bound),
+            dist,
+            idx,
+            np.full(len(points), -1, dtype=np.int64),
+        )
         return dist, idx
 
 
@@ -200,13 +227,14 @@ def _framing_camera(cloud: np.ndarray) -> Intrinsics:
     of it at about one point per pixel (at most 1024 pixels a side)."""
     front = cloud[cloud[:, 2] > _MIN_DEPTH]
     if len(front) == 0:
-        return Intrinsics(1.0, 1.0, 0.0, 0.0, 1, 1)        # everything spills
+        return Intrinsics(1.0, 1.0, 0.0, 0.0, 1, 1)  # everything spills
     a, b = front[:, 0] / front[:, 2], front[:, 1] / front[:, 2]
     span_a, span_b = max(float(np.ptp(a)), 1e-9), max(float(np.ptp(b)), 1e-9)
     f = math.sqrt(len(front) / (span_a * span_b))
     f = min(f, 1023.0 / span_a, 1023.0 / span_b)
-    return Intrinsics(f, f, f * float(a.max()), f * float(b.max()),
-                      int(math.ceil(f * span_a)) + 1, int(math.ceil(f * span_b)) + 1)
+    return Intrinsics(
+        f, f, f * float(a.max()), f * float(b.max()), int(math.ceil(f * span_a)) + 1, int(math.ceil(f * span_b)) + 1
+    )
 
 
 class LocalOptimiser:
@@ -223,7 +251,7 @@ class LocalOptimiser:
         self.body = body
         self.params = params
         self.subset = body.correspondence_vertices
-        w = body.weights[self.subset].astype(np.float64)                     # (k, 20)
+        w = body.weights[self.subset].astype(np.float64)  # (k, 20)
         subtree_weight = np.ascontiguousarray(w @ descendants_mask().T.astype(np.float64))
         rest_joints = np.asarray(body.rest_joints, dtype=np.float64)
         pivot_joint = np.where(PARENTS < 0, 0, PARENTS)
@@ -232,21 +260,33 @@ class LocalOptimiser:
         weight_value = np.take_along_axis(w, weight_joint, axis=1)
         normals = _vertex_normals(body.rest_vertices, body.triangles)[self.subset]
         # Inputs of _posed_subset after the pose.
-        self._skinning = (PARENTS, rest_joints - rest_joints[np.maximum(PARENTS, 0)], pivot_joint,
-                          np.ascontiguousarray(rest_joints[pivot_joint]), weight_joint,
-                          np.ascontiguousarray(weight_value), n_weights,
-                          np.ascontiguousarray(body.rest_vertices[self.subset], dtype=np.float64),
-                          np.ascontiguousarray(normals, dtype=np.float64))
+        self._skinning = (
+            PARENTS,
+            rest_joints - rest_joints[np.maximum(PARENTS, 0)],
+            pivot_joint,
+            np.ascontiguousarray(rest_joints[pivot_joint]),
+            weight_joint,
+            np.ascontiguousarray(weight_value),
+            n_weights,
+            np.ascontiguousarray(body.rest_vertices[self.subset], dtype=np.float64),
+            np.ascontiguousarray(normals, dtype=np.float64),
+        )
         # The C vertices of the forearms and hands, kept out of the torso.
         segment = body.segment[self.subset]
         self._limb_rows = np.flatnonzero(np.isin(segment, _FOREARM_JOINTS)).astype(np.int64)
         # The `model` tuple of _gauss_newton_step.
-        self._model = (PARENTS, pivot_joint, active, n_active, subtree_weight,
-                       *_elimination_order(subtree_weight),
-                       np.ascontiguousarray(body.frames, dtype=np.float64),
-                       np.ascontiguousarray(body.limits, dtype=np.float64))
+        self._model = (
+            PARENTS,
+            pivot_joint,
+            active,
+            n_active,
+            subtree_weight,
+            *_elimination_order(subtree_weight),
+            np.ascontiguousarray(body.frames, dtype=np.float64),
+            np.ascontiguousarray(body.limits, dtype=np.float64),
+        )
 
-    def reshaped(self, rest_joints: np.ndarray, rest_vertices: np.ndarray) -> "LocalOptimiser":
+    def reshaped(self, rest_joints: np.ndarray, rest_vertices: np.ndarray) -> LocalOptimiser:
         """This optimiser for the same mesh in another shape (a personalised body, see
         :mod:`depthpose.tracker.personalise`): new rest joints (20, 3) and rest vertices
         (n, 3) of the whole mesh.  Cheap: the skinning weights, the subset C, the parameter
@@ -254,20 +294,29 @@ class LocalOptimiser:
         rest_joints = np.ascontiguousarray(rest_joints, dtype=np.float64)
         rest_vertices = np.ascontiguousarray(rest_vertices, dtype=np.float64)
         if rest_joints.shape != (N_JOINTS, 3) or rest_vertices.shape != self.body.rest_vertices.shape:
-            raise ValueError(f"`rest_joints` must be ({N_JOINTS}, 3) and `rest_vertices` "
-                             f"{self.body.rest_vertices.shape}, got {rest_joints.shape}, {rest_vertices.shape}")
+            raise ValueError(
+                f"`rest_joints` must be ({N_JOINTS}, 3) and `rest_vertices` "
+                f"{self.body.rest_vertices.shape}, got {rest_joints.shape}, {rest_vertices.shape}"
+            )
         out = copy.copy(self)
         frames = joint_frames(rest_joints)
         out.body = replace(self.body, rest_joints=rest_joints, rest_vertices=rest_vertices, frames=frames)
         pivot_joint = self._skinning[2]
-        out._skinning = (self._skinning[0], rest_joints - rest_joints[np.maximum(PARENTS, 0)], pivot_joint,
-                         np.ascontiguousarray(rest_joints[pivot_joint]), *self._skinning[4:7],
-                         np.ascontiguousarray(rest_vertices[self.subset]), self._skinning[8])
+        out._skinning = (
+            self._skinning[0],
+            rest_joints - rest_joints[np.maximum(PARENTS, 0)],
+            pivot_joint,
+            np.ascontiguousarray(rest_joints[pivot_joint]),
+            *self._skinning[4:7],
+            np.ascontiguousarray(rest_vertices[self.subset]),
+            self._skinning[8],
+        )
         out._model = (*self._model[:7], frames, self._model[8])
         return out
 
-    def pairs(self, pose: Pose, index: CloudIndex, *, depth_m: np.ndarray | None = None,
-              silhouette: Silhouette | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def pairs(
+        self, pose: Pose, index: CloudIndex, *, depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The correspondence pairs of the fit at ``pose``, summed per C vertex (what a next
         Gauss-Newton step would use; the body-shape estimate of
         :mod:`depthpose.tracker.personalise` uses them).
@@ -282,15 +331,31 @@ class LocalOptimiser:
             ``R_v``, the weighted sum of its residuals (vertex - target).
         """
         root, rotations = _pose_arrays(pose)
-        depth, camera = (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
-        _, _, x, weight, residual, _, _ = _pairs(root, rotations, self._skinning, index._index,
-                                                 self._samples(index.cloud), *self._evidence(depth, camera, silhouette),
-                                                 self._options, np.full(len(self.subset), -1, dtype=np.int64))
+        depth, camera = (
+            (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
+        )
+        _, _, x, weight, residual, _, _ = _pairs(
+            root,
+            rotations,
+            self._skinning,
+            index._index,
+            self._samples(index.cloud),
+            *self._evidence(depth, camera, silhouette),
+            self._options,
+            np.full(len(self.subset), -1, dtype=np.int64),
+        )
         return x, weight, residual
 
-    def shape_information(self, pose: Pose, index: CloudIndex, group_of_joint: np.ndarray, *,
-                          depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None,
-                          vertices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def shape_information(
+        self,
+        pose: Pose,
+        index: CloudIndex,
+        group_of_joint: np.ndarray,
+        *,
+        depth_m: np.ndarray | None = None,
+        silhouette: Silhouette | None = None,
+        vertices: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """How the fit's pairs at ``pose`` inform the body's shape, the pose eliminated
         (:mod:`depthpose.tracker.personalise`).
 
@@ -311,12 +376,23 @@ class LocalOptimiser:
             of pose and shape would change the shape by ``-information^-1 gradient``.
         """
         root, rotations = _pose_arrays(pose)
-        depth, camera = (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
-        return _shape_information(root, rotations, self._skinning, self._model, index._index,
-                                  self._samples(index.cloud), *self._evidence(depth, camera, silhouette),
-                                  self._options, np.ascontiguousarray(group_of_joint, dtype=np.float64),
-                                  np.ones(len(self.subset), dtype=np.bool_) if vertices is None
-                                  else np.ascontiguousarray(vertices, dtype=np.bool_))
+        depth, camera = (
+            (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, index.intrinsics)
+        )
+        return _shape_information(
+            root,
+            rotations,
+            self._skinning,
+            self._model,
+            index._index,
+            self._samples(index.cloud),
+            *self._evidence(depth, camera, silhouette),
+            self._options,
+            np.ascontiguousarray(group_of_joint, dtype=np.float64),
+            np.ones(len(self.subset), dtype=np.bool_)
+            if vertices is None
+            else np.ascontiguousarray(vertices, dtype=np.bool_),
+        )
 
     def subset_vertices(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The posed subset C (paper Sect. 3.1) by forward kinematics and blend skinning.
@@ -334,9 +410,16 @@ class LocalOptimiser:
         positions, glob, x, normals, _ = _posed_subset(*self._skinning, root, rotations)
         return x, normals, positions, glob
 
-    def facing_distances(self, pose: Pose, index: CloudIndex, *, distance_upper_bound: float,
-                         depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None,
-                         rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def facing_distances(
+        self,
+        pose: Pose,
+        index: CloudIndex,
+        *,
+        distance_upper_bound: float,
+        depth_m: np.ndarray | None = None,
+        silhouette: Silhouette | None = None,
+        rows: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The posed C vertices facing the camera and their nearest cloud points' distances
         (the vote's mesh -> cloud term, paper Sect. 3.4).
 
@@ -361,8 +444,15 @@ class LocalOptimiser:
             cut = cut_edges(depth) if silhouette is None else silhouette.cut
             facing = _unoccluded(x, facing, depth, *camera, np.inf, cut)
         distances = np.empty(len(facing))
-        _nearest_points(x, facing, index._index, float(distance_upper_bound), distances,
-                        np.empty(len(facing), dtype=np.int64), np.full(len(x), -1, dtype=np.int64))
+        _nearest_points(
+            x,
+            facing,
+            index._index,
+            float(distance_upper_bound),
+            distances,
+            np.empty(len(facing), dtype=np.int64),
+            np.full(len(x), -1, dtype=np.int64),
+        )
         return facing, distances
 
     def penetration(self, pose: Pose) -> float:
@@ -378,9 +468,16 @@ class LocalOptimiser:
         root, rotations = _pose_arrays(pose)
         return _forward_kinematics(self._skinning[0], self._skinning[1], root, rotations)[0]
 
-    def fit(self, pose: Pose, cloud: np.ndarray, index: CloudIndex | None = None, *,
-            depth_m: np.ndarray | None = None, intrinsics: Intrinsics | None = None,
-            silhouette: Silhouette | None = None) -> tuple[Pose, float]:
+    def fit(
+        self,
+        pose: Pose,
+        cloud: np.ndarray,
+        index: CloudIndex | None = None,
+        *,
+        depth_m: np.ndarray | None = None,
+        intrinsics: Intrinsics | None = None,
+        silhouette: Silhouette | None = None,
+    ) -> tuple[Pose, float]:
         """Refine ``pose`` against ``cloud`` by a few damped Gauss-Newton iterations (Sect. 3.1).
 
         Parameters
@@ -414,31 +511,63 @@ class LocalOptimiser:
             raise ValueError(f"`cloud` must be (n, 3), got {cloud.shape}")
         if (depth_m is None) != (intrinsics is None):
             raise ValueError("`depth_m` and `intrinsics` go together")
-        depth, camera = (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0)) if depth_m is None else _depth_image(depth_m, intrinsics)
+        depth, camera = (
+            (_NO_DEPTH, (1.0, 1.0, 0.0, 0.0))
+            if depth_m is None or intrinsics is None
+            else _depth_image(depth_m, intrinsics)
+        )
         if index is None:
             index = CloudIndex(cloud, intrinsics)
         elif len(index) != len(cloud):
             raise ValueError(f"`index` holds {len(index)} points, `cloud` {len(cloud)}")
-        residual = _fit(root, rotations, self._skinning, self._model, index._index, self._samples(index.cloud),
-                        *self._evidence(depth, camera, silhouette), self.params.iterations, self._options)
+        residual = _fit(
+            root,
+            rotations,
+            self._skinning,
+            self._model,
+            index._index,
+            self._samples(index.cloud),
+            *self._evidence(depth, camera, silhouette),
+            self.params.iterations,
+            self._options,
+        )
         return Pose(root, rotations), residual
 
     @property
     def _options(self) -> tuple:
         p = self.params
-        return (p.max_correspondence_m, p.robust_scale_m, p.cloud_weight, p.damping, p.stiffness,
-                p.occlusion_margin_m, p.tolerance_m, p.silhouette_weight, p.silhouette_scale_m, p.free_space_margin_m,
-                p.uncovered_weight, p.uncovered_scale_m, p.cover_spacing_m)
+        return (
+            p.max_correspondence_m,
+            p.robust_scale_m,
+            p.cloud_weight,
+            p.damping,
+            p.stiffness,
+            p.occlusion_margin_m,
+            p.tolerance_m,
+            p.silhouette_weight,
+            p.silhouette_scale_m,
+            p.free_space_margin_m,
+            p.uncovered_weight,
+            p.uncovered_scale_m,
+            p.cover_spacing_m,
+        )
 
-    def _evidence(self, depth: np.ndarray, camera: tuple, silhouette: Silhouette | None) -> tuple:
+    def _evidence(
+        self, depth: np.ndarray, camera: tuple, silhouette: Silhouette | None
+    ) -> tuple[np.ndarray, tuple, tuple, tuple]:
         """(depth, free_space, collision, camera), the arguments of `_pairs` and `_fit` that
         describe the frame."""
         if silhouette is None:
             frame = np.array([0, 0, *depth.shape, *cut_edges(depth)], dtype=np.int64)
             free_space = (_NO_NEAREST, frame, depth, camera, self.params.free_space_margin_m)
         else:
-            free_space = (silhouette.nearest, silhouette.frame, depth, silhouette.camera,
-                          self.params.free_space_margin_m)
+            free_space = (
+                silhouette.nearest,
+                silhouette.frame,
+                depth,
+                silhouette.camera,
+                self.params.free_space_margin_m,
+            )
         collision = (self._limb_rows, self.params.torso_radius_m, self.params.penetration_weight)
         return depth, free_space, collision, camera
 
@@ -447,19 +576,21 @@ class LocalOptimiser:
         n = self.params.cloud_samples
         if n == 0:
             return np.zeros((0, 3))
-        return np.ascontiguousarray(cloud[::max(1, len(cloud) // n)])
+        return np.ascontiguousarray(cloud[:: max(1, len(cloud) // n)])
 
 
 _NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
-_NO_NEAREST = np.full((1, 1, 2), -1, dtype=np.int32)     # no silhouette: no free-space pairs
+_NO_NEAREST = np.full((1, 1, 2), -1, dtype=np.int32)  # no silhouette: no free-space pairs
 
 
 def _depth_image(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """A depth image checked against its camera, contiguous, and the camera's (fx, fy, cx, cy)."""
     if np.shape(depth_m) != intrinsics.shape:
         raise ValueError(f"`depth_m` must be {intrinsics.shape} for its camera, got {np.shape(depth_m)}")
-    return (np.ascontiguousarray(depth_m),
-            (float(intrinsics.fx), float(intrinsics.fy), float(intrinsics.cx), float(intrinsics.cy)))
+    return (
+        np.ascontiguousarray(depth_m),
+        (float(intrinsics.fx), float(intrinsics.fy), float(intrinsics.cx), float(intrinsics.cy)),
+    )
 
 
 def _pose_arrays(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -484,7 +615,7 @@ def _padded_nonzero(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     columns = np.zeros((len(values), max(int(count.max(initial=0)), 1)), dtype=np.int64)
     for row, cols in enumerate(nonzero):
         found = np.flatnonzero(cols)
-        columns[row, :len(found)] = found
+        columns[row, : len(found)] = found
     return columns, count.astype(np.int64)
 
 
@@ -506,13 +637,13 @@ def _elimination_order(subtree_weight: np.ndarray) -> tuple[np.ndarray, np.ndarr
         joints couple when some vertex moves with both (an ancestor and a descendant, or
         two branches blended on one vertex), the translation with everything.
     """
-    joint_of = np.concatenate([np.full(3, -1), np.repeat(np.arange(N_JOINTS), 3)])   # -1: translation
+    joint_of = np.concatenate([np.full(3, -1), np.repeat(np.arange(N_JOINTS), 3)])  # -1: translation
     order = np.concatenate([(3 + 3 * np.arange(N_JOINTS)[::-1, None] + np.arange(3)).ravel(), np.arange(3)])
     moves = (subtree_weight != 0).astype(np.int64)
-    related = np.ones((N_JOINTS + 1, N_JOINTS + 1), dtype=bool)   # index -1: the translation
+    related = np.ones((N_JOINTS + 1, N_JOINTS + 1), dtype=bool)  # index -1: the translation
     related[:N_JOINTS, :N_JOINTS] = (moves.T @ moves > 0) | np.eye(N_JOINTS, dtype=bool)
     coupled = related[joint_of[order][:, None], joint_of[order][None, :]]
-    first = np.argmax(coupled, axis=1).astype(np.int64)           # coupled[i, i] holds: j <= i
+    first = np.argmax(coupled, axis=1).astype(np.int64)  # coupled[i, i] holds: j <= i
     return order.astype(np.int64), first
 
 

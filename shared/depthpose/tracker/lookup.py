@@ -51,14 +51,13 @@ N_EXTREMA = len(END_EFFECTORS)
 #: (120, 5): every labelling; ``ALL_PERMUTATIONS[p, k]`` is the extremum taken as end effector k
 #: (order of :data:`depthpose.skeleton.END_EFFECTORS`: left hand, right hand, left foot,
 #: right foot, head).
-ALL_PERMUTATIONS: NDArray[np.intp] = np.array(list(itertools.permutations(range(N_EXTREMA))),
-                                              dtype=np.intp)
-_FEET = (2, 3)       # positions of the feet in END_EFFECTORS
+ALL_PERMUTATIONS: NDArray[np.intp] = np.array(list(itertools.permutations(range(N_EXTREMA))), dtype=np.intp)
+_FEET = (2, 3)  # positions of the feet in END_EFFECTORS
 #: The end effectors a labelling may leave unseen when in view: the hands (a hand against the
 #: body).  The head is an extremum in 99 % of real frames, and a foot cut off by the image
 #: is out of view (see :func:`candidate_labellings`).
 _MAY_BE_UNSEEN = np.array([name != "Head" for name in END_EFFECTORS])
-_PARENTS = PARENTS    # a global array for the kernels
+_PARENTS = PARENTS  # a global array for the kernels
 
 
 def _feet_rule_table() -> NDArray[np.bool_]:
@@ -77,9 +76,9 @@ _FEET_RULE = _feet_rule_table()
 class LookupParams:
     """Parameters of :func:`lookup` (paper Sect. 3.3)."""
 
-    k: int = 10                     # nearest neighbours per permutation (K)
-    radius_m: float = 0.5           # paper eq. 1: an extremum stays this close to its previous end effector
-    temporal_weight: float = 0.5    # lambda: weight of the pose distance to the previous pose
+    k: int = 10  # nearest neighbours per permutation (K)
+    radius_m: float = 0.5  # paper eq. 1: an extremum stays this close to its previous end effector
+    temporal_weight: float = 0.5  # lambda: weight of the pose distance to the previous pose
     without_previous: str = "feet"  # labellings without a previous frame: "feet" (12) or "all" (120)
     #: End effectors that a labelling may leave unseen (no extremum: a hand against the body);
     #: 0 is the paper's lookup, every end effector labelled.
@@ -155,8 +154,9 @@ class LookupResult:
     augmented: bool
 
 
-def candidate_permutations(extrema: NDArray, prev_end_effectors: NDArray | None, *,
-                           params: LookupParams = LookupParams()) -> tuple[NDArray[np.intp], bool]:
+def candidate_permutations(
+    extrema: NDArray, prev_end_effectors: NDArray | None, *, params: LookupParams = LookupParams()
+) -> tuple[NDArray[np.intp], bool]:
     """The permutation set ``S`` of the lookup (paper Sect. 3.3, eq. 1 and augmentation).
 
     Parameters
@@ -182,8 +182,8 @@ def candidate_permutations(extrema: NDArray, prev_end_effectors: NDArray | None,
             return ALL_PERMUTATIONS, False
         return ALL_PERMUTATIONS[_feet_rule_mask(extrema)], True
     prev = _check_points(prev_end_effectors, "prev_end_effectors")
-    dist = np.linalg.norm(extrema[:, None, :] - prev[None, :, :], axis=-1)     # (extremum, end effector)
-    assigned = dist[ALL_PERMUTATIONS, np.arange(N_EXTREMA)]                    # (120, 5)
+    dist = np.linalg.norm(extrema[:, None, :] - prev[None, :, :], axis=-1)  # (extremum, end effector)
+    assigned = dist[ALL_PERMUTATIONS, np.arange(N_EXTREMA)]  # (120, 5)
     keep = np.all(assigned < params.radius_m, axis=1)
     if keep.any():
         return ALL_PERMUTATIONS[keep], False
@@ -212,9 +212,13 @@ def _partial_labellings(max_unseen: int) -> NDArray[np.intp]:
 _PARTIAL = {m: _partial_labellings(m) for m in range(1, N_EXTREMA)}
 
 
-def candidate_labellings(extrema: NDArray, prev_end_effectors: NDArray | None, *,
-                         params: LookupParams = LookupParams(),
-                         out_of_view: NDArray | None = None) -> tuple[NDArray[np.intp], bool]:
+def candidate_labellings(
+    extrema: NDArray,
+    prev_end_effectors: NDArray | None,
+    *,
+    params: LookupParams = LookupParams(),
+    out_of_view: NDArray | None = None,
+) -> tuple[NDArray[np.intp], bool]:
     """The labelling set of the lookup: the paper's ``S`` and the labellings that leave some
     end effectors unseen.
 
@@ -244,8 +248,11 @@ def candidate_labellings(extrema: NDArray, prev_end_effectors: NDArray | None, *
     partial = _PARTIAL[min(params.max_unseen + int(out.sum()), N_EXTREMA - 1)]
     seen = partial >= 0
     safe = np.where(seen, partial, 0)
-    allowed = (~np.any(seen & out, axis=1) & (np.sum(~seen & ~out, axis=1) <= params.max_unseen)
-               & ~np.any(~seen & ~out & ~_MAY_BE_UNSEEN, axis=1))
+    allowed = (
+        ~np.any(seen & out, axis=1)
+        & (np.sum(~seen & ~out, axis=1) <= params.max_unseen)
+        & ~np.any(~seen & ~out & ~_MAY_BE_UNSEEN, axis=1)
+    )
     a, b = np.argsort(np.asarray(extrema)[:, 1], kind="stable")[:2]
     feet = safe[:, list(_FEET)]
     feet_rule = allowed & np.all(~seen[:, list(_FEET)] | (feet == a) | (feet == b), axis=1)
@@ -256,15 +263,22 @@ def candidate_labellings(extrema: NDArray, prev_end_effectors: NDArray | None, *
         dist = np.linalg.norm(np.asarray(extrema)[:, None, :] - prev[None, :, :], axis=-1)
         ok = allowed & np.all(~seen | (dist[safe, np.arange(N_EXTREMA)] < params.radius_m), axis=1)
         if out.any() and not ok.any():
-            ok, augmented = feet_rule, True           # a jump: as without a previous frame
+            ok, augmented = feet_rule, True  # a jump: as without a previous frame
     if out.any():
         return partial[ok], augmented or prev_end_effectors is None
     return np.concatenate([perms, partial[ok]]), augmented
 
 
-def lookup(db: PoseDatabase, extrema: NDArray, prev_end_effectors: NDArray | None,
-           prev_joints: NDArray | None, *, params: LookupParams = LookupParams(),
-           all_extrema: NDArray | None = None, out_of_view: NDArray | None = None) -> LookupResult:
+def lookup(
+    db: PoseDatabase,
+    extrema: NDArray,
+    prev_end_effectors: NDArray | None,
+    prev_joints: NDArray | None,
+    *,
+    params: LookupParams = LookupParams(),
+    all_extrema: NDArray | None = None,
+    out_of_view: NDArray | None = None,
+) -> LookupResult:
     """Choose the database pose that explains the geodesic extrema (paper Sect. 3.3).
 
     Parameters
@@ -323,15 +337,16 @@ def lookup(db: PoseDatabase, extrema: NDArray, prev_end_effectors: NDArray | Non
     if not len(labels):
         raise ValueError("no labelling of the extrema leaves the end effectors out of view unseen")
     seen = labels >= 0
-    reference = (db.mean_end_effectors if prev_end_effectors is None
-                 else np.asarray(prev_end_effectors, dtype=np.float64))
-    labelled = np.where(seen[..., None], extrema[np.where(seen, labels, 0)], reference)   # (m, 5, 3)
+    reference = (
+        db.mean_end_effectors if prev_end_effectors is None else np.asarray(prev_end_effectors, dtype=np.float64)
+    )
+    labelled = np.where(seen[..., None], extrema[np.where(seen, labels, 0)], reference)  # (m, 5, 3)
     expected = np.zeros(N_EXTREMA, dtype=bool) if out_of_view is None else np.asarray(out_of_view, dtype=bool)
-    n_unseen = np.sum(~seen & ~expected, axis=1)        # unseen but could have been seen
+    n_unseen = np.sum(~seen & ~expected, axis=1)  # unseen but could have been seen
     full = np.all(seen | expected, axis=1)
     first = int(np.argmin(np.where(full, np.linalg.norm(labelled - reference, axis=-1).sum(axis=-1), np.inf)))
     order = np.arange(len(labels))
-    order[[0, first]] = first, 0                                               # best guess first
+    order[[0, first]] = first, 0  # best guess first
     labelled, seen, n_unseen = (np.ascontiguousarray(x[order]) for x in (labelled, seen, n_unseen))
     unseen_cost = np.ascontiguousarray(np.where(seen | expected, 0.0, params.unseen_distance_m))
     k = min(params.k, len(db))
@@ -342,10 +357,20 @@ def lookup(db: PoseDatabase, extrema: NDArray, prev_end_effectors: NDArray | Non
         used[chosen >= 0, chosen[chosen >= 0]] = True
 
     def score(rows: slice) -> tuple[NDArray, NDArray, NDArray]:
-        return score_candidates(db, idx[rows], labelled[rows], prev_joints, temporal_weight=params.temporal_weight,
-                                seen=seen[rows], unseen_cost=unseen_cost[rows], coverage_points=coverage_points,
-                                coverage_weight=params.coverage_weight, extrema=extrema,
-                                dropped=~used[rows], dropped_weight=params.dropped_weight)
+        return score_candidates(
+            db,
+            idx[rows],
+            labelled[rows],
+            prev_joints,
+            temporal_weight=params.temporal_weight,
+            seen=seen[rows],
+            unseen_cost=unseen_cost[rows],
+            coverage_points=coverage_points,
+            coverage_weight=params.coverage_weight,
+            extrema=extrema,
+            dropped=~used[rows],
+            dropped_weight=params.dropped_weight,
+        )
 
     idx = np.full((len(labels), k), len(db), dtype=np.int64)
     table = _distance_table(db, extrema)
@@ -354,19 +379,26 @@ def lookup(db: PoseDatabase, extrema: NDArray, prev_end_effectors: NDArray | Non
     feat, pose, cost = score(slice(0, 1))
     if len(labels) > 1:
         # A candidate at masked distance D costs at least (D + n_unseen * u) / 5.
-        bound = (_PRUNE_FACTOR * float(cost.min()) * (1.0 + 1e-9) + 1e-12
-                 - n_unseen[1:] * params.unseen_distance_m)
+        bound = _PRUNE_FACTOR * float(cost.min()) * (1.0 + 1e-9) + 1e-12 - n_unseen[1:] * params.unseen_distance_m
         live = np.flatnonzero(bound > 0) + 1
         if len(live):
             idx[live] = _nearest_labellings(db, table, ordered_labels[live], k, bound[live - 1])
         feat, pose, cost = score(slice(None))
     p, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
     index = int(idx[p, j])
-    return LookupResult(index=index, joints=db.joints[index], rotations=db.rotations[index],
-                        permutation=labels[order[p]].copy(), end_effectors=labelled[p],
-                        feature_distance=float(feat[p, j]), pose_distance=float(pose[p, j]),
-                        cost=float(cost[p, j]), n_permutations=len(labels),
-                        n_candidates=int(np.count_nonzero(idx < len(db))), augmented=bool(augmented))
+    return LookupResult(
+        index=index,
+        joints=db.joints[index],
+        rotations=db.rotations[index],
+        permutation=labels[order[p]].copy(),
+        end_effectors=labelled[p],
+        feature_distance=float(feat[p, j]),
+        pose_distance=float(pose[p, j]),
+        cost=float(cost[p, j]),
+        n_permutations=len(labels),
+        n_candidates=int(np.count_nonzero(idx < len(db))),
+        augmented=bool(augmented),
+    )
 
 
 #: A candidate at 15-D distance D from a query has a mean end-effector distance >= D / 5.
@@ -375,9 +407,14 @@ _NO_JOINTS = np.zeros((N_JOINTS, 3))
 _NO_POINTS = np.zeros((0, 3))
 
 
-def nearest_poses(db: PoseDatabase, queries: NDArray, *, k: int, mask: NDArray | None = None,
-                  distance_upper_bound: float | NDArray = np.inf
-                  ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def nearest_poses(
+    db: PoseDatabase,
+    queries: NDArray,
+    *,
+    k: int,
+    mask: NDArray | None = None,
+    distance_upper_bound: float | NDArray = np.inf,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """The ``k`` database poses nearest to each query in feature space (paper Sect. 3.3).
 
     An exhaustive scan, answering as ``db.tree.query(queries, k=k,
@@ -419,19 +456,22 @@ def nearest_poses(db: PoseDatabase, queries: NDArray, *, k: int, mask: NDArray |
     bound = np.broadcast_to(np.asarray(distance_upper_bound, dtype=np.float64), (len(queries),))
     if not np.all(bound > 0):
         raise ValueError(f"`distance_upper_bound` must be > 0, got {distance_upper_bound!r}")
-    mask = (np.ones(queries.shape) if mask is None
-            else np.ascontiguousarray(np.broadcast_to(mask, queries.shape), dtype=np.float64))
+    mask = (
+        np.ones(queries.shape)
+        if mask is None
+        else np.ascontiguousarray(np.broadcast_to(mask, queries.shape), dtype=np.float64)
+    )
     d2 = np.empty((len(queries), k))
     idx = np.empty((len(queries), k), dtype=np.int64)
-    _nearest_poses(_feature_columns(db), queries, mask, np.ascontiguousarray(bound ** 2), d2, idx)
+    _nearest_poses(_feature_columns(db), queries, mask, np.ascontiguousarray(bound**2), d2, idx)
     return np.sqrt(d2), idx
 
 
 def _distance_table(db: PoseDatabase, extrema: NDArray) -> NDArray[np.float32]:
     """(5, 5, n) float32: squared distance of extremum e to end effector k of every pose,
     computed once per frame: a labelling's distance to a pose is then a sum of five rows."""
-    columns = _feature_columns(db).reshape(N_EXTREMA, 3, -1)                      # (k, 3, n)
-    diff = columns[None, :, :, :] - np.asarray(extrema, dtype=np.float32)[:, None, :, None]   # (e, k, 3, n)
+    columns = _feature_columns(db).reshape(N_EXTREMA, 3, -1)  # (k, 3, n)
+    diff = columns[None, :, :, :] - np.asarray(extrema, dtype=np.float32)[:, None, :, None]  # (e, k, 3, n)
     return np.ascontiguousarray(np.einsum("ekan,ekan->ekn", diff, diff))
 
 
@@ -441,8 +481,13 @@ def _nearest_labellings(db: PoseDatabase, table: NDArray, labels: NDArray, k: in
     ``len(db)`` past them."""
     d2 = np.empty((len(labels), k))
     idx = np.empty((len(labels), k), dtype=np.int64)
-    _nearest_by_table(table, np.ascontiguousarray(labels, dtype=np.int64),
-                      np.ascontiguousarray(np.asarray(bound, dtype=np.float64) ** 2), d2, idx)
+    _nearest_by_table(
+        table,
+        np.ascontiguousarray(labels, dtype=np.int64),
+        np.ascontiguousarray(np.asarray(bound, dtype=np.float64) ** 2),
+        d2,
+        idx,
+    )
     return idx
 
 
@@ -465,7 +510,7 @@ def _nearest_by_table(table, labels, bound2, d2, idx):
                 q = labels[p, e]
                 if q < 0:
                     continue
-                row = table[q, e, lo:lo + width]
+                row = table[q, e, lo : lo + width]
                 for j in range(width):
                     partial[j] += row[j]
             for j in range(width):
@@ -497,7 +542,7 @@ def _feature_columns(db: PoseDatabase) -> NDArray[np.float32]:
     return columns
 
 
-_BLOCK = 512   # rows whose partial distances stay in the first-level cache (4 kB)
+_BLOCK = 512  # rows whose partial distances stay in the first-level cache (4 kB)
 
 
 @njit(cache=True)
@@ -512,7 +557,7 @@ def _nearest_poses(columns, queries, mask, bound2, d2, idx):
     partial = np.empty(_BLOCK)
     for p in range(m):
         size = 0
-        limit = bound2[p]               # a row must come nearer than this: the heap's top when full
+        limit = bound2[p]  # a row must come nearer than this: the heap's top when full
         for lo in range(0, n, _BLOCK):
             width = min(_BLOCK, n - lo)
             partial[:] = 0.0
@@ -520,8 +565,8 @@ def _nearest_poses(columns, queries, mask, bound2, d2, idx):
                 if mask[p, a] == 0.0:
                     continue
                 qa = queries[p, a]
-                column = columns[a, lo:lo + width]
-                for j in range(width):      # indices from 0: the loop vectorises
+                column = columns[a, lo : lo + width]
+                for j in range(width):  # indices from 0: the loop vectorises
                     diff = column[j] - qa
                     partial[j] += diff * diff
             for j in range(width):
@@ -537,7 +582,7 @@ def _nearest_poses(columns, queries, mask, bound2, d2, idx):
                 else:
                     _heap_replace_top(d2[p], idx[p], k, s, i)
                     limit = d2[p, 0]
-        order = np.argsort(d2[p, :size], kind="mergesort")     # heap -> ascending
+        order = np.argsort(d2[p, :size], kind="mergesort")  # heap -> ascending
         d2[p, :size] = d2[p, :size][order]
         idx[p, :size] = idx[p, :size][order]
 
@@ -578,11 +623,21 @@ COVERAGE_RADIUS_M = 0.06
 COVERAGE_TRUNCATE_M = 0.30
 
 
-def score_candidates(db: PoseDatabase, idx: NDArray, labelled: NDArray, prev_joints: NDArray | None,
-                     *, temporal_weight: float, seen: NDArray | None = None, unseen_cost: NDArray | None = None,
-                     coverage_points: NDArray = _NO_POINTS, coverage_weight: float = 0.0,
-                     extrema: NDArray | None = None, dropped: NDArray | None = None, dropped_weight: float = 0.0
-                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def score_candidates(
+    db: PoseDatabase,
+    idx: NDArray,
+    labelled: NDArray,
+    prev_joints: NDArray | None,
+    *,
+    temporal_weight: float,
+    seen: NDArray | None = None,
+    unseen_cost: NDArray | None = None,
+    coverage_points: NDArray = _NO_POINTS,
+    coverage_weight: float = 0.0,
+    extrema: NDArray | None = None,
+    dropped: NDArray | None = None,
+    dropped_weight: float = 0.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Feature distance, pose distance and cost of lookup candidates (paper Sect. 3.3).
 
     Parameters
@@ -619,26 +674,58 @@ def score_candidates(db: PoseDatabase, idx: NDArray, labelled: NDArray, prev_joi
     idx = np.ascontiguousarray(idx, dtype=np.int64)
     labelled = np.ascontiguousarray(labelled, dtype=np.float64)
     if idx.ndim != 2 or labelled.shape != (len(idx), N_EXTREMA, 3):
-        raise ValueError(f"`idx` must be (m, k) and `labelled` (m, {N_EXTREMA}, 3), "
-                         f"got {idx.shape}, {labelled.shape}")
+        raise ValueError(f"`idx` must be (m, k) and `labelled` (m, {N_EXTREMA}, 3), got {idx.shape}, {labelled.shape}")
     seen = np.ones((len(idx), N_EXTREMA), dtype=np.bool_) if seen is None else np.ascontiguousarray(seen)
-    unseen_cost = (np.zeros((len(idx), N_EXTREMA)) if unseen_cost is None
-                   else np.ascontiguousarray(unseen_cost, dtype=np.float64))
+    unseen_cost = (
+        np.zeros((len(idx), N_EXTREMA)) if unseen_cost is None else np.ascontiguousarray(unseen_cost, dtype=np.float64)
+    )
     use_prev = prev_joints is not None
     prev = np.ascontiguousarray(prev_joints, dtype=np.float64) if use_prev else _NO_JOINTS
     feat, pose, cost = (np.empty(idx.shape) for _ in range(3))
     if extrema is None or dropped is None or dropped_weight <= 0:
         extrema, dropped, dropped_weight = np.zeros((N_EXTREMA, 3)), np.zeros(seen.shape, dtype=np.bool_), 0.0
-    _score_candidates(db.features, db.joints, idx, labelled, seen, unseen_cost, prev, use_prev,
-                      float(temporal_weight), np.ascontiguousarray(coverage_points, dtype=np.float64),
-                      float(coverage_weight), np.ascontiguousarray(extrema, dtype=np.float64),
-                      np.ascontiguousarray(dropped), float(dropped_weight), feat, pose, cost)
+    _score_candidates(
+        db.features,
+        db.joints,
+        idx,
+        labelled,
+        seen,
+        unseen_cost,
+        prev,
+        use_prev,
+        float(temporal_weight),
+        np.ascontiguousarray(coverage_points, dtype=np.float64),
+        float(coverage_weight),
+        np.ascontiguousarray(extrema, dtype=np.float64),
+        np.ascontiguousarray(dropped),
+        float(dropped_weight),
+        feat,
+        pose,
+        cost,
+    )
     return feat, pose, cost
 
 
 @njit(cache=True)
-def _score_candidates(features, joints, idx, labelled, seen, unseen_cost, prev, use_prev, weight,
-                      coverage_points, coverage_weight, extrema, dropped, dropped_weight, feat, pose, cost):
+def _score_candidates(
+    features,
+    joints,
+    idx,
+    labelled,
+    seen,
+    unseen_cost,
+    prev,
+    use_prev,
+    weight,
+    coverage_points,
+    coverage_weight,
+    extrema,
+    dropped,
+    dropped_weight,
+    feat,
+    pose,
+    cost,
+):
     n, n_joints = joints.shape[0], joints.shape[1]
     for p in range(idx.shape[0]):
         for c in range(idx.shape[1]):
@@ -664,8 +751,9 @@ def _score_candidates(features, joints, idx, labelled, seen, unseen_cost, prev, 
             if dropped_weight > 0.0:
                 for q in range(dropped.shape[1]):
                     if dropped[p, q]:
-                        f += dropped_weight * min(max(_bone_distance(joints[i], extrema[q]) - COVERAGE_RADIUS_M, 0.0),
-                                                  COVERAGE_TRUNCATE_M)
+                        f += dropped_weight * min(
+                            max(_bone_distance(joints[i], extrema[q]) - COVERAGE_RADIUS_M, 0.0), COVERAGE_TRUNCATE_M
+                        )
             f /= labelled.shape[1]
             feat[p, c] = f
             total = f
@@ -706,11 +794,16 @@ def _own_chains() -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
     own = np.zeros((N_EXTREMA, N_JOINTS), dtype=np.bool_)
     for e, j in enumerate(joint):
         side = "Left" if JOINT_NAMES[j].endswith("Left") else "Right" if JOINT_NAMES[j].endswith("Right") else ""
-        limb = ("Shoulder", "Elbow", "Wrist", "Hand") if "Hand" in JOINT_NAMES[j] else \
-            ("Hip", "Knee", "Ankle", "Foot") if "Foot" in JOINT_NAMES[j] else ()
+        limb = (
+            ("Shoulder", "Elbow", "Wrist", "Hand")
+            if "Hand" in JOINT_NAMES[j]
+            else ("Hip", "Knee", "Ankle", "Foot")
+            if "Foot" in JOINT_NAMES[j]
+            else ()
+        )
         for part in limb:
             own[e, JOINT_INDEX[part + side]] = True
-        if not side:                          # the head: its neck
+        if not side:  # the head: its neck
             own[e, JOINT_INDEX["Head"]] = True
     return joint, own
 
@@ -781,14 +874,15 @@ def extrema_coverage(joints: NDArray, points: NDArray) -> float:
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     points = np.ascontiguousarray(points, dtype=np.float64)
     if joints.shape != (N_JOINTS, 3) or points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise ValueError(f"`joints` must be ({N_JOINTS}, 3) and `points` (n >= 1, 3), "
-                         f"got {joints.shape}, {points.shape}")
+        raise ValueError(
+            f"`joints` must be ({N_JOINTS}, 3) and `points` (n >= 1, 3), got {joints.shape}, {points.shape}"
+        )
     return float(_coverage(joints, points))
 
 
-def score_candidates_reference(db: PoseDatabase, idx: NDArray, labelled: NDArray,
-                               prev_joints: NDArray | None, *, temporal_weight: float
-                               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def score_candidates_reference(
+    db: PoseDatabase, idx: NDArray, labelled: NDArray, prev_joints: NDArray | None, *, temporal_weight: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Slow, obviously right :func:`score_candidates` (numpy)."""
     idx = np.asarray(idx)
     valid = idx < len(db)

@@ -17,8 +17,9 @@ from depthpose.skeleton import JOINT_INDEX, N_JOINTS
 
 #: The joints whose least-squares plane is the torso (what the tracker's depth plane fit sees).
 TORSO_JOINTS: NDArray[np.intp] = np.array(
-    [JOINT_INDEX[n] for n in ("ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight",
-                              "Spine", "ShoulderCenter")], dtype=np.intp)
+    [JOINT_INDEX[n] for n in ("ShoulderLeft", "ShoulderRight", "HipLeft", "HipRight", "Spine", "ShoulderCenter")],
+    dtype=np.intp,
+)
 
 #: When the torso normal is within ~12 degrees of vertical (its horizontal part shorter than
 #: this: the torso tilted by more than ~78 degrees, lying or bent over), the normal says little
@@ -56,7 +57,7 @@ def facing_direction(joints: NDArray) -> NDArray[np.float64]:
     torso = joints[..., TORSO_JOINTS, :]
     centred = torso - torso.mean(axis=-2, keepdims=True)
     cov = np.einsum("...ni,...nj->...ij", centred, centred)
-    normal = np.linalg.eigh(cov)[1][..., :, 0]          # eigenvector of the smallest eigenvalue
+    normal = np.linalg.eigh(cov)[1][..., :, 0]  # eigenvector of the smallest eigenvalue
     left = (joints[..., _SL, :] - joints[..., _SR, :]) + (joints[..., _HL, :] - joints[..., _HR, :])
     front = cross(left, joints[..., _SC, :] - joints[..., _HC, :])
     normal = np.where((np.sum(normal * front, axis=-1) < 0.0)[..., None], -normal, normal)
@@ -95,8 +96,9 @@ def yaw_matrix(angle: NDArray | float) -> NDArray[np.float64]:
     return np.stack([c, zero, s, zero, one, zero, -s, zero, c], axis=-1).reshape(angle.shape + (3, 3))
 
 
-def normalise_pose(root_position: NDArray, rotations: NDArray,
-                   joints: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def normalise_pose(
+    root_position: NDArray, rotations: NDArray, joints: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Move the root to the origin and turn the body to face the camera (paper Sect. 2).
 
     The pose turns about +Y by ``pi - facing_angle(joints)``, so that it faces -Z: in the
@@ -129,7 +131,7 @@ def normalise_pose(root_position: NDArray, rotations: NDArray,
         raise ValueError(f"`rotations` must be {batch + (N_JOINTS, 3, 3)}, got {rotations.shape}")
     if root_position.shape != batch + (3,):
         raise ValueError(f"`root_position` must be {batch + (3,)}, got {root_position.shape}")
-    turn = yaw_matrix(np.pi - facing_angle(joints))                        # (..., 3, 3)
+    turn = yaw_matrix(np.pi - facing_angle(joints))  # (..., 3, 3)
     out_joints = np.einsum("...ij,...nj->...ni", turn, joints - root_position[..., None, :])
     out_rotations = rotations.copy()
     out_rotations[..., 0, :, :] = turn @ rotations[..., 0, :, :]

@@ -67,8 +67,9 @@ def personal_body(base: BodyModel, group_scales: np.ndarray) -> tuple[np.ndarray
     """Rest joints (20, 3) and rest vertices (n, 3) of ``base`` in the shape ``group_scales``:
     bones longer or shorter, not thicker (the prepared cloud's silhouette is eroded by the
     contour removal, so thickness would bias the lengths; see ``scaled_rest``)."""
-    return scaled_rest(base.rest_joints, base.rest_vertices, base.weights, joint_scales(group_scales),
-                       lengths_only=True)
+    return scaled_rest(
+        base.rest_joints, base.rest_vertices, base.weights, joint_scales(group_scales), lengths_only=True
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,7 +100,9 @@ class ShapeParams:
         if not 0 < self.min_scale < 1 < self.max_scale:
             raise ValueError(f"need 0 < min_scale < 1 < max_scale, got {self.min_scale}, {self.max_scale}")
         if self.settle_frames < 1 or not 0 < self.min_gain <= 1:
-            raise ValueError(f"need settle_frames >= 1 and 0 < min_gain <= 1, got {self.settle_frames}, {self.min_gain}")
+            raise ValueError(
+                f"need settle_frames >= 1 and 0 < min_gain <= 1, got {self.settle_frames}, {self.min_gain}"
+            )
         if not self.prior_weight > 0 or not self.max_fit_distance_m > 0:
             raise ValueError("`prior_weight` and `max_fit_distance_m` must be positive")
 
@@ -141,15 +144,28 @@ class ShapeEstimator:
         """(G,) the current estimate (all 1 before any frame)."""
         return np.exp(self._log_scales)
 
-    def observe(self, optimiser: LocalOptimiser, group_scales: np.ndarray, pose: Pose, index: CloudIndex, *,
-                depth_m: np.ndarray | None = None, silhouette: Silhouette | None = None) -> None:
+    def observe(
+        self,
+        optimiser: LocalOptimiser,
+        group_scales: np.ndarray,
+        pose: Pose,
+        index: CloudIndex,
+        *,
+        depth_m: np.ndarray | None = None,
+        silhouette: Silhouette | None = None,
+    ) -> None:
         """Fold in one frame: ``pose`` fitted by ``optimiser``, whose body is ``base`` in
         the shape ``group_scales``, to the cloud of ``index`` (and the frame's depth and
         silhouette, as the fit saw them)."""
         p = self.params
-        information, gradient = optimiser.shape_information(pose, index, GROUP_OF_JOINT, depth_m=depth_m,
-                                                            silhouette=silhouette,
-                                                            vertices=self._shape_vertices(optimiser))
+        information, gradient = optimiser.shape_information(
+            pose,
+            index,
+            GROUP_OF_JOINT,
+            depth_m=depth_m,
+            silhouette=silhouette,
+            vertices=self._shape_vertices(optimiser),
+        )
         if not information.any():
             return
         current = np.log(np.asarray(group_scales, dtype=np.float64))

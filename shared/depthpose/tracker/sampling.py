@@ -18,6 +18,7 @@ from depthpose._jit import njit
 from depthpose.skeleton import N_JOINTS
 from depthpose.tracker.normalise import check_joints
 
+
 def pose_distance(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     """Average Euclidean distance of corresponding joints (paper Sect. 2), metres.
 
@@ -68,9 +69,14 @@ def _sample_steps(poses, min_dist, selected, n_selected, nxt, threshold, max_ste
     return n_selected, nxt, best_dist, False
 
 
-def greedy_sample(joints: NDArray, *, threshold: float, start: int = 0,
-                  progress: Callable[[int, float], None] | None = None,
-                  chunk: int = 64) -> NDArray[np.int64]:
+def greedy_sample(
+    joints: NDArray,
+    *,
+    threshold: float,
+    start: int = 0,
+    progress: Callable[[int, float], None] | None = None,
+    chunk: int = 64,
+) -> NDArray[np.int64]:
     """Greedy truncated farthest-point sampling of poses (paper Sect. 2).
 
     Starting from pose ``start``, repeatedly add the pose whose distance to the selected set
@@ -110,8 +116,7 @@ def greedy_sample(joints: NDArray, *, threshold: float, start: int = 0,
     selected = np.empty(len(poses), dtype=np.int64)
     n_selected, nxt, done = 0, int(start), False
     while not done:
-        n_selected, nxt, dist, done = _sample_steps(poses, min_dist, selected, n_selected, nxt,
-                                                    float(threshold), chunk)
+        n_selected, nxt, dist, done = _sample_steps(poses, min_dist, selected, n_selected, nxt, float(threshold), chunk)
         if progress is not None:
             progress(int(n_selected), float(dist))
     return selected[:n_selected].copy()
@@ -167,8 +172,10 @@ def nearest_by_pose_distance(poses: NDArray, queries: NDArray) -> tuple[NDArray[
     poses = np.ascontiguousarray(check_joints(poses, "poses"), dtype=np.float32)
     queries = np.ascontiguousarray(check_joints(queries, "queries"), dtype=np.float32)
     if poses.ndim != 3 or len(poses) == 0 or queries.ndim != 3:
-        raise ValueError(f"`poses` must be (n > 0, {N_JOINTS}, 3) and `queries` (m, {N_JOINTS}, 3), "
-                         f"got {poses.shape}, {queries.shape}")
+        raise ValueError(
+            f"`poses` must be (n > 0, {N_JOINTS}, 3) and `queries` (m, {N_JOINTS}, 3), "
+            f"got {poses.shape}, {queries.shape}"
+        )
     dist = np.empty(len(queries))
     index = np.empty(len(queries), dtype=np.int64)
     _nearest_by_pose_distance(poses, queries, dist, index)

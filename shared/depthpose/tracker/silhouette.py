@@ -60,7 +60,7 @@ class Silhouette:
     intrinsics: Intrinsics
 
     @classmethod
-    def of(cls, depth_m: np.ndarray, intrinsics: Intrinsics) -> "Silhouette":
+    def of(cls, depth_m: np.ndarray, intrinsics: Intrinsics) -> Silhouette:
         """The silhouette of a prepared depth image (metres, 0 off the body)."""
         depth_m = np.asarray(depth_m)
         if depth_m.shape != intrinsics.shape:
@@ -78,9 +78,10 @@ class Silhouette:
         body = (depth_m[r0:r1, c0:c1] > 0).astype(np.uint8)
         if SILHOUETTE_GROWTH_PX:
             size = 2 * SILHOUETTE_GROWTH_PX + 1
-            body = cv2.dilate(body, np.ones((size, size), np.uint8))
-        _, labels = cv2.distanceTransformWithLabels(1 - body, cv2.DIST_L2, cv2.DIST_MASK_3,
-                                                    labelType=cv2.DIST_LABEL_PIXEL)
+            body = np.asarray(cv2.dilate(body, np.ones((size, size), np.uint8)), dtype=np.uint8)
+        _, labels = cv2.distanceTransformWithLabels(
+            1 - body, cv2.DIST_L2, cv2.DIST_MASK_3, labelType=cv2.DIST_LABEL_PIXEL
+        )
         # DIST_LABEL_PIXEL numbers the zero pixels (the body) 1, 2, ... in row-major order.
         pixels = np.argwhere(body).astype(np.int32) + np.array([r0, c0], dtype=np.int32)
         frame = np.array([r0, c0, height, width, *cut], dtype=np.int64)

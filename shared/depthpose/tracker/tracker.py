@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 from depthpose.body import BodyModel
 from depthpose.body.kinect import kinect_joints
 from depthpose.body.model import scaled_joints
@@ -29,15 +30,20 @@ from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENT
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
-from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.limbs import ArmChooser
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
 from depthpose.tracker.personalise import N_GROUPS, ShapeEstimator, ShapeParams, joint_scales, personal_body
 from depthpose.tracker.preprocess import PrepParams, prepare_frame
 from depthpose.tracker.silhouette import Silhouette
-from depthpose.tracker.viewdir import (NormalisingTransform, ViewDirectionSmoother, direction_angle,
-                                      fit_view_direction, wrap_angle)
+from depthpose.tracker.viewdir import (
+    NormalisingTransform,
+    ViewDirectionSmoother,
+    direction_angle,
+    fit_view_direction,
+    wrap_angle,
+)
 from depthpose.tracker.voting import TRUNCATE_M, cloud_to_mesh_distance, mesh_to_cloud_distance, vote
 
 MODES: tuple[str, ...] = ("hybrid", "local", "db")
@@ -106,12 +112,12 @@ class FrameFeatures:
     and the fusion stages need, in the camera frame."""
 
     has_person: bool
-    cloud: np.ndarray            # (n, 3) float32, the prepared body points
-    depth_m: np.ndarray          # (H, W) float32, prepared depth (0 off the body), for occlusion
-    intrinsics: Intrinsics       # of the working resolution
-    centroid: np.ndarray         # (3,) float64, the pivot of the normalisation
-    view_angle: float            # smoothed viewing direction phi, radians (see viewdir)
-    extrema: np.ndarray          # (<=20, 3) float64 geodesic extrema in the order found
+    cloud: np.ndarray  # (n, 3) float32, the prepared body points
+    depth_m: np.ndarray  # (H, W) float32, prepared depth (0 off the body), for occlusion
+    intrinsics: Intrinsics  # of the working resolution
+    centroid: np.ndarray  # (3,) float64, the pivot of the normalisation
+    view_angle: float  # smoothed viewing direction phi, radians (see viewdir)
+    extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema in the order found
     timings_ms: dict[str, float]  # "prep" and "extrema"
 
     @property
@@ -131,17 +137,17 @@ class PoseEstimate:
     ``joints`` is NaN and ``winner`` is ``"none"`` when no person is in view.
     """
 
-    joints: np.ndarray                 # (20, 3) float64
-    states: tuple[str, ...]            # per joint: "tracked", "inferred" or "not_tracked"
-    winner: str                        # "local", "database" or "none"
+    joints: np.ndarray  # (20, 3) float64
+    states: tuple[str, ...]  # per joint: "tracked", "inferred" or "not_tracked"
+    winner: str  # "local", "database" or "none"
     has_person: bool
-    timings_ms: dict[str, float]       # per stage of STAGES, plus "total"
-    extrema5: np.ndarray               # (<=5, 3) the lookup's extrema, camera frame
-    extrema20: np.ndarray              # (<=20, 3) the voting's extrema, camera frame
+    timings_ms: dict[str, float]  # per stage of STAGES, plus "total"
+    extrema5: np.ndarray  # (<=5, 3) the lookup's extrema, camera frame
+    extrema20: np.ndarray  # (<=20, 3) the voting's extrema, camera frame
     scores: dict[str, tuple[float, float]] = field(default_factory=dict)  # hypothesis -> (d_mesh_cloud, d_cloud_mesh)
-    view_angle: float = math.nan       # smoothed viewing direction phi, radians
-    pose: Pose | None = None           # the full pose (root position and rotations)
-    note: str = ""                     # why the tracker did what it did (lost, no database, ...)
+    view_angle: float = math.nan  # smoothed viewing direction phi, radians
+    pose: Pose | None = None  # the full pose (root position and rotations)
+    note: str = ""  # why the tracker did what it did (lost, no database, ...)
     bone_scales: np.ndarray | None = None  # (20,) the person's bones against the model's (personalised)
 
 
@@ -159,16 +165,24 @@ class FeatureExtractor:
     def reset(self) -> None:
         self._smoother.reset()
 
-    def extract(self, depth_mm: np.ndarray, intrinsics: Intrinsics,
-                background_mm: np.ndarray | None = None) -> FrameFeatures:
+    def extract(
+        self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None
+    ) -> FrameFeatures:
         """Features of one depth frame (uint16 mm, 0 = no reading); no person -> ``has_person`` False."""
         t0 = time.perf_counter()
         frame = prepare_frame(depth_mm, intrinsics, background_mm, params=self.params)
         if not frame.has_person:
             self.reset()
-            return FrameFeatures(False, frame.cloud, frame.depth_m, frame.intrinsics, np.full(3, np.nan),
-                                 math.nan, np.zeros((0, 3)),
-                                 {"prep": (time.perf_counter() - t0) * 1e3, "extrema": 0.0})
+            return FrameFeatures(
+                False,
+                frame.cloud,
+                frame.depth_m,
+                frame.intrinsics,
+                np.full(3, np.nan),
+                math.nan,
+                np.zeros((0, 3)),
+                {"prep": (time.perf_counter() - t0) * 1e3, "extrema": 0.0},
+            )
         phi = self._smoother.update(fit_view_direction(frame.cloud, frame.centroid))
         t1 = time.perf_counter()
         key = (frame.intrinsics.fx, frame.intrinsics.fy)
@@ -180,8 +194,16 @@ class FeatureExtractor:
         inside = (rows >= m) & (rows < frame.mask.shape[0] - m) & (cols >= m) & (cols < frame.mask.shape[1] - m)
         extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, eligible=inside).points.astype(np.float64)
         t2 = time.perf_counter()
-        return FrameFeatures(True, frame.cloud, frame.depth_m, frame.intrinsics, frame.centroid, phi, extrema,
-                             {"prep": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3})
+        return FrameFeatures(
+            True,
+            frame.cloud,
+            frame.depth_m,
+            frame.intrinsics,
+            frame.centroid,
+            phi,
+            extrema,
+            {"prep": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3},
+        )
 
 
 class DatabaseLookup:
@@ -195,17 +217,15 @@ class DatabaseLookup:
         Without one the hypothesis is the rest pose facing the actor's viewing direction.
     """
 
-    def __init__(self, body: BodyModel, database: PoseDatabase | None,
-                 params: TrackerParams = TrackerParams()) -> None:
+    def __init__(self, body: BodyModel, database: PoseDatabase | None, params: TrackerParams = TrackerParams()) -> None:
         if database is not None:
             database.check_body_model(body.rest_joints, strict=False)
         self.body = body
         self.database = database
         self.params = params
-        self._kinematics = LocalOptimiser(body, params.local)     # numba forward kinematics
+        self._kinematics = LocalOptimiser(body, params.local)  # numba forward kinematics
 
-    def hypothesis(self, features: FrameFeatures, previous: Pose | None,
-                   bone_scales: np.ndarray | None = None) -> Pose:
+    def hypothesis(self, features: FrameFeatures, previous: Pose | None, bone_scales: np.ndarray | None = None) -> Pose:
         """The chosen database pose placed in the camera frame at the root estimate.
 
         ``bone_scales`` (20,) are the person's bones against the model's
@@ -224,23 +244,31 @@ class DatabaseLookup:
             # height and the head's half height below it.
             top = normalise.apply(features.extrema)
             root_normalised = root_normalised.copy()
-            root_normalised[1] = (top[:, 1].max() - self.params.head_top_m
-                                  - self.database.mean_end_effectors[_HEAD][0, 1])
+            root_normalised[1] = (
+                top[:, 1].max() - self.params.head_top_m - self.database.mean_end_effectors[_HEAD][0, 1]
+            )
         if self.database is None or len(features.extrema) < N_LOOKUP_EXTREMA:
             # No database, or too few extrema to label (a tiny or shredded body): the rest
             # pose facing the actor's viewing direction, for the local optimisation to fit.
             rotations = np.tile(np.eye(3), (N_JOINTS, 1, 1))
-            rotations[0] = normalise.rotation.T @ np.diag([-1.0, 1.0, -1.0])   # model +Z -> facing
+            rotations[0] = normalise.rotation.T @ np.diag([-1.0, 1.0, -1.0])  # model +Z -> facing
             return Pose(normalise.invert(root_normalised), rotations)
         to_database = self._to_database(bone_scales)
         query = (normalise.apply(features.extrema[:N_LOOKUP_EXTREMA]) - root_normalised) * to_database[:, None]
         prev_ee = prev_joints = None
-        if joints is not None:
+        if joints is not None and previous is not None:
             prev_ee = normalise.apply(joints[END_EFFECTOR_INDEX]) - root_normalised
             prev_joints, _ = normalise_pose(previous.root_position, previous.rotations, joints)
         all_extrema = (normalise.apply(features.extrema) - root_normalised) * float(np.mean(to_database))
-        result = lookup(self.database, query, prev_ee, prev_joints, params=self.params.lookup,
-                        all_extrema=all_extrema, out_of_view=hidden)
+        result = lookup(
+            self.database,
+            query,
+            prev_ee,
+            prev_joints,
+            params=self.params.lookup,
+            all_extrema=all_extrema,
+            out_of_view=hidden,
+        )
         rotations = result.rotations.astype(np.float64).copy()
         rotations[0] = normalise.rotation.T @ rotations[0]
         return Pose(normalise.invert(root_normalised), rotations)
@@ -296,10 +324,12 @@ class Fusion:
     def __init__(self, body: BodyModel, params: TrackerParams = TrackerParams()) -> None:
         self.body = body
         self.params = params
-        self._base = (LocalOptimiser(body, params.local),
-                      LocalOptimiser(body, replace(params.local, iterations=params.database_iterations)),
-                      # The same numba skinning over every vertex: the posed mesh of the vote.
-                      LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))))
+        self._base = (
+            LocalOptimiser(body, params.local),
+            LocalOptimiser(body, replace(params.local, iterations=params.database_iterations)),
+            # The same numba skinning over every vertex: the posed mesh of the vote.
+            LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))),
+        )
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
         self._arms = ArmChooser(self.optimiser)
@@ -335,8 +365,10 @@ class Fusion:
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
         """One frame for the shape estimate; a new shape applied when due and changed."""
-        self.shape.observe(self.optimiser, self.group_scales, pose, index, depth_m=features.depth_m,
-                           silhouette=silhouette)
+        assert self.shape is not None, "called with personalisation only"
+        self.shape.observe(
+            self.optimiser, self.group_scales, pose, index, depth_m=features.depth_m, silhouette=silhouette
+        )
         self._since_shape += 1
         if self._since_shape < self.params.shape_every:
             return
@@ -344,8 +376,15 @@ class Fusion:
         if np.max(np.abs(estimate / self.group_scales - 1.0)) > self.params.shape_change:
             self._set_shape(estimate)
 
-    def fuse(self, features: FrameFeatures, previous: Pose | None, database_pose: Pose | None, *,
-             refine_database: bool = True, note: str = "") -> tuple[PoseEstimate, Pose | None]:
+    def fuse(
+        self,
+        features: FrameFeatures,
+        previous: Pose | None,
+        database_pose: Pose | None,
+        *,
+        refine_database: bool = True,
+        note: str = "",
+    ) -> tuple[PoseEstimate, Pose | None]:
         """The final pose of a frame and the pose to carry to the next (None: lost).
 
         ``previous`` is locally optimised into the "local" hypothesis; ``database_pose`` is
@@ -358,16 +397,23 @@ class Fusion:
         timings = dict.fromkeys(STAGES, 0.0)
         timings.update(features.timings_ms)
         t = time.perf_counter()
-        index = CloudIndex(features.cloud, features.intrinsics)      # shared by both fits and the vote
+        index = CloudIndex(features.cloud, features.intrinsics)  # shared by both fits and the vote
         cloud = index.cloud
         silhouette = features.silhouette
-        depth = {"depth_m": features.depth_m, "intrinsics": features.intrinsics, "silhouette": silhouette}
+        depth, intrinsics = features.depth_m, features.intrinsics
         hypotheses: dict[str, Pose] = {}
         if previous is not None:
-            hypotheses["local"], _ = self.optimiser.fit(previous, cloud, index, **depth)
+            hypotheses["local"], _ = self.optimiser.fit(
+                previous, cloud, index, depth_m=depth, intrinsics=intrinsics, silhouette=silhouette
+            )
         if database_pose is not None:
-            hypotheses["database"] = (self.database_optimiser.fit(database_pose, cloud, index, **depth)[0]
-                                      if refine_database else database_pose)
+            hypotheses["database"] = (
+                self.database_optimiser.fit(
+                    database_pose, cloud, index, depth_m=depth, intrinsics=intrinsics, silhouette=silhouette
+                )[0]
+                if refine_database
+                else database_pose
+            )
         timings["local_opt"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         scored = {name: self._score(pose, index, features, silhouette) for name, pose in hypotheses.items()}
@@ -386,30 +432,45 @@ class Fusion:
         timings["voting"] = (time.perf_counter() - t) * 1e3
         carry: Pose | None = final
         if scores[winner][0] > self.params.lost_distance_m:
-            carry = None                     # lost: the next frame starts from the database
+            carry = None  # lost: the next frame starts from the database
             note = (note + "; " if note else "") + "lost: the model no longer fits the cloud"
         elif self.shape is not None and scores[winner][0] <= self.params.shape.max_fit_distance_m:
             self._learn_shape(final, index, features, silhouette)
-        estimate = PoseEstimate(joints=joints, states=states, winner=winner, has_person=True,
-                                timings_ms=timings, extrema5=features.extrema[:N_LOOKUP_EXTREMA],
-                                extrema20=features.extrema, scores=scores, view_angle=features.view_angle,
-                                pose=final, note=note,
-                                bone_scales=None if self.shape is None else joint_scales(self.group_scales))
+        estimate = PoseEstimate(
+            joints=joints,
+            states=states,
+            winner=winner,
+            has_person=True,
+            timings_ms=timings,
+            extrema5=features.extrema[:N_LOOKUP_EXTREMA],
+            extrema20=features.extrema,
+            scores=scores,
+            view_angle=features.view_angle,
+            pose=final,
+            note=note,
+            bone_scales=None if self.shape is None else joint_scales(self.group_scales),
+        )
         return estimate, carry
 
-    def _score(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette
-               ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray]:
+    def _score(
+        self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette
+    ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray]:
         """The vote's two distances, the facing C vertices in view (rows of C) with their
         cloud distances, and the joint positions (20, 3)."""
-        facing, distances = self.optimiser.facing_distances(pose, index, distance_upper_bound=TRUNCATE_M,
-                                                            depth_m=features.depth_m, silhouette=silhouette)
+        facing, distances = self.optimiser.facing_distances(
+            pose, index, distance_upper_bound=TRUNCATE_M, depth_m=features.depth_m, silhouette=silhouette
+        )
         mesh, _, positions, glob = self._mesh.subset_vertices(pose)
         joints = kinect_joints(positions, glob, stature_m=self._mesh.body.stature)
-        return ((mesh_to_cloud_distance(distances), cloud_to_mesh_distance(features.extrema, mesh)),
-                facing, distances, joints)
+        return (
+            (mesh_to_cloud_distance(distances), cloud_to_mesh_distance(features.extrema, mesh)),
+            facing,
+            distances,
+            joints,
+        )
 
     def _joint_states(self, facing: np.ndarray, distances: np.ndarray) -> tuple[str, ...]:
-        """"tracked" for the joints with a facing C vertex near the cloud, else "inferred"."""
+        """ "tracked" for the joints with a facing C vertex near the cloud, else "inferred"."""
         tracked = np.zeros(N_JOINTS, dtype=bool)
         tracked[self._segment_of_c[facing[distances < self.params.tracked_distance_m]]] = True
         return tuple(TRACKING_STATES[2] if t else TRACKING_STATES[1] for t in tracked)
@@ -420,9 +481,16 @@ def no_person_estimate(features: FrameFeatures, note: str = "no person in view")
     timings = dict.fromkeys(STAGES, 0.0)
     timings.update(features.timings_ms)
     timings["total"] = sum(timings.values())
-    return PoseEstimate(joints=np.full((N_JOINTS, 3), np.nan), states=(TRACKING_STATES[0],) * N_JOINTS,
-                        winner="none", has_person=False, timings_ms=timings,
-                        extrema5=np.zeros((0, 3)), extrema20=np.zeros((0, 3)), note=note)
+    return PoseEstimate(
+        joints=np.full((N_JOINTS, 3), np.nan),
+        states=(TRACKING_STATES[0],) * N_JOINTS,
+        winner="none",
+        has_person=False,
+        timings_ms=timings,
+        extrema5=np.zeros((0, 3)),
+        extrema20=np.zeros((0, 3)),
+        note=note,
+    )
 
 
 class Tracker:
@@ -442,8 +510,14 @@ class Tracker:
     params : TrackerParams
     """
 
-    def __init__(self, body: BodyModel, database: PoseDatabase | None, *, mode: str = "hybrid",
-                 params: TrackerParams = TrackerParams()) -> None:
+    def __init__(
+        self,
+        body: BodyModel,
+        database: PoseDatabase | None,
+        *,
+        mode: str = "hybrid",
+        params: TrackerParams = TrackerParams(),
+    ) -> None:
         if mode not in MODES:
             raise ValueError(f"`mode` must be one of {', '.join(MODES)}, got {mode!r}")
         if database is None and mode in ("hybrid", "db"):
@@ -466,8 +540,9 @@ class Tracker:
     def previous_pose(self) -> Pose | None:
         return self._previous
 
-    def track(self, depth_mm: np.ndarray, intrinsics: Intrinsics,
-              background_mm: np.ndarray | None = None) -> PoseEstimate:
+    def track(
+        self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None
+    ) -> PoseEstimate:
         """Estimate the pose in one depth frame (uint16 mm, 0 = no reading)."""
         t0 = time.perf_counter()
         features = self.features.extract(depth_mm, intrinsics, background_mm)
@@ -482,11 +557,15 @@ class Tracker:
         if self.mode in ("hybrid", "db") or previous is None:
             database_pose = self.lookup.hypothesis(features, self._previous, self.fusion.bone_scales)
             if self.mode == "local":
-                note = ("initialised from the database" if self.lookup.database is not None
-                        else "initialised from the rest pose (no database)")
+                note = (
+                    "initialised from the database"
+                    if self.lookup.database is not None
+                    else "initialised from the rest pose (no database)"
+                )
         lookup_ms = (time.perf_counter() - t) * 1e3
-        estimate, self._previous = self.fusion.fuse(features, previous, database_pose,
-                                                    refine_database=self.mode != "db", note=note)
+        estimate, self._previous = self.fusion.fuse(
+            features, previous, database_pose, refine_database=self.mode != "db", note=note
+        )
         estimate.timings_ms["lookup"] = lookup_ms
         estimate.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
         return estimate

@@ -57,8 +57,9 @@ def cloud_to_mesh_distance(extrema: np.ndarray, mesh_vertices: np.ndarray, *, tr
 def nearest_distances(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(n,) distance of each of ``points`` (n, 3) to its nearest of ``targets`` (m, 3), by
     exhaustive search (for a few hundred of each)."""
-    return _nearest_distances(np.ascontiguousarray(points, dtype=np.float64),
-                              np.ascontiguousarray(targets, dtype=np.float64))
+    return _nearest_distances(
+        np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(targets, dtype=np.float64)
+    )
 
 
 @njit(cache=True)

@@ -32,16 +32,19 @@ import numpy as np
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.commands.bench import add_output_option, print_table, write_report
-from depthpose.services.commands.up import up_specs
 from depthpose.messages import MessageError, PoseMessage, decode
+from depthpose.services.commands.up import up_specs
 
 #: Counters that are drops, per service: (counter, label in the report).
 DROP_COUNTERS: dict[str, tuple[tuple[str, str], ...]] = {
     "capture": (("late", "capture_late"),),
     "features": (("frame_dropped", "features_frames_dropped"),),
     "lookup": (("features_dropped", "lookup_features_dropped"),),
-    "fusion": (("features_dropped", "fusion_features_dropped"), ("local_only", "fusion_local_only"),
-               ("hypothesis_stale", "fusion_hypotheses_unused")),
+    "fusion": (
+        ("features_dropped", "fusion_features_dropped"),
+        ("local_only", "fusion_local_only"),
+        ("hypothesis_stale", "fusion_hypotheses_unused"),
+    ),
 }
 #: How long to wait for the first pose of a phase (seconds): capture renders its clip first.
 FIRST_POSE_TIMEOUT_S = 180.0
@@ -49,22 +52,36 @@ FIRST_POSE_TIMEOUT_S = 180.0
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "pipeline", help="the services end to end: latency and fps at 30 fps, maximum fps, drops per stage",
+        "pipeline",
+        help="the services end to end: latency and fps at 30 fps, maximum fps, drops per stage",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--camera", default="sr4000", choices=("sr4000", "kinect-half"),
-                        help="simulated camera (default sr4000)")
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--camera", default="sr4000", choices=("sr4000", "kinect-half"), help="simulated camera (default sr4000)"
+    )
     parser.add_argument("--motion", default="02_05", metavar="CLIP", help="clip to simulate (default 02_05)")
-    parser.add_argument("--clip-seconds", type=positive_float, default=10.0, metavar="S",
-                        help="simulate the clip's first S seconds, looped (default 10)")
+    parser.add_argument(
+        "--clip-seconds",
+        type=positive_float,
+        default=10.0,
+        metavar="S",
+        help="simulate the clip's first S seconds, looped (default 10)",
+    )
     parser.add_argument("--fps", type=positive_float, default=30.0, help="paced input rate (default 30)")
     parser.add_argument("--seconds", type=positive_float, default=30.0, help="paced phase (default 30 s)")
-    parser.add_argument("--max-input-fps", type=positive_float, default=120.0,
-                        help="input rate of the free-running phase (default 120)")
-    parser.add_argument("--max-seconds", type=positive_float, default=15.0,
-                        help="free-running and frame-by-frame phases, each (default 15 s)")
-    parser.add_argument("--warmup", type=float, default=3.0, metavar="S",
-                        help="left out at the start of each phase (default 3 s)")
+    parser.add_argument(
+        "--max-input-fps", type=positive_float, default=120.0, help="input rate of the free-running phase (default 120)"
+    )
+    parser.add_argument(
+        "--max-seconds",
+        type=positive_float,
+        default=15.0,
+        help="free-running and frame-by-frame phases, each (default 15 s)",
+    )
+    parser.add_argument(
+        "--warmup", type=float, default=3.0, metavar="S", help="left out at the start of each phase (default 3 s)"
+    )
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
     add_output_option(parser)
@@ -103,15 +120,19 @@ def latency_summary(rows: np.ndarray, seconds: float) -> dict:
     fusion_ms = rows[:, 2]
     client_ms = (rows[:, 3] - rows[:, 1]) / 1e6
     thirds = np.array_split(fusion_ms, 3)
-    return {"poses": int(len(rows)), "delivered_fps": len(rows) / seconds,
-            "latency_p50_ms": float(np.percentile(fusion_ms, 50)),
-            "latency_p99_ms": float(np.percentile(fusion_ms, 99)), "latency_max_ms": float(fusion_ms.max()),
-            "client_latency_p50_ms": float(np.percentile(client_ms, 50)),
-            "client_latency_p99_ms": float(np.percentile(client_ms, 99)),
-            # A backlog shows as latency growing through the phase.
-            "latency_p50_first_third_ms": float(np.median(thirds[0])),
-            "latency_p50_last_third_ms": float(np.median(thirds[-1])),
-            "local_only": int(rows[:, 4].sum())}
+    return {
+        "poses": int(len(rows)),
+        "delivered_fps": len(rows) / seconds,
+        "latency_p50_ms": float(np.percentile(fusion_ms, 50)),
+        "latency_p99_ms": float(np.percentile(fusion_ms, 99)),
+        "latency_max_ms": float(fusion_ms.max()),
+        "client_latency_p50_ms": float(np.percentile(client_ms, 50)),
+        "client_latency_p99_ms": float(np.percentile(client_ms, 99)),
+        # A backlog shows as latency growing through the phase.
+        "latency_p50_first_third_ms": float(np.median(thirds[0])),
+        "latency_p50_last_third_ms": float(np.median(thirds[-1])),
+        "local_only": int(rows[:, 4].sum()),
+    }
 
 
 def _counters(session) -> dict[str, dict[str, int]]:
@@ -130,17 +151,22 @@ def stage_drops(before: dict, after: dict) -> dict[str, int]:
 def _measure(session, log: PoseLog, *, warmup: float, seconds: float) -> dict:
     if not log.first.wait(FIRST_POSE_TIMEOUT_S):
         raise CommandError(f"no pose within {FIRST_POSE_TIMEOUT_S:.0f} s of starting capture")
-    time.sleep(warmup)                   # the warm-up interval, left out
+    time.sleep(warmup)  # the warm-up interval, left out
     before = _counters(session)
     log.take()
     start = time.monotonic()
-    time.sleep(seconds)                  # the measured interval
+    time.sleep(seconds)  # the measured interval
     rows = log.take()
     elapsed = time.monotonic() - start
     after = _counters(session)
     published = after.get("capture", {}).get("published", 0) - before.get("capture", {}).get("published", 0)
-    return {**latency_summary(rows, elapsed), "seconds": elapsed, "frames_published": published,
-            "input_fps": published / elapsed, **stage_drops(before, after)}
+    return {
+        **latency_summary(rows, elapsed),
+        "seconds": elapsed,
+        "frames_published": published,
+        "input_fps": published / elapsed,
+        **stage_drops(before, after),
+    }
 
 
 def _free_port() -> int:
@@ -159,16 +185,29 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(tempfile.mkdtemp(prefix="depthpose-bench-pipeline-"))
     sim = ["--motion", args.motion, "--camera", args.camera, "--seconds", str(args.clip_seconds)]
     paced = ["--fps", str(args.fps), "--pace", "realtime"]
-    specs = up_specs(endpoint=endpoint, camera_id=camera_id, capture_args=[*sim, *paced], db=args.db,
-                     data_dir=args.data)
-    later = {"free_running": ["--fps", str(args.max_input_fps), "--pace", "realtime"],
-             "frame_by_frame": ["--fps", str(args.fps), "--pace", "max"]}
-    print(f"bench pipeline: {args.camera}, {args.motion} simulated, router {endpoint}, service logs in {log_dir}",
-          flush=True)
-    results = {"camera": args.camera, "motion": args.motion, "fps": args.fps, "max_input_fps": args.max_input_fps,
-               "warmup_s": args.warmup, "log_dir": str(log_dir)}
-    with Supervisor(specs, log_dir=log_dir) as supervisor, \
-            bus.open_session(bus.BusSettings(connect=(endpoint,))) as session:
+    specs = up_specs(
+        endpoint=endpoint, camera_id=camera_id, capture_args=[*sim, *paced], db=args.db, data_dir=args.data
+    )
+    later = {
+        "free_running": ["--fps", str(args.max_input_fps), "--pace", "realtime"],
+        "frame_by_frame": ["--fps", str(args.fps), "--pace", "max"],
+    }
+    print(
+        f"bench pipeline: {args.camera}, {args.motion} simulated, router {endpoint}, service logs in {log_dir}",
+        flush=True,
+    )
+    results = {
+        "camera": args.camera,
+        "motion": args.motion,
+        "fps": args.fps,
+        "max_input_fps": args.max_input_fps,
+        "warmup_s": args.warmup,
+        "log_dir": str(log_dir),
+    }
+    with (
+        Supervisor(specs, log_dir=log_dir) as supervisor,
+        bus.open_session(bus.BusSettings(connect=(endpoint,))) as session,
+    ):
         stop = threading.Event()
         watcher = threading.Thread(target=supervisor.run, args=(stop.is_set,), daemon=True)
         watcher.start()
@@ -182,25 +221,53 @@ def run(args: argparse.Namespace) -> int:
                 log.take()
                 log.first.clear()
                 running = f"capture-{phase}"
-                supervisor.add(ServiceSpec(running, depthpose_argv(
-                    "service", "capture", "--connect", endpoint, "--camera-id", camera_id, *sim, *pace,
-                    "--wait-for", "features", "fusion", data_dir=args.data)))
+                supervisor.add(
+                    ServiceSpec(
+                        running,
+                        depthpose_argv(
+                            "service",
+                            "capture",
+                            "--connect",
+                            endpoint,
+                            "--camera-id",
+                            camera_id,
+                            *sim,
+                            *pace,
+                            "--wait-for",
+                            "features",
+                            "fusion",
+                            data_dir=args.data,
+                        ),
+                    )
+                )
                 results[phase] = _measure(session, log, warmup=args.warmup, seconds=args.max_seconds)
             results["restarts"] = supervisor.restarts
         finally:
             subscriber.undeclare()
             stop.set()
             watcher.join()
-    rows = [{"phase": f"paced {args.fps:g} fps", **results["paced"]},
-            {"phase": f"free-running {args.max_input_fps:g} fps", **results["free_running"]},
-            {"phase": "frame by frame", **results["frame_by_frame"]}]
-    print_table(rows, [("phase", "phase", "s"), ("input_fps", "input fps", ".1f"),
-                       ("delivered_fps", "poses/s", ".1f"), ("latency_p50_ms", "p50 ms", ".1f"),
-                       ("latency_p99_ms", "p99 ms", ".1f"), ("latency_max_ms", "max ms", ".1f"),
-                       ("client_latency_p99_ms", "client p99", ".1f"),
-                       ("latency_p50_last_third_ms", "p50 last 1/3", ".1f"),
-                       ("features_frames_dropped", "feat drop", "d"), ("lookup_features_dropped", "lookup drop", "d"),
-                       ("fusion_features_dropped", "fusion drop", "d"), ("fusion_local_only", "local-only", "d")])
+    rows = [
+        {"phase": f"paced {args.fps:g} fps", **results["paced"]},
+        {"phase": f"free-running {args.max_input_fps:g} fps", **results["free_running"]},
+        {"phase": "frame by frame", **results["frame_by_frame"]},
+    ]
+    print_table(
+        rows,
+        [
+            ("phase", "phase", "s"),
+            ("input_fps", "input fps", ".1f"),
+            ("delivered_fps", "poses/s", ".1f"),
+            ("latency_p50_ms", "p50 ms", ".1f"),
+            ("latency_p99_ms", "p99 ms", ".1f"),
+            ("latency_max_ms", "max ms", ".1f"),
+            ("client_latency_p99_ms", "client p99", ".1f"),
+            ("latency_p50_last_third_ms", "p50 last 1/3", ".1f"),
+            ("features_frames_dropped", "feat drop", "d"),
+            ("lookup_features_dropped", "lookup drop", "d"),
+            ("fusion_features_dropped", "fusion drop", "d"),
+            ("fusion_local_only", "local-only", "d"),
+        ],
+    )
     path = write_report(args.out, "pipeline", results)
     print(f"wrote {path}")
     return 0

@@ -37,20 +37,30 @@ CAMERA_ID = "soak"
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
-        "soak", help="the services for minutes at 30 fps: memory per service, drops, poses per second",
+        "soak",
+        help="the services for minutes at 30 fps: memory per service, drops, poses per second",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--minutes", type=positive_float, default=10.0, help="measured time (default 10)")
     parser.add_argument("--fps", type=positive_float, default=30.0, help="capture rate (default 30)")
-    parser.add_argument("--sample", type=positive_float, default=10.0, metavar="S",
-                        help="record every S seconds (default 10)")
-    parser.add_argument("--warmup", type=float, default=30.0, metavar="S",
-                        help="left out after the first pose (default 30 s)")
-    parser.add_argument("--camera", default="sr4000", choices=("sr4000", "kinect-half"),
-                        help="simulated camera (default sr4000)")
+    parser.add_argument(
+        "--sample", type=positive_float, default=10.0, metavar="S", help="record every S seconds (default 10)"
+    )
+    parser.add_argument(
+        "--warmup", type=float, default=30.0, metavar="S", help="left out after the first pose (default 30 s)"
+    )
+    parser.add_argument(
+        "--camera", default="sr4000", choices=("sr4000", "kinect-half"), help="simulated camera (default sr4000)"
+    )
     parser.add_argument("--motion", default="02_05", metavar="CLIP", help="clip to simulate (default 02_05)")
-    parser.add_argument("--clip-seconds", type=positive_float, default=10.0, metavar="S",
-                        help="simulate the clip's first S seconds, looped (default 10)")
+    parser.add_argument(
+        "--clip-seconds",
+        type=positive_float,
+        default=10.0,
+        metavar="S",
+        help="simulate the clip's first S seconds, looped (default 10)",
+    )
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
     add_output_option(parser)
@@ -65,9 +75,9 @@ class Sample:
     """What one sampling instant saw (``t_s``: seconds since the warm-up ended)."""
 
     t_s: float
-    rss_mb: dict[str, float]                       # service -> resident memory
-    counters: dict[str, dict[str, int]]            # service -> its counters
-    poses: int                                     # poses received since the sample before
+    rss_mb: dict[str, float]  # service -> resident memory
+    counters: dict[str, dict[str, int]]  # service -> its counters
+    poses: int  # poses received since the sample before
     interval_s: float
     gateway_ok: bool
 
@@ -91,8 +101,12 @@ def memory_summary(samples: list[Sample]) -> dict[str, dict[str, float]]:
     for service in services:
         points = np.array([(x.t_s, x.rss_mb[service]) for x in samples if service in x.rss_mb])
         trend = float(np.polyfit(points[:, 0] / 60.0, points[:, 1], 1)[0]) if len(points) >= 2 else float("nan")
-        summary[service] = {"rss_start_mb": float(points[0, 1]), "rss_end_mb": float(points[-1, 1]),
-                            "rss_max_mb": float(points[:, 1].max()), "rss_trend_mb_per_min": trend}
+        summary[service] = {
+            "rss_start_mb": float(points[0, 1]),
+            "rss_end_mb": float(points[-1, 1]),
+            "rss_max_mb": float(points[:, 1].max()),
+            "rss_trend_mb_per_min": trend,
+        }
     return summary
 
 
@@ -108,11 +122,14 @@ def drop_summary(samples: list[Sample]) -> dict[str, dict[str, float]]:
             rates = []
             for part in (thirds[0], thirds[-1]):
                 first, last = part[0], part[-1]
-                start = max(first - 1, 0)                 # the third's counts since the sample before it
+                start = max(first - 1, 0)  # the third's counts since the sample before it
                 minutes = (times[last] - times[start]) / 60.0
                 rates.append(float((values[last] - values[start]) / minutes) if minutes > 0 else 0.0)
-            summary[label] = {"total": float(values[-1] - values[0]), "first_third_per_min": rates[0],
-                              "last_third_per_min": rates[1]}
+            summary[label] = {
+                "total": float(values[-1] - values[0]),
+                "first_third_per_min": rates[0],
+                "last_third_per_min": rates[1],
+            }
     return summary
 
 
@@ -152,10 +169,19 @@ class _Run:
         rows = self.log.take()
         self.rows.append(rows)
         counters = {m.service: m.counters for m in bus.query_metrics(self.session, CAMERA_ID)}
-        memory = {name: mb for name, pid in self.supervisor.pids().items()
-                  if pid is not None and (mb := rss_mb(pid)) is not None}
-        sample = Sample(t_s=t_s, rss_mb=memory, counters=counters, poses=len(rows), interval_s=interval_s,
-                        gateway_ok=_gateway_ok(self.gateway_port))
+        memory = {
+            name: mb
+            for name, pid in self.supervisor.pids().items()
+            if pid is not None and (mb := rss_mb(pid)) is not None
+        }
+        sample = Sample(
+            t_s=t_s,
+            rss_mb=memory,
+            counters=counters,
+            poses=len(rows),
+            interval_s=interval_s,
+            gateway_ok=_gateway_ok(self.gateway_port),
+        )
         self.samples.append(sample)
         return sample
 
@@ -168,15 +194,36 @@ def run(args: argparse.Namespace) -> int:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     log_dir = Path(tempfile.mkdtemp(prefix="depthpose-bench-soak-"))
     gateway_port = _free_port()
-    capture = ["--motion", args.motion, "--camera", args.camera, "--seconds", str(args.clip_seconds),
-               "--fps", str(args.fps), "--pace", "realtime"]
-    specs = up_specs(endpoint=endpoint, camera_id=CAMERA_ID, capture_args=capture, db=args.db, data_dir=args.data,
-                     http_port=gateway_port)
+    capture = [
+        "--motion",
+        args.motion,
+        "--camera",
+        args.camera,
+        "--seconds",
+        str(args.clip_seconds),
+        "--fps",
+        str(args.fps),
+        "--pace",
+        "realtime",
+    ]
+    specs = up_specs(
+        endpoint=endpoint,
+        camera_id=CAMERA_ID,
+        capture_args=capture,
+        db=args.db,
+        data_dir=args.data,
+        http_port=gateway_port,
+    )
     total_s = args.minutes * 60.0
-    print(f"bench soak: {args.minutes:g} min at {args.fps:g} fps ({args.camera}, {args.motion}), router "
-          f"{endpoint}, gateway port {gateway_port}, service logs in {log_dir}", flush=True)
-    with Supervisor(specs, log_dir=log_dir) as supervisor, \
-            bus.open_session(bus.BusSettings(connect=(endpoint,))) as session:
+    print(
+        f"bench soak: {args.minutes:g} min at {args.fps:g} fps ({args.camera}, {args.motion}), router "
+        f"{endpoint}, gateway port {gateway_port}, service logs in {log_dir}",
+        flush=True,
+    )
+    with (
+        Supervisor(specs, log_dir=log_dir) as supervisor,
+        bus.open_session(bus.BusSettings(connect=(endpoint,))) as session,
+    ):
         stop = threading.Event()
         watcher = threading.Thread(target=supervisor.run, args=(stop.is_set,), daemon=True)
         watcher.start()
@@ -185,17 +232,20 @@ def run(args: argparse.Namespace) -> int:
         try:
             if not soak.log.first.wait(FIRST_POSE_TIMEOUT_S):
                 raise CommandError(f"no pose within {FIRST_POSE_TIMEOUT_S:.0f} s of starting")
-            time.sleep(args.warmup)              # the warm-up, left out
+            time.sleep(args.warmup)  # the warm-up, left out
             soak.log.take()
             start = last = time.monotonic()
             soak.sample(0.0, 0.0)
             while last - start < total_s:
-                time.sleep(max(0.0, min(args.sample, start + total_s - last)))   # the sampling period
+                time.sleep(max(0.0, min(args.sample, start + total_s - last)))  # the sampling period
                 now = time.monotonic()
                 sample = soak.sample(now - start, now - last)
                 last = now
-                print(f"  {sample.t_s / 60:5.1f} min  {sample.poses / sample.interval_s:5.1f} poses/s  "
-                      + "  ".join(f"{k} {v:.0f} MB" for k, v in sorted(sample.rss_mb.items())), flush=True)
+                print(
+                    f"  {sample.t_s / 60:5.1f} min  {sample.poses / sample.interval_s:5.1f} poses/s  "
+                    + "  ".join(f"{k} {v:.0f} MB" for k, v in sorted(sample.rss_mb.items())),
+                    flush=True,
+                )
             restarts = supervisor.restarts
         finally:
             subscriber.undeclare()
@@ -203,25 +253,50 @@ def run(args: argparse.Namespace) -> int:
             watcher.join()
     rows = np.concatenate(soak.rows[1:]) if len(soak.rows) > 1 else np.zeros((0, 5))
     samples = soak.samples
-    results = {"minutes": args.minutes, "fps": args.fps, "camera": args.camera, "motion": args.motion,
-               "warmup_s": args.warmup, "sample_s": args.sample, "log_dir": str(log_dir),
-               "memory": memory_summary(samples), "drops": drop_summary(samples),
-               "rate": rate_summary(samples[1:]), "latency": latency_summary(rows, samples[-1].t_s),
-               "gateway_ok_share": float(np.mean([s.gateway_ok for s in samples])), "restarts": restarts,
-               "samples": [vars(s) for s in samples]}
-    print_table([{"service": k, **v, "restarts": restarts.get(k, 0)} for k, v in results["memory"].items()],
-                [("service", "service", "s"), ("rss_start_mb", "RSS start MB", ".1f"),
-                 ("rss_end_mb", "end MB", ".1f"), ("rss_max_mb", "max MB", ".1f"),
-                 ("rss_trend_mb_per_min", "trend MB/min", "+.2f"), ("restarts", "restarts", "d")])
+    results = {
+        "minutes": args.minutes,
+        "fps": args.fps,
+        "camera": args.camera,
+        "motion": args.motion,
+        "warmup_s": args.warmup,
+        "sample_s": args.sample,
+        "log_dir": str(log_dir),
+        "memory": memory_summary(samples),
+        "drops": drop_summary(samples),
+        "rate": rate_summary(samples[1:]),
+        "latency": latency_summary(rows, samples[-1].t_s),
+        "gateway_ok_share": float(np.mean([s.gateway_ok for s in samples])),
+        "restarts": restarts,
+        "samples": [vars(s) for s in samples],
+    }
+    print_table(
+        [{"service": k, **v, "restarts": restarts.get(k, 0)} for k, v in results["memory"].items()],
+        [
+            ("service", "service", "s"),
+            ("rss_start_mb", "RSS start MB", ".1f"),
+            ("rss_end_mb", "end MB", ".1f"),
+            ("rss_max_mb", "max MB", ".1f"),
+            ("rss_trend_mb_per_min", "trend MB/min", "+.2f"),
+            ("restarts", "restarts", "d"),
+        ],
+    )
     print()
-    print_table([{"drop": k, **v} for k, v in results["drops"].items()],
-                [("drop", "drops", "s"), ("total", "total", ".0f"),
-                 ("first_third_per_min", "first 1/3 /min", ".1f"), ("last_third_per_min", "last 1/3 /min", ".1f")])
+    print_table(
+        [{"drop": k, **v} for k, v in results["drops"].items()],
+        [
+            ("drop", "drops", "s"),
+            ("total", "total", ".0f"),
+            ("first_third_per_min", "first 1/3 /min", ".1f"),
+            ("last_third_per_min", "last 1/3 /min", ".1f"),
+        ],
+    )
     rate, latency = results["rate"], results["latency"]
-    print(f"\nposes/s mean {rate['fps_mean']:.1f} (min {rate['fps_min']:.1f}, max {rate['fps_max']:.1f}); "
-          f"latency p50 {latency.get('latency_p50_ms', float('nan')):.1f} ms, "
-          f"p99 {latency.get('latency_p99_ms', float('nan')):.1f} ms; "
-          f"gateway served the pose in {100 * results['gateway_ok_share']:.0f}% of the samples")
+    print(
+        f"\nposes/s mean {rate['fps_mean']:.1f} (min {rate['fps_min']:.1f}, max {rate['fps_max']:.1f}); "
+        f"latency p50 {latency.get('latency_p50_ms', float('nan')):.1f} ms, "
+        f"p99 {latency.get('latency_p99_ms', float('nan')):.1f} ms; "
+        f"gateway served the pose in {100 * results['gateway_ok_share']:.0f}% of the samples"
+    )
     path = write_report(args.out, "soak", results)
     print(f"wrote {path}")
     return 0
