@@ -438,7 +438,9 @@ class LocalOptimiser:
         root, rotations = _pose_arrays(pose)
         _, _, x, _, facing = _posed_subset(*self._skinning, root, rotations)
         if rows is not None:
-            facing = facing[np.isin(facing, rows)]
+            wanted = np.zeros(len(x), dtype=bool)
+            wanted[rows] = True
+            facing = facing[wanted[facing]]
         if depth_m is not None:
             depth, camera = _depth_image(depth_m, index.intrinsics)
             cut = cut_edges(depth) if silhouette is None else silhouette.cut

@@ -470,9 +470,23 @@ def nearest_poses(
 def _distance_table(db: PoseDatabase, extrema: NDArray) -> NDArray[np.float32]:
     """(5, 5, n) float32: squared distance of extremum e to end effector k of every pose,
     computed once per frame: a labelling's distance to a pose is then a sum of five rows."""
-    columns = _feature_columns(db).reshape(N_EXTREMA, 3, -1)  # (k, 3, n)
-    diff = columns[None, :, :, :] - np.asarray(extrema, dtype=np.float32)[:, None, :, None]  # (e, k, 3, n)
-    return np.ascontiguousarray(np.einsum("ekan,ekan->ekn", diff, diff))
+    columns = _feature_columns(db)
+    table = np.empty((N_EXTREMA, N_EXTREMA, columns.shape[1]), dtype=np.float32)
+    _fill_distance_table(columns, np.ascontiguousarray(extrema, dtype=np.float32), table)
+    return table
+
+
+@njit(cache=True)
+def _fill_distance_table(columns, extrema, table):
+    n = columns.shape[1]
+    for e in range(table.shape[0]):
+        ex, ey, ez = extrema[e, 0], extrema[e, 1], extrema[e, 2]
+        for k in range(table.shape[1]):
+            cx, cy, cz = columns[3 * k], columns[3 * k + 1], columns[3 * k + 2]
+            out = table[e, k]
+            for i in range(n):
+                dx, dy, dz = cx[i] - ex, cy[i] - ey, cz[i] - ez
+                out[i] = dx * dx + dy * dy + dz * dz
 
 
 def _nearest_labellings(db: PoseDatabase, table: NDArray, labels: NDArray, k: int, bound: NDArray) -> NDArray:
