@@ -82,10 +82,10 @@ class Silhouette:
         _, labels = cv2.distanceTransformWithLabels(
             1 - body, cv2.DIST_L2, cv2.DIST_MASK_3, labelType=cv2.DIST_LABEL_PIXEL
         )
-        # DIST_LABEL_PIXEL numbers the zero pixels (the body) 1, 2, ... in row-major order.
-        pixels = np.argwhere(body).astype(np.int32) + np.array([r0, c0], dtype=np.int32)
+        nearest = np.empty((*body.shape, 2), dtype=np.int32)
+        _nearest_pixels(body, labels, r0, c0, nearest)
         frame = np.array([r0, c0, height, width, *cut], dtype=np.int64)
-        return cls(nearest=np.ascontiguousarray(pixels[labels - 1]), frame=frame, intrinsics=intrinsics)
+        return cls(nearest=nearest, frame=frame, intrinsics=intrinsics)
 
     @property
     def cut(self) -> np.ndarray:
@@ -121,6 +121,28 @@ def cut_edges(depth_m: np.ndarray) -> np.ndarray:
         return np.zeros(4, dtype=bool)
     k = CUT_EDGE_PX
     return np.array([depth_m[:k].any(), depth_m[-k:].any(), depth_m[:, :k].any(), depth_m[:, -k:].any()])
+
+
+@njit(cache=True)
+def _nearest_pixels(body, labels, row0, col0, nearest):
+    """``nearest[r, c]`` = the image pixel (row, col) of the body pixel labelled
+    ``labels[r, c]``: DIST_LABEL_PIXEL numbers the zero pixels of its input (the body) 1, 2,
+    ... in row-major order."""
+    height, width = body.shape
+    rows = np.empty(height * width, dtype=np.int32)
+    cols = np.empty(height * width, dtype=np.int32)
+    n = 0
+    for r in range(height):
+        for c in range(width):
+            if body[r, c]:
+                rows[n] = row0 + r
+                cols[n] = col0 + c
+                n += 1
+    for r in range(height):
+        for c in range(width):
+            label = labels[r, c] - 1
+            nearest[r, c, 0] = rows[label]
+            nearest[r, c, 1] = cols[label]
 
 
 @njit(cache=True, inline="always")

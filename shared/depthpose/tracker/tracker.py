@@ -101,7 +101,7 @@ class TrackerParams:
     #: pose fits settle to it in between), and only when a group changed by more than
     #: ``shape_change`` (relative).
     shape_every: int = 4
-    shape_change: float = 0.003
+    shape_change: float = 0.01
     #: Frames without a person after which the shape is forgotten (2 s at 30 fps).
     shape_forget_frames: int = 60
 
