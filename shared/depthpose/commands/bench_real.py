@@ -30,7 +30,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
         "fit). Writes results.json, results.md, real_bars.png and skeltrack.png into --out.",
     )
     parser.add_argument(
-        "--quick", action="store_true", help="six actions of both subjects, trial 1 (12 sequences, under a minute)"
+        "--quick", action="store_true", help="six actions of both subjects, trial 1 (12 sequences, about 3 minutes)"
     )
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated modes (default: all three)")
     parser.add_argument(
