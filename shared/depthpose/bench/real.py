@@ -11,8 +11,9 @@ Two parts:
   body's left, up, forward), the mean of ``R^T (reference - estimate)`` over every frame of the
   *other* subjects' sequences, never over the frames it corrects (:func:`cross_subject_offsets`).
   Frames where the reference itself is implausible (a bone more than
-  :data:`REFERENCE_BONE_TOLERANCE` off the subject's median length: limbs crossing, a lost
-  joint) are counted and reported, and stay in the figures.
+  :data:`REFERENCE_BONE_TOLERANCE` and more than :data:`REFERENCE_BONE_SLACK_M` off the
+  subject's median length: limbs crossing, a lost joint) are counted and reported, and stay
+  in the figures.
 - **Skeltrack** (:mod:`depthpose.datasets.skeltrack`): the 12 real frames of a close upper
   body have no reference skeleton; per frame, whether the fitted Head, hands, elbows and
   shoulders lie on the person (:func:`on_person`), and how near the first five geodesic
@@ -50,8 +51,10 @@ QUICK_ACTIONS: tuple[int, ...] = (1, 5, 16, 22, 24, 27)
 QUICK_TRIALS: tuple[int, ...] = (1,)
 
 #: A reference frame is implausible when one of its bones is this much (relative) longer or
-#: shorter than the subject's median of that bone.
+#: shorter than the subject's median of that bone, and by more than the slack: the SDK's
+#: wrist -> hand bone (6-8 cm) varies by more than 25 % in half of UTD-MHAD's frames.
 REFERENCE_BONE_TOLERANCE = 0.25
+REFERENCE_BONE_SLACK_M = 0.05
 
 #: The joints of the hands figure ("hands and wrists").
 HAND_JOINTS: tuple[str, ...] = ("WristLeft", "HandLeft", "WristRight", "HandRight")
@@ -207,7 +210,8 @@ def corrected_distances(run: SequenceRun, offsets: np.ndarray) -> np.ndarray:
 
 def implausible_reference(runs: Sequence[SequenceRun]) -> dict[str, np.ndarray]:
     """Per sequence name, (T,) True where a bone of the reference is more than
-    :data:`REFERENCE_BONE_TOLERANCE` off its subject's median length (or unknown)."""
+    :data:`REFERENCE_BONE_TOLERANCE` and :data:`REFERENCE_BONE_SLACK_M` off its subject's
+    median length (or unknown)."""
     by_subject: dict[int, list[np.ndarray]] = {}
     for r in runs:
         by_subject.setdefault(r.sequence.subject, []).append(_bone_lengths(r.reference))
@@ -215,8 +219,9 @@ def implausible_reference(runs: Sequence[SequenceRun]) -> dict[str, np.ndarray]:
     out = {}
     for r in runs:
         lengths = _bone_lengths(r.reference)
+        median = medians[r.sequence.subject]
         with np.errstate(invalid="ignore"):
-            off = np.abs(lengths / medians[r.sequence.subject] - 1.0) > REFERENCE_BONE_TOLERANCE
+            off = np.abs(lengths - median) > np.maximum(REFERENCE_BONE_TOLERANCE * median, REFERENCE_BONE_SLACK_M)
         out[r.sequence.name] = off.any(axis=1) | ~np.isfinite(lengths).all(axis=1)
     return out
 
@@ -413,7 +418,8 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
         f"{', '.join(map(str, results['subjects']))}. The reference is {results['reference']}: "
         "these are distances to a peer tracker, not errors. Offset-corrected: "
         f"{results['offsets']}. Reference frames with a bone more than "
-        f"{round(100 * REFERENCE_BONE_TOLERANCE)} % off the subject's median: "
+        f"{round(100 * REFERENCE_BONE_TOLERANCE)} % and {round(100 * REFERENCE_BONE_SLACK_M)} cm off the "
+        "subject's median: "
         f"{results['implausible_reference_frames']} (kept in the figures).",
         "",
     ]
