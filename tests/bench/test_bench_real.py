@@ -89,14 +89,16 @@ def quick_run(data_dir, tmp_path_factory):
 
 
 def test_bench_real_quick_meets_its_limits(quick_run):
-    """The quick variant (12 sequences of 6 actions, both subjects): figures measured on this
-    machine with margin; the hybrid the best of the three modes."""
+    """The quick variant (12 sequences of 6 actions, both subjects): limits with ~20 % margin
+    over the figures measured on this machine on 2026-12-18 (hybrid 81 mm raw, 85 corrected,
+    hands and wrists 172; 6 of 12 Skeltrack frames; the paper's method: ~140 mm raw); the
+    hybrid the best of the three modes."""
     out, doc = quick_run
     utd = doc["utd_mhad"]
     assert utd["sequences"] == 2 * len(real.QUICK_ACTIONS)
     by_mode = {m: utd["by_mode"][m]["overall"] for m in utd["modes"]}
     hybrid = by_mode["hybrid"]
-    assert hybrid["raw_mm"] < 150 and hybrid["corrected_mm"] < 125 and hybrid["hands_raw_mm"] < 290
+    assert hybrid["raw_mm"] < 100 and hybrid["corrected_mm"] < 105 and hybrid["hands_raw_mm"] < 210
     assert hybrid["raw_mm"] < min(by_mode["local"]["raw_mm"], by_mode["db"]["raw_mm"])
     assert all(set(o["per_joint_raw_mm"]) == set(JOINT_NAMES) for o in by_mode.values())
     skeltrack = doc["skeltrack"]
