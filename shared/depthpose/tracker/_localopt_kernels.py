@@ -590,11 +590,12 @@ def _shape_information(
     )
     low, _ = _damped_factor(jtj, options[3], 0.0, order, first)
     pose_gradient = _factor_solve(low, jtr, order, first)  # A^-1 g_p
+    by_group = np.ascontiguousarray(coupling.T)  # rows B_g: contiguous for the dot products
     for g in range(n_groups):
-        column = _factor_solve(low, coupling[:, g].copy(), order, first)  # A^-1 B_g
+        column = _factor_solve(low, by_group[g].copy(), order, first)  # A^-1 B_g
         for h in range(n_groups):
-            shape[h, g] -= np.dot(coupling[:, h], column)
-        gradient[g] -= np.dot(coupling[:, g], pose_gradient)
+            shape[h, g] -= np.dot(by_group[h], column)
+        gradient[g] -= np.dot(by_group[g], pose_gradient)
     return 0.5 * (shape + shape.T), gradient
 
 
