@@ -510,7 +510,7 @@ def _nearest_by_table(table, labels, bound2, d2, idx):
     """For each labelling p: the k rows with the smallest sum over its seen end effectors e of
     ``table[labels[p, e], e]``, strictly within ``bound2[p]``, ascending; (inf, n) past them."""
     n = table.shape[2]
-    m, k = d2.shape
+    m = d2.shape[0]
     d2[:] = np.inf
     idx[:] = n
     partial = np.empty(_BLOCK)
@@ -527,22 +527,8 @@ def _nearest_by_table(table, labels, bound2, d2, idx):
                 row = table[q, e, lo : lo + width]
                 for j in range(width):
                     partial[j] += row[j]
-            for j in range(width):
-                s = partial[j]
-                if s >= limit:
-                    continue
-                i = lo + j
-                if size < k:
-                    _heap_push(d2[p], idx[p], size, s, i)
-                    size += 1
-                    if size == k:
-                        limit = d2[p, 0]
-                else:
-                    _heap_replace_top(d2[p], idx[p], k, s, i)
-                    limit = d2[p, 0]
-        order = np.argsort(d2[p, :size], kind="mergesort")
-        d2[p, :size] = d2[p, :size][order]
-        idx[p, :size] = idx[p, :size][order]
+            size, limit = _keep_smallest(partial, width, lo, d2[p], idx[p], size, limit)
+        _sort_heap(d2[p], idx[p], size)
 
 
 _COLUMNS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -565,7 +551,7 @@ def _nearest_poses(columns, queries, mask, bound2, d2, idx):
     (dim, n) over the coordinates of nonzero ``mask``, strictly within ``bound2[p]``
     (squared), ascending; (inf, n) past them."""
     dim, n = columns.shape
-    m, k = d2.shape
+    m = d2.shape[0]
     d2[:] = np.inf
     idx[:] = n
     partial = np.empty(_BLOCK)
@@ -583,22 +569,37 @@ def _nearest_poses(columns, queries, mask, bound2, d2, idx):
                 for j in range(width):  # indices from 0: the loop vectorises
                     diff = column[j] - qa
                     partial[j] += diff * diff
-            for j in range(width):
-                s = partial[j]
-                if s >= limit:
-                    continue
-                i = lo + j
-                if size < k:
-                    _heap_push(d2[p], idx[p], size, s, i)
-                    size += 1
-                    if size == k:
-                        limit = d2[p, 0]
-                else:
-                    _heap_replace_top(d2[p], idx[p], k, s, i)
-                    limit = d2[p, 0]
-        order = np.argsort(d2[p, :size], kind="mergesort")  # heap -> ascending
-        d2[p, :size] = d2[p, :size][order]
-        idx[p, :size] = idx[p, :size][order]
+            size, limit = _keep_smallest(partial, width, lo, d2[p], idx[p], size, limit)
+        _sort_heap(d2[p], idx[p], size)
+
+
+@njit(cache=True, inline="always")
+def _keep_smallest(partial, width, lo, keys, values, size, limit):
+    """Offer rows ``lo + j`` with keys ``partial[j]`` (j < width) to the max-heap
+    ``keys[:size]`` of capacity ``len(keys)``, strictly below ``limit``; returns the new size
+    and limit (the heap's top once it is full)."""
+    k = keys.shape[0]
+    for j in range(width):
+        s = partial[j]
+        if s >= limit:
+            continue
+        if size < k:
+            _heap_push(keys, values, size, s, lo + j)
+            size += 1
+            if size == k:
+                limit = keys[0]
+        else:
+            _heap_replace_top(keys, values, k, s, lo + j)
+            limit = keys[0]
+    return size, limit
+
+
+@njit(cache=True, inline="always")
+def _sort_heap(keys, values, size):
+    """The heap ``keys[:size]`` (values alongside) in ascending order."""
+    order = np.argsort(keys[:size], kind="mergesort")
+    keys[:size] = keys[:size][order]
+    values[:size] = values[:size][order]
 
 
 @njit(cache=True, inline="always")
