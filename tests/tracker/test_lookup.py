@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import numpy.testing as npt
 import pytest
+from lookup_harness import make_db
 from scipy.spatial import cKDTree
 
 from depthpose.skeleton import END_EFFECTOR_INDEX, N_JOINTS
-from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.lookup import (
     ALL_PERMUTATIONS,
     PAPER_LOOKUP,
@@ -108,21 +108,6 @@ def test_bad_extrema_are_rejected():
 
 
 # --- candidate choice -------------------------------------------------------------------
-
-
-def make_db(joints):
-    n = len(joints)
-    return PoseDatabase(
-        joints=joints,
-        rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
-        clip_index=np.zeros(n),
-        frame_index=np.arange(n),
-        clips=("synthetic",),
-        threshold=0.05,
-        fps=30.0,
-        body_model="test",
-        rest_joints=np.zeros((N_JOINTS, 3)),
-    )
 
 
 @pytest.fixture(scope="module")

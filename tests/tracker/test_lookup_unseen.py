@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from lookup_harness import make_db
 
 from depthpose.body import load_body_model
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS
-from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.limbs import hanging_arm
 from depthpose.tracker.lookup import (
     PAPER_LOOKUP,
@@ -52,21 +52,6 @@ def poses(body):
     forward = hanging.copy()
     forward[JOINT_INDEX["ElbowLeft"]] = rotvec_to_matrix([-np.radians(80), 0.0, 0.0])
     return np.stack([normalised_joints(body, r) for r in (hanging, out_to_side, forward)])
-
-
-def make_db(joints: np.ndarray) -> PoseDatabase:
-    n = len(joints)
-    return PoseDatabase(
-        joints=joints,
-        rotations=np.broadcast_to(np.eye(3), (n, N_JOINTS, 3, 3)),
-        clip_index=np.zeros(n),
-        frame_index=np.arange(n),
-        clips=("synthetic",),
-        threshold=0.05,
-        fps=30.0,
-        body_model="test",
-        rest_joints=np.zeros((N_JOINTS, 3)),
-    )
 
 
 def test_a_hand_may_be_unseen_the_head_may_not(poses):
