@@ -125,6 +125,18 @@ def test_mismatched_frame_counts_are_refused(tmp_path):
         utd_mhad.read_sequence(utd_mhad.sequence_of(depth))
 
 
+def test_frame_count_from_the_skeleton_alone(throw, utd_dir, tmp_path):
+    assert utd_mhad.frame_count(utd_mhad.sequence_of(utd_dir / "Depth" / "a5_s1_t1_depth.mat")) == len(throw)
+    depth = tmp_path / "a1_s1_t1_depth.mat"
+    depth.write_text("never read")
+    skeleton = tmp_path / "a1_s1_t1_skeleton.mat"
+    scipy.io.savemat(skeleton, {"d_skel": np.ones((20, 3, 7))})
+    assert utd_mhad.frame_count(utd_mhad.sequence_of(depth)) == 7
+    scipy.io.savemat(skeleton, {"d_skel": np.ones((19, 3, 7))})
+    with pytest.raises(RecordingError, match=r"d_skel must be \(20, 3, T\), got \(19, 3, 7\)"):
+        utd_mhad.frame_count(utd_mhad.sequence_of(depth))
+
+
 def test_not_a_mat_file_and_a_wrong_variable(tmp_path):
     depth = tmp_path / "a1_s1_t1_depth.mat"
     depth.write_text("this is not MATLAB")

@@ -65,16 +65,16 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     body, database = load_tracking_setup(args)
     t0 = time.perf_counter()
-    total = sum(len(utd_mhad.read_sequence(s)) for s in sequences) * len(modes)
-    with tqdm(total=total, desc="bench real", unit="frame", disable=None) as bar:
+    try:
+        total = sum(utd_mhad.frame_count(s) for s in sequences) * len(modes)
+        with tqdm(total=total, desc="bench real", unit="frame", disable=None) as bar:
 
-        def advance(frames: int, label: str) -> None:
-            bar.update(frames)
+            def advance(frames: int, label: str) -> None:
+                bar.update(frames)
 
-        try:
             runs = real.run_utd(sequences, body=body, database=database, modes=modes, progress=advance)
-        except RecordingError as exc:
-            raise CommandError(str(exc)) from None
+    except RecordingError as exc:
+        raise CommandError(str(exc)) from None
     results = real.summarise(runs)
     if args.measure_offsets:
         hybrid = [r for r in runs if r.mode == "hybrid" and r.sequence.subject == 1]

@@ -176,6 +176,19 @@ def find_sequences(paths: Iterable[str | os.PathLike]) -> list[Sequence]:
     return sorted(found.values(), key=lambda s: (s.action, s.subject, s.trial))
 
 
+def frame_count(sequence: Sequence) -> int:
+    """The number of frames of a sequence, from its skeleton file alone (the depth file is
+    ~50 times larger); :func:`read_sequence` checks that the depth has as many."""
+    return _skeleton(sequence).shape[2]
+
+
+def _skeleton(sequence: Sequence) -> np.ndarray:
+    skeleton = _load_mat_array(sequence.skeleton_path, "d_skel")
+    if skeleton.ndim != 3 or skeleton.shape[:2] != (N_JOINTS, 3):
+        raise RecordingError(f"{sequence.skeleton_path}: d_skel must be (20, 3, T), got {skeleton.shape}")
+    return skeleton
+
+
 def read_sequence(sequence: Sequence) -> Recording:
     """One UTD-MHAD sequence as a :class:`~depthpose.recording.Recording`.
 
@@ -185,11 +198,9 @@ def read_sequence(sequence: Sequence) -> Recording:
     :data:`UTD_MHAD_CAMERA`, no background (it was removed at the source).
     """
     depth = _load_mat_array(sequence.depth_path, "d_depth")
-    skeleton = _load_mat_array(sequence.skeleton_path, "d_skel")
     if depth.ndim != 3 or depth.shape[:2] != UTD_MHAD_CAMERA.shape:
         raise RecordingError(f"{sequence.depth_path}: d_depth must be (240, 320, T), got {depth.shape}")
-    if skeleton.ndim != 3 or skeleton.shape[:2] != (N_JOINTS, 3):
-        raise RecordingError(f"{sequence.skeleton_path}: d_skel must be (20, 3, T), got {skeleton.shape}")
+    skeleton = _skeleton(sequence)
     if depth.shape[2] != skeleton.shape[2]:
         raise RecordingError(
             f"{sequence.name}: {depth.shape[2]} depth frames but {skeleton.shape[2]} "
