@@ -9,6 +9,12 @@ the frames within 10 cm, measured 2026-12-18); with the defaults (free space and
 unseen end effectors in the lookup, the arm chosen again after the vote) it hangs where the
 SDK has it (median ~8 cm, three quarters of the frames within 10 cm; without the free-space,
 silhouette, torso and uncovered terms the right hand, hanging between waves, is 3 cm worse).
+
+UTD-MHAD action 20 (catch), subject 1, trial 1: the right arm catches, then hangs (32 of 61
+frames with the SDK's right hand below its HipCenter). Without the arm choice's volume term
+(``arm_torso_weight=0``) the hanging right forearm is laid across the chest, which the depth
+explains as well (median 0.43 m from the SDK's hand, 19 % of those frames within 10 cm); with
+it the hand hangs at the side (median 0.09 m, 62 %; measured 2026-12-18).
 """
 
 from __future__ import annotations
@@ -30,13 +36,19 @@ from depthpose.tracker.tracker import Tracker, TrackerParams
 PAPER = replace(TrackerParams(), local=PAPER_LOCAL, lookup=PAPER_LOOKUP, arm_alternatives=False, personalise=False)
 
 
-def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir):
+def utd_recording(data_dir, action: int, subject: int, trial: int):
     if not (data_dir / "utd-mhad").is_dir():
         pytest.fail("the utd-mhad data is missing (depthpose data check names it)")
     (sequence,) = [
-        s for s in utd_mhad.find_sequences([data_dir / "utd-mhad"]) if (s.action, s.subject, s.trial) == (3, 2, 1)
+        s
+        for s in utd_mhad.find_sequences([data_dir / "utd-mhad"])
+        if (s.action, s.subject, s.trial) == (action, subject, trial)
     ]
-    recording = utd_mhad.read_sequence(sequence)
+    return utd_mhad.read_sequence(sequence)
+
+
+def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir):
+    recording = utd_recording(data_dir, 3, 2, 1)
     reference = recording.joints.astype(np.float64)[:, JOINT_INDEX["HandLeft"]]
     assert (reference[:, 1] < recording.joints[:, JOINT_INDEX["HipCenter"], 1]).all()  # hangs throughout
     body = load_body_model(data_dir)
@@ -48,3 +60,23 @@ def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir):
         distances[name] = np.linalg.norm(hand - reference, axis=1)
     assert np.median(distances["default"]) < 0.10 and np.mean(distances["default"] < 0.10) > 0.6, distances
     assert np.median(distances["paper"]) > 0.30 and np.mean(distances["paper"] < 0.10) < 0.1, distances
+
+
+def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir):
+    recording = utd_recording(data_dir, 20, 1, 1)
+    hand = JOINT_INDEX["HandRight"]
+    reference = recording.joints.astype(np.float64)
+    hanging = reference[:, hand, 1] < reference[:, JOINT_INDEX["HipCenter"], 1]
+    assert 25 <= hanging.sum() < len(recording)  # it catches, then hangs
+    body = load_body_model(data_dir)
+    database = load_or_build_default_database(body, data_dir=data_dir)
+    distances = {}
+    for weight in (0.0, TrackerParams().arm_torso_weight):
+        run = track_recording(
+            Tracker(body, database, params=replace(TrackerParams(), arm_torso_weight=weight)), recording
+        )
+        estimate = np.stack([e.joints[hand] for e in run.estimates])
+        distances[weight] = np.linalg.norm(estimate - reference[:, hand], axis=1)[hanging]
+    with_term, without = distances[TrackerParams().arm_torso_weight], distances[0.0]
+    assert np.median(with_term) < 0.15 and np.mean(with_term < 0.10) > 0.45, distances
+    assert np.median(without) > 0.30 and np.mean(without < 0.10) < 0.30, distances

@@ -14,7 +14,7 @@ from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion, simulate_clip
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS
 from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, hanging_arm
-from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, torso_penetration
 from depthpose.tracker.tracker import FeatureExtractor
 
 
@@ -74,3 +74,19 @@ def test_the_hanging_arm_replaces_an_arm_folded_onto_the_chest(data_dir, body):
     kept_hand = body.joint_positions(kept.root_position, kept.rotations)[hand]
     true_hand = actor.joint_positions(root[0], placed[0])[hand]
     assert np.linalg.norm(kept_hand - true_hand) < 0.10
+
+
+def test_torso_penetration_is_the_depth_inside_the_spine_capsule():
+    positions = np.zeros((N_JOINTS, 3))
+    positions[JOINT_INDEX["Spine"]] = (0.0, 0.2, 0.0)
+    positions[JOINT_INDEX["ShoulderCenter"]] = (0.0, 0.5, 0.0)
+    points = np.array([[0.0, 0.3, 0.05], [0.25, 0.3, 0.0], [0.0, 0.8, 0.0]])
+    assert torso_penetration(points, positions, [0], 0.19) == pytest.approx(0.14)
+    assert torso_penetration(points, positions, [1, 2], 0.19) == 0.0
+    assert torso_penetration(points, positions, [0, 1], 0.19) == pytest.approx(0.07)
+
+
+def test_the_arm_chooser_refuses_a_bad_torso_weight(body):
+    for weight in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="torso_weight"):
+            ArmChooser(LocalOptimiser(body), torso_weight=weight)

@@ -10,6 +10,13 @@ at the side as a third option, 126 mm).  So after the vote each arm is chosen ag
 the winner's, the other hypothesis' and a hanging arm (:func:`hanging_arm`), by how well
 that arm alone explains the frame (:meth:`ArmChooser.score`); the rest of the body stays the
 winner's.
+
+An arm folded onto the chest explains the chest's surface as well as the hanging arm
+explains the arm's: the depth alone does not tell them apart, and a template arm that hangs a
+little off the real one scores worse.  What does is volume: a forearm laid across the chest
+lies inside the torso's, where no real forearm can be.  So the score also counts how deep the
+arm's forearm and hand lie inside a capsule about the spine as thick as the chest
+(:data:`ARM_TORSO_RADIUS_M`, weight ``torso_weight``).
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from depthpose.body import BodyModel
 from depthpose.camera import Intrinsics
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.skeleton import JOINT_INDEX
-from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, torso_penetration
 from depthpose.tracker.silhouette import Silhouette
 from depthpose.tracker.voting import nearest_distances
 
@@ -41,6 +48,19 @@ ARM_CLOUD_SAMPLES = 300
 ARM_OWN_POINT_M = 0.05
 #: A C vertex counts as in front of the measured surface beyond this (metres).
 ARM_FREE_SPACE_MARGIN_M = 0.03
+#: The torso of the score's volume term: a capsule of this radius about the spine (metres),
+#: the chest's half depth and a forearm's half thickness; larger than the local fit's
+#: ``LocalOptParams.torso_radius_m`` (0.10), which must let a hand rest on the belly.
+#: UTD-MHAD trial 1 (54 sequences), hybrid, hands and wrists (raw, mm) at torso weight 1:
+#: radius 0.14 -> 190, 0.16 -> 179, 0.19 -> 170, 0.22 -> 167; at radius 0.19, weight
+#: 1 -> 170, 2 -> 161, 4 -> 165; without the term 192.
+ARM_TORSO_RADIUS_M = 0.19
+#: The volume term's weight (the measurements above).
+ARM_TORSO_WEIGHT = 2.0
+#: The joints whose segments are the forearm and the hand.
+FOREARM_JOINTS: dict[str, tuple[int, ...]] = {
+    side: tuple(JOINT_INDEX[f"{part}{side}"] for part in ("Wrist", "Hand")) for side in ("Left", "Right")
+}
 
 
 def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
@@ -83,12 +103,18 @@ class ArmChooser:
     ----------
     optimiser : LocalOptimiser
         Of the tracking model (its subset C and skinning).
+    torso_weight : float
+        Of the score's volume term (module docstring; 0: off).
     """
 
-    def __init__(self, optimiser: LocalOptimiser) -> None:
+    def __init__(self, optimiser: LocalOptimiser, torso_weight: float = ARM_TORSO_WEIGHT) -> None:
+        if not (math.isfinite(torso_weight) and torso_weight >= 0):
+            raise ValueError(f"`torso_weight` must be a finite number >= 0, got {torso_weight!r}")
         self.optimiser = optimiser
+        self.torso_weight = float(torso_weight)
         segment = optimiser.body.segment[optimiser.subset]
         self._rows = {side: np.flatnonzero(np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
+        self._forearm_rows = {side: np.flatnonzero(np.isin(segment, j)) for side, j in FOREARM_JOINTS.items()}
         self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
 
@@ -112,10 +138,13 @@ class ArmChooser:
             if len(candidates) == 1:
                 continue
             # The cloud points the rest of the body leaves unexplained are the arm's to explain.
-            posed = [self.optimiser.subset_vertices(c)[0] for c in candidates]
-            rest = posed[0][self._others[side]]
+            posed = [self.optimiser.subset_vertices(c) for c in candidates]
+            rest = posed[0][0][self._others[side]]
             samples = np.ascontiguousarray(cloud[nearest_distances(cloud, rest) > ARM_OWN_POINT_M])
-            scores = [self.score(c, x, side, index, depth_m, silhouette, samples) for c, x in zip(candidates, posed)]
+            scores = [
+                self.score(c, x, positions, side, index, depth_m, silhouette, samples)
+                for c, (x, _, positions, _) in zip(candidates, posed)
+            ]
             pose = candidates[int(np.argmin(scores))]
         return pose
 
@@ -123,18 +152,20 @@ class ArmChooser:
         self,
         pose: Pose,
         x: np.ndarray,
+        positions: np.ndarray,
         side: str,
         index: CloudIndex,
         depth_m: np.ndarray,
         silhouette: Silhouette,
         samples: np.ndarray,
     ) -> float:
-        """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``) explains the frame
-        (metres, lower is better): the
+        """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``, its joint
+        ``positions``) explains the frame (metres, lower is better): the
         mean distance of its facing C vertices to the cloud, of its C vertices off the
         silhouette and in front of the measured surface, and of the cloud ``samples`` (those
         the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
-        at :data:`ARM_TRUNCATE_M`."""
+        at :data:`ARM_TRUNCATE_M`; plus ``torso_weight`` times the mean depth of its forearm
+        and hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`)."""
         rows = self._rows[side]
         _, distances = self.optimiser.facing_distances(
             pose, index, distance_upper_bound=ARM_TRUNCATE_M, depth_m=depth_m, silhouette=silhouette, rows=rows
@@ -144,7 +175,8 @@ class ArmChooser:
         off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
         front = float(np.minimum(_in_front_m(arm, depth_m, silhouette.intrinsics), ARM_TRUNCATE_M).mean())
         to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
-        return to_cloud + off + front + to_model
+        inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
+        return to_cloud + off + front + to_model + self.torso_weight * inside
 
 
 def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:

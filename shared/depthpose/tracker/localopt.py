@@ -237,6 +237,13 @@ def _framing_camera(cloud: np.ndarray) -> Intrinsics:
     )
 
 
+def torso_penetration(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, radius_m: float) -> float:
+    """Mean over ``rows`` of the posed C vertices ``x`` of how deep each lies inside the torso,
+    a capsule of ``radius_m`` about the axis HipCenter - Spine - ShoulderCenter of the joint
+    ``positions`` (metres; 0 for a vertex outside)."""
+    return float(_penetration_depth(x, positions, np.asarray(rows, dtype=np.int64), radius_m))
+
+
 class LocalOptimiser:
     """Articulated ICP of one body model's vertex subset C against point clouds.
 
@@ -462,7 +469,7 @@ class LocalOptimiser:
         ``LocalOptParams.torso_radius_m``)."""
         root, rotations = _pose_arrays(pose)
         positions, _, x, _, _ = _posed_subset(*self._skinning, root, rotations)
-        return float(_penetration_depth(x, positions, self._limb_rows, self.params.torso_radius_m))
+        return torso_penetration(x, positions, self._limb_rows, self.params.torso_radius_m)
 
     def joint_positions(self, pose: Pose) -> np.ndarray:
         """(20, 3) float64 joint positions of ``pose`` (forward kinematics, as

@@ -30,7 +30,7 @@ from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENT
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
-from depthpose.tracker.limbs import ArmChooser
+from depthpose.tracker.limbs import ARM_TORSO_WEIGHT, ArmChooser
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
@@ -96,6 +96,9 @@ class TrackerParams:
     #: After the vote, choose each arm again among the winner's, the other hypothesis' and a
     #: hanging arm (:mod:`depthpose.tracker.limbs`).
     arm_alternatives: bool = True
+    #: The weight of the arm choice's volume term: a forearm inside the chest counts against
+    #: an arm (:mod:`depthpose.tracker.limbs`, where the measurements are; 0: off).
+    arm_torso_weight: float = ARM_TORSO_WEIGHT
     shape: ShapeParams = ShapeParams()
     #: A new shape estimate is applied to the model at most every this many frames (the
     #: pose fits settle to it in between), and only when a group changed by more than
@@ -332,7 +335,7 @@ class Fusion:
         )
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
-        self._arms = ArmChooser(self.optimiser)
+        self._arms = ArmChooser(self.optimiser, params.arm_torso_weight)
         self.shape = ShapeEstimator(body, params.shape) if params.personalise else None
         self.group_scales = np.ones(N_GROUPS)
         self._since_shape = 0
@@ -360,7 +363,7 @@ class Fusion:
         self.group_scales = np.asarray(group_scales, dtype=np.float64).copy()
         joints, vertices = personal_body(self.body, self.group_scales)
         self.optimiser, self.database_optimiser, self._mesh = (o.reshaped(joints, vertices) for o in self._base)
-        self._arms = ArmChooser(self.optimiser)
+        self._arms = ArmChooser(self.optimiser, self.params.arm_torso_weight)
         self._since_shape = 0
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
