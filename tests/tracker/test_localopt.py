@@ -667,3 +667,30 @@ def test_the_vote_leaves_out_vertices_beyond_an_edge_that_cuts_the_body(body):
     np.testing.assert_array_equal(distances, distances_all[np.isin(facing_all, facing)])
     with pytest.raises(ValueError, match="depth_m"):
         optimiser.facing_distances(pose, index, distance_upper_bound=0.1, depth_m=depth[:-1])
+
+
+def test_fits_keep_the_rotations_orthonormal_over_many_frames(body):
+    """The update uses a parent's transpose as its inverse: a start a little off orthonormal
+    (a float32 database pose is off by ~1e-7) used to shrink the hands' matrices by det(P)^2
+    per step, until after a few hundred frames of local tracking the joints flew kilometres
+    away.  Each step now makes every rotation orthonormal again."""
+    rng = np.random.default_rng(11)
+    true = _posed(body)
+    cloud = _front_surface_cloud(body, true, rng)
+    index = CloudIndex(cloud)
+    start = _perturbed(true)
+    pose = Pose(start.root_position, start.rotations * (1.0 - 1e-3))  # det 0.997 each
+    optimiser = LocalOptimiser(body)
+    bones = lambda p: np.linalg.norm(
+        np.diff(body.joint_positions(p.root_position, p.rotations)[[0, 1, 2]], axis=0), axis=1
+    )  # noqa: E731
+    for _ in range(200):
+        pose, _ = optimiser.fit(pose, cloud, index)
+    np.testing.assert_allclose(
+        np.einsum("jab,jac->jbc", pose.rotations, pose.rotations), np.tile(np.eye(3), (N_JOINTS, 1, 1)), atol=1e-9
+    )
+    np.testing.assert_allclose(np.linalg.det(pose.rotations), 1.0, atol=1e-9)
+    np.testing.assert_allclose(bones(pose), bones(true), atol=1e-6)
+    hand = JOINT_INDEX["HandLeft"]
+    truth = body.joint_positions(true.root_position, true.rotations)
+    assert np.linalg.norm(body.joint_positions(pose.root_position, pose.rotations)[hand] - truth[hand]) < 0.1

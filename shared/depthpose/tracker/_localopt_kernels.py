@@ -718,7 +718,8 @@ def _row_dot_vector(a, i, b, lo, hi):
 
 @njit(cache=True)
 def _apply_step(root, rotations, glob, parents, step):
-    """In place: ``root += step[:3]``, ``R_k <- P_k^T exp(w_k) P_k R_k`` (P_k: parent's global)."""
+    """In place: ``root += step[:3]``, ``R_k <- P_k^T exp(w_k) P_k R_k`` (P_k: parent's global),
+    each ``R_k`` then made orthonormal again (`_orthonormalise`)."""
     for a in range(3):
         root[a] += step[a]
     turn = np.empty((3, 3))
@@ -730,6 +731,28 @@ def _apply_step(root, rotations, glob, parents, step):
         _sandwich(eye if parents[j] < 0 else glob[parents[j]], turn, world, True)  # P^T turn P
         previous[:] = rotations[j]
         _matmul_into(world, previous, rotations[j])
+        _orthonormalise(rotations[j])
+
+
+@njit(cache=True, inline="always")
+def _orthonormalise(m):
+    """In place: the 3x3 ``m`` made a rotation by Gram-Schmidt on its columns.  The update
+    uses ``P^T`` as ``P``'s inverse, so a rotation a little off orthonormal (a float32 pose of
+    the database) shrinks its children by ``det(P)^2`` per step: over a few hundred steps of
+    local tracking the hands' matrices fell to a determinant of 0.0001 and the joints flew
+    kilometres away."""
+    n = np.sqrt(m[0, 0] ** 2 + m[1, 0] ** 2 + m[2, 0] ** 2)
+    for r in range(3):
+        m[r, 0] /= n
+    d = m[0, 0] * m[0, 1] + m[1, 0] * m[1, 1] + m[2, 0] * m[2, 1]
+    for r in range(3):
+        m[r, 1] -= d * m[r, 0]
+    n = np.sqrt(m[0, 1] ** 2 + m[1, 1] ** 2 + m[2, 1] ** 2)
+    for r in range(3):
+        m[r, 1] /= n
+    m[0, 2] = m[1, 0] * m[2, 1] - m[2, 0] * m[1, 1]
+    m[1, 2] = m[2, 0] * m[0, 1] - m[0, 0] * m[2, 1]
+    m[2, 2] = m[0, 0] * m[1, 1] - m[1, 0] * m[0, 1]
 
 
 @njit(cache=True)
