@@ -11,10 +11,17 @@ SDK has it (median ~8 cm, three quarters of the frames within 10 cm; without the
 silhouette, torso and uncovered terms the right hand, hanging between waves, is 3 cm worse).
 
 UTD-MHAD action 20 (catch), subject 1, trial 1: the right arm catches, then hangs (32 of 61
-frames with the SDK's right hand below its HipCenter). Without the arm choice's volume term
-(``arm_torso_weight=0``) the hanging right forearm is laid across the chest, which the depth
-explains as well (median 0.43 m from the SDK's hand, 19 % of those frames within 10 cm); with
-it the hand hangs at the side (median 0.09 m, 62 %; measured 2026-12-18).
+frames with the SDK's right hand below its HipCenter). With the arm choice among the winner's,
+the other hypothesis' and the hanging arm only (``arm_reach_candidates=0``, to see this term
+alone) and without its volume term (``arm_torso_weight=0``), the hanging right forearm is laid
+across the chest, which the depth explains as well (median 0.47 m from the SDK's hand, 19 % of
+those frames within 10 cm); with the term it hangs at the side (median 0.08 m, 81 %; measured
+2026-12-18 after the orthonormality fix of the local fit).
+
+UTD-MHAD action 19 (knock), subject 2, trial 1: the right hand knocks towards the camera, the
+left arm hangs. Without the arms that reach for the geodesic extrema (``arm_reach_candidates=0``)
+the left hand, once lost, stays lost (mean 0.40 m from the SDK's), and the knocking hand lies
+0.17 m off; with them 0.04 m and 0.12 m (measured 2026-12-18).
 """
 
 from __future__ import annotations
@@ -72,11 +79,28 @@ def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir):
     database = load_or_build_default_database(body, data_dir=data_dir)
     distances = {}
     for weight in (0.0, TrackerParams().arm_torso_weight):
-        run = track_recording(
-            Tracker(body, database, params=replace(TrackerParams(), arm_torso_weight=weight)), recording
-        )
+        params = replace(TrackerParams(), arm_torso_weight=weight, arm_reach_candidates=0)
+        run = track_recording(Tracker(body, database, params=params), recording)
         estimate = np.stack([e.joints[hand] for e in run.estimates])
         distances[weight] = np.linalg.norm(estimate - reference[:, hand], axis=1)[hanging]
     with_term, without = distances[TrackerParams().arm_torso_weight], distances[0.0]
-    assert np.median(with_term) < 0.15 and np.mean(with_term < 0.10) > 0.45, distances
+    assert np.median(with_term) < 0.12 and np.mean(with_term < 0.10) > 0.6, distances
     assert np.median(without) > 0.30 and np.mean(without < 0.10) < 0.30, distances
+
+
+def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_knock(data_dir):
+    recording = utd_recording(data_dir, 19, 2, 1)
+    reference = recording.joints.astype(np.float64)
+    body = load_body_model(data_dir)
+    database = load_or_build_default_database(body, data_dir=data_dir)
+    hands = [JOINT_INDEX["HandLeft"], JOINT_INDEX["HandRight"]]
+    means = {}
+    for count in (0, TrackerParams().arm_reach_candidates):
+        run = track_recording(
+            Tracker(body, database, params=replace(TrackerParams(), arm_reach_candidates=count)), recording
+        )
+        estimate = np.stack([e.joints[hands] for e in run.estimates])
+        means[count] = np.linalg.norm(estimate - reference[:, hands], axis=2).mean(axis=0)
+    with_reach, without = means[TrackerParams().arm_reach_candidates], means[0]
+    assert with_reach[0] < 0.10 and with_reach[1] < 0.15, means
+    assert without[0] > 0.25 and without[1] > with_reach[1], means

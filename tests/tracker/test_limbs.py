@@ -13,7 +13,7 @@ from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion, simulate_clip
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS
-from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, hanging_arm
+from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, hanging_arm, reaching_arm
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, torso_penetration
 from depthpose.tracker.tracker import FeatureExtractor
 
@@ -90,3 +90,72 @@ def test_the_arm_chooser_refuses_a_bad_torso_weight(body):
     for weight in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="torso_weight"):
             ArmChooser(LocalOptimiser(body), torso_weight=weight)
+
+
+def left_shoulder(body) -> np.ndarray:
+    return body.joint_positions(np.zeros(3), hanging_rotations(body))[JOINT_INDEX["ShoulderLeft"]]
+
+
+@pytest.mark.parametrize("offset", [(0.25, 0.0, 0.30), (0.05, -0.25, 0.35), (0.10, 0.30, 0.20), (-0.25, -0.1, 0.3)])
+def test_a_reaching_arm_puts_its_hand_on_a_target_within_reach(body, offset):
+    pose = Pose(np.zeros(3), hanging_rotations(body))
+    target = left_shoulder(body) + np.array(offset)
+    optimiser = LocalOptimiser(body)
+    _, _, positions, glob = optimiser.subset_vertices(pose)
+    reached = reaching_arm(pose, positions, glob, "Left", target)
+    joints = body.joint_positions(reached.root_position, reached.rotations)
+    before = body.joint_positions(pose.root_position, pose.rotations)
+    hand, elbow = JOINT_INDEX["HandLeft"], JOINT_INDEX["ElbowLeft"]
+    assert np.linalg.norm(joints[hand] - target) < 0.03
+    # Bone lengths kept, the rest of the body untouched, the elbow below the shoulder-hand line.
+    bones = [JOINT_INDEX[n] for n in ("ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft")]
+    np.testing.assert_allclose(
+        np.linalg.norm(np.diff(joints[bones], axis=0), axis=1),
+        np.linalg.norm(np.diff(before[bones], axis=0), axis=1),
+        atol=1e-9,
+    )
+    others = [j for j in range(N_JOINTS) if j not in ARM_JOINTS["Left"]]
+    np.testing.assert_allclose(joints[others], before[others], atol=1e-9)
+    shoulder = joints[JOINT_INDEX["ShoulderLeft"]]
+    line = (joints[hand] - shoulder) / np.linalg.norm(joints[hand] - shoulder)
+    off_line = (joints[elbow] - shoulder) - ((joints[elbow] - shoulder) @ line) * line
+    assert off_line[1] < 0
+
+
+def test_a_reaching_arm_points_straight_at_a_target_out_of_reach(body):
+    pose = Pose(np.zeros(3), hanging_rotations(body))
+    target = left_shoulder(body) + np.array([1.0, 0.2, 0.6])
+    _, _, positions, glob = LocalOptimiser(body).subset_vertices(pose)
+    reached = reaching_arm(pose, positions, glob, "Left", target)
+    joints = body.joint_positions(reached.root_position, reached.rotations)
+    shoulder, elbow, wrist = (joints[JOINT_INDEX[f"{p}Left"]] for p in ("Shoulder", "Elbow", "Wrist"))
+    toward = (target - shoulder) / np.linalg.norm(target - shoulder)
+    for point in (elbow, wrist):
+        along = (point - shoulder) / np.linalg.norm(point - shoulder)
+        assert np.degrees(np.arccos(min(1.0, along @ toward))) < 5.0
+
+
+def test_reaching_candidates_skip_the_head_the_feet_the_own_hand_and_far_extrema(body):
+    pose = Pose(np.zeros(3), hanging_rotations(body))
+    joints = body.joint_positions(pose.root_position, pose.rotations)
+    reachable = left_shoulder(body) + np.array([0.25, 0.0, 0.30])
+    extrema = np.stack(
+        [
+            joints[JOINT_INDEX["Head"]],
+            joints[JOINT_INDEX["FootLeft"]],
+            joints[JOINT_INDEX["HandLeft"]] + 0.02,
+            left_shoulder(body) + np.array([1.0, 0.0, 0.0]),
+            reachable,
+        ]
+    )
+    (only,) = ArmChooser(LocalOptimiser(body)).reaching(pose, "Left", extrema)
+    hand = body.joint_positions(only.root_position, only.rotations)[JOINT_INDEX["HandLeft"]]
+    assert np.linalg.norm(hand - reachable) < 0.03
+    many = reachable + np.array([[0.0, 0.0, 0.02 * k] for k in range(6)])
+    assert len(ArmChooser(LocalOptimiser(body), reach_candidates=2).reaching(pose, "Left", many)) == 2
+
+
+@pytest.mark.parametrize("count", [-1, 1.5, True])
+def test_the_arm_chooser_refuses_a_bad_reach_count(body, count):
+    with pytest.raises(ValueError, match="reach_candidates"):
+        ArmChooser(LocalOptimiser(body), reach_candidates=count)

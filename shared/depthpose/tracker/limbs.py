@@ -1,4 +1,4 @@
-"""Late fusion per arm: the winner's arm, the other hypothesis' arm, or an arm hanging at the side.
+"""Late fusion per arm: the winner's, the other hypothesis', one hanging or one reaching for an extremum.
 
 The vote (paper Sect. 3.4) picks a whole body.  On real people an arm often hangs against
 the torso: no geodesic extremum marks its hand, so the database pose places that arm
@@ -17,6 +17,16 @@ little off the real one scores worse.  What does is volume: a forearm laid acros
 lies inside the torso's, where no real forearm can be.  So the score also counts how deep the
 arm's forearm and hand lie inside a capsule about the spine as thick as the chest
 (:data:`ARM_TORSO_RADIUS_M`, weight ``torso_weight``).
+
+An arm pointing at the camera (a punch, a push, a catch) is the opposite case: its hand is a
+geodesic extremum in front of the chest, but neither hypothesis may have an arm there (the
+database's labelling put that extremum elsewhere; the local fit cannot swing a hanging arm up
+by 90 degrees in a few iterations).  So each arm also gets candidates reaching for the
+extrema within its reach (:func:`reaching_arm`, two-bone inverse kinematics), at most
+:data:`REACH_CANDIDATES` of them.  UTD-MHAD trial 1 (54 sequences), hybrid, mean raw distance
+to the Kinect SDK's joints / hands and wrists (mm): 81.5 / 161.0 without them; reaching for
+the first 5 extrema 80.2 / 158.6, the first 10 78.3 / 149.0, all 20 77.9 / 147.9 (at most 6
+candidates: 78.2 / 150.4).  ``bench accuracy --quick``, hybrid: 78 -> 70 mm.
 """
 
 from __future__ import annotations
@@ -57,6 +67,15 @@ ARM_FREE_SPACE_MARGIN_M = 0.03
 ARM_TORSO_RADIUS_M = 0.19
 #: The volume term's weight (the measurements above).
 ARM_TORSO_WEIGHT = 2.0
+#: Reaching arms: at most this many per arm and frame (by default), for extrema within this factor of the
+#: arm's length from its shoulder, farther than ``REACH_OTHER_END_M`` from the head and the
+#: feet and than ``REACH_SAME_HAND_M`` from the arm's hand (the arm is there already).
+REACH_CANDIDATES = 3
+REACH_MARGIN = 1.1
+REACH_OTHER_END_M = 0.25
+REACH_SAME_HAND_M = 0.10
+#: A reaching arm's elbow bends down, and out by this much (relative to down).
+REACH_ELBOW_OUT = 0.5
 #: The joints whose segments are the forearm and the hand.
 FOREARM_JOINTS: dict[str, tuple[int, ...]] = {
     side: tuple(JOINT_INDEX[f"{part}{side}"] for part in ("Wrist", "Hand")) for side in ("Left", "Right")
@@ -85,6 +104,53 @@ def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
     return np.stack([turn, wrist_local, np.eye(3)])
 
 
+def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str, target: np.ndarray) -> Pose | None:
+    """``pose`` with arm ``side`` reaching for ``target`` (a geodesic extremum, camera frame):
+    two-bone inverse kinematics, the wrist on the line shoulder -> target, short of it by the
+    hand's length, the hand along that line, the elbow bent down and out (:data:`REACH_ELBOW_OUT`); each bone turned
+    from its direction in ``pose`` (joint ``positions``, global rotations ``glob``) by the
+    smallest rotation, so it keeps its twist.  None when the target lies on the line of the
+    body's down direction through the shoulder (no bending plane)."""
+    shoulder, elbow, wrist, hand = (
+        positions[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Wrist", "Hand")
+    )
+    upper_len = float(np.linalg.norm(elbow - shoulder))
+    fore_len = float(np.linalg.norm(wrist - elbow))
+    toward = target - shoulder
+    distance = float(np.linalg.norm(toward))
+    if distance < 1e-6:
+        return None
+    along = toward / distance
+    distance = min(
+        max(distance - float(np.linalg.norm(hand - wrist)), abs(upper_len - fore_len) + 1e-3),
+        upper_len + fore_len - 1e-3,
+    )
+    outward = shoulder - positions[JOINT_INDEX["ShoulderCenter"]]
+    bend = -(glob[0] @ np.array([0.0, 1.0, 0.0])) + REACH_ELBOW_OUT * outward / max(
+        float(np.linalg.norm(outward)), 1e-9
+    )
+    bend -= (bend @ along) * along
+    if np.linalg.norm(bend) < 1e-6:
+        return None
+    bend /= np.linalg.norm(bend)
+    cos_angle = (upper_len**2 + distance**2 - fore_len**2) / (2.0 * upper_len * distance)
+    angle = math.acos(min(max(cos_angle, -1.0), 1.0))
+    new_elbow = shoulder + upper_len * (math.cos(angle) * along + math.sin(angle) * bend)
+    new_wrist = shoulder + distance * along
+    i_shoulder, i_elbow, i_wrist, i_hand = (JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand"))
+    rotations = pose.rotations.copy()
+    # Bone by bone: the global rotation of the bone ending at joint j turns its vector (glob[j]).
+    turn_upper = _rotation_between(elbow - shoulder, new_elbow - shoulder)
+    glob_upper = turn_upper @ glob[i_elbow]
+    rotations[i_elbow] = glob[i_shoulder].T @ glob_upper
+    turn_fore = _rotation_between(turn_upper @ (wrist - elbow), new_wrist - new_elbow)
+    glob_fore = turn_fore @ glob_upper @ pose.rotations[i_wrist]
+    rotations[i_wrist] = glob_upper.T @ glob_fore
+    turn_hand = _rotation_between(turn_fore @ turn_upper @ (hand - wrist), along)
+    rotations[i_hand] = glob_fore.T @ turn_hand @ glob_fore @ pose.rotations[i_hand]
+    return Pose(pose.root_position, rotations)
+
+
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The rotation turning direction ``a`` onto direction ``b`` (about their common normal)."""
     a = a / np.linalg.norm(a)
@@ -105,13 +171,23 @@ class ArmChooser:
         Of the tracking model (its subset C and skinning).
     torso_weight : float
         Of the score's volume term (module docstring; 0: off).
+    reach_candidates : int
+        Reaching arms per arm and frame, at most (:meth:`reaching`; 0: none).
     """
 
-    def __init__(self, optimiser: LocalOptimiser, torso_weight: float = ARM_TORSO_WEIGHT) -> None:
+    def __init__(
+        self,
+        optimiser: LocalOptimiser,
+        torso_weight: float = ARM_TORSO_WEIGHT,
+        reach_candidates: int = REACH_CANDIDATES,
+    ) -> None:
         if not (math.isfinite(torso_weight) and torso_weight >= 0):
             raise ValueError(f"`torso_weight` must be a finite number >= 0, got {torso_weight!r}")
+        if isinstance(reach_candidates, bool) or not isinstance(reach_candidates, int) or reach_candidates < 0:
+            raise ValueError(f"`reach_candidates` must be an integer >= 0, got {reach_candidates!r}")
         self.optimiser = optimiser
         self.torso_weight = float(torso_weight)
+        self.reach_candidates = reach_candidates
         segment = optimiser.body.segment[optimiser.subset]
         self._rows = {side: np.flatnonzero(np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         self._forearm_rows = {side: np.flatnonzero(np.isin(segment, j)) for side, j in FOREARM_JOINTS.items()}
@@ -119,10 +195,17 @@ class ArmChooser:
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
 
     def choose(
-        self, winner: Pose, others: list[Pose], index: CloudIndex, depth_m: np.ndarray, silhouette: Silhouette
+        self,
+        winner: Pose,
+        others: list[Pose],
+        index: CloudIndex,
+        depth_m: np.ndarray,
+        silhouette: Silhouette,
+        extrema: np.ndarray | None = None,
     ) -> Pose:
-        """``winner`` with each arm replaced by the best-scoring of its own, the ``others``'
-        and the hanging arm (:meth:`score`)."""
+        """``winner`` with each arm replaced by the best-scoring of its own, the ``others``',
+        the hanging arm and arms reaching for the geodesic ``extrema`` ((n, 3), camera frame;
+        :meth:`reaching`), by :meth:`score`."""
         cloud = index.cloud[:: max(1, len(index.cloud) // ARM_CLOUD_SAMPLES)]
         pose = winner
         for side, joints in ARM_JOINTS.items():
@@ -135,6 +218,8 @@ class ArmChooser:
                 candidate_rotations = pose.rotations.copy()
                 candidate_rotations[chosen] = rotations
                 candidates.append(Pose(pose.root_position, candidate_rotations))
+            if extrema is not None and self.reach_candidates:
+                candidates += self.reaching(pose, side, extrema)
             if len(candidates) == 1:
                 continue
             # The cloud points the rest of the body leaves unexplained are the arm's to explain.
@@ -147,6 +232,31 @@ class ArmChooser:
             ]
             pose = candidates[int(np.argmin(scores))]
         return pose
+
+    def reaching(self, pose: Pose, side: str, extrema: np.ndarray) -> list[Pose]:
+        """Up to ``reach_candidates`` poses with arm ``side`` reaching for one of the
+        ``extrema`` (in their order) within its reach and not at the head, a foot or the
+        arm's own hand (:func:`reaching_arm`)."""
+        _, _, positions, glob = self.optimiser.subset_vertices(pose)
+        shoulder = positions[JOINT_INDEX[f"Shoulder{side}"]]
+        chain = [JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand")]
+        reach = REACH_MARGIN * float(np.linalg.norm(np.diff(positions[chain], axis=0), axis=1).sum())
+        ends = positions[[JOINT_INDEX[n] for n in ("Head", "FootLeft", "FootRight")]]
+        hand = positions[chain[-1]]
+        out: list[Pose] = []
+        for target in np.asarray(extrema, dtype=np.float64):
+            if (
+                np.linalg.norm(target - shoulder) > reach
+                or np.min(np.linalg.norm(ends - target, axis=1)) < REACH_OTHER_END_M
+                or np.linalg.norm(target - hand) < REACH_SAME_HAND_M
+            ):
+                continue
+            candidate = reaching_arm(pose, positions, glob, side, target)
+            if candidate is not None:
+                out.append(candidate)
+                if len(out) == self.reach_candidates:
+                    break
+        return out
 
     def score(
         self,

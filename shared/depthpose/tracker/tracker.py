@@ -30,7 +30,7 @@ from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENT
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
-from depthpose.tracker.limbs import ARM_TORSO_WEIGHT, ArmChooser
+from depthpose.tracker.limbs import ARM_TORSO_WEIGHT, REACH_CANDIDATES, ArmChooser
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
@@ -99,6 +99,8 @@ class TrackerParams:
     #: The weight of the arm choice's volume term: a forearm inside the chest counts against
     #: an arm (:mod:`depthpose.tracker.limbs`, where the measurements are; 0: off).
     arm_torso_weight: float = ARM_TORSO_WEIGHT
+    #: At most this many arms reaching for geodesic extrema join each arm's choice (0: none).
+    arm_reach_candidates: int = REACH_CANDIDATES
     shape: ShapeParams = ShapeParams()
     #: A new shape estimate is applied to the model at most every this many frames (the
     #: pose fits settle to it in between), and only when a group changed by more than
@@ -335,7 +337,7 @@ class Fusion:
         )
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
-        self._arms = ArmChooser(self.optimiser, params.arm_torso_weight)
+        self._arms = ArmChooser(self.optimiser, params.arm_torso_weight, params.arm_reach_candidates)
         self.shape = ShapeEstimator(body, params.shape) if params.personalise else None
         self.group_scales = np.ones(N_GROUPS)
         self._since_shape = 0
@@ -363,7 +365,7 @@ class Fusion:
         self.group_scales = np.asarray(group_scales, dtype=np.float64).copy()
         joints, vertices = personal_body(self.body, self.group_scales)
         self.optimiser, self.database_optimiser, self._mesh = (o.reshaped(joints, vertices) for o in self._base)
-        self._arms = ArmChooser(self.optimiser, self.params.arm_torso_weight)
+        self._arms = ArmChooser(self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates)
         self._since_shape = 0
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
@@ -425,7 +427,7 @@ class Fusion:
         final = hypotheses[winner]
         if self.params.arm_alternatives and scores[winner][0] <= self.params.lost_distance_m:
             others = [pose for name, pose in hypotheses.items() if name != winner]
-            chosen = self._arms.choose(final, others, index, features.depth_m, silhouette)
+            chosen = self._arms.choose(final, others, index, features.depth_m, silhouette, features.extrema)
             if chosen is not final:
                 final = chosen
                 scored[winner] = self._score(final, index, features, silhouette)
