@@ -26,7 +26,12 @@ extrema within its reach (:func:`reaching_arm`, two-bone inverse kinematics), at
 :data:`REACH_CANDIDATES` of them.  UTD-MHAD trial 1 (54 sequences), hybrid, mean raw distance
 to the Kinect SDK's joints / hands and wrists (mm): 81.5 / 161.0 without them; reaching for
 the first 5 extrema 80.2 / 158.6, the first 10 78.3 / 149.0, all 20 77.9 / 147.9 (at most 6
-candidates: 78.2 / 150.4).  ``bench accuracy --quick``, hybrid: 78 -> 70 mm.
+candidates: 78.2 / 150.4).  ``bench accuracy --quick``, hybrid: 78 -> 70 mm.  Not kept: no
+reaching for an arm whose hand is at an extremum already (78.3 / 144.2 against 76.3 / 135.9
+after the local fit's orthonormality fix; ~12 % faster), and no reaching for the extremum
+at the other arm's hand (76.4 / 135.3: no gain).  They cost: the vote and arm choice took
+21-23 ms per frame instead of 9-10 ms on UTD-MHAD today (this machine ~2.7x slower than on
+2026-12-17).
 """
 
 from __future__ import annotations
@@ -107,10 +112,11 @@ def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
 def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str, target: np.ndarray) -> Pose | None:
     """``pose`` with arm ``side`` reaching for ``target`` (a geodesic extremum, camera frame):
     two-bone inverse kinematics, the wrist on the line shoulder -> target, short of it by the
-    hand's length, the hand along that line, the elbow bent down and out (:data:`REACH_ELBOW_OUT`); each bone turned
-    from its direction in ``pose`` (joint ``positions``, global rotations ``glob``) by the
-    smallest rotation, so it keeps its twist.  None when the target lies on the line of the
-    body's down direction through the shoulder (no bending plane)."""
+    hand's length, the hand along that line, the elbow bent down and out
+    (:data:`REACH_ELBOW_OUT`); each bone turned from its direction in ``pose`` (joint
+    ``positions``, global rotations ``glob``) by the smallest rotation, so it keeps its twist.
+    None when the target lies on the line of the body's down direction through the shoulder
+    (no bending plane)."""
     shoulder, elbow, wrist, hand = (
         positions[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Wrist", "Hand")
     )
