@@ -43,6 +43,16 @@ from depthpose.tracker.tracker import Tracker, TrackerParams
 PAPER = replace(TrackerParams(), local=PAPER_LOCAL, lookup=PAPER_LOOKUP, arm_alternatives=False, personalise=False)
 
 
+@pytest.fixture(scope="module")
+def body(data_dir):
+    return load_body_model(data_dir)
+
+
+@pytest.fixture(scope="module")
+def database(data_dir, body):
+    return load_or_build_default_database(body, data_dir=data_dir)
+
+
 def utd_recording(data_dir, action: int, subject: int, trial: int):
     if not (data_dir / "utd-mhad").is_dir():
         pytest.fail("the utd-mhad data is missing (depthpose data check names it)")
@@ -54,12 +64,10 @@ def utd_recording(data_dir, action: int, subject: int, trial: int):
     return utd_mhad.read_sequence(sequence)
 
 
-def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir):
+def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir, body, database):
     recording = utd_recording(data_dir, 3, 2, 1)
     reference = recording.joints.astype(np.float64)[:, JOINT_INDEX["HandLeft"]]
     assert (reference[:, 1] < recording.joints[:, JOINT_INDEX["HipCenter"], 1]).all()  # hangs throughout
-    body = load_body_model(data_dir)
-    database = load_or_build_default_database(body, data_dir=data_dir)
     distances = {}
     for name, params in (("paper", PAPER), ("default", TrackerParams())):
         run = track_recording(Tracker(body, database, params=params), recording)
@@ -69,14 +77,12 @@ def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir):
     assert np.median(distances["paper"]) > 0.30 and np.mean(distances["paper"] < 0.10) < 0.1, distances
 
 
-def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir):
+def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir, body, database):
     recording = utd_recording(data_dir, 20, 1, 1)
     hand = JOINT_INDEX["HandRight"]
     reference = recording.joints.astype(np.float64)
     hanging = reference[:, hand, 1] < reference[:, JOINT_INDEX["HipCenter"], 1]
     assert 25 <= hanging.sum() < len(recording)  # it catches, then hangs
-    body = load_body_model(data_dir)
-    database = load_or_build_default_database(body, data_dir=data_dir)
     distances = {}
     for weight in (0.0, TrackerParams().arm_torso_weight):
         params = replace(TrackerParams(), arm_torso_weight=weight, arm_reach_candidates=0)
@@ -88,11 +94,9 @@ def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir):
     assert np.median(without) > 0.30 and np.mean(without < 0.10) < 0.30, distances
 
 
-def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_knock(data_dir):
+def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_knock(data_dir, body, database):
     recording = utd_recording(data_dir, 19, 2, 1)
     reference = recording.joints.astype(np.float64)
-    body = load_body_model(data_dir)
-    database = load_or_build_default_database(body, data_dir=data_dir)
     hands = [JOINT_INDEX["HandLeft"], JOINT_INDEX["HandRight"]]
     means = {}
     for count in (0, TrackerParams().arm_reach_candidates):

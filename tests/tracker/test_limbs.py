@@ -148,11 +148,13 @@ def test_reaching_candidates_skip_the_head_the_feet_the_own_hand_and_far_extrema
             reachable,
         ]
     )
-    (only,) = ArmChooser(LocalOptimiser(body)).reaching(pose, "Left", extrema)
+    chooser = ArmChooser(LocalOptimiser(body))
+    _, _, positions, glob = chooser.optimiser.subset_vertices(pose)
+    (only,) = chooser.reaching(pose, positions, glob, "Left", extrema)
     hand = body.joint_positions(only.root_position, only.rotations)[JOINT_INDEX["HandLeft"]]
     assert np.linalg.norm(hand - reachable) < 0.03
     many = reachable + np.array([[0.0, 0.0, 0.02 * k] for k in range(6)])
-    assert len(ArmChooser(LocalOptimiser(body), reach_candidates=2).reaching(pose, "Left", many)) == 2
+    assert len(ArmChooser(LocalOptimiser(body), reach_candidates=2).reaching(pose, positions, glob, "Left", many)) == 2
 
 
 @pytest.mark.parametrize("count", [-1, 1.5, True])

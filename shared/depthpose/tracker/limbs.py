@@ -81,10 +81,6 @@ REACH_OTHER_END_M = 0.25
 REACH_SAME_HAND_M = 0.10
 #: A reaching arm's elbow bends down, and out by this much (relative to down).
 REACH_ELBOW_OUT = 0.5
-#: The joints whose segments are the forearm and the hand.
-FOREARM_JOINTS: dict[str, tuple[int, ...]] = {
-    side: tuple(JOINT_INDEX[f"{part}{side}"] for part in ("Wrist", "Hand")) for side in ("Left", "Right")
-}
 
 
 def hanging_arm(body: BodyModel, side: str) -> np.ndarray:
@@ -117,9 +113,8 @@ def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str,
     ``positions``, global rotations ``glob``) by the smallest rotation, so it keeps its twist.
     None when the target lies on the line of the body's down direction through the shoulder
     (no bending plane)."""
-    shoulder, elbow, wrist, hand = (
-        positions[JOINT_INDEX[f"{p}{side}"]] for p in ("Shoulder", "Elbow", "Wrist", "Hand")
-    )
+    i_shoulder, i_elbow, i_wrist, i_hand = (JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand"))
+    shoulder, elbow, wrist, hand = positions[[i_shoulder, i_elbow, i_wrist, i_hand]]
     upper_len = float(np.linalg.norm(elbow - shoulder))
     fore_len = float(np.linalg.norm(wrist - elbow))
     toward = target - shoulder
@@ -143,7 +138,6 @@ def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str,
     angle = math.acos(min(max(cos_angle, -1.0), 1.0))
     new_elbow = shoulder + upper_len * (math.cos(angle) * along + math.sin(angle) * bend)
     new_wrist = shoulder + distance * along
-    i_shoulder, i_elbow, i_wrist, i_hand = (JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand"))
     rotations = pose.rotations.copy()
     # Bone by bone: the global rotation of the bone ending at joint j turns its vector (glob[j]).
     turn_upper = _rotation_between(elbow - shoulder, new_elbow - shoulder)
@@ -196,7 +190,8 @@ class ArmChooser:
         self.reach_candidates = reach_candidates
         segment = optimiser.body.segment[optimiser.subset]
         self._rows = {side: np.flatnonzero(np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
-        self._forearm_rows = {side: np.flatnonzero(np.isin(segment, j)) for side, j in FOREARM_JOINTS.items()}
+        # The forearm and the hand: the segments of the wrist and hand joints.
+        self._forearm_rows = {side: np.flatnonzero(np.isin(segment, joints[1:])) for side, joints in ARM_JOINTS.items()}
         self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
 
@@ -224,12 +219,13 @@ class ArmChooser:
                 candidate_rotations = pose.rotations.copy()
                 candidate_rotations[chosen] = rotations
                 candidates.append(Pose(pose.root_position, candidate_rotations))
+            posed = [self.optimiser.subset_vertices(pose)]
             if extrema is not None and self.reach_candidates:
-                candidates += self.reaching(pose, side, extrema)
+                candidates += self.reaching(pose, posed[0][2], posed[0][3], side, extrema)
             if len(candidates) == 1:
                 continue
             # The cloud points the rest of the body leaves unexplained are the arm's to explain.
-            posed = [self.optimiser.subset_vertices(c) for c in candidates]
+            posed += [self.optimiser.subset_vertices(c) for c in candidates[1:]]
             rest = posed[0][0][self._others[side]]
             samples = np.ascontiguousarray(cloud[nearest_distances(cloud, rest) > ARM_OWN_POINT_M])
             scores = [
@@ -239,11 +235,13 @@ class ArmChooser:
             pose = candidates[int(np.argmin(scores))]
         return pose
 
-    def reaching(self, pose: Pose, side: str, extrema: np.ndarray) -> list[Pose]:
-        """Up to ``reach_candidates`` poses with arm ``side`` reaching for one of the
-        ``extrema`` (in their order) within its reach and not at the head, a foot or the
-        arm's own hand (:func:`reaching_arm`)."""
-        _, _, positions, glob = self.optimiser.subset_vertices(pose)
+    def reaching(
+        self, pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str, extrema: np.ndarray
+    ) -> list[Pose]:
+        """Up to ``reach_candidates`` poses with arm ``side`` of ``pose`` (its joint
+        ``positions`` and global rotations ``glob``) reaching for one of the ``extrema`` (in
+        their order) within its reach and not at the head, a foot or the arm's own hand
+        (:func:`reaching_arm`)."""
         shoulder = positions[JOINT_INDEX[f"Shoulder{side}"]]
         chain = [JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand")]
         reach = REACH_MARGIN * float(np.linalg.norm(np.diff(positions[chain], axis=0), axis=1).sum())

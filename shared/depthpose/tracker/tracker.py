@@ -337,7 +337,7 @@ class Fusion:
         )
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
-        self._arms = ArmChooser(self.optimiser, params.arm_torso_weight, params.arm_reach_candidates)
+        self._arms = self._arm_chooser()
         self.shape = ShapeEstimator(body, params.shape) if params.personalise else None
         self.group_scales = np.ones(N_GROUPS)
         self._since_shape = 0
@@ -365,8 +365,12 @@ class Fusion:
         self.group_scales = np.asarray(group_scales, dtype=np.float64).copy()
         joints, vertices = personal_body(self.body, self.group_scales)
         self.optimiser, self.database_optimiser, self._mesh = (o.reshaped(joints, vertices) for o in self._base)
-        self._arms = ArmChooser(self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates)
+        self._arms = self._arm_chooser()
         self._since_shape = 0
+
+    def _arm_chooser(self) -> ArmChooser:
+        """The arm choice of the current shape's optimiser."""
+        return ArmChooser(self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates)
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
         """One frame for the shape estimate; a new shape applied when due and changed."""
