@@ -49,6 +49,7 @@ class Processes:
         self.log_dir = log_dir
         self.data_dir = data_dir
         self.running: dict[str, subprocess.Popen] = {}
+        self.args: dict[str, tuple[str, ...]] = {}  # name -> the arguments it was started with
 
     def start(self, name: str, *args: str) -> subprocess.Popen:
         """Start ``depthpose ARGS`` as ``name`` (its output in ``<log_dir>/<name>.log``)."""
@@ -61,7 +62,17 @@ class Processes:
                 stderr=subprocess.STDOUT,
             )
         self.running[name] = process
+        self.args[name] = args
         return process
+
+    def keep_only(self, names: set[str]) -> None:
+        """Stop every process not in ``names`` and start again those of ``names`` not running:
+        what a test started or killed does not leak into the next one, even when it failed."""
+        for name in set(self.running) - names:
+            self.stop(name)
+        for name in sorted(names - {n for n, p in self.running.items() if p.poll() is None}):
+            self.running.pop(name, None)
+            self.start(name, *self.args[name])
 
     def log(self, name: str) -> str:
         return (self.log_dir / f"{name}.log").read_text(errors="replace")

@@ -47,6 +47,16 @@ def network(tmp_path_factory, data_dir, small_db):
         processes.stop_all()
 
 
+@pytest.fixture(autouse=True)
+def module_processes_only(network):
+    """After each test, the module's services as they were: a failed test's capture stopped,
+    a service it killed started again."""
+    names = set(network.processes.running)
+    yield
+    network.processes.keep_only(names)
+    network.wait_alive("a")
+
+
 def start_pipeline(net: Network, camera: str) -> None:
     net.service("features", camera)
     net.service("lookup", camera, "--db", str(net.db))

@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 NAME = "fusion"
 #: Hypotheses kept while waiting for the features of their frame.
 HYPOTHESIS_BACKLOG = 8
+#: While waiting for a hypothesis, how often fusion looks whether the lookup is still alive (s).
+ALIVE_CHECK_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -128,20 +130,21 @@ class FusionNode(bus.ServiceNode):
     def _hypothesis_for(self, message: FeaturesMessage) -> tuple[HypothesisMessage | None, str]:
         """The lookup's hypothesis of this frame, or None and why it is missing.
 
-        Waits up to the timeout while a lookup instance is alive.
+        Waits up to the timeout while a lookup instance is alive: a lookup that goes away
+        during the wait ends it (checked every :data:`ALIVE_CHECK_S`).
         """
-        alive = bool(self._lookups)
-        deadline = time.monotonic() + (self.hypothesis_timeout_s if alive else 0.0)
+        deadline = time.monotonic() + self.hypothesis_timeout_s
         while True:
             for payload in self._hypotheses.take_all():
                 self._keep(payload, message.seq)
             found = self._pending.pop(message.seq, None)
             if found is not None:
                 return found, ""
+            alive = bool(self._lookups)
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if not alive or remaining <= 0:
                 break
-            waited = self._hypotheses.take(remaining)
+            waited = self._hypotheses.take(min(remaining, ALIVE_CHECK_S))
             if waited is not None:
                 self._keep(waited, message.seq)
         for seq in [s for s in self._pending if s < message.seq]:
