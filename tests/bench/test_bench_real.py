@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from depthpose.bench import real
+from depthpose.camera import Intrinsics
 from depthpose.cli import main
 from depthpose.datasets import utd_mhad
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS
@@ -91,7 +92,7 @@ def quick_run(data_dir, tmp_path_factory):
 def test_bench_real_quick_meets_its_limits(quick_run):
     """The quick variant (12 sequences of 6 actions, both subjects): limits with ~20 % margin
     over the figures measured on this machine on 2026-12-18 (hybrid 81 mm raw, 85 corrected,
-    hands and wrists 172; 6 of 12 Skeltrack frames; the paper's method: ~140 mm raw); the
+    hands and wrists 172; the paper's method: ~140 mm raw); the
     hybrid the best of the three modes."""
     out, doc = quick_run
     utd = doc["utd_mhad"]
@@ -102,6 +103,70 @@ def test_bench_real_quick_meets_its_limits(quick_run):
     assert hybrid["raw_mm"] < min(by_mode["local"]["raw_mm"], by_mode["db"]["raw_mm"])
     assert all(set(o["per_joint_raw_mm"]) == set(JOINT_NAMES) for o in by_mode.values())
     skeltrack = doc["skeltrack"]
-    assert skeltrack["n_frames"] == 12 and skeltrack["frames_all_on_person"] >= 5
+    assert skeltrack["n_frames"] == 12 and skeltrack["frames_all_on_person"] >= 9  # 10 measured
     for name in ("results.md", "real_bars.png", "skeltrack.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_on_person_tells_a_joint_on_the_surface_hidden_behind_a_nearer_part_and_off():
+    # A torso 1.30 m away (columns 20-59) with a fist held at 0.77 m in front of it (40-47).
+    intrinsics = Intrinsics(fx=100.0, fy=100.0, cx=40.0, cy=40.0, width=80, height=80)
+    depth = np.zeros((80, 80), np.float32)
+    depth[10:70, 20:60] = 1.30
+    depth[40:48, 40:48] = 0.77
+
+    def at(u, v, z):
+        return [(intrinsics.cx - u) / intrinsics.fx * z, (intrinsics.cy - v) / intrinsics.fy * z, z]
+
+    joints = np.array(
+        [
+            at(30, 30, 1.40),  # inside the torso
+            at(44, 44, 0.85),  # inside the fist
+            at(44, 44, 1.17),  # the elbow behind the fist, in front of the torso around it
+            at(44, 44, 1.70),  # behind the fist and behind the torso: off
+            at(30, 30, 1.00),  # 30 cm in front of the torso, in free space: off
+            at(70, 30, 1.30),  # beside the body: off
+            at(30, 30, 1.60),  # 30 cm behind the torso's surface: off
+        ]
+        + [at(30, 30, 1.40)] * (N_JOINTS - 7)
+    )
+    verdict = real.on_person(joints, depth, intrinsics)
+    assert list(verdict[:7]) == [
+        real.ON_SURFACE,
+        real.ON_SURFACE,
+        real.HIDDEN,
+        real.OFF_PERSON,
+        real.OFF_PERSON,
+        real.OFF_PERSON,
+        real.OFF_PERSON,
+    ]
+    assert (real.on_person(np.full((N_JOINTS, 3), np.nan), depth, intrinsics) == real.OFF_PERSON).all()
+
+
+def test_a_still_frame_fused_twice_puts_head_and_hand_on_the_person(data_dir):
+    """Skeltrack frames 4 and 6, each tracked from scratch: with one pass (the paper's) the
+    database pose's fit leaves the head (frame 4) or a hand (frame 6) beside the person; the
+    second pass, the local fit from the first result and the vote, puts them on it."""
+    from dataclasses import replace
+
+    from depthpose.body import load_body_model
+    from depthpose.datasets.skeltrack import read_skeltrack
+    from depthpose.tracker.database_build import load_or_build_default_database
+    from depthpose.tracker.tracker import Tracker, TrackerParams
+
+    recording = read_skeltrack(data_dir / "skeltrack-kinect")
+    body = load_body_model(data_dir)
+    database = load_or_build_default_database(body, data_dir=data_dir)
+    off = {}
+    for passes in (1, TrackerParams().initial_passes):
+        params = replace(real.skeltrack_params(recording), initial_passes=passes)
+        tracker = Tracker(body, database, params=params)
+        for k, joint in ((4, "Head"), (6, "HandLeft")):
+            tracker.reset()
+            estimate = tracker.track(recording.depth[k], recording.intrinsics)
+            prepared = real.prepare_frame(recording.depth[k], recording.intrinsics, params=params.prep)
+            verdict = real.on_person(estimate.joints, prepared.depth_m, prepared.intrinsics)
+            off[passes, k] = [n for n in real.SKELTRACK_JOINTS if verdict[JOINT_INDEX[n]] == real.OFF_PERSON]
+            if passes == 1:
+                assert joint in off[passes, k], off
+    assert off[2, 4] == [] and off[2, 6] == [], off

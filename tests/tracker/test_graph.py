@@ -118,6 +118,7 @@ def test_small_components_are_dropped_and_others_joined_by_their_closest_pair():
     body = build_body_graph(points, mask, params=GraphParams(max_edge_m=0.05))
     assert isinstance(body, BodyGraph)
     assert body.n_components == 3 and body.n_dropped_nodes == 2
+    assert not body.elsewhere.any()  # the dropped speck is noise
     g = body.graph
     assert g.n_nodes == 400 + 60
     assert not body.mask[35, 35] and body.mask.sum() == 460
@@ -174,6 +175,9 @@ def test_a_component_too_far_from_the_torso_is_dropped():
     body = build_body_graph(points, mask, params=GraphParams(max_edge_m=0.05, max_join_m=0.4))
     assert body.graph.n_nodes == 400 and body.joins.shape == (0, 2)
     assert body.n_dropped_nodes == 62
+    # the far blob is another object; the speck is noise, not elsewhere
+    assert body.elsewhere.sum() == 60 and body.elsewhere[8:18, 25:31].all() and not body.elsewhere[35, 35]
+    assert not (body.elsewhere & body.mask).any()
 
 
 def test_the_size_threshold_is_relative_to_the_body():

@@ -18,10 +18,10 @@ across the chest, which the depth explains as well (median 0.47 m from the SDK's
 those frames within 10 cm); with the term it hangs at the side (median 0.08 m, 81 %; measured
 2026-12-18 after the orthonormality fix of the local fit).
 
-UTD-MHAD action 19 (knock), subject 2, trial 1: the right hand knocks towards the camera, the
-left arm hangs. Without the arms that reach for the geodesic extrema (``arm_reach_candidates=0``)
-the left hand, once lost, stays lost (mean 0.40 m from the SDK's), and the knocking hand lies
-0.17 m off; with them 0.04 m and 0.12 m (measured 2026-12-18).
+UTD-MHAD action 20 (catch), subject 2, trial 1: both hands reach out to catch. Without the
+arms that reach for the geodesic extrema (``arm_reach_candidates=0``) the left hand, once lost,
+stays lost (mean 0.37 m from the SDK's); with them 0.12 m (measured 2026-12-18 with the
+two-pass initialisation, which alone mends the knock of subject 2 that showed this before).
 """
 
 from __future__ import annotations
@@ -94,8 +94,10 @@ def test_a_hanging_arm_of_a_real_catch_is_not_laid_across_the_chest(data_dir, bo
     assert np.median(without) > 0.30 and np.mean(without < 0.10) < 0.30, distances
 
 
-def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_knock(data_dir, body, database):
-    recording = utd_recording(data_dir, 19, 2, 1)
+def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_catch(data_dir, body, database):
+    # Measured (subject 2's catch, trial 1): mean hand distance to the Kinect SDK's hands
+    # left / right 0.37 / 0.15 m without the reaching arms, 0.12 / 0.14 m with them.
+    recording = utd_recording(data_dir, 20, 2, 1)
     reference = recording.joints.astype(np.float64)
     hands = [JOINT_INDEX["HandLeft"], JOINT_INDEX["HandRight"]]
     means = {}
@@ -106,5 +108,5 @@ def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_knock(data_dir
         estimate = np.stack([e.joints[hands] for e in run.estimates])
         means[count] = np.linalg.norm(estimate - reference[:, hands], axis=2).mean(axis=0)
     with_reach, without = means[TrackerParams().arm_reach_candidates], means[0]
-    assert with_reach[0] < 0.10 and with_reach[1] < 0.15, means
-    assert without[0] > 0.25 and without[1] > with_reach[1], means
+    assert with_reach[0] < 0.16 and with_reach[1] < 0.18, means
+    assert without[0] > 0.25 and without.mean() > with_reach.mean() + 0.08, means

@@ -126,6 +126,22 @@ def test_cloud_pixels_and_centroid_describe_the_mask():
     assert (frame.points[~frame.mask] == 0).all() and (frame.depth_m[~frame.mask] == 0).all()
 
 
+def test_a_frame_restricted_to_part_of_its_body_describes_that_part():
+    depth, background = noisy_scene(3)
+    frame = prepare_frame(depth, SMALL, background)
+    part = frame.mask.copy()
+    part[:, : SMALL.width // 2] = False  # the right half of the image only
+    restricted = frame.restricted_to(part)
+    npt.assert_array_equal(restricted.mask, part)
+    npt.assert_array_equal(restricted.cloud, frame.points[part])
+    npt.assert_array_equal(restricted.pixels, np.argwhere(part))
+    assert restricted.n_points == part.sum() < frame.n_points
+    npt.assert_allclose(restricted.centroid, restricted.cloud.astype(np.float64).mean(axis=0), atol=1e-6)
+    assert (restricted.depth_m[~part] == 0).all() and (restricted.points[~part] == 0).all()
+    npt.assert_array_equal(restricted.depth_m[part], frame.depth_m[part])
+    assert (frame.depth_m[frame.mask] > 0).all()  # the original is left as it was
+
+
 def test_no_person_is_a_state_not_an_error():
     empty = prepare_frame(np.zeros(SR4000.shape, np.uint16), SR4000)
     assert not empty.has_person and empty.n_points == 0 and not empty.mask.any()

@@ -131,3 +131,24 @@ def test_the_lookup_normalises_by_the_previous_pose_within_the_gap(body, turn_de
     assert facing_deg(lookup.hypothesis(features, None)) == pytest.approx(0.0, abs=1.0)
     paper = DatabaseLookup(body, None, TrackerParams(previous_facing_gap_deg=0.0))
     assert facing_deg(paper.hypothesis(features, previous)) == pytest.approx(0.0, abs=1.0)
+
+
+def test_the_features_hold_the_person_alone_not_the_second_one_behind(data_dir):
+    """Real Kinect frame 0 of skeltrack-kinect: a second person stands beside and about 0.6 m
+    behind the actor.  The body graph drops that person (too far to join); the cloud that the
+    fit, the vote and the root estimate use, and the depth of the free-space terms, drop it too
+    (before: 25,384 points with it, centroid 23 cm off towards it)."""
+    from depthpose.datasets.skeltrack import read_skeltrack
+    from depthpose.tracker.preprocess import PrepParams, prepare_frame
+    from depthpose.tracker.tracker import FeatureExtractor
+
+    recording = read_skeltrack(data_dir / "skeltrack-kinect")
+    depth = recording[0].depth
+    params = PrepParams(downsample=2)
+    prepared = prepare_frame(depth, recording.intrinsics, params=params)
+    features = FeatureExtractor(params).extract(depth, recording.intrinsics)
+    assert prepared.n_points > 24_000 and np.percentile(prepared.cloud[:, 2], 95) > 1.9  # both people
+    assert 15_000 < len(features.cloud) < 17_000 and features.cloud[:, 2].max() < 1.6  # the actor alone
+    assert np.count_nonzero(features.depth_m) == len(features.cloud)
+    np.testing.assert_allclose(features.centroid, features.cloud.mean(axis=0, dtype=np.float64), atol=1e-6)
+    assert np.linalg.norm(features.centroid - prepared.centroid) > 0.2

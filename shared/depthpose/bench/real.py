@@ -321,6 +321,10 @@ def _mm(value: float) -> float | None:
 # ----------------------------------------------------------------------------- Skeltrack
 
 
+#: :func:`on_person`'s verdicts per joint.
+OFF_PERSON, ON_SURFACE, HIDDEN = 0, 1, 2
+
+
 def on_person(
     joints: np.ndarray,
     depth_m: np.ndarray,
@@ -329,26 +333,38 @@ def on_person(
     margin_px: int = 3,
     in_front_m: float = 0.05,
     behind_m: float = 0.25,
+    hidden_window_px: int = 12,
 ) -> np.ndarray:
-    """(20,) whether each joint lies on the person: it projects within ``margin_px`` of a
-    body pixel of the prepared depth ``depth_m`` (metres, 0 off the body) and sits at most
-    ``in_front_m`` in front of and ``behind_m`` behind the surface seen there (a joint lies
-    inside its body part)."""
+    """(20,) int8, per joint whether it lies on the person, judged on the prepared depth
+    ``depth_m`` (metres, 0 off the body): it projects within ``margin_px`` of a body pixel and
+
+    - :data:`ON_SURFACE`: sits at most ``in_front_m`` in front of and ``behind_m`` behind the
+      surface seen there (a joint lies inside its body part), or
+    - :data:`HIDDEN`: lies farther behind that surface, hidden by a nearer part of the body
+      (an elbow behind the fist of a forearm pointing at the camera), yet no more than
+      ``behind_m`` behind the farthest body surface within ``hidden_window_px`` (the body
+      part it belongs to, whose own surface the sensor cannot see);
+    - :data:`OFF_PERSON` otherwise (in free space, or behind the body).
+    """
     height, width = depth_m.shape
-    out = np.zeros(len(joints), dtype=bool)
+    out = np.full(len(joints), OFF_PERSON, dtype=np.int8)
     if not np.isfinite(joints).all():
         return out
     uv = np.rint(recording_intrinsics.project(joints)).astype(int)
+
+    def seen_around(u: int, v: int, radius: int) -> np.ndarray:
+        window = depth_m[max(v - radius, 0) : max(v + radius + 1, 0), max(u - radius, 0) : max(u + radius + 1, 0)]
+        return window[window > 0]
+
     for j, (u, v) in enumerate(uv):
-        r0, r1 = max(v - margin_px, 0), min(v + margin_px + 1, height)
-        c0, c1 = max(u - margin_px, 0), min(u + margin_px + 1, width)
-        if r0 >= r1 or c0 >= c1:
+        seen = seen_around(u, v, margin_px)
+        if not seen.size:
             continue
-        window = depth_m[r0:r1, c0:c1]
-        seen = window[window > 0]
-        if seen.size:
-            gap = joints[j, 2] - seen
-            out[j] = bool(np.any((gap > -in_front_m) & (gap < behind_m)))
+        gap = joints[j, 2] - seen
+        if np.any((gap > -in_front_m) & (gap < behind_m)):
+            out[j] = ON_SURFACE
+        elif np.all(gap >= behind_m) and joints[j, 2] - seen_around(u, v, hidden_window_px).max() < behind_m:
+            out[j] = HIDDEN
     return out
 
 
@@ -366,8 +382,9 @@ def run_skeltrack(
     frames = []
     for k, estimate in enumerate(estimates):
         prepared = prepare_frame(recording.depth[k], recording.intrinsics, recording.background, params=params.prep)
-        on = on_person(estimate.joints, prepared.depth_m, prepared.intrinsics)
-        checked = {n: bool(on[JOINT_INDEX[n]]) for n in SKELTRACK_JOINTS}
+        verdict = on_person(estimate.joints, prepared.depth_m, prepared.intrinsics)
+        checked = {n: bool(verdict[JOINT_INDEX[n]] != OFF_PERSON) for n in SKELTRACK_JOINTS}
+        hidden = [n for n in SKELTRACK_JOINTS if verdict[JOINT_INDEX[n]] == HIDDEN]
         near = {}
         for name in ("Head", "HandLeft", "HandRight"):
             if len(estimate.extrema5) and np.isfinite(estimate.joints).all():
@@ -383,6 +400,7 @@ def run_skeltrack(
                 "winner": estimate.winner,
                 "on_person": checked,
                 "all_on_person": all(checked.values()),
+                "hidden": hidden,
                 "nearest_extremum_mm": near,
                 "ms": round(estimate.timings_ms["total"], 2),
             }
@@ -495,17 +513,19 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
             "## Skeltrack: 12 real Kinect v1 frames of a close upper body (no reference skeleton)",
             "",
             f"Frames with {', '.join(skeltrack['joints_checked'])} all on the person (projected within 3 px "
-            f"of a body pixel, at most 5 cm in front of and 25 cm behind its surface): "
+            f"of a body pixel, at most 5 cm in front of and 25 cm behind its surface, or hidden behind a "
+            f"nearer part of the body and at most 25 cm behind the farthest surface within 12 px): "
             f"{skeltrack['frames_all_on_person']} of {skeltrack['n_frames']}.",
             "",
         ]
         lines += markdown_table(
-            ["frame", "winner", "off the person", "extremum to Head / HandLeft / HandRight (mm)"],
+            ["frame", "winner", "off the person", "hidden", "extremum to Head / HandLeft / HandRight (mm)"],
             [
                 [
                     str(f["index"]),
                     f["winner"],
                     ", ".join(n for n, ok in f["on_person"].items() if not ok) or "-",
+                    ", ".join(f["hidden"]) or "-",
                     " / ".join(_f(f["nearest_extremum_mm"][n]) for n in ("Head", "HandLeft", "HandRight")),
                 ]
                 for f in skeltrack["frames"]
@@ -539,9 +559,10 @@ def skeltrack_sheet(recording: Recording, skeltrack: dict, path: Path, *, column
                     labels=[str(i + 1) for i in range(len(estimate.extrema5))],
                 )
         off = [n for n, ok in frame["on_person"].items() if not ok]
-        draw.draw_text(
-            image, f"frame {frame['index']}: " + ("all on the person" if not off else "off: " + ", ".join(off))
-        )
+        caption = "all on the person" if not off else "off: " + ", ".join(off)
+        if frame["hidden"]:
+            caption += "; hidden: " + ", ".join(frame["hidden"])
+        draw.draw_text(image, f"frame {frame['index']}: {caption}")
         tiles.append(image)
     blank = np.zeros_like(tiles[0])
     tiles += [blank] * (-len(tiles) % columns)

@@ -116,6 +116,9 @@ class BodyGraph:
     join_lengths: np.ndarray  # (k,) float64, metres
     n_components: int  # connected components before dropping any
     n_dropped_nodes: int  # nodes of the dropped components
+    #: (H, W) bool, pixels of the components dropped as another object (farther than
+    #: ``max_join_m`` from the torso: a second person, a chair), not as noise
+    elsewhere: np.ndarray
 
 
 def pixel_graph(points: np.ndarray, mask: np.ndarray, *, max_edge_m: float = DEFAULT_MAX_EDGE_M) -> DepthGraph:
@@ -212,6 +215,7 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
             np.zeros(0, np.float64),
             0,
             0,
+            np.zeros(mask.shape, bool),
         )
     labels, sizes = connected_components(raw)
     min_size = max(params.min_component_nodes, int(math.ceil(params.min_component_fraction * n)))
@@ -220,12 +224,13 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
 
     torso_nodes = np.flatnonzero(labels == 0)
     boundary = np.diff(raw.indptr) < 8  # a missing neighbour: off the mask or cut
-    joins_old, lengths = [], []
+    joins_old, lengths, far = [], [], []
     for comp in np.flatnonzero(keep_component[1:]) + 1:
         a, b, d2 = _closest_pair(raw.node_point, torso_nodes, np.flatnonzero(labels == comp), boundary)
         length = math.sqrt(d2)
         if length > params.max_join_m:
             keep_component[comp] = False
+            far.append(comp)
             continue
         joins_old.append((a, b))
         lengths.append(length)
@@ -239,6 +244,7 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
             join_lengths=np.zeros(0, np.float64),
             n_components=1,
             n_dropped_nodes=0,
+            elsewhere=np.zeros(mask.shape, bool),
         )
     keep_node = keep_component[labels]
     new_index = np.full(n, -1, dtype=np.int32)
@@ -260,6 +266,9 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
     renumber = np.cumsum(keep_component) - 1  # kept components stay in size order
     body_mask = np.zeros(mask.shape, dtype=bool)
     body_mask[graph.node_pixel[:, 0], graph.node_pixel[:, 1]] = True
+    elsewhere = np.zeros(mask.shape, dtype=bool)
+    far_pixels = raw.node_pixel[np.isin(labels, far)]
+    elsewhere[far_pixels[:, 0], far_pixels[:, 1]] = True
     return BodyGraph(
         graph=graph,
         mask=body_mask,
@@ -268,6 +277,7 @@ def build_body_graph(points: np.ndarray, mask: np.ndarray, *, params: GraphParam
         join_lengths=join_lengths,
         n_components=int(sizes.size),
         n_dropped_nodes=n - n_new,
+        elsewhere=elsewhere,
     )
 
 

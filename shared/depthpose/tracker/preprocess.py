@@ -101,6 +101,28 @@ class PreparedFrame:
     n_points: int
     has_person: bool  # n_points >= PrepParams.min_points
 
+    def restricted_to(self, body: np.ndarray) -> PreparedFrame:
+        """The frame with only the pixels of ``body`` (a subset of ``mask``) on the body: the
+        person without the second person or object that the body graph drops
+        (:attr:`depthpose.tracker.graph.BodyGraph.elsewhere`).  ``has_person`` stays as it was."""
+        keep = body[self.mask]
+        cloud = self.cloud[keep]
+        off = ~body
+        depth_m, points = self.depth_m.copy(), self.points.copy()
+        depth_m[off] = 0.0
+        points[off] = 0.0
+        return PreparedFrame(
+            mask=body.copy(),
+            depth_m=depth_m,
+            points=points,
+            cloud=cloud,
+            pixels=self.pixels[keep],
+            intrinsics=self.intrinsics,
+            centroid=cloud.mean(axis=0, dtype=np.float64) if len(cloud) else np.full(3, np.nan),
+            n_points=len(cloud),
+            has_person=self.has_person,
+        )
+
 
 def downsample_depth(depth_mm: np.ndarray, factor: int) -> np.ndarray:
     """Block downsampling of a depth image: the lower median of each block's valid readings.

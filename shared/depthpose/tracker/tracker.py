@@ -101,6 +101,10 @@ class TrackerParams:
     arm_torso_weight: float = ARM_TORSO_WEIGHT
     #: At most this many arms reaching for geodesic extrema join each arm's choice (0: none).
     arm_reach_candidates: int = REACH_CANDIDATES
+    #: A frame without a previous pose (the first, or after a loss) is fused this many times,
+    #: each pass taking the one before's result as its previous pose: the database pose alone
+    #: gets one fit from far away, the later passes the local fit and the vote (1: the paper's).
+    initial_passes: int = 2
     shape: ShapeParams = ShapeParams()
     #: A new shape estimate is applied to the model at most every this many frames (the
     #: pose fits settle to it in between), and only when a group changed by more than
@@ -188,17 +192,21 @@ class FeatureExtractor:
                 np.zeros((0, 3)),
                 {"prep": (time.perf_counter() - t0) * 1e3, "extrema": 0.0},
             )
-        phi = self._smoother.update(fit_view_direction(frame.cloud, frame.centroid))
         t1 = time.perf_counter()
         key = (frame.intrinsics.fx, frame.intrinsics.fy)
         if key not in self._graph_params:
             self._graph_params[key] = GraphParams.for_camera(frame.intrinsics)
         body_graph = build_body_graph(frame.points, frame.mask, params=self._graph_params[key])
+        if body_graph.elsewhere.any():  # the person alone: the fit, the vote and the root ignore the others
+            frame = frame.restricted_to(frame.mask & ~body_graph.elsewhere)
+        t2 = time.perf_counter()
+        phi = self._smoother.update(fit_view_direction(frame.cloud, frame.centroid))
+        t3 = time.perf_counter()
         rows, cols = body_graph.graph.node_pixel[:, 0], body_graph.graph.node_pixel[:, 1]
         m = BORDER_MARGIN_PX
         inside = (rows >= m) & (rows < frame.mask.shape[0] - m) & (cols >= m) & (cols < frame.mask.shape[1] - m)
         extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, eligible=inside).points.astype(np.float64)
-        t2 = time.perf_counter()
+        t4 = time.perf_counter()
         return FrameFeatures(
             True,
             frame.cloud,
@@ -207,7 +215,7 @@ class FeatureExtractor:
             frame.centroid,
             phi,
             extrema,
-            {"prep": (t1 - t0) * 1e3, "extrema": (t2 - t1) * 1e3},
+            {"prep": (t1 - t0 + t3 - t2) * 1e3, "extrema": (t2 - t1 + t4 - t3) * 1e3},
         )
 
 
@@ -398,47 +406,49 @@ class Fusion:
 
         ``previous`` is locally optimised into the "local" hypothesis; ``database_pose`` is
         refined (unless ``refine_database`` is False, the ``db`` ablation) into the
-        "database" hypothesis; the vote picks one.  At least one must be given.
+        "database" hypothesis; the vote picks one.  At least one must be given.  Without a
+        previous pose the frame is fused ``initial_passes`` times, each pass's result the
+        next one's previous pose (the database pose is refined once).
         """
         if previous is None and database_pose is None:
             raise ValueError("fuse needs the previous pose, a database pose, or both")
         self._absent = 0
         timings = dict.fromkeys(STAGES, 0.0)
         timings.update(features.timings_ms)
-        t = time.perf_counter()
         index = CloudIndex(features.cloud, features.intrinsics)  # shared by both fits and the vote
-        cloud = index.cloud
         silhouette = features.silhouette
-        depth, intrinsics = features.depth_m, features.intrinsics
-        hypotheses: dict[str, Pose] = {}
-        if previous is not None:
-            hypotheses["local"], _ = self.optimiser.fit(
-                previous, cloud, index, depth_m=depth, intrinsics=intrinsics, silhouette=silhouette
-            )
-        if database_pose is not None:
-            hypotheses["database"] = (
-                self.database_optimiser.fit(
-                    database_pose, cloud, index, depth_m=depth, intrinsics=intrinsics, silhouette=silhouette
-                )[0]
-                if refine_database
-                else database_pose
-            )
-        timings["local_opt"] = (time.perf_counter() - t) * 1e3
-        t = time.perf_counter()
-        scored = {name: self._score(pose, index, features, silhouette) for name, pose in hypotheses.items()}
-        scores = {name: s[0] for name, s in scored.items()}
-        winner = vote(scores) if len(scores) > 1 else next(iter(scores))
-        final = hypotheses[winner]
-        if self.params.arm_alternatives and scores[winner][0] <= self.params.lost_distance_m:
-            others = [pose for name, pose in hypotheses.items() if name != winner]
-            chosen = self._arms.choose(final, others, index, features.depth_m, silhouette, features.extrema)
-            if chosen is not final:
-                final = chosen
-                scored[winner] = self._score(final, index, features, silhouette)
-                scores[winner] = scored[winner][0]
+        refined: Pose | None = None  # the database pose refined: the same in every pass
+        passes = self.params.initial_passes if previous is None and refine_database else 1
+        for _ in range(passes):
+            t = time.perf_counter()
+            hypotheses: dict[str, Pose] = {}
+            if previous is not None:
+                hypotheses["local"] = self._fit(self.optimiser, previous, index, features)
+            if database_pose is not None:
+                if refined is None:
+                    refined = (
+                        self._fit(self.database_optimiser, database_pose, index, features)
+                        if refine_database
+                        else database_pose
+                    )
+                hypotheses["database"] = refined
+            timings["local_opt"] += (time.perf_counter() - t) * 1e3
+            t = time.perf_counter()
+            scored = {name: self._score(pose, index, features, silhouette) for name, pose in hypotheses.items()}
+            scores = {name: s[0] for name, s in scored.items()}
+            winner = vote(scores) if len(scores) > 1 else next(iter(scores))
+            final = hypotheses[winner]
+            if self.params.arm_alternatives and scores[winner][0] <= self.params.lost_distance_m:
+                others = [pose for name, pose in hypotheses.items() if name != winner]
+                chosen = self._arms.choose(final, others, index, features.depth_m, silhouette, features.extrema)
+                if chosen is not final:
+                    final = chosen
+                    scored[winner] = self._score(final, index, features, silhouette)
+                    scores[winner] = scored[winner][0]
+            timings["voting"] += (time.perf_counter() - t) * 1e3
+            previous = final  # an initialisation's next pass: the first result as the previous pose
         _, facing, distances, joints = scored[winner]
         states = self._joint_states(facing, distances)
-        timings["voting"] = (time.perf_counter() - t) * 1e3
         carry: Pose | None = final
         if scores[winner][0] > self.params.lost_distance_m:
             carry = None  # lost: the next frame starts from the database
@@ -460,6 +470,18 @@ class Fusion:
             bone_scales=None if self.shape is None else joint_scales(self.group_scales),
         )
         return estimate, carry
+
+    @staticmethod
+    def _fit(optimiser: LocalOptimiser, pose: Pose, index: CloudIndex, features: FrameFeatures) -> Pose:
+        """``pose`` refined against the frame's cloud by ``optimiser`` (Sect. 3.1)."""
+        return optimiser.fit(
+            pose,
+            index.cloud,
+            index,
+            depth_m=features.depth_m,
+            intrinsics=features.intrinsics,
+            silhouette=features.silhouette,
+        )[0]
 
     def _score(
         self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette
