@@ -22,6 +22,11 @@ UTD-MHAD action 20 (catch), subject 2, trial 1: both hands reach out to catch. W
 arms that reach for the geodesic extrema (``arm_reach_candidates=0``) the left hand, once lost,
 stays lost (mean 0.37 m from the SDK's); with them 0.12 m (measured 2026-12-18 with the
 two-pass initialisation, which alone mends the knock of subject 2 that showed this before).
+
+UTD-MHAD action 8 (draw x), subject 2, trial 1: the right hand draws, the left arm hangs.
+Without the arm choice's clash term (``arm_clash_weight=0``) the left arm is laid onto the
+drawing one from frame 27 on and stays there for 36 frames (left hand 0.5-0.73 m from the
+SDK's); with it the left arm is back at the side by frame 33 (measured 2026-12-18).
 """
 
 from __future__ import annotations
@@ -110,3 +115,17 @@ def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_catch(data_dir
     with_reach, without = means[TrackerParams().arm_reach_candidates], means[0]
     assert with_reach[0] < 0.16 and with_reach[1] < 0.18, means
     assert without[0] > 0.25 and without.mean() > with_reach.mean() + 0.08, means
+
+
+def test_an_arm_is_not_laid_onto_the_other_in_a_real_draw_x(data_dir, body, database):
+    recording = utd_recording(data_dir, 8, 2, 1)
+    hand = JOINT_INDEX["HandLeft"]
+    reference = recording.joints.astype(np.float64)[:, hand]
+    lost = {}
+    for weight in (0.0, TrackerParams().arm_clash_weight):
+        run = track_recording(
+            Tracker(body, database, params=replace(TrackerParams(), arm_clash_weight=weight)), recording
+        )
+        distance = np.linalg.norm(np.stack([e.joints[hand] for e in run.estimates]) - reference, axis=1)
+        lost[weight] = int(np.sum(distance > 0.3))
+    assert lost[TrackerParams().arm_clash_weight] <= 8 and lost[0.0] >= 25, lost

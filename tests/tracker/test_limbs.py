@@ -13,7 +13,7 @@ from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, place_motion, simulate_clip
 from depthpose.skeleton import JOINT_INDEX, N_JOINTS
-from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, hanging_arm, reaching_arm
+from depthpose.tracker.limbs import ARM_JOINTS, ArmChooser, arm_clash, hanging_arm, reaching_arm
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, torso_penetration
 from depthpose.tracker.tracker import FeatureExtractor
 
@@ -86,10 +86,33 @@ def test_torso_penetration_is_the_depth_inside_the_spine_capsule():
     assert torso_penetration(points, positions, [0, 1], 0.19) == pytest.approx(0.07)
 
 
-def test_the_arm_chooser_refuses_a_bad_torso_weight(body):
+def test_arm_clash_is_the_depth_inside_the_other_forearm_and_hand():
+    positions = np.zeros((N_JOINTS, 3))
+    positions[JOINT_INDEX["ElbowRight"]] = (0.0, 0.0, 2.0)
+    positions[JOINT_INDEX["WristRight"]] = (0.3, 0.0, 2.0)  # the forearm along +X
+    positions[JOINT_INDEX["HandRight"]] = (0.3, -0.1, 2.0)  # the hand down from the wrist
+    points = np.array(
+        [
+            [0.15, 0.0, 2.0],  # on the forearm's axis: the full radius deep
+            [0.15, 0.01, 2.0],  # 1 cm off it
+            [0.3, -0.05, 2.03],  # 3 cm in front of the hand's axis
+            [0.15, 0.2, 2.0],  # 20 cm away: outside
+            [-0.02, 0.0, 2.0],  # 2 cm beyond the elbow, on the line
+        ]
+    )
+    depth = [arm_clash(points[[k]], positions, "Right", 0.04) for k in range(len(points))]
+    np.testing.assert_allclose(depth, [0.04, 0.03, 0.01, 0.0, 0.02], atol=1e-12)
+    assert arm_clash(points, positions, "Right", 0.04) == pytest.approx(np.mean(depth))
+    assert arm_clash(points, positions, "Left", 0.04) == 0.0  # the left arm's joints all at 0: far away
+    assert arm_clash(points[:0], positions, "Right", 0.04) == 0.0
+
+
+def test_the_arm_chooser_refuses_a_bad_weight(body):
     for weight in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="torso_weight"):
             ArmChooser(LocalOptimiser(body), torso_weight=weight)
+        with pytest.raises(ValueError, match="clash_weight"):
+            ArmChooser(LocalOptimiser(body), clash_weight=weight)
 
 
 def left_shoulder(body) -> np.ndarray:

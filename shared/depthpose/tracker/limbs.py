@@ -72,6 +72,15 @@ ARM_FREE_SPACE_MARGIN_M = 0.03
 ARM_TORSO_RADIUS_M = 0.19
 #: The volume term's weight (the measurements above).
 ARM_TORSO_WEIGHT = 2.0
+#: The other arm's forearm and hand, for the score's clash term: capsules of this radius about
+#: its bones elbow -> wrist -> hand (metres, a forearm's thickness less a hand resting on it).
+ARM_CLASH_RADIUS_M = 0.04
+#: The clash term's weight (0: off).  UTD-MHAD trial 1 (54 sequences), hybrid, raw / hands
+#: and wrists (mm): without the term 76.7 / 136.0; weight 2 -> 76.4 / 134.8, 5 -> 76.0 /
+#: 133.4, 10 -> 76.2 / 133.3; radius 0.06 at weight 5 -> 76.6 / 134.5.  It mends an arm laid
+#: onto the drawing arm (draw x, subject 2: 101 -> 73 mm) and costs crossed arms (arm cross,
+#: subject 1: 71 -> 83 mm), whose forearms touch.
+ARM_CLASH_WEIGHT = 5.0
 #: Reaching arms: at most this many per arm and frame (by default), for extrema within this factor of the
 #: arm's length from its shoulder, farther than ``REACH_OTHER_END_M`` from the head and the
 #: feet and than ``REACH_SAME_HAND_M`` from the arm's hand (the arm is there already).
@@ -173,6 +182,8 @@ class ArmChooser:
         Of the score's volume term (module docstring; 0: off).
     reach_candidates : int
         Reaching arms per arm and frame, at most (:meth:`reaching`; 0: none).
+    clash_weight : float
+        Of the score's clash term (:func:`arm_clash`; 0: off).
     """
 
     def __init__(
@@ -180,14 +191,17 @@ class ArmChooser:
         optimiser: LocalOptimiser,
         torso_weight: float = ARM_TORSO_WEIGHT,
         reach_candidates: int = REACH_CANDIDATES,
+        clash_weight: float = ARM_CLASH_WEIGHT,
     ) -> None:
-        if not (math.isfinite(torso_weight) and torso_weight >= 0):
-            raise ValueError(f"`torso_weight` must be a finite number >= 0, got {torso_weight!r}")
+        for name, weight in (("torso_weight", torso_weight), ("clash_weight", clash_weight)):
+            if not (math.isfinite(weight) and weight >= 0):
+                raise ValueError(f"`{name}` must be a finite number >= 0, got {weight!r}")
         if isinstance(reach_candidates, bool) or not isinstance(reach_candidates, int) or reach_candidates < 0:
             raise ValueError(f"`reach_candidates` must be an integer >= 0, got {reach_candidates!r}")
         self.optimiser = optimiser
         self.torso_weight = float(torso_weight)
         self.reach_candidates = reach_candidates
+        self.clash_weight = float(clash_weight)
         segment = optimiser.body.segment[optimiser.subset]
         self._rows = {side: np.flatnonzero(np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         # The forearm and the hand: the segments of the wrist and hand joints.
@@ -279,7 +293,8 @@ class ArmChooser:
         silhouette and in front of the measured surface, and of the cloud ``samples`` (those
         the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
         at :data:`ARM_TRUNCATE_M`; plus ``torso_weight`` times the mean depth of its forearm
-        and hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`)."""
+        and hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`) and ``clash_weight``
+        times their mean depth inside the other arm's forearm and hand (:func:`arm_clash`)."""
         rows = self._rows[side]
         _, distances = self.optimiser.facing_distances(
             pose, index, distance_upper_bound=ARM_TRUNCATE_M, depth_m=depth_m, silhouette=silhouette, rows=rows
@@ -290,7 +305,26 @@ class ArmChooser:
         front = float(np.minimum(_in_front_m(arm, depth_m, silhouette.intrinsics), ARM_TRUNCATE_M).mean())
         to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
         inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
-        return to_cloud + off + front + to_model + self.torso_weight * inside
+        clash = arm_clash(x[self._forearm_rows[side]], positions, OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
+        return to_cloud + off + front + to_model + self.torso_weight * inside + self.clash_weight * clash
+
+
+#: The arm on the other side.
+OTHER_SIDE = {"Left": "Right", "Right": "Left"}
+
+
+def arm_clash(points: np.ndarray, positions: np.ndarray, side: str, radius_m: float) -> float:
+    """Mean over ``points`` of how deep each lies inside the forearm and hand of arm ``side``:
+    capsules of ``radius_m`` about its bones elbow -> wrist -> hand of the joint ``positions``
+    (metres; 0 outside).  Two arms cannot fill the same space: an arm laid onto the other,
+    both hands on one extremum, explains the depth as well as the arm where it is."""
+    chain = positions[[JOINT_INDEX[f"{part}{side}"] for part in ("Elbow", "Wrist", "Hand")]]
+    nearest = np.full(len(points), np.inf)
+    for a, b in zip(chain[:-1], chain[1:]):
+        bone = b - a
+        t = np.clip((points - a) @ bone / max(float(bone @ bone), 1e-12), 0.0, 1.0)
+        nearest = np.minimum(nearest, np.linalg.norm(points - (a + t[:, None] * bone), axis=1))
+    return float(np.maximum(radius_m - nearest, 0.0).mean()) if len(points) else 0.0
 
 
 def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:

@@ -30,7 +30,7 @@ from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENT
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import GraphParams, build_body_graph
-from depthpose.tracker.limbs import ARM_TORSO_WEIGHT, REACH_CANDIDATES, ArmChooser
+from depthpose.tracker.limbs import ARM_CLASH_WEIGHT, ARM_TORSO_WEIGHT, REACH_CANDIDATES, ArmChooser
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
@@ -99,6 +99,9 @@ class TrackerParams:
     #: The weight of the arm choice's volume term: a forearm inside the chest counts against
     #: an arm (:mod:`depthpose.tracker.limbs`, where the measurements are; 0: off).
     arm_torso_weight: float = ARM_TORSO_WEIGHT
+    #: The weight of the arm choice's clash term: a forearm inside the other arm's counts
+    #: against an arm (:mod:`depthpose.tracker.limbs`, where the measurements are; 0: off).
+    arm_clash_weight: float = ARM_CLASH_WEIGHT
     #: At most this many arms reaching for geodesic extrema join each arm's choice (0: none).
     arm_reach_candidates: int = REACH_CANDIDATES
     #: A frame without a previous pose (the first, or after a loss) is fused this many times,
@@ -378,7 +381,9 @@ class Fusion:
 
     def _arm_chooser(self) -> ArmChooser:
         """The arm choice of the current shape's optimiser."""
-        return ArmChooser(self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates)
+        return ArmChooser(
+            self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates, self.params.arm_clash_weight
+        )
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
         """One frame for the shape estimate; a new shape applied when due and changed."""
