@@ -32,6 +32,12 @@ after the local fit's orthonormality fix; ~12 % faster), and no reaching for the
 at the other arm's hand (76.4 / 135.3: no gain).  They cost: the vote and arm choice took
 21-23 ms per frame instead of 9-10 ms on UTD-MHAD today (this machine ~2.7x slower than on
 2026-12-17).
+
+Each arm is scored with the rest of the body held, the other arm included, so an arm laid
+onto the other (both hands on one extremum) explains the depth as well as the arm hanging at
+the side, whose points the torso covers already.  Two arms cannot fill the same space: the
+score also counts how deep the forearm and hand lie inside the other arm's
+(:func:`arm_clash`, weight ``clash_weight``; the measurements at :data:`ARM_CLASH_WEIGHT`).
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ import math
 
 import numpy as np
 
+from depthpose._jit import njit
 from depthpose.body import BodyModel
 from depthpose.camera import Intrinsics
 from depthpose.geometry import rotvec_to_matrix
@@ -161,14 +168,28 @@ def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str,
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation turning direction ``a`` onto direction ``b`` (about their common normal)."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
+    """The rotation turning direction ``a`` onto direction ``b`` (about their common normal):
+    ``I + [v]x + [v]x^2 / (1 + c)`` with ``v = a x b``, ``c = a . b`` (unit vectors), in
+    plain floats (it runs for every reaching arm's three bones)."""
+    ax, ay, az = (float(t) for t in a)
+    bx, by, bz = (float(t) for t in b)
+    na, nb = math.sqrt(ax * ax + ay * ay + az * az), math.sqrt(bx * bx + by * by + bz * bz)
+    ax, ay, az, bx, by, bz = ax / na, ay / na, az / na, bx / nb, by / nb, bz / nb
+    vx, vy, vz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    c = ax * bx + ay * by + az * bz
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
     if s < 1e-9:
         return np.eye(3)
-    return rotvec_to_matrix(axis / s * math.atan2(s, float(a @ b)))
+    if c < -0.9:  # nearly opposite: 1 + c loses precision, the axis-angle form does not
+        return rotvec_to_matrix(np.array([vx, vy, vz]) / s * math.atan2(s, c))
+    k = 1.0 / (1.0 + c)
+    return np.array(
+        [
+            [1.0 - k * (vy * vy + vz * vz), k * vx * vy - vz, k * vx * vz + vy],
+            [k * vx * vy + vz, 1.0 - k * (vx * vx + vz * vz), k * vy * vz - vx],
+            [k * vx * vz - vy, k * vy * vz + vx, 1.0 - k * (vx * vx + vy * vy)],
+        ]
+    )
 
 
 class ArmChooser:
@@ -319,12 +340,24 @@ def arm_clash(points: np.ndarray, positions: np.ndarray, side: str, radius_m: fl
     (metres; 0 outside).  Two arms cannot fill the same space: an arm laid onto the other,
     both hands on one extremum, explains the depth as well as the arm where it is."""
     chain = positions[[JOINT_INDEX[f"{part}{side}"] for part in ("Elbow", "Wrist", "Hand")]]
-    nearest = np.full(len(points), np.inf)
-    for a, b in zip(chain[:-1], chain[1:]):
-        bone = b - a
-        t = np.clip((points - a) @ bone / max(float(bone @ bone), 1e-12), 0.0, 1.0)
-        nearest = np.minimum(nearest, np.linalg.norm(points - (a + t[:, None] * bone), axis=1))
-    return float(np.maximum(radius_m - nearest, 0.0).mean()) if len(points) else 0.0
+    return float(_chain_depth(np.ascontiguousarray(points, dtype=np.float64), chain, radius_m))
+
+
+@njit(cache=True)
+def _chain_depth(points, chain, radius):
+    """Mean over ``points`` of ``radius`` less the distance to the nearest bone of the
+    polyline ``chain`` ((m, 3) joints), 0 where that is negative."""
+    total = 0.0
+    for i in range(points.shape[0]):
+        nearest = np.inf
+        for k in range(chain.shape[0] - 1):
+            bx, by, bz = chain[k + 1, 0] - chain[k, 0], chain[k + 1, 1] - chain[k, 1], chain[k + 1, 2] - chain[k, 2]
+            px, py, pz = points[i, 0] - chain[k, 0], points[i, 1] - chain[k, 1], points[i, 2] - chain[k, 2]
+            t = min(max((px * bx + py * by + pz * bz) / max(bx * bx + by * by + bz * bz, 1e-12), 0.0), 1.0)
+            dx, dy, dz = px - t * bx, py - t * by, pz - t * bz
+            nearest = min(nearest, math.sqrt(dx * dx + dy * dy + dz * dz))
+        total += max(radius - nearest, 0.0)
+    return total / max(points.shape[0], 1)
 
 
 def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
