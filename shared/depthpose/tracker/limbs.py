@@ -323,7 +323,7 @@ class ArmChooser:
         to_cloud = float(np.minimum(distances, ARM_TRUNCATE_M).mean()) if len(distances) else ARM_TRUNCATE_M
         arm = x[rows]
         off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
-        front = float(np.minimum(_in_front_m(arm, depth_m, silhouette.intrinsics), ARM_TRUNCATE_M).mean())
+        front = _in_front_m(arm, depth_m, silhouette.intrinsics)
         to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
         inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
         clash = arm_clash(x[self._forearm_rows[side]], positions, OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
@@ -360,13 +360,37 @@ def _chain_depth(points, chain, radius):
     return total / max(points.shape[0], 1)
 
 
-def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
-    """(n,) how far each point lies in front of the surface measured at its pixel, less
-    :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured)."""
-    uv = np.rint(intrinsics.project(points)).astype(np.int64)
+def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> float:
+    """Mean over ``points`` of how far each lies in front of the surface measured at its pixel,
+    less :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured), each truncated at
+    :data:`ARM_TRUNCATE_M`."""
+    i = intrinsics
+    return float(
+        _in_front_kernel(
+            np.ascontiguousarray(points, dtype=np.float64),
+            depth_m,
+            i.fx,
+            i.fy,
+            i.cx,
+            i.cy,
+            ARM_FREE_SPACE_MARGIN_M,
+            ARM_TRUNCATE_M,
+        )
+    )
+
+
+@njit(cache=True)
+def _in_front_kernel(points, depth_m, fx, fy, cx, cy, margin, truncate):
     height, width = depth_m.shape
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height) & (points[:, 2] > 0)
-    out = np.zeros(len(points))
-    seen = depth_m[uv[inside, 1], uv[inside, 0]]
-    out[inside] = np.where(seen > 0, np.maximum(seen - ARM_FREE_SPACE_MARGIN_M - points[inside, 2], 0.0), 0.0)
-    return out
+    total = 0.0
+    for k in range(points.shape[0]):
+        z = points[k, 2]
+        if z <= 0.0:
+            continue
+        u = int(np.rint(cx - fx * points[k, 0] / z))
+        v = int(np.rint(cy - fy * points[k, 1] / z))
+        if 0 <= u < width and 0 <= v < height:
+            seen = depth_m[v, u]
+            if seen > 0.0:
+                total += min(max(seen - margin - z, 0.0), truncate)
+    return total / max(points.shape[0], 1)
