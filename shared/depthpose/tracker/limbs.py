@@ -344,7 +344,7 @@ def arm_clash(points: np.ndarray, positions: np.ndarray, side: str, radius_m: fl
 
 
 @njit(cache=True)
-def _chain_depth(points, chain, radius):
+def _chain_depth(points: np.ndarray, chain: np.ndarray, radius: float) -> float:
     """Mean over ``points`` of ``radius`` less the distance to the nearest bone of the
     polyline ``chain`` ((m, 3) joints), 0 where that is negative."""
     total = 0.0
@@ -380,7 +380,16 @@ def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics)
 
 
 @njit(cache=True)
-def _in_front_kernel(points, depth_m, fx, fy, cx, cy, margin, truncate):
+def _in_front_kernel(
+    points: np.ndarray,
+    depth_m: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    margin: float,
+    truncate: float,
+) -> float:
     height, width = depth_m.shape
     total = 0.0
     for k in range(points.shape[0]):
