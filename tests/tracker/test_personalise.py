@@ -107,9 +107,8 @@ def test_shape_derivative_matches_finite_differences(data_dir, body):
 def test_tracking_a_person_of_another_size(data_dir, body, size):
     """Punches of an actor scaled by ``size``, 3 s: the estimated size moves towards the
     actor's, and from 2 s on the joints come nearer than with the model's own shape
-    (measured 2026-12-18: x1.15 82.8 -> 56.1 mm, x0.85 122.9 -> 64.3 mm; over the frames from
-    1 s on the x1.15 actor's are even, 81.3 and 81.9 mm, a few frames of the second second
-    worse while the shape grows)."""
+    (measured 2026-12-18 with the two-pass start: x1.15 101.0 -> 61.1 mm, x0.85 122.9 ->
+    62.8 mm; before it x1.15 82.8 -> 56.1: single starts differ)."""
     database = load_or_build_default_database(body, data_dir=data_dir)
     actor = body.scaled(size)
     motion = load_motion("02_05", actor.rest_joints, data_dir=data_dir, fps=30.0).slice_time(0.0, 3.0)
