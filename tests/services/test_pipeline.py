@@ -106,7 +106,10 @@ def test_poses_through_the_services_equal_the_in_process_tracker(network, clips,
         poses.wait_for(lambda ps: len(ps) >= n, START_TIMEOUT_S, f"{n} poses")
         assert network.processes.running["capture-a"].wait(timeout=30) == 0
     assert_same_as_in_process(poses.poses, in_process[0], "a")
-    assert {p.winner for p in poses.poses} == {"local", "database"}  # both hypotheses took part
+    # Both hypotheses took part: the lookup's reached fusion for every frame, and the first
+    # frame, fused twice from the database pose alone at first (no previous pose), equals the
+    # in-process tracker's, so the database pose crossed the wire intact.
+    assert not any(p.local_only for p in poses.poses)
 
 
 def test_two_cameras_at_once_stay_separate(network, clips, in_process):
