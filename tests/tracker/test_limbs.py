@@ -100,11 +100,12 @@ def test_arm_clash_is_the_depth_inside_the_other_forearm_and_hand():
             [-0.02, 0.0, 2.0],  # 2 cm beyond the elbow, on the line
         ]
     )
-    depth = [arm_clash(points[[k]], positions, "Right", 0.04) for k in range(len(points))]
+    depth = [arm_clash(points, positions, [k], "Right", 0.04) for k in range(len(points))]
     np.testing.assert_allclose(depth, [0.04, 0.03, 0.01, 0.0, 0.02], atol=1e-12)
-    assert arm_clash(points, positions, "Right", 0.04) == pytest.approx(np.mean(depth))
-    assert arm_clash(points, positions, "Left", 0.04) == 0.0  # the left arm's joints all at 0: far away
-    assert arm_clash(points[:0], positions, "Right", 0.04) == 0.0
+    assert arm_clash(points, positions, range(len(points)), "Right", 0.04) == pytest.approx(np.mean(depth))
+    assert arm_clash(points, positions, [0, 2], "Right", 0.04) == pytest.approx(0.025)
+    assert arm_clash(points, positions, range(len(points)), "Left", 0.04) == 0.0  # the left arm: far away
+    assert arm_clash(points, positions, [], "Right", 0.04) == 0.0
 
 
 def test_the_arm_chooser_refuses_a_bad_weight(body):

@@ -836,13 +836,13 @@ def _free_space_pairs(x, nearest, frame, depth_m, camera, margin, weight, scale,
 
 
 @njit(cache=True, inline="always")
-def _torso_distance(px, py, pz, positions):
-    """Distance of a point to the torso's axis (HipCenter - Spine - ShoulderCenter) and the
-    axis point nearest to it."""
+def _axis_distance(px, py, pz, axis):
+    """Distance of a point to the polyline ``axis`` ((m, 3) joint positions, e.g. the torso's
+    HipCenter - Spine - ShoulderCenter) and the axis point nearest to it."""
     best, bx, by, bz = np.inf, 0.0, 0.0, 0.0
-    for s in range(2):
-        ax, ay, az = positions[s, 0], positions[s, 1], positions[s, 2]
-        dx, dy, dz = positions[s + 1, 0] - ax, positions[s + 1, 1] - ay, positions[s + 1, 2] - az
+    for s in range(axis.shape[0] - 1):
+        ax, ay, az = axis[s, 0], axis[s, 1], axis[s, 2]
+        dx, dy, dz = axis[s + 1, 0] - ax, axis[s + 1, 1] - ay, axis[s + 1, 2] - az
         length2 = dx * dx + dy * dy + dz * dz
         t = 0.0 if length2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / length2, 0.0), 1.0)
         qx, qy, qz = ax + t * dx, ay + t * dy, az + t * dz
@@ -858,9 +858,10 @@ def _penetration_pairs(x, positions, rows, radius, weight, vertex_weight, vertex
     its axis), the pair (vertex, its radial projection onto the torso's surface) with
     ``weight``: a hand may lie on the belly, not in it.  Returns the number of such vertices."""
     count = 0
+    axis = positions[:3]  # HipCenter, Spine, ShoulderCenter
     for m in range(rows.shape[0]):
         v = rows[m]
-        d, qx, qy, qz = _torso_distance(x[v, 0], x[v, 1], x[v, 2], positions)
+        d, qx, qy, qz = _axis_distance(x[v, 0], x[v, 1], x[v, 2], axis)
         if d >= radius:
             continue
         scale = radius / max(d, 1e-6)
@@ -876,13 +877,13 @@ def _penetration_pairs(x, positions, rows, radius, weight, vertex_weight, vertex
 
 
 @njit(cache=True)
-def _penetration_depth(x, positions, rows, radius):
-    """Mean over ``rows`` of x of how deep each lies inside the torso (``radius`` less its
-    distance to the axis, 0 outside), metres."""
+def _penetration_depth(x, axis, rows, radius):
+    """Mean over ``rows`` of x of how deep each lies inside the capsule of ``radius`` about the
+    polyline ``axis`` (``radius`` less its distance to the axis, 0 outside), metres."""
     total = 0.0
     for m in range(rows.shape[0]):
         v = rows[m]
-        d, _, _, _ = _torso_distance(x[v, 0], x[v, 1], x[v, 2], positions)
+        d, _, _, _ = _axis_distance(x[v, 0], x[v, 1], x[v, 2], axis)
         total += max(radius - d, 0.0)
     return total / max(rows.shape[0], 1)
 

@@ -51,7 +51,7 @@ from depthpose.body import BodyModel
 from depthpose.camera import Intrinsics
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.skeleton import JOINT_INDEX
-from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, torso_penetration
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, capsule_penetration, torso_penetration
 from depthpose.tracker.silhouette import Silhouette
 from depthpose.tracker.voting import nearest_distances
 
@@ -326,7 +326,7 @@ class ArmChooser:
         front = _in_front_m(arm, depth_m, silhouette.intrinsics)
         to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
         inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
-        clash = arm_clash(x[self._forearm_rows[side]], positions, OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
+        clash = arm_clash(x, positions, self._forearm_rows[side], OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
         return to_cloud + off + front + to_model + self.torso_weight * inside + self.clash_weight * clash
 
 
@@ -334,30 +334,14 @@ class ArmChooser:
 OTHER_SIDE = {"Left": "Right", "Right": "Left"}
 
 
-def arm_clash(points: np.ndarray, positions: np.ndarray, side: str, radius_m: float) -> float:
-    """Mean over ``points`` of how deep each lies inside the forearm and hand of arm ``side``:
-    capsules of ``radius_m`` about its bones elbow -> wrist -> hand of the joint ``positions``
-    (metres; 0 outside).  Two arms cannot fill the same space: an arm laid onto the other,
-    both hands on one extremum, explains the depth as well as the arm where it is."""
+def arm_clash(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, side: str, radius_m: float) -> float:
+    """Mean over ``rows`` of the points ``x`` of how deep each lies inside the forearm and hand
+    of arm ``side``: capsules of ``radius_m`` about its bones elbow -> wrist -> hand of the
+    joint ``positions`` (metres; 0 outside).  Two arms cannot fill the same space: an arm laid
+    onto the other, both hands on one extremum, explains the depth as well as the arm where it
+    is."""
     chain = positions[[JOINT_INDEX[f"{part}{side}"] for part in ("Elbow", "Wrist", "Hand")]]
-    return float(_chain_depth(np.ascontiguousarray(points, dtype=np.float64), chain, radius_m))
-
-
-@njit(cache=True)
-def _chain_depth(points: np.ndarray, chain: np.ndarray, radius: float) -> float:
-    """Mean over ``points`` of ``radius`` less the distance to the nearest bone of the
-    polyline ``chain`` ((m, 3) joints), 0 where that is negative."""
-    total = 0.0
-    for i in range(points.shape[0]):
-        nearest = np.inf
-        for k in range(chain.shape[0] - 1):
-            bx, by, bz = chain[k + 1, 0] - chain[k, 0], chain[k + 1, 1] - chain[k, 1], chain[k + 1, 2] - chain[k, 2]
-            px, py, pz = points[i, 0] - chain[k, 0], points[i, 1] - chain[k, 1], points[i, 2] - chain[k, 2]
-            t = min(max((px * bx + py * by + pz * bz) / max(bx * bx + by * by + bz * bz, 1e-12), 0.0), 1.0)
-            dx, dy, dz = px - t * bx, py - t * by, pz - t * bz
-            nearest = min(nearest, math.sqrt(dx * dx + dy * dy + dz * dz))
-        total += max(radius - nearest, 0.0)
-    return total / max(points.shape[0], 1)
+    return capsule_penetration(x, chain, rows, radius_m)
 
 
 def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> float:

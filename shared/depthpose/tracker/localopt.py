@@ -237,11 +237,24 @@ def _framing_camera(cloud: np.ndarray) -> Intrinsics:
     )
 
 
+def capsule_penetration(x: np.ndarray, axis: np.ndarray, rows: np.ndarray, radius_m: float) -> float:
+    """Mean over ``rows`` of the points ``x`` of how deep each lies inside the capsule of
+    ``radius_m`` about the polyline ``axis`` ((m, 3) joint positions; metres, 0 outside)."""
+    return float(
+        _penetration_depth(
+            np.ascontiguousarray(x, dtype=np.float64),
+            np.ascontiguousarray(axis, dtype=np.float64),
+            np.asarray(rows, dtype=np.int64),
+            radius_m,
+        )
+    )
+
+
 def torso_penetration(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, radius_m: float) -> float:
     """Mean over ``rows`` of the posed C vertices ``x`` of how deep each lies inside the torso,
     a capsule of ``radius_m`` about the axis HipCenter - Spine - ShoulderCenter of the joint
     ``positions`` (metres; 0 for a vertex outside)."""
-    return float(_penetration_depth(x, positions, np.asarray(rows, dtype=np.int64), radius_m))
+    return capsule_penetration(x, positions[:3], rows, radius_m)
 
 
 class LocalOptimiser:
