@@ -152,3 +152,11 @@ def test_the_features_hold_the_person_alone_not_the_second_one_behind(data_dir):
     assert np.count_nonzero(features.depth_m) == len(features.cloud)
     np.testing.assert_allclose(features.centroid, features.cloud.mean(axis=0, dtype=np.float64), atol=1e-6)
     assert np.linalg.norm(features.centroid - prepared.centroid) > 0.2
+
+
+@pytest.mark.parametrize("passes", [0, -1, 1.5, True, "2"])
+def test_a_bad_number_of_initial_passes_is_refused(passes):
+    from depthpose.tracker.tracker import TrackerParams
+
+    with pytest.raises(ValueError, match="initial_passes"):
+        TrackerParams(initial_passes=passes)

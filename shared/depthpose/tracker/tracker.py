@@ -117,6 +117,10 @@ class TrackerParams:
     #: Frames without a person after which the shape is forgotten (2 s at 30 fps).
     shape_forget_frames: int = 60
 
+    def __post_init__(self) -> None:
+        if isinstance(self.initial_passes, bool) or not isinstance(self.initial_passes, int) or self.initial_passes < 1:
+            raise ValueError(f"`initial_passes` must be an integer >= 1, got {self.initial_passes!r}")
+
 
 @dataclass(frozen=True, eq=False)
 class FrameFeatures:
