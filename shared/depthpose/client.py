@@ -12,16 +12,23 @@
 
 A :class:`SkeletonPose` (the 20 joints of one frame: positions and tracking states) is exactly
 what the gateway answers over HTTP and pushes over its WebSocket, as JSON:
-``pose.model_dump_json()`` is one WebSocket message and ``SkeletonPose.model_validate_json(text)``
-reads one, so a client may use Zenoh (this module) or the gateway and handle the same type.
-Positions are metres in the camera frame of the Kinect SDK (+X to the camera's left, +Y up, +Z
-forward, away from the camera), joints in the order of :data:`depthpose.skeleton.JOINT_NAMES`;
+``pose.to_json()`` is one WebSocket message and ``SkeletonPose.from_json(text)`` reads one, so a
+client may use Zenoh (this module) or the gateway and handle the same type.  Positions are
+metres in the camera frame of the Kinect SDK (+X to the camera's left, +Y up, +Z forward, away
+from the camera), joints in the order of :data:`depthpose.skeleton.JOINT_NAMES`;
 ``docs/messages.md`` describes the msgpack message on the wire for clients in other languages.
 (The tracker's own pose, root position and joint rotations, is
 :class:`depthpose.tracker.localopt.Pose`.)
 
-This module needs numpy, msgpack, zenoh and pydantic only (``pip install depthpose``): it
-imports nothing of the tracker.
+:class:`SkeletonPose` and :class:`Joint` are frozen standard-library dataclasses that check
+their fields when built (:class:`PoseValidationError` names the field that is wrong).  They were
+pydantic models before; the pydantic names of their JSON methods still work, as aliases:
+``model_dump_json`` (:meth:`~SkeletonPose.to_json`), ``model_validate_json``
+(:meth:`~SkeletonPose.from_json`), ``model_dump`` and ``model_validate`` (:meth:`~SkeletonPose.to_dict`,
+:meth:`~SkeletonPose.from_dict`).
+
+This module needs numpy, msgpack and zenoh only (``pip install depthpose``): it imports nothing
+of the tracker, and no pydantic (a game's ``import depthpose.client`` takes a fifth of a second).
 
 By default a subscriber is a zenoh *client* of the router on
 :data:`depthpose.bus.DEFAULT_ENDPOINT`; ``mode="peer"`` with ``connect`` (or ``listen``)
@@ -30,19 +37,21 @@ endpoints joins as a peer instead, and ``session=`` reuses a session of the call
 
 from __future__ import annotations
 
+import json
 import logging
 import math
+import numbers
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from typing import Annotated, Literal, cast
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, ClassVar, Literal, NoReturn, Self, cast
 
 import numpy as np
 import zenoh
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from depthpose import bus
-from depthpose.messages import SCHEMA_VERSION, MessageError, PoseMessage, decode
-from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES
+from depthpose.messages import SCHEMA_VERSION, WINNERS, MessageError, PoseMessage, decode
+from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, TRACKING_STATES
 
 log = logging.getLogger(__name__)
 
@@ -54,97 +63,383 @@ Point = tuple[float, float, float]
 _CLOSE_POLL_S = 0.2
 
 
-def _point(xyz: Iterable[float]) -> Point | None:
-    """A finite 3-vector as a tuple of floats; None when any coordinate is NaN or infinite."""
-    x, y, z = (float(v) for v in xyz)
+class PoseValidationError(MessageError):
+    """A :class:`SkeletonPose` or :class:`Joint` with a field that is not valid.
+
+    A :class:`depthpose.messages.MessageError` (reason ``field``, so a ``ValueError`` too) whose
+    message names the field: ``field: not a valid pose: `joints[3].state` must be one of ...``.
+    """
+
+    def __init__(self, what: str, detail: str) -> None:
+        super().__init__("field", f"not a valid {what}: {detail}")
+
+
+# ----------------------------------------------------------------------------- field checks
+# Lenient where pydantic's default (lax) mode was: any real number for a float, an integral
+# float for an int, a list for a tuple; never a bool for a number nor a number for a string.
+
+
+def _fail(what: str, name: str, expected: str, value: object) -> NoReturn:
+    raise PoseValidationError(what, f"`{name}` must be {expected}, got {value!r}")
+
+
+def _int(what: str, name: str, value: object) -> int:
+    if type(value) is int:
+        return value
+    if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    _fail(what, name, "an integer", value)
+
+
+def _float(what: str, name: str, value: object) -> float:
+    if type(value) is float:
+        return value
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+        return float(value)
+    _fail(what, name, "a number", value)
+
+
+def _bool(what: str, name: str, value: object) -> bool:
+    if value is True or value is False or isinstance(value, np.bool_):
+        return bool(value)
+    _fail(what, name, "true or false", value)
+
+
+def _str(what: str, name: str, value: object, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str):
+        _fail(what, name, "a string", value)
+    if choices is not None and value not in choices:
+        _fail(what, name, f"one of {', '.join(choices)}", value)
+    return value if type(value) is str else str(value)
+
+
+def _sequence(what: str, name: str, value: object, expected: str) -> Sequence[Any]:
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        _fail(what, name, expected, value)
+    return cast(Sequence[Any], value)
+
+
+def _xyz(what: str, name: str, value: object) -> Point:
+    if isinstance(value, (tuple, list)) and len(value) == 3:  # what from_message and JSON give: fast
+        x, y, z = value
+        if type(x) is float and type(y) is float and type(z) is float:
+            return (x, y, z)
+    xyz = _sequence(what, name, value, "three numbers [x, y, z]")
+    if len(xyz) != 3:
+        _fail(what, name, "three numbers [x, y, z]", value)
+    return (_float(what, f"{name}[0]", xyz[0]), _float(what, f"{name}[1]", xyz[1]), _float(what, f"{name}[2]", xyz[2]))
+
+
+# ----------------------------------------------------------------------------- JSON text
+# The JSON is written here rather than by json.dumps so that it stays byte for byte what the
+# gateway sent when these types were pydantic models: floats as serde_json writes them (0.00001,
+# not 1e-05; 1e+16, 2.5e-7), NaN and infinities as null, strings as UTF-8 (not \u escapes).
+
+
+#: json.dumps(text, ensure_ascii=False) without its overhead: the quoted, escaped string.
+_json_str: Callable[[str], str] = json.encoder.encode_basestring
+_JSON_BOOL = {False: "false", True: "true"}
+
+
+def _json_float(x: float) -> str:
+    if not math.isfinite(x):
+        return "null"
+    text = float.__repr__(x)
+    if "e" not in text:
+        return text
+    mantissa, _, exponent = text.partition("e")
+    e = int(exponent)
+    if e == -5:  # serde_json writes 1e-5 <= |x| < 1e-4 without an exponent, Python with one
+        return ("-" if mantissa[0] == "-" else "") + "0.0000" + mantissa.lstrip("-").replace(".", "")
+    return f"{mantissa}e{'+' if e > 0 else '-'}{abs(e)}"
+
+
+def _json_xyz(xyz: Point | None) -> str:
+    return "null" if xyz is None else f"[{_json_float(xyz[0])},{_json_float(xyz[1])},{_json_float(xyz[2])}]"
+
+
+def _json_joint(joint: Joint) -> str:
+    return f'{{"name":{_json_str(joint.name)},"position":{_json_xyz(joint.position)},"state":{_json_str(joint.state)}}}'
+
+
+def _finite_or_none(value: object) -> object:
+    """``value`` with NaN and infinities as None (for json.dumps, which would write NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    return value
+
+
+def _point(xyz: list[float]) -> Point | None:
+    """A finite 3-vector (of ``ndarray.tolist()``) as a tuple; None when a coordinate is NaN or infinite."""
+    x, y, z = xyz
     return (x, y, z) if math.isfinite(x) and math.isfinite(y) and math.isfinite(z) else None
 
 
-class Joint(BaseModel):
+def _doc(description: str) -> dict[str, str]:
+    """Field metadata: the description in the gateway's OpenAPI schema (pydantic reads it)."""
+    return {"description": description}
+
+
+# ----------------------------------------------------------------------------- the pose
+
+
+class _Fields:
+    """What :class:`Joint` and :class:`SkeletonPose` share: to and from a dict and JSON, and the
+    names of the pydantic models they were (``model_dump`` ..., kept for scripts written then)."""
+
+    #: The word for one of these in error messages ("not a valid pose: ...").
+    _WHAT: ClassVar[str]
+    #: For the gateway's OpenAPI schema (FastAPI builds it with pydantic): no other keys.
+    __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object as a dict of plain values (lists, dicts, None)."""
+        raise NotImplementedError
+
+    def _compact_json(self) -> str:
+        raise NotImplementedError
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Self:
+        """The value of a mapping of its fields (parsed JSON, or :meth:`to_dict`'s); unknown
+        keys are refused, and :class:`PoseValidationError` names the field that is wrong."""
+        if type(data) is not dict and not isinstance(data, Mapping):
+            raise PoseValidationError(cls._WHAT, f"expected a mapping of its fields, got {type(data).__name__}")
+        names, required = _field_names(cls)
+        unknown = [k for k in data if k not in names]
+        if unknown:
+            raise PoseValidationError(cls._WHAT, f"`{unknown[0]}` is not a field (fields: {', '.join(names)})")
+        missing = [name for name in required if name not in data]
+        if missing:
+            raise PoseValidationError(cls._WHAT, f"`{missing[0]}` is missing")
+        return cast(Any, cls)(**data)
+
+    @classmethod
+    def from_json(cls, text: str | bytes | bytearray) -> Self:
+        """The value of its JSON text (a pose: a gateway WebSocket message or HTTP answer)."""
+        try:
+            data = json.loads(text)
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+            raise PoseValidationError(cls._WHAT, f"not JSON: {exc}") from None
+        return cls.from_dict(data)
+
+    def to_json(self, *, indent: int | None = None) -> str:
+        """The JSON text: compact (a pose: one gateway WebSocket message), NaN as null."""
+        if indent is None:
+            return self._compact_json()
+        # Indented output is for people: json.dumps's layout (pydantic's too), Python's float repr.
+        return json.dumps(_finite_or_none(self.to_dict()), indent=indent, ensure_ascii=False)
+
+    # --- the pydantic names
+
+    @classmethod
+    def model_validate(cls, obj: object) -> Self:
+        """:meth:`from_dict` (a value of this type is returned as it is)."""
+        return obj if isinstance(obj, cls) else cls.from_dict(cast(Mapping[str, Any], obj))
+
+    @classmethod
+    def model_validate_json(cls, json_data: str | bytes | bytearray) -> Self:
+        """:meth:`from_json`."""
+        return cls.from_json(json_data)
+
+    def model_dump(self, *, mode: Literal["python", "json"] = "python") -> dict[str, Any]:
+        """:meth:`to_dict` with ``mode="json"``; by default with tuples where the fields hold
+        tuples (the ``model_dump()`` of pydantic)."""
+        if mode == "json":
+            return self.to_dict()
+        if mode != "python":
+            raise ValueError(f"`mode` must be 'python' or 'json', got {mode!r}")
+        return cast(dict[str, Any], _lists_as_tuples(self.to_dict()))
+
+    def model_dump_json(self, *, indent: int | None = None) -> str:
+        """:meth:`to_json`."""
+        return self.to_json(indent=indent)
+
+
+def _field_names(cls: type) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The fields of a dataclass and those of them without a default."""
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        found = fields(cast(Any, cls))
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in found), tuple(f.name for f in found if f.default is MISSING)
+    return names
+
+
+_FIELD_NAMES: dict[type, tuple[tuple[str, ...], tuple[str, ...]]] = {}
+
+
+def _lists_as_tuples(value: object) -> object:
+    if isinstance(value, list):
+        return tuple(_lists_as_tuples(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _lists_as_tuples(v) for k, v in value.items()}
+    return value
+
+
+@dataclass(frozen=True, kw_only=True)
+class Joint(_Fields):
     """One joint of a :class:`SkeletonPose`."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    _WHAT: ClassVar[str] = "joint"
 
-    name: str = Field(description="Kinect SDK joint name (depthpose.skeleton.JOINT_NAMES)")
-    position: Point | None = Field(
-        description="metres in the camera frame (+X to the camera's left, +Y up, +Z forward); "
-        "null when not estimated (no person)"
+    name: str = field(metadata=_doc("Kinect SDK joint name (depthpose.skeleton.JOINT_NAMES)"))
+    position: Point | None = field(
+        metadata=_doc(
+            "metres in the camera frame (+X to the camera's left, +Y up, +Z forward); "
+            "null when not estimated (no person)"
+        )
     )
-    state: TrackingState = Field(description="tracked, inferred (occluded, estimated) or not_tracked")
+    state: TrackingState = field(metadata=_doc("tracked, inferred (occluded, estimated) or not_tracked"))
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "name", _str("joint", "name", self.name))
+        if self.position is not None:
+            put(self, "position", _xyz("joint", "position", self.position))
+        put(self, "state", _str("joint", "state", self.state, TRACKING_STATES))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of the joint as a dict (``position`` a list or None)."""
+        position = None if self.position is None else list(self.position)
+        return {"name": self.name, "position": position, "state": self.state}
+
+    def _compact_json(self) -> str:
+        return _json_joint(self)
 
 
-class SkeletonPose(BaseModel):
+@dataclass(frozen=True, kw_only=True)
+class SkeletonPose(_Fields):
     """The pose of one depth frame: what the gateway's JSON holds and game clients use.
 
     Built from the wire message by :meth:`from_message`; ``schema_version`` is the message
     schema it came from.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    _WHAT: ClassVar[str] = "pose"
 
-    schema_version: int = Field(description="version of the message schema (docs/messages.md)")
-    camera: Annotated[str, AfterValidator(bus.check_camera_id)]
-    stream: int = Field(description="id of the capture run; a new one when capture restarts")
-    seq: int = Field(description="frame number within the stream, from 0, increasing")
-    t_capture_ns: int = Field(description="capture time, Unix time in nanoseconds")
-    t_pose_ns: int = Field(description="when fusion published the pose, Unix time in nanoseconds")
-    latency_ms: float = Field(description="capture to pose, milliseconds")
+    schema_version: int = field(metadata=_doc("version of the message schema (docs/messages.md)"))
+    camera: str
+    stream: int = field(metadata=_doc("id of the capture run; a new one when capture restarts"))
+    seq: int = field(metadata=_doc("frame number within the stream, from 0, increasing"))
+    t_capture_ns: int = field(metadata=_doc("capture time, Unix time in nanoseconds"))
+    t_pose_ns: int = field(metadata=_doc("when fusion published the pose, Unix time in nanoseconds"))
+    latency_ms: float = field(metadata=_doc("capture to pose, milliseconds"))
     has_person: bool
-    joints: tuple[Joint, ...] = Field(description="20 joints in the order of JOINT_NAMES")
-    winner: Winner = Field(description="the hypothesis chosen: local optimisation, database lookup, none (no person)")
-    local_only: bool = Field(description="no database hypothesis took part (note says why)")
-    carried: bool = Field(description="the pose is followed into the next frame")
-    view_angle: float | None = Field(description="smoothed viewing direction, radians; null without a person")
-    extrema: tuple[Point, ...] = Field(description="geodesic extrema of the body, camera frame, metres")
-    timings_ms: dict[str, float] = Field(description="per-stage processing time of this frame, ms")
+    joints: tuple[Joint, ...] = field(metadata=_doc("20 joints in the order of JOINT_NAMES"))
+    winner: Winner = field(
+        metadata=_doc("the hypothesis chosen: local optimisation, database lookup, none (no person)")
+    )
+    local_only: bool = field(metadata=_doc("no database hypothesis took part (note says why)"))
+    carried: bool = field(metadata=_doc("the pose is followed into the next frame"))
+    view_angle: float | None = field(metadata=_doc("smoothed viewing direction, radians; null without a person"))
+    extrema: tuple[Point, ...] = field(metadata=_doc("geodesic extrema of the body, camera frame, metres"))
+    timings_ms: dict[str, float] = field(metadata=_doc("per-stage processing time of this frame, ms"))
     note: str = ""
 
-    @field_validator("joints")
-    @classmethod
-    def _twenty_named_joints(cls, joints: tuple[Joint, ...]) -> tuple[Joint, ...]:
-        names = tuple(j.name for j in joints)
-        if names != JOINT_NAMES:
-            raise ValueError(
-                f"`joints` must be the {len(JOINT_NAMES)} joints {', '.join(JOINT_NAMES)} in order, "
-                f"got {', '.join(names) or 'none'}"
-            )
-        return joints
+    def __post_init__(self) -> None:
+        what, put = "pose", object.__setattr__
+        for name in ("schema_version", "stream", "seq", "t_capture_ns", "t_pose_ns"):
+            put(self, name, _int(what, name, getattr(self, name)))
+        camera = _str(what, "camera", self.camera)
+        try:
+            bus.check_camera_id(camera)
+        except ValueError as exc:
+            raise PoseValidationError(what, str(exc)) from None
+        put(self, "camera", camera)
+        put(self, "latency_ms", _float(what, "latency_ms", self.latency_ms))
+        for name in ("has_person", "local_only", "carried"):
+            put(self, name, _bool(what, name, getattr(self, name)))
+        put(self, "joints", _joints(self.joints))
+        put(self, "winner", _str(what, "winner", self.winner, WINNERS))
+        if self.view_angle is not None:
+            put(self, "view_angle", _float(what, "view_angle", self.view_angle))
+        extrema = _sequence(what, "extrema", self.extrema, "a list of [x, y, z]")
+        put(self, "extrema", tuple(_xyz(what, f"extrema[{i}]", p) for i, p in enumerate(extrema)))
+        if not isinstance(self.timings_ms, Mapping):
+            _fail(what, "timings_ms", "a mapping of names to numbers", self.timings_ms)
+        items = self.timings_ms.items()
+        timings = {_str(what, "timings_ms", k): _float(what, f"timings_ms[{k!r}]", v) for k, v in items}
+        put(self, "timings_ms", timings)
+        put(self, "note", _str(what, "note", self.note))
 
     @classmethod
     def from_message(cls, message: PoseMessage) -> SkeletonPose:
-        """The pose of a decoded wire message; :class:`depthpose.messages.MessageError` (reason
-        ``field``) when it names an invalid camera id."""
+        """The pose of a decoded wire message; :class:`PoseValidationError` (a
+        :class:`depthpose.messages.MessageError`, reason ``field``) when it names an invalid
+        camera id."""
         joints = tuple(
             Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
-            for name, xyz, state in zip(JOINT_NAMES, message.joints, message.states)
+            for name, xyz, state in zip(
+                JOINT_NAMES, np.asarray(message.joints, dtype=np.float64).tolist(), message.states
+            )
         )
         view_angle = float(message.view_angle)
-        try:
-            return cls(
-                schema_version=SCHEMA_VERSION,
-                camera=message.camera,
-                stream=message.stream,
-                seq=message.seq,
-                t_capture_ns=message.t_capture_ns,
-                t_pose_ns=message.t_pose_ns,
-                latency_ms=message.latency_ms,
-                has_person=message.has_person,
-                joints=joints,
-                winner=cast(Winner, message.winner),
-                local_only=message.local_only,
-                carried=message.carried,
-                view_angle=view_angle if math.isfinite(view_angle) else None,
-                extrema=tuple(p for p in map(_point, message.extrema) if p is not None),
-                timings_ms=dict(message.timings_ms),
-                note=message.note,
-            )
-        except ValidationError as exc:
-            raise MessageError("field", f"not a valid pose: {exc.errors()[0]['msg']}") from None
+        return cls(
+            schema_version=SCHEMA_VERSION,
+            camera=message.camera,
+            stream=message.stream,
+            seq=message.seq,
+            t_capture_ns=message.t_capture_ns,
+            t_pose_ns=message.t_pose_ns,
+            latency_ms=message.latency_ms,
+            has_person=message.has_person,
+            joints=joints,
+            winner=cast(Winner, message.winner),
+            local_only=message.local_only,
+            carried=message.carried,
+            view_angle=view_angle if math.isfinite(view_angle) else None,
+            extrema=tuple(
+                p for p in map(_point, np.asarray(message.extrema, dtype=np.float64).tolist()) if p is not None
+            ),
+            timings_ms=dict(message.timings_ms),
+            note=message.note,
+        )
 
     @classmethod
     def from_payload(cls, payload: bytes) -> SkeletonPose:
         """The pose in a zenoh payload (msgpack); raises :class:`depthpose.messages.MessageError`."""
         return cls.from_message(decode(payload, PoseMessage))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of the pose as a dict of plain values (lists, dicts, None)."""
+        return {
+            "schema_version": self.schema_version,
+            "camera": self.camera,
+            "stream": self.stream,
+            "seq": self.seq,
+            "t_capture_ns": self.t_capture_ns,
+            "t_pose_ns": self.t_pose_ns,
+            "latency_ms": self.latency_ms,
+            "has_person": self.has_person,
+            "joints": [j.to_dict() for j in self.joints],
+            "winner": self.winner,
+            "local_only": self.local_only,
+            "carried": self.carried,
+            "view_angle": self.view_angle,
+            "extrema": [list(p) for p in self.extrema],
+            "timings_ms": dict(self.timings_ms),
+            "note": self.note,
+        }
+
+    def _compact_json(self) -> str:
+        f, s = _json_float, _json_str
+        view_angle = "null" if self.view_angle is None else f(self.view_angle)
+        return (
+            f'{{"schema_version":{self.schema_version},"camera":{s(self.camera)},"stream":{self.stream},'
+            f'"seq":{self.seq},"t_capture_ns":{self.t_capture_ns},"t_pose_ns":{self.t_pose_ns},'
+            f'"latency_ms":{f(self.latency_ms)},"has_person":{_JSON_BOOL[self.has_person]},'
+            f'"joints":[{",".join(map(_json_joint, self.joints))}],"winner":{s(self.winner)},'
+            f'"local_only":{_JSON_BOOL[self.local_only]},"carried":{_JSON_BOOL[self.carried]},'
+            f'"view_angle":{view_angle},"extrema":[{",".join(map(_json_xyz, self.extrema))}],'
+            f'"timings_ms":{{{",".join(f"{s(k)}:{f(v)}" for k, v in self.timings_ms.items())}}},'
+            f'"note":{s(self.note)}}}'
+        )
 
     def joint(self, name: str) -> Joint:
         """The joint called ``name`` (a Kinect SDK name, e.g. ``"HandRight"``)."""
@@ -158,6 +453,29 @@ class SkeletonPose(BaseModel):
         return np.array(
             [j.position if j.position is not None else (np.nan,) * 3 for j in self.joints], dtype=np.float64
         )
+
+
+def _joints(value: object) -> tuple[Joint, ...]:
+    """The 20 joints of a pose, in order: :class:`Joint` s or mappings of their fields."""
+    joints = []
+    for i, joint in enumerate(_sequence("pose", "joints", value, "a list of joints")):
+        if not isinstance(joint, Joint):
+            if not isinstance(joint, Mapping):
+                _fail("pose", f"joints[{i}]", "a joint (an object of name, position and state)", joint)
+            try:
+                joint = Joint.from_dict(joint)
+            except PoseValidationError as exc:
+                detail = exc.detail.removeprefix("not a valid joint: ").replace("`", f"`joints[{i}].", 1)
+                raise PoseValidationError("pose", detail) from None
+        joints.append(joint)
+    names = tuple(j.name for j in joints)
+    if names != JOINT_NAMES:
+        raise PoseValidationError(
+            "pose",
+            f"`joints` must be the {len(JOINT_NAMES)} joints {', '.join(JOINT_NAMES)} in order, "
+            f"got {', '.join(names) or 'none'}",
+        )
+    return tuple(joints)
 
 
 class PoseSubscriber:

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 import threading
 
 import numpy as np
 import pytest
 from gateway_harness import Publishers, pose_message, waving_joints
-from pydantic import ValidationError
 from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose import bus
-from depthpose.client import Joint, PoseSubscriber, SkeletonPose
+from depthpose.client import Joint, PoseSubscriber, PoseValidationError, SkeletonPose
 from depthpose.messages import MessageError, encode
 from depthpose.skeleton import JOINT_NAMES
 
@@ -38,27 +40,136 @@ def test_pose_from_a_message_keeps_every_field_and_round_trips_json():
     assert pose.joint("HandLeft").state == "inferred" and pose.joint("Head").state == "tracked"
     assert (pose.camera, pose.stream, pose.seq, pose.winner, pose.view_angle) == ("cam0", 7, 4, "local", 0.25)
     assert pose.timings_ms == message.timings_ms and len(pose.extrema) == 5
-    assert SkeletonPose.model_validate_json(pose.model_dump_json()) == pose
+    assert SkeletonPose.from_json(pose.to_json()) == pose
+    assert SkeletonPose.from_dict(json.loads(pose.to_json())) == pose == SkeletonPose.from_dict(pose.to_dict())
+    assert json.loads(pose.to_json()) == pose.to_dict()
     assert SkeletonPose.from_payload(encode(message)) == pose
     empty = SkeletonPose.from_message(pose_message("cam0", 5, has_person=False))
     assert np.isnan(empty.positions()).all() and empty.view_angle is None
-    assert '"view_angle":null' in empty.model_dump_json() and "NaN" not in empty.model_dump_json()
+    assert '"view_angle":null' in empty.to_json() and "NaN" not in empty.to_json()
     with pytest.raises(KeyError, match="no joint 'Hand'"):
         pose.joint("Hand")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pose.seq = 5  # type: ignore[misc]
+
+
+def test_the_pydantic_names_of_the_pose_still_work():
+    """SkeletonPose was a pydantic model: scripts written then call model_dump_json & co."""
+    pose = SkeletonPose.from_message(pose_message("cam0", 4))
+    assert pose.model_dump_json() == pose.to_json()
+    assert SkeletonPose.model_validate_json(pose.model_dump_json()) == pose
+    assert SkeletonPose.model_validate(pose.model_dump()) == pose and SkeletonPose.model_validate(pose) is pose
+    dumped = pose.model_dump()  # tuples where the fields hold tuples, as pydantic's model_dump()
+    assert type(dumped["joints"]) is tuple and dumped["joints"][0] == pose.joints[0].model_dump()
+    assert dumped["extrema"] == pose.extrema and pose.model_dump(mode="json") == pose.to_dict()
+    assert json.loads(pose.model_dump_json(indent=2)) == pose.to_dict()
+    assert Joint.model_validate_json(pose.joints[3].to_json()) == pose.joints[3]
+
+
+def test_the_json_is_what_pydantic_wrote_byte_for_byte():
+    """The gateway's JSON is the same text as when SkeletonPose was a pydantic model: checked
+    against pydantic's own serialiser of the type (floats as serde_json writes them, NaN as null,
+    strings as UTF-8), and the type's JSON schema is the one the gateway's OpenAPI document shows."""
+    from pydantic import TypeAdapter
+
+    adapter = TypeAdapter(SkeletonPose)
+    rng = np.random.default_rng(11)
+    for seq in range(40):
+        message = pose_message("cam0", seq, has_person=seq % 7 != 3)
+        scale = 10.0 ** rng.integers(-9, 18, size=(20, 3))  # 1e-5 ... 1e-4 and 1e16 ... included
+        joints = np.where(rng.random((20, 3)) < 0.1, np.nan, message.joints * scale)
+        timings = {**message.timings_ms, "tiny": 2.5e-7, "small": 3.25e-5, "huge": 1e16}
+        if seq % 5 == 0:
+            timings["nan"] = math.nan  # null in the JSON (which neither type reads back as a number)
+        message = dataclasses.replace(message, joints=joints, timings_ms=timings, note='ünïcode "quoted"\n\x01')
+        pose = SkeletonPose.from_message(message)
+        assert pose.to_json() == adapter.dump_json(pose).decode()
+        if seq % 5:
+            assert adapter.validate_json(pose.to_json()) == pose == SkeletonPose.from_json(pose.to_json())
+    schema = adapter.json_schema()
+    assert schema["additionalProperties"] is False and schema["title"] == "SkeletonPose"
+    assert set(schema["required"]) == {f.name for f in dataclasses.fields(SkeletonPose)} - {"note"}
+    joint = schema["$defs"]["Joint"]
+    assert joint["additionalProperties"] is False and joint["properties"]["state"]["enum"] == [
+        "not_tracked",
+        "inferred",
+        "tracked",
+    ]
+    assert "null when not estimated" in joint["properties"]["position"]["description"]
+    assert schema["properties"]["winner"]["enum"] == ["local", "database", "none"]
 
 
 def test_pose_rejects_joints_that_are_not_the_twenty_in_order():
-    fields = SkeletonPose.from_message(pose_message("cam0", 0)).model_dump()
-    fields["joints"] = fields["joints"][::-1]
-    with pytest.raises(ValidationError, match="joints"):
-        SkeletonPose.model_validate(fields)
-    fields["joints"] = fields["joints"][:19]
-    with pytest.raises(ValidationError, match="joints"):
-        SkeletonPose.model_validate(fields)
-    with pytest.raises(ValidationError):
-        Joint(name="Head", position=(0.0, 1.0, 2.0), state="lost")
+    fields = SkeletonPose.from_message(pose_message("cam0", 0)).to_dict()
+    with pytest.raises(PoseValidationError, match="`joints` must be the 20 joints"):
+        SkeletonPose.from_dict({**fields, "joints": fields["joints"][::-1]})
+    with pytest.raises(PoseValidationError, match="`joints` must be the 20 joints.*got HipCenter"):
+        SkeletonPose.from_dict({**fields, "joints": fields["joints"][:19]})
+    with pytest.raises(PoseValidationError, match="not a valid joint: `state` must be one of not_tracked, inferred"):
+        Joint(name="Head", position=(0.0, 1.0, 2.0), state="lost")  # type: ignore[arg-type]
     with pytest.raises(MessageError, match="field: not a valid pose.*`camera`"):
         SkeletonPose.from_message(pose_message("a.b", 0))  # not a camera id (msgpack allows it)
+
+
+@pytest.mark.parametrize(
+    ("change", "error"),
+    [
+        ({"seq": "3"}, "`seq` must be an integer, got '3'"),
+        ({"seq": True}, "`seq` must be an integer"),
+        ({"latency_ms": None}, "`latency_ms` must be a number"),
+        ({"has_person": 1}, "`has_person` must be true or false"),
+        ({"winner": "best"}, "`winner` must be one of local, database, none"),
+        ({"view_angle": "up"}, "`view_angle` must be a number"),
+        ({"extrema": [[1.0, 2.0]]}, r"`extrema\[0\]` must be three numbers"),
+        ({"timings_ms": {"prep": "fast"}}, r"`timings_ms\['prep'\]` must be a number"),
+        ({"note": 5}, "`note` must be a string"),
+        ({"bogus": 1}, "`bogus` is not a field"),
+        ({"camera": "a/b"}, "`camera` must be 1-64 letters"),
+    ],
+)
+def test_a_bad_field_is_named(change, error):
+    fields = SkeletonPose.from_message(pose_message("cam0", 0)).to_dict()
+    with pytest.raises(PoseValidationError, match=error) as caught:
+        SkeletonPose.from_dict({**fields, **change})
+    assert isinstance(caught.value, MessageError) and isinstance(caught.value, ValueError)
+    assert caught.value.reason == "field"
+
+
+def test_a_bad_joint_field_is_named_with_its_index():
+    fields = SkeletonPose.from_message(pose_message("cam0", 0)).to_dict()
+    joints = [dict(j) for j in fields["joints"]]
+    joints[3]["position"] = [0.0, "up", 1.0]
+    with pytest.raises(PoseValidationError, match=r"`joints\[3\].position\[1\]` must be a number"):
+        SkeletonPose.from_dict({**fields, "joints": joints})
+    joints[3] = {"name": "Head", "position": None}
+    with pytest.raises(PoseValidationError, match=r"`joints\[3\].state` is missing"):
+        SkeletonPose.from_dict({**fields, "joints": joints})
+    del fields["seq"]
+    with pytest.raises(PoseValidationError, match="`seq` is missing"):
+        SkeletonPose.from_dict(fields)
+    with pytest.raises(PoseValidationError, match="not JSON"):
+        SkeletonPose.from_json("{not json")
+    with pytest.raises(PoseValidationError, match="expected a mapping"):
+        SkeletonPose.from_json("[1, 2]")
+
+
+def test_construction_takes_what_pydantic_took_and_normalises_it():
+    """Keyword construction, lists for tuples, ints for floats and numpy scalars, as before."""
+    pose = SkeletonPose.from_message(pose_message("cam0", 2))
+    fields = {f.name: getattr(pose, f.name) for f in dataclasses.fields(SkeletonPose)}
+    fields.update(
+        joints=list(pose.joints),
+        extrema=[list(p) for p in pose.extrema],
+        latency_ms=12,
+        seq=np.int64(2),
+        view_angle=np.float32(0.25),
+    )
+    again = SkeletonPose(**fields)
+    assert type(again.joints) is tuple and type(again.extrema[0]) is tuple and type(again.latency_ms) is float
+    assert type(again.seq) is int and again.view_angle == 0.25 and again.extrema == pose.extrema
+    assert Joint(name="Head", position=[0, 1, 2], state="tracked").position == (0.0, 1.0, 2.0)  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        SkeletonPose(1, "cam0")  # type: ignore[misc]  # keywords only, as pydantic's
 
 
 def test_subscriber_iterates_the_poses_of_its_camera_in_order_and_counts_bad_ones(network):

@@ -87,7 +87,8 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
         system.publishers.pose(pose_message("gw", seq))
     r = wait_for_seq(gw, "gw", 2)
     sent = pose_message("gw", 2)
-    pose = SkeletonPose.model_validate_json(r.text)  # the client library's type reads it
+    pose = SkeletonPose.from_json(r.text)  # the client library's type reads it
+    assert r.text == pose.to_json()  # and writes the same text
     assert pose == SkeletonPose.from_message(sent)
     body = r.json()
     assert [j["name"] for j in body["joints"]] == list(JOINT_NAMES)
@@ -122,7 +123,7 @@ def test_websocket_pushes_every_pose_of_its_camera_in_order(system):
         publishers.pose(pose_message("ws2", 0))
         got = [json.loads(one.recv(timeout=ARRIVAL_S)) for _ in range(BURST)]
         assert [p["seq"] for p in got] == list(range(BURST)) and {p["camera"] for p in got} == {"ws1"}
-        assert SkeletonPose.model_validate(got[5]) == SkeletonPose.from_message(pose_message("ws1", 5))
+        assert SkeletonPose.from_dict(got[5]) == SkeletonPose.from_message(pose_message("ws1", 5))
         assert json.loads(two.recv(timeout=ARRIVAL_S))["camera"] == "ws2"  # nothing of ws1 before it
         cameras = [json.loads(every.recv(timeout=ARRIVAL_S))["camera"] for _ in range(BURST + 1)]
         assert cameras.count("ws1") == BURST and cameras.count("ws2") == 1
@@ -296,6 +297,13 @@ def test_openapi_documents_every_route_and_the_viewer_is_served(system):
     } <= set(schema["paths"])
     pose_responses = schema["paths"]["/api/v1/cameras/{camera}/pose"]["get"]["responses"]
     assert {"200", "404", "422", "503"} <= set(pose_responses)
+    ok = pose_responses["200"]["content"]["application/json"]["schema"]
+    assert ok == {"$ref": "#/components/schemas/SkeletonPose"}  # the client's dataclass, documented by FastAPI
+    pose_schema, joint_schema = (schema["components"]["schemas"][name] for name in ("SkeletonPose", "Joint"))
+    assert pose_schema["additionalProperties"] is False and joint_schema["additionalProperties"] is False
+    assert pose_schema["properties"]["joints"]["items"] == {"$ref": "#/components/schemas/Joint"}
+    assert pose_schema["properties"]["view_angle"]["description"].startswith("smoothed viewing direction")
+    assert "note" not in pose_schema["required"] and "camera" in pose_schema["required"]
     assert set(schema["paths"]) == {p for p, ops in schema["paths"].items() if set(ops) == {"get"}}  # read-only
     assert gw.get("/docs").status_code == 200
     page = gw.get("/")

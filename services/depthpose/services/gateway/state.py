@@ -277,7 +277,7 @@ class GatewayState:
         return found
 
     def _on_pose(self, pose: SkeletonPose) -> None:
-        text = pose.model_dump_json()
+        text = pose.to_json()
         now = time.monotonic()
         with self._lock:
             self._camera(pose.camera).add(pose, text, now)
