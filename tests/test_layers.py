@@ -21,7 +21,7 @@ ROOTS = {name: REPO / folder for name, folder in PYPROJECT["tool"]["setuptools"]
 #: Packages that hold modules of several layers; their ``__init__`` imports nothing.
 CONTAINERS = {"depthpose", "depthpose.commands"}
 #: What a wire-layer module may import besides the standard library and depthpose.
-CLIENT_PACKAGES = {"numpy", "msgpack", "zenoh", "pydantic"}
+CLIENT_PACKAGES = {"numpy", "msgpack", "zenoh"}
 
 
 def source_modules(roots: dict[str, Path] = ROOTS) -> dict[str, Path]:
@@ -150,7 +150,7 @@ def test_no_module_imports_a_higher_layer():
     assert upward_imports(GRAPH) == []
 
 
-def test_the_wire_and_the_client_import_only_numpy_msgpack_zenoh_and_pydantic():
+def test_the_wire_and_the_client_import_only_numpy_msgpack_and_zenoh():
     contract = CONTRACTS["client-light"]
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
     for module in contract["source_modules"]:
@@ -181,6 +181,7 @@ def test_importing_the_client_loads_no_tracker_and_no_server():
         "starlette",
         "uvicorn",
         "tqdm",
+        "pydantic",
         "depthpose.tracker",
         "depthpose.body",
         "depthpose.services",

@@ -129,7 +129,7 @@ def test_the_base_install_is_the_client_and_each_extra_adds_what_the_cli_expects
     from depthpose.cli import EXTRA_MODULES
 
     base = _requirement_names(PYPROJECT["project"]["dependencies"])
-    assert base == {"numpy", "eclipse-zenoh", "msgpack", "pydantic"}
+    assert base == {"numpy", "eclipse-zenoh", "msgpack"}
     extras = PYPROJECT["project"]["optional-dependencies"]
     assert extras["client"] == []
     for extra, modules in EXTRA_MODULES.items():
@@ -146,3 +146,134 @@ def test_the_wheel_declares_the_extras(wheel):
         assert f"Provides-Extra: {extra}" in metadata
     assert 'Requires-Dist: numba>=0.59; extra == "tracker"' in metadata
     assert not any(line.startswith("Requires-Dist: numba") and "extra" not in line for line in metadata.splitlines())
+
+
+# ------------------------------------------------------------------------------------------------
+# The base install on its own: a venv of the wheel and the distributions the base requirements
+# name (taken from this environment, offline), nothing else.
+
+#: Modules that a game client's import must not load (the tracker's, the server's, pydantic's).
+_NOT_FOR_A_CLIENT = (
+    "numba", "scipy", "cv2", "matplotlib", "tqdm", "fastapi", "starlette", "uvicorn", "pydantic",
+    "depthpose.tracker", "depthpose.body", "depthpose.services",
+)  # fmt: skip
+#: Runs of each import in the timing (interleaved).
+_IMPORT_RUNS = 5
+#: What ``import depthpose.client`` may take beyond numpy, zenoh and msgpack themselves (s, the
+#: fastest run of each). Measured 0.05-0.07 s with the machine's other core busy (numpy, zenoh
+#: and msgpack took 0.26-0.3 s then, 0.12 s on a quiet machine); with pydantic it was 0.29 s
+#: there; numba and scipy (the tracker) add 0.5 s and more.
+_CLIENT_OVERHEAD_S = 0.2
+
+
+def _base_distributions() -> set[str]:
+    """The distributions of the base requirements and of what they require (no extras)."""
+    from importlib.metadata import distribution
+
+    found: set[str] = set()
+    todo = list(_requirement_names(PYPROJECT["project"]["dependencies"]))
+    while todo:
+        name = todo.pop()
+        if name.lower() in found:
+            continue
+        found.add(name.lower())
+        for requirement in distribution(name).requires or []:
+            if "extra ==" not in requirement.replace("extra==", "extra =="):
+                todo.extend(_requirement_names([requirement]))
+    return found
+
+
+@pytest.fixture(scope="module")
+def client_venv(wheel, tmp_path_factory) -> Path:
+    """A fresh venv with ``pip install depthpose[client]``, offline: the wheel installed by pip,
+    the base requirements' distributions linked in from this environment (only those)."""
+    import venv
+    from importlib.metadata import distribution
+
+    root = tmp_path_factory.mktemp("client-venv")
+    venv.EnvBuilder(with_pip=False, symlinks=True).create(root / "venv")
+    python = root / "venv" / "bin" / "python"
+    site = Path(
+        subprocess.run(
+            [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+    deps = root / "deps"
+    deps.mkdir()
+    for name in _base_distributions():
+        dist = distribution(name)
+        for top in {f.parts[0] for f in dist.files or [] if f.parts[0] != ".."}:
+            if not (deps / top).exists():
+                (deps / top).symlink_to(Path(str(dist.locate_file(top))))
+    (site / "depthpose-client-deps.pth").write_text(f"{deps}\n", "utf-8")
+    whl = Path(wheel.filename)
+    run = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index",
+         "--disable-pip-version-check", "-q", str(whl)],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    return python
+
+
+def _timed_import(python: Path, statement: str) -> tuple[float, str]:
+    """Seconds ``statement`` takes in a new interpreter, and the modules of _NOT_FOR_A_CLIENT it loaded."""
+    code = (
+        "import sys, time; t = time.perf_counter(); "
+        f"{statement}; t = time.perf_counter() - t; "
+        f"print(t, *[m for m in {_NOT_FOR_A_CLIENT!r} if m in sys.modules])"
+    )
+    run = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert run.returncode == 0, run.stderr
+    seconds, *loaded = run.stdout.split()
+    return float(seconds), " ".join(loaded)
+
+
+def test_the_base_install_alone_runs_the_client_and_the_cli(client_venv):
+    """In a venv of numpy, zenoh and msgpack only, the client imports (no pydantic, tracker or
+    server to be found), and the CLI runs its client commands and names the extra of the others."""
+    packages = subprocess.run(
+        [client_venv, "-c", "import importlib.metadata as m; print(*sorted(d.name for d in m.distributions()))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert set(packages) == {"depthpose", "numpy", "eclipse-zenoh", "msgpack"}
+    seconds, loaded = _timed_import(client_venv, "import depthpose.client, depthpose.osc, depthpose.commands.watch")
+    assert loaded == ""
+    cli = client_venv.parent / "depthpose"
+    run = subprocess.run([cli, "watch", "--help"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and "--camera-id" in run.stdout, run.stderr
+    run = subprocess.run([cli, "up"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and "needs the server extra: pip install 'depthpose[server]'" in run.stderr
+
+
+def test_importing_the_client_is_quick_in_the_base_install(client_venv, record_property):
+    """``import depthpose.client`` against ``import numpy, zenoh, msgpack`` (what it cannot do
+    without), interleaved: depthpose's own share stays small, so that a game starts quickly
+    (the target: under 0.3 s in all on a quiet machine, where the dependencies take 0.12 s).
+
+    The fastest of a few runs of each is compared (noise only ever adds time), against a limit
+    with room for a loaded machine; the medians are reported (``-s``, or the JUnit XML).
+    """
+    client, base = [], []
+    for _ in range(_IMPORT_RUNS):
+        seconds, loaded = _timed_import(client_venv, "import depthpose.client")
+        assert loaded == "", f"import depthpose.client loaded {loaded}"
+        client.append(seconds)
+        base.append(_timed_import(client_venv, "import numpy, zenoh, msgpack")[0])
+    median = _IMPORT_RUNS // 2
+    for name, times in (("import_depthpose_client_s", client), ("import_numpy_zenoh_msgpack_s", base)):
+        record_property(name, round(sorted(times)[median], 3))
+    print(
+        f"\nimport depthpose.client {sorted(client)[median]:.3f} s, numpy, zenoh, msgpack "
+        f"{sorted(base)[median]:.3f} s (medians of {_IMPORT_RUNS}; fastest {min(client):.3f} s, {min(base):.3f} s)"
+    )
+    overhead = min(client) - min(base)
+    assert overhead < _CLIENT_OVERHEAD_S, (
+        f"import depthpose.client takes {min(client):.3f} s, {overhead:.3f} s more than its "
+        f"dependencies ({min(base):.3f} s): more than {_CLIENT_OVERHEAD_S} s"
+    )

@@ -61,7 +61,7 @@ COMMANDS: tuple[Command, ...] = (
 #: ``server`` includes ``tracker``.
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "tracker": ("scipy", "numba", "cv2", "matplotlib", "tqdm"),
-    "server": ("scipy", "numba", "cv2", "matplotlib", "tqdm", "fastapi", "uvicorn", "websockets"),
+    "server": ("scipy", "numba", "cv2", "matplotlib", "tqdm", "fastapi", "pydantic", "uvicorn", "websockets"),
 }
 
 
