@@ -24,26 +24,29 @@ a liveliness token while it runs.
 
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import logging
 import os
 import re
-import signal
-import socket
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from types import FrameType
-from typing import Any, Self, TypeVar
+from typing import TYPE_CHECKING, Any, Self, TypeVar
 
 import numpy as np
 import zenoh
 
 from depthpose.messages import Message, MessageError, MetricsMessage, decode, encode
+
+# argparse, pathlib, socket and signal are imported where they are used (the services' options,
+# instance_id, run_node): a game's `import depthpose.client`, which imports this module, needs
+# none of them (about 10 ms of its 0.2 s).
+if TYPE_CHECKING:
+    import argparse
+    from pathlib import Path
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +107,8 @@ def alive_key(service: str = "*", instance: str = "*") -> str:
 
 def instance_id(camera: str, *, pid: int | None = None) -> str:
     """``<camera>.<host>.<pid>``: names a service instance in its keys (one key chunk)."""
+    import socket
+
     host = re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname()) or "host"
     return f"{check_camera_id(camera)}.{host}.{os.getpid() if pid is None else pid}"
 
@@ -198,6 +203,9 @@ def open_session(settings: BusSettings) -> zenoh.Session:
 
 def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
     """The zenoh options of every service (and of the router with ``router``)."""
+    import argparse
+    from pathlib import Path
+
     group = parser.add_argument_group("zenoh")
     if not router:
         group.add_argument(
@@ -531,6 +539,8 @@ def run_node(make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings
     ``make_node(session)`` builds the node (loading models may take a while: the token is
     only declared once it runs).
     """
+    import signal
+
     with open_session(bus) as session:
         node = make_node(session)
         with node:
