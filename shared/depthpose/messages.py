@@ -14,7 +14,7 @@ specifies every message field by field for clients in other languages.
 
 This module is the wire layer: its types are its own (plain frozen dataclasses of numpy
 arrays and numbers) and it imports nothing of the tracker, so that a game client needs only
-numpy, msgpack, zenoh and pydantic.  The library converts its results to and from these
+numpy, msgpack and zenoh.  The library converts its results to and from these
 types at its edge (:mod:`depthpose.tracker.wire`).
 
 Frames of one capture run share a ``stream`` id (a new one when capture restarts) and
