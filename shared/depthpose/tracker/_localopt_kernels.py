@@ -1067,6 +1067,22 @@ def _pixel_of(x, y, z, fx, fy, cx, cy, width, height):
     return int(v) * width + int(u)
 
 
+@njit(cache=True)
+def _in_front_depth(points, depth_m, camera, margin, truncate):
+    """Mean over ``points`` of how far each lies in front of the surface measured at its pixel,
+    less ``margin`` (0 where none is measured or off the image), each truncated at ``truncate``."""
+    fx, fy, cx, cy = camera
+    height, width = depth_m.shape
+    flat = depth_m.ravel()
+    total = 0.0
+    for k in range(points.shape[0]):
+        z = points[k, 2]
+        pixel = _pixel_of(points[k, 0], points[k, 1], z, fx, fy, cx, cy, width, height)
+        if pixel >= 0 and flat[pixel] > 0.0:
+            total += min(max(flat[pixel] - margin - z, 0.0), truncate)
+    return total / max(points.shape[0], 1)
+
+
 @njit(cache=True, inline="always")
 def _clip_index(value, size):
     """``value`` (float) clipped to [0, size - 1] as an int."""

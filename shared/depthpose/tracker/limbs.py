@@ -46,12 +46,18 @@ import math
 
 import numpy as np
 
-from depthpose._jit import njit
 from depthpose.body import BodyModel
 from depthpose.camera import Intrinsics
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.skeleton import JOINT_INDEX
-from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, capsule_penetration, torso_penetration
+from depthpose.tracker.localopt import (
+    CloudIndex,
+    LocalOptimiser,
+    Pose,
+    capsule_penetration,
+    in_front_depth,
+    torso_penetration,
+)
 from depthpose.tracker.silhouette import Silhouette
 from depthpose.tracker.voting import nearest_distances
 
@@ -348,42 +354,4 @@ def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics)
     """Mean over ``points`` of how far each lies in front of the surface measured at its pixel,
     less :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured), each truncated at
     :data:`ARM_TRUNCATE_M`."""
-    i = intrinsics
-    return float(
-        _in_front_kernel(
-            np.ascontiguousarray(points, dtype=np.float64),
-            depth_m,
-            i.fx,
-            i.fy,
-            i.cx,
-            i.cy,
-            ARM_FREE_SPACE_MARGIN_M,
-            ARM_TRUNCATE_M,
-        )
-    )
-
-
-@njit(cache=True)
-def _in_front_kernel(
-    points: np.ndarray,
-    depth_m: np.ndarray,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    margin: float,
-    truncate: float,
-) -> float:
-    height, width = depth_m.shape
-    total = 0.0
-    for k in range(points.shape[0]):
-        z = points[k, 2]
-        if z <= 0.0:
-            continue
-        u = int(np.rint(cx - fx * points[k, 0] / z))
-        v = int(np.rint(cy - fy * points[k, 1] / z))
-        if 0 <= u < width and 0 <= v < height:
-            seen = depth_m[v, u]
-            if seen > 0.0:
-                total += min(max(seen - margin - z, 0.0), truncate)
-    return total / max(points.shape[0], 1)
+    return in_front_depth(points, depth_m, intrinsics, ARM_FREE_SPACE_MARGIN_M, ARM_TRUNCATE_M)

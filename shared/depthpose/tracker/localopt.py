@@ -40,6 +40,7 @@ from depthpose.tracker._localopt_kernels import (
     _clamp_to_limits,
     _fit,
     _forward_kinematics,
+    _in_front_depth,
     _nearest_points,
     _pairs,
     _penetration_depth,
@@ -248,6 +249,16 @@ def capsule_penetration(x: np.ndarray, axis: np.ndarray, rows: np.ndarray, radiu
             radius_m,
         )
     )
+
+
+def in_front_depth(
+    points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, margin_m: float, truncate_m: float
+) -> float:
+    """Mean over ``points`` (camera frame) of how far each lies in front of the surface that
+    ``depth_m`` (in ``intrinsics``) measures at its pixel, less ``margin_m`` (0 where nothing
+    is measured), each truncated at ``truncate_m``: the free space a model part fills (metres)."""
+    depth, camera = _depth_image(depth_m, intrinsics)
+    return float(_in_front_depth(np.ascontiguousarray(points, dtype=np.float64), depth, camera, margin_m, truncate_m))
 
 
 def torso_penetration(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, radius_m: float) -> float:
