@@ -536,7 +536,7 @@ def _shape_information(
     index,
     samples,
     depth_m,
-    free_space,
+    silhouette,
     collision,
     camera,
     options,
@@ -559,7 +559,7 @@ def _shape_information(
     n_groups = group_of_joint.shape[1]
     seeds = np.full(rest.shape[0], -1, dtype=np.int64)
     positions, glob, x, vertex_weight, vertex_residual, count, _ = _pairs(
-        root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds
+        root, rotations, skinning, index, samples, depth_m, silhouette, collision, camera, options, seeds
     )
     if count < _MIN_CORRESPONDENCES:
         return np.zeros((n_groups, n_groups)), np.zeros(n_groups)
@@ -798,33 +798,24 @@ def _sandwich(f, m, out, transpose_first):
 
 
 @njit(cache=True)
-def _free_space_pairs(x, nearest, frame, depth_m, camera, margin, weight, scale, vertex_weight, vertex_residual):
-    """Adds the free-space pairs of the C vertices (Wei et al. 2012, Ganapathi et al. 2012).
+def _silhouette_pairs(x, nearest, frame, camera, weight, scale, vertex_weight, vertex_residual):
+    """Adds the silhouette pairs of the C vertices (Wei et al. 2012's 2-D term): a vertex that
+    projects off the silhouette is paired with the ray through its nearest silhouette pixel
+    at its depth, with the Cauchy weight of scale ``scale`` times ``weight``.  Returns the
+    number of such vertices.
 
-    A vertex that projects off the silhouette is paired with the ray through its nearest
-    silhouette pixel at its depth; one that projects onto the body more than ``margin`` in
-    front of the measured surface (the sensor saw through it) with the point of its ray at
-    that surface less ``margin``.  Each pair has the Cauchy weight of scale ``scale`` times
-    ``weight``.  Returns the number of such vertices.
+    The other half of the free space, a vertex projecting onto the body in front of the
+    measured surface (Ganapathi et al. 2012), has no pair here: pushed back along its ray, an
+    arm held in front of the chest a few centimetres off the real one is pressed into the
+    chest, where the fit then keeps it (see ``LocalOptParams.silhouette_weight``).
     """
     fx, fy, cx, cy = camera
-    height, width = depth_m.shape
     count = 0
     for v in range(x.shape[0]):
         px, py, pz = x[v, 0], x[v, 1], x[v, 2]
         tx, ty, tz, outside = silhouette_target(px, py, pz, nearest, frame, fx, fy, cx, cy)
         if not outside:
-            if not pz > 1e-6:
-                continue
-            u = np.rint(cx - fx * px / pz)
-            r = np.rint(cy - fy * py / pz)
-            if not (0.0 <= u < width and 0.0 <= r < height):
-                continue
-            seen = depth_m[int(r), int(u)]
-            if not (seen > 0.0 and pz < seen - margin):
-                continue
-            f = (seen - margin) / pz
-            tx, ty, tz = px * f, py * f, pz * f
+            continue
         rx, ry, rz = px - tx, py - ty, pz - tz
         w = weight / (1.0 + (rx * rx + ry * ry + rz * rz) / (scale * scale))
         vertex_weight[v] += w
@@ -889,17 +880,17 @@ def _penetration_depth(x, axis, rows, radius):
 
 
 @njit(cache=True)
-def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds):
+def _pairs(root, rotations, skinning, index, samples, depth_m, silhouette, collision, camera, options, seeds):
     """The correspondence pairs of the posed subset C at one pose, summed per vertex (paper
-    Sect. 3.1, with the free-space and torso terms).
+    Sect. 3.1, with the silhouette and torso terms).
 
     The posed subset C (`_posed_subset`); its facing vertices less those hidden behind
     nearer readings of ``depth_m`` or out of view beyond the image edges that cut the body
     (`_unoccluded`, skipped when ``depth_m`` is empty); their nearest cloud points
     (`_nearest_points`, warm-started from and updating ``seeds``); the model <-> cloud pairs
-    (`_correspondences`); the free-space pairs (`_free_space_pairs`) when ``free_space``
-    (nearest, frame, depth, camera, margin: a :class:`~depthpose.tracker.silhouette.Silhouette`'s
-    map and frame) holds a silhouette; the torso pairs
+    (`_correspondences`); the silhouette pairs (`_silhouette_pairs`) when ``silhouette``
+    (nearest, frame, camera: a :class:`~depthpose.tracker.silhouette.Silhouette`'s map, frame
+    and camera) holds one; the torso pairs
     (`_penetration_pairs`) from ``collision`` (rows, torso radius, weight).
 
     Returns
@@ -919,13 +910,12 @@ def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, colli
         _,
         silhouette_weight,
         silhouette_scale,
-        _,
         uncovered_weight,
         uncovered_scale,
         cover_spacing,
     ) = options
     fx, fy, cx, cy = camera
-    nearest, frame, _, _, _ = free_space
+    nearest, frame, _ = silhouette
     cut = frame[4:]
     parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals = skinning
     positions, glob, x, _, visible = _posed_subset(
@@ -969,14 +959,11 @@ def _pairs(root, rotations, skinning, index, samples, depth_m, free_space, colli
         uncovered_scale,
     )
     if nearest[0, 0, 0] >= 0 and silhouette_weight > 0.0:
-        _, _, fs_depth, fs_camera, fs_margin = free_space
-        _free_space_pairs(
+        _silhouette_pairs(
             x,
             nearest,
             frame,
-            fs_depth,
-            fs_camera,
-            fs_margin,
+            silhouette[2],
             silhouette_weight,
             silhouette_scale,
             vertex_weight,
@@ -1225,16 +1212,16 @@ def _unoccluded(x, rows, depth_m, fx, fy, cx, cy, margin, cut):
 
 
 @njit(cache=True)
-def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, collision, camera, iterations, options):
+def _fit(root, rotations, skinning, model, index, samples, depth_m, silhouette, collision, camera, iterations, options):
     """Damped Gauss-Newton iterations of the local optimisation (paper Sect. 3.1), in place.
 
     Per iteration the pairs at the current pose (`_pairs`) and one step
     (`_gauss_newton_step`).  Stops after ``iterations``, when fewer than 6 vertices
     correspond, or when an iteration improved the mean correspondence distance by less than
-    the tolerance.  ``camera`` is (fx, fy, cx, cy) of ``depth_m``; ``free_space`` and
+    the tolerance.  ``camera`` is (fx, fy, cx, cy) of ``depth_m``; ``silhouette`` and
     ``collision`` as `_pairs` takes them; ``options`` is (max_distance, robust_scale,
     cloud_weight, damping, stiffness, occlusion_margin, tolerance, silhouette_weight,
-    silhouette_scale, free_space_margin, uncovered_weight, uncovered_scale, cover_spacing).
+    silhouette_scale, uncovered_weight, uncovered_scale, cover_spacing).
     Returns the mean model -> cloud distance before the last step (inf: none was taken).
     """
     damping, stiffness, tolerance = options[3], options[4], options[6]
@@ -1243,7 +1230,7 @@ def _fit(root, rotations, skinning, model, index, samples, depth_m, free_space, 
     seeds = np.full(skinning[7].shape[0], -1, dtype=np.int64)  # per C vertex, its last cloud point
     for _ in range(iterations):
         positions, glob, x, vertex_weight, vertex_residual, count, step_residual = _pairs(
-            root, rotations, skinning, index, samples, depth_m, free_space, collision, camera, options, seeds
+            root, rotations, skinning, index, samples, depth_m, silhouette, collision, camera, options, seeds
         )
         if count < _MIN_CORRESPONDENCES:
             break

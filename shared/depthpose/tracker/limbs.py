@@ -58,7 +58,7 @@ from depthpose.tracker.localopt import (
     in_front_depth,
     torso_penetration,
 )
-from depthpose.tracker.silhouette import Silhouette
+from depthpose.tracker.silhouette import Silhouette, nearest_surface
 from depthpose.tracker.voting import nearest_distances
 
 #: The joints whose rotations make an arm (the bones shoulder -> elbow -> wrist -> hand).
@@ -74,8 +74,15 @@ ARM_TRUNCATE_M = 0.10
 ARM_CLOUD_SAMPLES = 300
 #: A cloud point farther than this from every C vertex but the arm's is the arm's to explain.
 ARM_OWN_POINT_M = 0.05
-#: A C vertex counts as in front of the measured surface beyond this (metres).
+#: A C vertex counts as in front of the measured surface beyond this (metres) ...
 ARM_FREE_SPACE_MARGIN_M = 0.03
+#: ... of the nearest surface measured within this many pixels of its own
+#: (:func:`~depthpose.tracker.silhouette.nearest_surface`): a forearm held in front of the
+#: chest 2 px off the real one would otherwise count its edge as floating before the chest,
+#: and lose to an arm wrongly laid on the chest.  UTD-MHAD trial 1, hybrid, raw / hands and
+#: wrists (mm): at its pixel 75.5 / 132.5, within 2 px 74.7 / 129.5 (raised hands 184 ->
+#: 165 and 168 -> 162); quick simulated suite 60.2 -> 57.2 mm.
+ARM_FREE_SPACE_WINDOW_PX = 2
 #: The torso of the score's volume term: a capsule of this radius about the spine (metres),
 #: the chest's half depth and a forearm's half thickness; larger than the local fit's
 #: ``LocalOptParams.torso_radius_m`` (0.10), which must let a hand rest on the belly.
@@ -249,6 +256,7 @@ class ArmChooser:
         the hanging arm and arms reaching for the geodesic ``extrema`` ((n, 3), camera frame;
         :meth:`reaching`), by :meth:`score`."""
         cloud = index.cloud[:: max(1, len(index.cloud) // ARM_CLOUD_SAMPLES)]
+        surface_m = nearest_surface(depth_m, ARM_FREE_SPACE_WINDOW_PX)
         pose = winner
         for side, joints in ARM_JOINTS.items():
             chosen = list(joints)
@@ -270,7 +278,7 @@ class ArmChooser:
             rest = posed[0][0][self._others[side]]
             samples = np.ascontiguousarray(cloud[nearest_distances(cloud, rest) > ARM_OWN_POINT_M])
             scores = [
-                self.score(c, x, positions, side, index, depth_m, silhouette, samples)
+                self.score(c, x, positions, side, index, depth_m, silhouette, samples, surface_m)
                 for c, (x, _, positions, _) in zip(candidates, posed)
             ]
             pose = candidates[int(np.argmin(scores))]
@@ -313,11 +321,13 @@ class ArmChooser:
         depth_m: np.ndarray,
         silhouette: Silhouette,
         samples: np.ndarray,
+        surface_m: np.ndarray,
     ) -> float:
         """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``, its joint
         ``positions``) explains the frame (metres, lower is better): the
         mean distance of its facing C vertices to the cloud, of its C vertices off the
-        silhouette and in front of the measured surface, and of the cloud ``samples`` (those
+        silhouette and in front of the nearest surface measured about their pixels
+        (``surface_m``, :data:`ARM_FREE_SPACE_WINDOW_PX`), and of the cloud ``samples`` (those
         the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
         at :data:`ARM_TRUNCATE_M`; plus ``torso_weight`` times the mean depth of its forearm
         and hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`) and ``clash_weight``
@@ -329,7 +339,7 @@ class ArmChooser:
         to_cloud = float(np.minimum(distances, ARM_TRUNCATE_M).mean()) if len(distances) else ARM_TRUNCATE_M
         arm = x[rows]
         off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
-        front = _in_front_m(arm, depth_m, silhouette.intrinsics)
+        front = _in_front_m(arm, surface_m, silhouette.intrinsics)
         to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
         inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
         clash = arm_clash(x, positions, self._forearm_rows[side], OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
@@ -350,8 +360,9 @@ def arm_clash(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, side: str,
     return capsule_penetration(x, chain, rows, radius_m)
 
 
-def _in_front_m(points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> float:
-    """Mean over ``points`` of how far each lies in front of the surface measured at its pixel,
-    less :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured), each truncated at
+def _in_front_m(points: np.ndarray, surface_m: np.ndarray, intrinsics: Intrinsics) -> float:
+    """Mean over ``points`` of how far each lies in front of ``surface_m`` (the nearest surface
+    about each pixel, :func:`~depthpose.tracker.silhouette.nearest_surface`) at its pixel, less
+    :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured), each truncated at
     :data:`ARM_TRUNCATE_M`."""
-    return in_front_depth(points, depth_m, intrinsics, ARM_FREE_SPACE_MARGIN_M, ARM_TRUNCATE_M)
+    return in_front_depth(points, surface_m, intrinsics, ARM_FREE_SPACE_MARGIN_M, ARM_TRUNCATE_M)

@@ -85,13 +85,15 @@ class LocalOptParams:
     tolerance_m: float = 2e-4
     #: With the frame's silhouette given, each C vertex that projects off it is pulled towards
     #: the ray through its nearest silhouette pixel with this weight (relative to one
-    #: model -> cloud pair) and a Cauchy scale of ``silhouette_scale_m`` (Wei et al. 2012) ...
+    #: model -> cloud pair) and a Cauchy scale of ``silhouette_scale_m`` (Wei et al. 2012).
+    #: The fit once also pushed each C vertex more than 3 cm in front of the measured surface
+    #: back to it (Ganapathi et al. 2012's free-space constraint): an arm held in front of
+    #: the chest a few centimetres off the real one was pressed into the chest and kept there.
+    #: Without that push (the arm choice still scores it, ``limbs.ArmChooser.score``), UTD-MHAD
+    #: trial 1, hybrid, raw / hands and wrists (mm): 76.0 / 133.4 -> 75.5 / 132.5; quick
+    #: simulated suite 60.8 -> 60.2 mm.
     silhouette_weight: float = 1.0
     silhouette_scale_m: float = 0.10
-    #: ... and each C vertex more than this in front of the measured surface is pushed back
-    #: to it (the sensor saw through it; metres, above the sensor's noise; Ganapathi et al.
-    #: 2012's free-space constraint).
-    free_space_margin_m: float = 0.03
     #: The forearms and hands stay out of the torso, a capsule of this radius about the spine
     #: (HipCenter - Spine - ShoulderCenter): each C vertex of theirs inside is pushed out with
     #: ``penetration_weight``.  A local fit otherwise folds an arm that hangs against the side
@@ -101,7 +103,7 @@ class LocalOptParams:
     penetration_weight: float = 1.0
 
 
-#: The paper's local optimisation: no free-space, torso or uncovered-body terms.
+#: The paper's local optimisation: no silhouette, torso or uncovered-body terms.
 PAPER_LOCAL = LocalOptParams(silhouette_weight=0.0, penetration_weight=0.0, uncovered_weight=0.0)
 
 
@@ -579,7 +581,6 @@ class LocalOptimiser:
             p.tolerance_m,
             p.silhouette_weight,
             p.silhouette_scale_m,
-            p.free_space_margin_m,
             p.uncovered_weight,
             p.uncovered_scale_m,
             p.cover_spacing_m,
@@ -588,21 +589,15 @@ class LocalOptimiser:
     def _evidence(
         self, depth: np.ndarray, camera: tuple, silhouette: Silhouette | None
     ) -> tuple[np.ndarray, tuple, tuple, tuple]:
-        """(depth, free_space, collision, camera), the arguments of `_pairs` and `_fit` that
+        """(depth, silhouette, collision, camera), the arguments of `_pairs` and `_fit` that
         describe the frame."""
         if silhouette is None:
             frame = np.array([0, 0, *depth.shape, *cut_edges(depth)], dtype=np.int64)
-            free_space = (_NO_NEAREST, frame, depth, camera, self.params.free_space_margin_m)
+            outline = (_NO_NEAREST, frame, camera)
         else:
-            free_space = (
-                silhouette.nearest,
-                silhouette.frame,
-                depth,
-                silhouette.camera,
-                self.params.free_space_margin_m,
-            )
+            outline = (silhouette.nearest, silhouette.frame, silhouette.camera)
         collision = (self._limb_rows, self.params.torso_radius_m, self.params.penetration_weight)
-        return depth, free_space, collision, camera
+        return depth, outline, collision, camera
 
     def _samples(self, cloud: np.ndarray) -> np.ndarray:
         """(s, 3) the cloud points of the cloud -> model term: every n-th point."""
@@ -613,7 +608,7 @@ class LocalOptimiser:
 
 
 _NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
-_NO_NEAREST = np.full((1, 1, 2), -1, dtype=np.int32)  # no silhouette: no free-space pairs
+_NO_NEAREST = np.full((1, 1, 2), -1, dtype=np.int32)  # no silhouette: no silhouette pairs
 
 
 def _depth_image(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, tuple[float, float, float, float]]:

@@ -114,6 +114,26 @@ class Silhouette:
         return out
 
 
+def nearest_surface(depth_m: np.ndarray, radius_px: int) -> np.ndarray:
+    """(H, W) float32: per pixel, the nearest surface measured within ``radius_px`` pixels of it
+    (the least reading > 0 in the ``2 radius_px + 1`` square about it; 0 where there is none).
+
+    A model part a few pixels off the real one (an arm held in front of the chest) projects
+    partly onto the surface behind the real part; against this map it is in free space only
+    when it lies in front of everything seen about it (Ganapathi et al. 2012's constraint with
+    that much slack)."""
+    depth = np.asarray(depth_m, dtype=np.float32)
+    if depth.ndim != 2:
+        raise ValueError(f"`depth_m` must be (H, W), got {depth.shape}")
+    if radius_px < 0:
+        raise ValueError(f"`radius_px` must be >= 0, got {radius_px}")
+    far = np.where(depth > 0, depth, np.float32(np.inf))
+    size = 2 * int(radius_px) + 1
+    near = np.asarray(cv2.erode(far, np.ones((size, size), np.uint8)), dtype=np.float32)
+    near[~np.isfinite(near)] = 0.0
+    return near
+
+
 def cut_edges(depth_m: np.ndarray) -> np.ndarray:
     """(4,) bool: whether the body in a prepared depth image (0 off the body) reaches within
     :data:`CUT_EDGE_PX` of its top, bottom, left and right edge (all False when empty)."""
