@@ -422,6 +422,7 @@ class ServiceNode:
         self.timings = Timings()
         self._declared: list = []
         self._stopping = False
+        self._metrics_soon = False
         self._started = time.monotonic()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
         self._metrics_pub = self.declare(
@@ -497,10 +498,23 @@ class ServiceNode:
             except ValueError as exc:  # the library refused a valid message's content: skip it
                 self.counters.add("errors")
                 log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
-            if time.monotonic() >= next_metrics:
+            if time.monotonic() >= next_metrics or self._metrics_soon:
+                self._metrics_soon = False
                 self._metrics_pub.put(encode(self.metrics()))
                 next_metrics = time.monotonic() + self.settings.metrics_period_s
         return 0
+
+    def problems(self) -> list[str]:
+        """Why this instance is unhealthy right now (empty: healthy); carried by the metrics.
+
+        A subclass that can tell (capture: its camera stopped delivering frames) overrides
+        it, and calls :meth:`publish_metrics_soon` when the answer changes.
+        """
+        return []
+
+    def publish_metrics_soon(self) -> None:
+        """Publish the metrics after the current step rather than at the next period."""
+        self._metrics_soon = True
 
     def metrics(self) -> MetricsMessage:
         counts, rejected = self.counters.snapshot()
@@ -513,6 +527,7 @@ class ServiceNode:
             counters=counts,
             rejected=rejected,
             timings_ms=self.timings.summary(),
+            problems=tuple(self.problems()),
         )
 
     def _serve_metrics(self, query: zenoh.Query) -> None:

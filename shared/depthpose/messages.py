@@ -493,6 +493,9 @@ class MetricsMessage:
     counters: dict[str, int]  # received, dropped, rejected, published, ... per input
     rejected: dict[str, int]  # per reason of REASONS
     timings_ms: dict[str, dict[str, float]]  # name -> {"n", "p50", "p99"} over a recent window
+    #: Why the instance is not healthy now (e.g. capture: no frame from the camera for 2 s);
+    #: empty when it is.  Optional on the wire (absent: healthy).
+    problems: tuple[str, ...] = ()
 
     def to_wire(self) -> dict:
         return {
@@ -504,6 +507,7 @@ class MetricsMessage:
             "counters": dict(self.counters),
             "rejected": dict(self.rejected),
             "timings_ms": {k: {s: float(x) for s, x in v.items()} for k, v in self.timings_ms.items()},
+            "problems": list(self.problems),
         }
 
     @classmethod
@@ -517,6 +521,9 @@ class MetricsMessage:
         timings = _get(m, "timings_ms", dict)
         if not all(isinstance(v, dict) for v in timings.values()):
             raise MessageError("field", "`timings_ms` must map names to maps")
+        problems = _get(m, "problems", list) if "problems" in m else []
+        if not all(isinstance(p, str) for p in problems):
+            raise MessageError("field", "`problems` must be a list of strings")
         return cls(
             service=_str(m, "service"),
             instance=_str(m, "instance"),
@@ -525,6 +532,7 @@ class MetricsMessage:
             uptime_s=_float(m, "uptime_s"),
             **counts,
             timings_ms={k: _float_map(timings, k) for k in timings},
+            problems=tuple(problems),
         )
 
 

@@ -3,6 +3,7 @@ publishers of the test (through a router on a free loopback port)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import types
 
@@ -50,7 +51,9 @@ def test_health_follows_the_services_liveliness(system):
     assert r.status_code == 503
     body = r.json()
     assert body["status"] == "unavailable" and body["zenoh"] == "connected"
-    assert body["cameras"] == [{"camera": "gw", "alive": {}, "missing": ["capture", "features", "lookup", "fusion"]}]
+    assert body["cameras"] == [
+        {"camera": "gw", "alive": {}, "missing": ["capture", "features", "lookup", "fusion"], "unhealthy": {}}
+    ]
     assert any("gateway" == i["service"] and i["camera"] is None for i in body["instances"])
     instances = {s: tokens.up(s, "gw") for s in ("capture", "features", "lookup", "fusion")}
     r = wait_until(lambda: (r := gw.get("/health")).status_code == 200 and r, ARRIVAL_S, "health 200")
@@ -66,11 +69,25 @@ def test_health_follows_the_services_liveliness(system):
         "camera": "gw2",
         "alive": {"features": 1},
         "missing": ["capture", "lookup", "fusion"],
+        "unhealthy": {},
     }
     tokens.down("features", other)
     tokens.up("lookup", "gw")
     wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 again")
     assert "\ndepthpose_up 1\n" in gw.get("/metrics").text
+    # A live instance that reports a problem in its metrics (capture: a stalled camera) makes it 503.
+    stalled = dataclasses.replace(
+        metrics_message("gw", "capture", instances["capture"], published=10, uptime_s=5.0),
+        problems=("no frame from the source for 2.3 s",),
+    )
+    system.publishers.metrics(stalled)
+    r = wait_until(lambda: (r := gw.get("/health")).status_code == 503 and r, ARRIVAL_S, "health 503 (stalled)")
+    assert r.json()["problems"] == ["camera gw: capture: no frame from the source for 2.3 s"]
+    assert r.json()["cameras"][0]["unhealthy"] == {f"capture/{instances['capture']}": list(stalled.problems)}
+    assert 'depthpose_camera_healthy{camera="gw"} 0' in gw.get("/metrics").text
+    system.publishers.metrics(dataclasses.replace(stalled, problems=(), uptime_s=6.0))
+    wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 after the stall")
+    assert 'depthpose_camera_healthy{camera="gw"} 1' in gw.get("/metrics").text
     assert gw.get("/api/v1/cameras/gw").json()["services"] == {"capture": 1, "features": 1, "fusion": 1, "lookup": 1}
     for service, instance in list(tokens.tokens):
         tokens.down(service, instance)

@@ -127,6 +127,14 @@ def test_every_message_round_trips_exactly():
         timings_ms={"latency": {"n": 3.0, "p50": 12.0, "p99": 20.0}},
     )
     assert vars(decode(encode(metrics), MetricsMessage)) == vars(metrics)
+    # `problems`: optional (absent from an older sender: none), a list of strings.
+    unhealthy = dataclasses.replace(metrics, problems=("no frame from the source for 2.1 s",))
+    assert decode(encode(unhealthy), MetricsMessage).problems == unhealthy.problems
+    wire = msgpack.unpackb(encode(metrics))
+    del wire["problems"]
+    assert decode(msgpack.packb(wire), MetricsMessage).problems == ()
+    with pytest.raises(MessageError, match="`problems` must be a list of strings"):
+        decode(msgpack.packb({**wire, "problems": [1]}), MetricsMessage)
 
 
 def test_the_wire_form_is_plain_msgpack_with_little_endian_arrays():

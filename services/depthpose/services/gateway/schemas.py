@@ -103,6 +103,11 @@ class CameraHealth(BaseModel):
     camera: str
     alive: dict[str, int] = Field(description="live instances per service")
     missing: list[str] = Field(description="required services without a live instance")
+    unhealthy: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="live instances that report a problem in their metrics (e.g. capture: no frame from the "
+        "camera for 2 s), by SERVICE/INSTANCE",
+    )
 
 
 class Health(BaseModel):

@@ -493,6 +493,11 @@ class GatewayState:
                 schemas.ServiceInstance(service=s, instance=i, camera=instance_camera(s, i))
                 for s, i in sorted(self._alive)
             ]
+            # What live instances say of themselves (their latest metrics): camera -> "service/instance" -> problems.
+            reported_problems: dict[str, dict[str, list[str]]] = collections.defaultdict(dict)
+            for (camera, service, instance), r in self._reported.items():
+                if r.latest.problems and (service, instance) in self._alive:
+                    reported_problems[camera][f"{service}/{instance}"] = list(r.latest.problems)
         problems = (
             []
             if status == "connected"
@@ -500,13 +505,25 @@ class GatewayState:
         )
         cameras = []
         for camera in sorted(
-            {self.camera} | {c for c, counts in alive.items() if any(counts.get(s) for s in PIPELINE)}
+            {self.camera}
+            | {c for c, counts in alive.items() if any(counts.get(s) for s in PIPELINE)}
+            | set(reported_problems)
         ):
             counts = alive.get(camera, collections.Counter())
             missing = [s for s in self.require if not counts.get(s)]
             if missing:
                 problems.append(f"camera {camera}: no live {', '.join(missing)} service")
-            cameras.append(schemas.CameraHealth(camera=camera, alive=dict(sorted(counts.items())), missing=missing))
+            unhealthy = reported_problems.get(camera, {})
+            for instance, said in sorted(unhealthy.items()):
+                problems.extend(f"camera {camera}: {instance.split('/')[0]}: {p}" for p in said)
+            cameras.append(
+                schemas.CameraHealth(
+                    camera=camera,
+                    alive=dict(sorted(counts.items())),
+                    missing=missing,
+                    unhealthy=dict(sorted(unhealthy.items())),
+                )
+            )
         return schemas.Health(
             status="unavailable" if problems else "ok",
             zenoh=status,

@@ -83,6 +83,14 @@ def render_prometheus(report: MetricsReport, health: Health) -> str:
         "1 when the gateway's zenoh session is connected",
         1.0 if health.zenoh == "connected" else 0.0,
     )
+    for camera_health in health.cameras:
+        out.add(
+            "depthpose_camera_healthy",
+            "gauge",
+            "1 when every required service of the camera is live and none reports a problem (e.g. a stalled camera)",
+            0.0 if camera_health.missing or camera_health.unhealthy else 1.0,
+            camera=camera_health.camera,
+        )
     for camera in report.cameras:
         c = camera.camera
         out.add("depthpose_poses_total", "counter", "poses the gateway received", camera.poses, camera=c)
