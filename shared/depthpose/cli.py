@@ -62,6 +62,9 @@ COMMANDS: tuple[Command, ...] = (
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "tracker": ("scipy", "numba", "cv2", "matplotlib", "tqdm"),
     "server": ("scipy", "numba", "cv2", "matplotlib", "tqdm", "fastapi", "pydantic", "uvicorn", "websockets"),
+    # The cameras' SDKs: a source that needs one names it when it is missing (depthpose.sources).
+    "realsense": ("pyrealsense2",),
+    "k4a": ("av",),
 }
 
 
