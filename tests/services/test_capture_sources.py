@@ -10,7 +10,9 @@ import pytest
 from depthpose.camera import SR4000
 from depthpose.recording import Recording
 from depthpose.services.capture.service import background_id
-from depthpose.services.capture.sources import FrameSource, RecordingSource, plugin_source, simulated_source
+from depthpose.sources.base import FrameSource, SourceError
+from depthpose.sources.plugin import plugin_source
+from depthpose.sources.recording import RecordingSource, simulated_source
 
 
 def _recording(n: int = 3) -> Recording:
@@ -52,7 +54,7 @@ def test_the_simulator_renders_a_clip_once_and_streams_it(data_dir):
 
 PLUGIN = """
 from depthpose.camera import SR4000
-from depthpose.services.capture.sources import SourceFrame
+from depthpose.sources.base import SourceFrame
 import numpy as np
 
 class Camera:
@@ -85,5 +87,5 @@ def test_a_plugin_factory_makes_the_source(tmp_path, monkeypatch):
         ("fake_depth_camera:missing", "cannot load"),
         ("fake_depth_camera:broken", "lacks"),
     ]:
-        with pytest.raises(ValueError, match=words):
+        with pytest.raises(SourceError, match=words):
             plugin_source(spec, {})

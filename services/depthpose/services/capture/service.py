@@ -1,5 +1,15 @@
 """The capture service: depth frames from a source onto ``depthpose/<camera>/frame``.
 
+The source is a SPEC (``--source``: a recording, the simulator, a RealSense or Azure Kinect
+camera or recording, a plug-in; ``docs/cameras.md``), opened by :mod:`depthpose.sources.spec`
+and read on a thread of its own (:class:`depthpose.sources.reader.FrameReader`), so that a
+camera that blocks never blocks the service: when the source has delivered no frame for
+``--stall-timeout`` seconds (default 2) while capture waits for one, capture reports itself
+unhealthy (``problems`` in its metrics, which the gateway's ``/health`` shows, and the
+``stalls`` counter) and healthy again with the next frame.  A source that fails while
+running (a camera unplugged) ends the service with exit code 1 and one line (the supervisor
+of ``depthpose up`` starts it again).
+
 Each frame carries the camera id, the stream id (new at every start), a sequence number,
 the capture time, the intrinsics and the uint16 depth.  The source's background model is
 published once on ``depthpose/<camera>/background`` and served there on request
@@ -29,12 +39,16 @@ import zenoh
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.messages import BackgroundMessage, FrameMessage, PoseMessage, encode
-from depthpose.services.capture.sources import (
-    FrameSource,
-    RecordingSource,
-    SourceFrame,
-    plugin_source,
-    simulated_source,
+from depthpose.sources.base import FrameSource, SourceError, SourceFrame
+from depthpose.sources.collect import load_background
+from depthpose.sources.reader import FrameReader
+from depthpose.sources.spec import (
+    SYNTAX,
+    SimulatorOptions,
+    SourceOptions,
+    open_source,
+    parse_plugin_options,
+    parse_spec,
 )
 
 log = logging.getLogger(__name__)
@@ -45,6 +59,8 @@ PACES: tuple[str, ...] = ("realtime", "max")
 PIPELINE: tuple[str, ...] = ("features", "lookup", "fusion")
 #: A realtime frame this late (seconds) restarts the schedule instead of a burst to catch up.
 MAX_LATENESS_S = 0.1
+#: No frame from the source for this long (seconds) while capture waits for one: unhealthy.
+STALL_TIMEOUT_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +68,8 @@ class CaptureSettings:
     """Options of the capture service (flags of the same names)."""
 
     node: bus.NodeSettings = bus.NodeSettings()
+    source: str | None = None  # a SPEC (docs/cameras.md); default: the simulator's --motion
+    background: Path | None = None  # a background file (the empty scene) instead of the source's
     motion: str = "02_05"  # simulator: CMU clip name or motion file
     camera: str = "sr4000"  # simulator: camera preset (and its sensor model)
     actor: str = "male1591"  # simulator: the actor's mesh
@@ -66,34 +84,55 @@ class CaptureSettings:
     pose_timeout_s: float = 5.0  # max: go on without the previous frame's pose after this
     wait_for: tuple[str, ...] = ()  # services whose tokens must be present before the first frame
     wait_timeout_s: float = 120.0
+    stall_timeout_s: float = STALL_TIMEOUT_S
     data_dir: Path | None = None
 
     def __post_init__(self) -> None:
         if self.pace not in PACES:
             raise ValueError(f"`pace` must be one of {', '.join(PACES)}, got {self.pace!r}")
-        if self.recording is not None and self.plugin is not None:
-            raise ValueError("give a recording or a plug-in, not both")
+        given = [name for name in ("source", "recording", "plugin") if getattr(self, name) is not None]
+        if len(given) > 1:
+            raise ValueError(f"give one source, not {' and '.join('--' + name for name in given)}")
+        if self.source is not None:
+            parse_spec(self.source)
+        if not self.stall_timeout_s > 0:
+            raise ValueError(f"`stall_timeout_s` must be > 0, got {self.stall_timeout_s!r}")
         if self.camera not in CAMERA_PRESETS:
             raise ValueError(f"`camera` must be one of {', '.join(CAMERA_PRESETS)}, got {self.camera!r}")
         unknown = set(self.wait_for) - set(PIPELINE)
         if unknown:
             raise ValueError(f"`wait_for` takes {', '.join(PIPELINE)}, got {', '.join(sorted(unknown))}")
 
-    def make_source(self) -> FrameSource:
-        if self.plugin is not None:
-            return plugin_source(self.plugin, self.plugin_options)
+    @property
+    def spec(self) -> str:
+        """The SPEC of the source: ``source``, or the one ``recording``, ``plugin`` or the simulator name."""
+        if self.source is not None:
+            return self.source
         if self.recording is not None:
-            return RecordingSource.from_file(self.recording, fps=self.fps, loop=self.loop)
-        return simulated_source(
-            self.motion,
-            camera=self.camera,
-            actor=self.actor,
-            fps=self.fps or 30.0,
-            seconds=self.seconds,
-            seed=self.seed,
-            loop=self.loop,
-            data_dir=self.data_dir,
+            return f"recording:{self.recording}"
+        if self.plugin is not None:
+            return f"plugin:{self.plugin}"
+        return f"sim:{self.motion}"
+
+    def make_source(self) -> FrameSource:
+        """The source, opened (with the background file's empty scene, if given); SourceError if not."""
+        source = open_source(
+            self.spec,
+            SourceOptions(
+                fps=self.fps,
+                loop=self.loop,
+                simulator=SimulatorOptions(camera=self.camera, actor=self.actor, seconds=self.seconds, seed=self.seed),
+                plugin_options=self.plugin_options,
+                data_dir=self.data_dir,
+            ),
         )
+        if self.background is not None:
+            try:
+                source.background = load_background(self.background, source.intrinsics)
+            except SourceError:
+                source.close()
+                raise
+        return source
 
 
 def background_id(background) -> int:
@@ -112,7 +151,10 @@ class CaptureNode(bus.ServiceNode):
         self.source = source
         self.stream = int.from_bytes(os.urandom(4), "little") | 1
         self.seq = 0
-        self._frames = iter(source.frames())
+        self._reader = FrameReader(source)
+        self._waiting_since: float | None = None  # monotonic time capture began to wait for the source
+        self._stalled = False
+        self.exit_code = 0
         self._frame_pub = self.publisher(bus.frame_key(self.camera))
         self._background = None
         if source.background is not None:
@@ -138,7 +180,46 @@ class CaptureNode(bus.ServiceNode):
             return 1
         if self._background is not None:
             self._background_pub.put(self._background_payload)
-        return super().run()
+        self._reader.start()
+        super().run()
+        return self.exit_code
+
+    def problems(self) -> list[str]:
+        if self._stalled and self._waiting_since is not None:
+            return [f"no frame from the source for {time.monotonic() - self._waiting_since:.1f} s"]
+        return []
+
+    def _next_frame(self, timeout: float) -> SourceFrame | None:
+        """The source's next frame (None: none yet, or the source ended: then the node stops)."""
+        if self._waiting_since is None:
+            self._waiting_since = time.monotonic()
+        frame = self._reader.take(timeout)
+        if frame is not None:
+            if self._stalled:
+                log.warning(
+                    "capture[%s]: frames again after %.1f s", self.camera, time.monotonic() - self._waiting_since
+                )
+                self._stalled = False
+                self.publish_metrics_soon()
+            self._waiting_since = None
+            return frame
+        if self._reader.finished:
+            if self._reader.error is not None:
+                log.error("capture[%s]: the source failed: %s", self.camera, self._reader.error)
+                self.exit_code = 1
+            else:
+                log.info("capture[%s]: the source ended after %d frames", self.camera, self.seq)
+            self.stop()
+        elif not self._stalled and time.monotonic() - self._waiting_since > self.options.stall_timeout_s:
+            self._stalled = True
+            self.counters.add("stalls")
+            log.warning(
+                "capture[%s]: no frame from the source for %.1f s; unhealthy until frames come",
+                self.camera,
+                self.options.stall_timeout_s,
+            )
+            self.publish_metrics_soon()
+        return None
 
     def _wait_for_pipeline(self) -> bool:
         """Wait until every service of ``wait_for`` has a live instance for this camera."""
@@ -162,10 +243,8 @@ class CaptureNode(bus.ServiceNode):
         if self._awaiting is not None and not self._pose_returned(timeout):
             return
         if self._next is None:
-            self._next = next(self._frames, None)
+            self._next = self._next_frame(timeout)
             if self._next is None:
-                log.info("capture[%s]: the source ended after %d frames", self.camera, self.seq)
-                self.stop()
                 return
             if self._start is None:
                 self._start = time.monotonic()
@@ -219,12 +298,46 @@ class CaptureNode(bus.ServiceNode):
 
     def close(self) -> None:
         super().close()
+        self._reader.stop()
         self.source.close()
 
 
 def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     d = CaptureSettings()
+    src = parser.add_argument_group("the source")
+    src.add_argument(
+        "--source",
+        default=None,
+        metavar="SPEC",
+        help=f"where the frames come from: {SYNTAX} (docs/cameras.md; default: the simulator, --motion)",
+    )
+    src.add_argument(
+        "--background",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the empty scene from a background file (depthpose record --background) instead of the source's",
+    )
+    src.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=d.stall_timeout_s,
+        metavar="S",
+        help=f"unhealthy after S seconds without a frame from the source (default {d.stall_timeout_s:g})",
+    )
+    src.add_argument(
+        "--recording", type=Path, default=None, metavar="REC.npz", help="stream a recording file (as --source REC.npz)"
+    )
+    src.add_argument(
+        "--plugin",
+        default=None,
+        metavar="MODULE:FACTORY",
+        help="a plug-in camera: FACTORY(options) returns a source (as --source plugin:MODULE:FACTORY)",
+    )
+    src.add_argument(
+        "--plugin-option", nargs="+", default=[], metavar="KEY=VALUE", help="options passed to the plug-in factory"
+    )
     sim = parser.add_argument_group("simulator (the default source)")
     sim.add_argument(
         "--motion", default=d.motion, metavar="CLIP", help=f"CMU clip name or .amc/.bvh file (default {d.motion})"
@@ -238,25 +351,12 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     sim.add_argument("--actor", default=d.actor, help=f"the actor's mesh (default {d.actor})")
     sim.add_argument("--seconds", type=float, default=None, metavar="S", help="only the clip's first S seconds")
     sim.add_argument("--seed", type=int, default=d.seed, help="sensor noise seed (default 0)")
-    src = parser.add_argument_group("other sources")
-    src.add_argument(
-        "--recording", type=Path, default=None, metavar="REC.npz", help="stream a recording file instead of simulating"
-    )
-    src.add_argument(
-        "--plugin",
-        default=None,
-        metavar="MODULE:FACTORY",
-        help="a real camera: FACTORY(options) returns a FrameSource (see sources.py)",
-    )
-    src.add_argument(
-        "--plugin-option", nargs="+", default=[], metavar="KEY=VALUE", help="options passed to the plug-in factory"
-    )
     pace = parser.add_argument_group("pacing")
     pace.add_argument(
         "--fps",
         type=float,
         default=None,
-        help="frame rate (default: 30 for the simulator, a recording's own timestamps)",
+        help="frame rate (default: 30 for the simulator, a recording's own timestamps; a camera its own)",
     )
     pace.add_argument(
         "--pace",
@@ -269,7 +369,7 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         "--loop",
         action=argparse.BooleanOptionalAction,
         default=d.loop,
-        help="start again after the last frame (default on)",
+        help="a recording or the simulator: start again after the last frame (default on)",
     )
     pace.add_argument(
         "--pose-timeout",
@@ -296,14 +396,12 @@ def add_options(parser: argparse.ArgumentParser) -> None:
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> CaptureSettings:
-    options = {}
-    for item in ns.plugin_option:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"`--plugin-option` takes KEY=VALUE, got {item!r}")
-        options[key] = value
+    options = parse_plugin_options(ns.plugin_option)
     return CaptureSettings(
         node=bus.node_settings(ns),
+        source=ns.source,
+        background=ns.background,
+        stall_timeout_s=ns.stall_timeout,
         motion=ns.motion,
         camera=ns.camera,
         actor=ns.actor,

@@ -20,6 +20,8 @@ from depthpose.cli import CommandError, StopFlag, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
 from depthpose.services import SERVICES
 from depthpose.services.gateway.settings import GatewaySettings
+from depthpose.sources.base import SourceError
+from depthpose.sources.spec import SYNTAX, check_spec
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +138,22 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
         description="Start a zenoh router and the capture, features, lookup and fusion services, each "
         "as its own process, for one camera; print where to look; restart a service that "
         "dies (with back-off); stop everything on Ctrl-C or SIGTERM. Capture simulates "
-        "--motion through --camera (default) or streams --recording.",
+        "--motion through --camera (default), or streams --source SPEC: a recording, a RealSense or "
+        "Azure Kinect camera or recording, a plug-in (docs/cameras.md).",
+    )
+    parser.add_argument(
+        "--source",
+        metavar="SPEC",
+        help=f"where the frames come from: {SYNTAX} (docs/cameras.md; default: the simulator)",
+    )
+    parser.add_argument(
+        "--background",
+        type=Path,
+        metavar="FILE",
+        help="the empty scene from a background file (depthpose record --background)",
+    )
+    parser.add_argument(
+        "--plugin-option", nargs="+", default=[], metavar="KEY=VALUE", help="options of a plug-in source"
     )
     parser.add_argument(
         "--camera", default="sr4000", choices=sorted(CAMERA_PRESETS), help="simulated camera preset (default sr4000)"
@@ -147,12 +164,19 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="motion clip to simulate: CMU clip name or .amc/.bvh file (default 02_05)",
     )
-    parser.add_argument("--recording", type=Path, metavar="REC.npz", help="stream a recording instead")
+    parser.add_argument("--recording", type=Path, metavar="REC.npz", help="stream a recording (as --source REC.npz)")
     parser.add_argument(
         "--fps",
         type=positive_float,
         default=None,
-        help="frame rate (default 30 simulated; a recording's own timestamps)",
+        help="frame rate (default 30 simulated; a recording's own timestamps; a camera its own)",
+    )
+    parser.add_argument(
+        "--pace",
+        choices=("realtime", "max"),
+        default="realtime",
+        help="realtime (default): frames at their rate, a stage that cannot keep up drops stale ones; max: the "
+        "next frame when the previous one's pose is back (every frame tracked, as depthpose track does)",
     )
     parser.add_argument(
         "--camera-id",
@@ -217,6 +241,47 @@ def up_specs(
     return specs
 
 
+def capture_arguments(args: argparse.Namespace) -> tuple[list[str], str, str]:
+    """The capture service's arguments of ``up``'s flags, what it streams and at which rate (the banner).
+
+    Checks what fails at once (files, the SPEC and its SDK) rather than start a capture that fails.
+    """
+    if args.recording is not None and args.source is not None:
+        raise CommandError("give --source or --recording, not both")
+    if args.recording is not None and not args.recording.is_file():
+        raise CommandError(f"no recording at {args.recording}")
+    if args.background is not None and not args.background.is_file():
+        raise CommandError(f"no background file at {args.background}")
+    if args.source is not None:
+        try:
+            spec = check_spec(args.source)  # the capture service opens it; here only what fails at once
+        except SourceError as exc:
+            raise CommandError(str(exc)) from None
+        capture_args = ["--source", args.source]
+        source = f"source {spec}"
+        simulated = spec.kind == "sim"
+    elif args.recording is not None:
+        capture_args = ["--recording", str(args.recording)]
+        source = f"recording {args.recording}"
+        simulated = False
+    else:
+        capture_args = ["--motion", args.motion]
+        source = f"simulated {args.motion} through {args.camera}"
+        simulated = True
+    if simulated:
+        capture_args += ["--camera", args.camera]
+    if args.background is not None:
+        capture_args += ["--background", str(args.background)]
+    if args.plugin_option:
+        capture_args += ["--plugin-option", *args.plugin_option]
+    if args.fps is not None:
+        capture_args += ["--fps", str(args.fps)]
+    if getattr(args, "pace", "realtime") != "realtime":
+        capture_args += ["--pace", args.pace]
+    rate = f"{args.fps:g} fps" if args.fps else ("30 fps" if simulated else "its own frame rate")
+    return capture_args, source, rate
+
+
 def run_up(args: argparse.Namespace) -> int:
     from depthpose.services.supervisor import Supervisor
 
@@ -224,19 +289,9 @@ def run_up(args: argparse.Namespace) -> int:
         bus.check_camera_id(args.camera_id)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    if args.recording is not None and not args.recording.is_file():
-        raise CommandError(f"no recording at {args.recording}")
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
-    if args.recording is not None:
-        capture_args = ["--recording", str(args.recording)]
-        source = f"recording {args.recording}"
-    else:
-        capture_args = ["--motion", args.motion, "--camera", args.camera]
-        source = f"simulated {args.motion} through {args.camera}"
-    if args.fps is not None:
-        capture_args += ["--fps", str(args.fps)]
-    rate = f"{args.fps:g} fps" if args.fps else ("30 fps" if args.recording is None else "its own frame rate")
+    capture_args, source, rate = capture_arguments(args)
     if not 1 <= args.http_port <= 65535:
         raise CommandError(f"--http-port must be 1-65535, got {args.http_port}")
     specs = up_specs(
