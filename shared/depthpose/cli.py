@@ -45,6 +45,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("depthpose.commands.bench", ("bench",), "tracker", "benchmarks"),
     Command("depthpose.commands.db", ("db",), "tracker", "build or inspect a pose database"),
     Command("depthpose.commands.track", ("track",), "tracker", "track a recording"),
+    Command("depthpose.commands.record", ("record",), "tracker", "record a camera or the empty scene"),
     Command(
         "depthpose.services.commands.up",
         ("up", "service", "router"),

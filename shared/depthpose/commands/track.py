@@ -1,8 +1,9 @@
-"""``depthpose track``: run the tracker over a recording and write per-frame results."""
+"""``depthpose track``: run the tracker over a recording (or any source) and write per-frame results."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -10,9 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from depthpose.body import load_body_model
-from depthpose.cli import CommandError, add_data_option
+from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.recording import Recording, RecordingError
 from depthpose.skeleton import JOINT_NAMES
+from depthpose.sources.base import SourceError
+from depthpose.sources.collect import collect_recording, load_background
+from depthpose.sources.spec import SYNTAX, SourceOptions, open_source, parse_plugin_options, parse_spec
 from depthpose.tracker.database import DatabaseFormatError, PoseDatabase
 from depthpose.tracker.database_build import load_or_build_default_database
 from depthpose.tracker.evaluate import track_recording
@@ -25,13 +29,24 @@ RESULT_FORMAT = 1
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "track",
-        help="track the body in a recording",
+        help="track the body in a recording or a source",
         description="Run the hybrid tracker (or one of its halves) over every frame of a recording "
         "and write per frame the 20 joints (camera frame, metres), their tracking states, "
         "the winning hypothesis, the stage timings and the geodesic extrema. With ground "
-        "truth in the recording, the joint errors too, and a summary line.",
+        "truth in the recording, the joint errors too, and a summary line. SPEC is a recording "
+        f"REC.npz or any source ({SYNTAX}; docs/cameras.md), read to its end or for --seconds.",
     )
-    parser.add_argument("recording", type=Path, metavar="REC.npz")
+    parser.add_argument("recording", metavar="SPEC", help="a recording REC.npz, or a source SPEC")
+    parser.add_argument(
+        "--background",
+        type=Path,
+        metavar="FILE",
+        help="the empty scene from a background file (depthpose record --background) instead of the recording's",
+    )
+    parser.add_argument("--seconds", type=positive_float, metavar="S", help="a source: track only its first S seconds")
+    parser.add_argument(
+        "--plugin-option", nargs="+", default=[], metavar="KEY=VALUE", help="options of a plug-in source"
+    )
     parser.add_argument(
         "--mode",
         default="hybrid",
@@ -67,13 +82,40 @@ def load_database(path: Path | None, data_dir, body) -> PoseDatabase:
         raise CommandError(str(exc)) from None
 
 
+def read_source(
+    spec: str, *, seconds: float | None, background: Path | None, data_dir, plugin_options: list[str] | None = None
+) -> Recording:
+    """The frames of a SPEC as a recording (a ``.npz`` as it is), with the background file's
+    empty scene if given; every failure a :class:`CommandError` of one line."""
+    try:
+        parsed = parse_spec(spec)
+        if parsed.kind == "recording" and seconds is None:
+            assert parsed.target is not None
+            recording = Recording.load(parsed.target)
+        else:
+            options = SourceOptions(data_dir=data_dir, plugin_options=parse_plugin_options(plugin_options or []))
+            source = open_source(parsed, options)
+            try:
+                recording = collect_recording(source, seconds=seconds, meta={"source": spec})
+            finally:
+                source.close()
+        if background is not None:
+            recording = dataclasses.replace(recording, background=load_background(background, recording.intrinsics))
+    except (FileNotFoundError, RecordingError, SourceError) as exc:
+        raise CommandError(str(exc)) from None
+    return recording
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    try:
-        recording = Recording.load(args.recording)
-    except (FileNotFoundError, RecordingError) as exc:
-        raise CommandError(str(exc)) from None
+    recording = read_source(
+        args.recording,
+        seconds=args.seconds,
+        background=args.background,
+        data_dir=args.data,
+        plugin_options=args.plugin_option,
+    )
     downsample = args.downsample or (2 if recording.intrinsics.width > 320 else 1)
     if downsample < 1:
         raise CommandError(f"--downsample must be >= 1, got {downsample}")
