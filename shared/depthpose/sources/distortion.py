@@ -1,7 +1,7 @@
 """Lens distortion of depth cameras: a distorted depth image resampled to a pinhole one.
 
 The tracker assumes a pinhole camera (:class:`depthpose.camera.Intrinsics`).  A camera whose
-lens distorts (the Azure Kinect's depth camera: about 9 % at the image's edge) gives images
+lens distorts (the Azure Kinect's depth camera: 10 % 300 pixels from the centre) gives images
 whose pixel ``(u, v)`` does not look along the pinhole ray of ``(u, v)``.
 :class:`Undistorter` resamples each image onto the pinhole grid of the same ``fx, fy, cx,
 cy``: every output pixel takes the depth of the input pixel its ray falls into (nearest
