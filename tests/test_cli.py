@@ -109,6 +109,20 @@ def test_bad_camera_name_is_a_clear_error():
         assert all(name in run.stderr for name in CAMERA_PRESETS), (argv, run.stderr)
 
 
+def test_a_command_error_is_one_line_under_python_m_too(tmp_path):
+    """``python -m depthpose.cli`` (how the supervisor starts the services) turns a CommandError
+    into one line, as the installed script does: no traceback."""
+    run = subprocess.run(
+        [sys.executable, "-m", "depthpose.cli", "track", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    assert run.returncode == 1
+    assert run.stderr == f"depthpose: error: {tmp_path / 'missing.npz'}: no such file\n"
+
+
 def test_installed_entry_point_runs():
     script = Path(sys.executable).with_name("depthpose")
     assert script.exists(), "the console script is missing: pip install -e '.[test,lint]'"

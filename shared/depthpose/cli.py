@@ -208,4 +208,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m depthpose.cli` (how the supervisor starts every service) runs this file as
+    # __main__, a second module beside depthpose.cli: its CommandError is not the one the
+    # commands raise, and an error would end in a traceback. Run the canonical module's main.
+    from depthpose.cli import main as _main
+
+    sys.exit(_main())
