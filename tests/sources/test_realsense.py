@@ -96,8 +96,8 @@ def test_without_the_sdk_the_source_names_the_extra_in_one_line(monkeypatch, cap
 
 
 def test_a_wrong_serial_and_an_unreadable_file_fail_in_one_line(tmp_path, capsys):
-    # No camera on this machine: a serial is always wrong here, and the message says what is connected.
-    with pytest.raises(SourceError, match="no camera with serial 0123456789; connected: none"):
+    # A serial no camera has; the message says which are connected ("none" in CI).
+    with pytest.raises(SourceError, match="no camera with serial 0123456789; connected: "):
         open_source("realsense:0123456789")
     garbage = tmp_path / "garbage.db3"
     garbage.write_bytes(b"not a recording" * 100)

@@ -55,6 +55,14 @@ def test_check_spec_finds_a_missing_file_without_opening_anything(tmp_path):
     with pytest.raises(SourceError, match="no such file"):
         check_spec(f"realsense:{tmp_path / 'missing.db3'}")
     assert check_spec("sim:02_05").kind == "sim"
+    # Live cameras: connected? (none in CI)
+    from depthpose.sources.realsense import connected_serials, import_pyrealsense2
+
+    if not connected_serials(import_pyrealsense2()):
+        with pytest.raises(SourceError, match="no RealSense camera connected"):
+            check_spec("realsense")
+    with pytest.raises(SourceError, match="Azure Kinect SDK and pyk4a"):
+        check_spec("k4a")
 
 
 def test_plugin_options_are_key_value_pairs():

@@ -115,6 +115,18 @@ def import_av(spec: str = "k4a") -> ModuleType:
     return av
 
 
+def import_pyk4a() -> ModuleType:
+    """The pyk4a module (live devices), or a :class:`SourceError` that says what is missing."""
+    try:
+        import pyk4a
+    except Exception as exc:  # ImportError, or pyk4a-bundle's numpy 1 extension under numpy 2
+        raise SourceError(
+            "`k4a` (a live Azure Kinect) needs Microsoft's Azure Kinect SDK and pyk4a (pip install pyk4a), "
+            f"which do not import here ({type(exc).__name__}: {exc}); record with k4arecorder and use k4a:FILE.mkv"
+        ) from None
+    return pyk4a
+
+
 class K4aRecordingSource:
     """The depth frames of an Azure Kinect recording (``k4a:FILE.mkv``), undistorted.
 
@@ -223,13 +235,7 @@ class K4aDeviceSource:
     """
 
     def __init__(self, *, depth_mode: str = "NFOV_UNBINNED", fps: int = 30, device_id: int = 0) -> None:
-        try:
-            import pyk4a
-        except Exception as exc:  # ImportError, or pyk4a-bundle's numpy 1 extension under numpy 2
-            raise SourceError(
-                "`k4a` (a live Azure Kinect) needs Microsoft's Azure Kinect SDK and pyk4a (pip install pyk4a), "
-                f"which do not import here ({type(exc).__name__}: {exc}); record with k4arecorder and use k4a:FILE.mkv"
-            ) from None
+        pyk4a = import_pyk4a()
         if depth_mode not in DEPTH_MODES:
             raise SourceError(f"`k4a`: depth mode must be one of {', '.join(DEPTH_MODES)}, got {depth_mode!r}")
         rates = {5: pyk4a.FPS.FPS_5, 15: pyk4a.FPS.FPS_15, 30: pyk4a.FPS.FPS_30}

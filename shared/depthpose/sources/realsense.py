@@ -55,6 +55,18 @@ def connected_serials(rs: ModuleType) -> list[str]:
     return [d.get_info(rs.camera_info.serial_number) for d in rs.context().query_devices()]
 
 
+def check_connected(rs: ModuleType, spec: str, serial: str | None) -> str:
+    """The serial of the camera to open (``serial``, or the first connected); :class:`SourceError` if none is."""
+    serials = connected_serials(rs)
+    if serial is not None and serial not in serials:
+        raise SourceError(f"{spec}: no camera with serial {serial}; connected: {', '.join(serials) or 'none'}")
+    if not serials:
+        raise SourceError(
+            f"{spec}: no RealSense camera connected (plugged in, on a USB 3 port, readable by this user?)"
+        )
+    return serial or serials[0]
+
+
 class RealSenseSource:
     """A RealSense camera or recording as a source (see the module docstring).
 
@@ -95,16 +107,7 @@ class RealSenseSource:
                 raise SourceError(f"{self.spec}: no such file")
             self._config.enable_device_from_file(str(self.path), repeat_playback=False)
         else:
-            serials = connected_serials(rs)
-            if serial is not None and serial not in serials:
-                raise SourceError(
-                    f"{self.spec}: no camera with serial {serial}; connected: {', '.join(serials) or 'none'}"
-                )
-            if not serials:
-                raise SourceError(
-                    f"{self.spec}: no RealSense camera connected (plugged in, on a USB 3 port, readable by this user?)"
-                )
-            self._config.enable_device(serial or serials[0])
+            self._config.enable_device(check_connected(rs, self.spec, serial))
         self._config.enable_stream(rs.stream.depth)
         self._pipeline = rs.pipeline()
         self._running = False

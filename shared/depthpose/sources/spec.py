@@ -79,18 +79,25 @@ def parse_spec(spec: str) -> SourceSpec:
 
 
 def check_spec(spec: str) -> SourceSpec:
-    """Parse ``spec`` and check what can be checked without opening it: a file exists, the SDK imports."""
+    """Parse ``spec`` and check what can be checked without opening it: a file exists, the SDK
+    imports, a live camera is connected (``depthpose up`` before it starts anything)."""
     parsed = parse_spec(spec)
     if parsed.is_file and not Path(parsed.target or "").is_file():
         raise SourceError(f"source {spec!r}: no such file {parsed.target}")
     if parsed.kind == "realsense":
-        from depthpose.sources.realsense import import_pyrealsense2
+        from depthpose.sources.realsense import check_connected, import_pyrealsense2
 
-        import_pyrealsense2(str(parsed))
+        rs = import_pyrealsense2(str(parsed))
+        if not parsed.is_file:
+            check_connected(rs, str(parsed), parsed.target)
     elif parsed.kind == "k4a" and parsed.target is not None:
         from depthpose.sources.k4a import import_av
 
         import_av(str(parsed))
+    elif parsed.kind == "k4a":
+        from depthpose.sources.k4a import import_pyk4a
+
+        import_pyk4a()
     return parsed
 
 
