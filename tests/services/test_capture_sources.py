@@ -89,3 +89,16 @@ def test_a_plugin_factory_makes_the_source(tmp_path, monkeypatch):
     ]:
         with pytest.raises(SourceError, match=words):
             plugin_source(spec, {})
+
+
+def test_a_plugin_written_for_the_first_release_still_runs(tmp_path, monkeypatch):
+    # The first release's documented example imported SourceFrame from capture's own module.
+    old = PLUGIN.replace(
+        "from depthpose.sources.base import SourceFrame", "from depthpose.services.capture.sources import SourceFrame"
+    )
+    assert old != PLUGIN
+    (tmp_path / "old_depth_camera.py").write_text(old)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    source = plugin_source("old_depth_camera:make", {"frames": "3"})
+    assert isinstance(source, FrameSource)
+    assert [f.t_capture_ns for f in source.frames()] == [1000, 1001, 1002]
