@@ -143,30 +143,28 @@ def test_on_person_tells_a_joint_on_the_surface_hidden_behind_a_nearer_part_and_
     assert (real.on_person(np.full((N_JOINTS, 3), np.nan), depth, intrinsics) == real.OFF_PERSON).all()
 
 
-def test_a_still_frame_fused_twice_puts_head_and_hand_on_the_person(data_dir):
-    """Skeltrack frames 4 and 6, each tracked from scratch: with one pass (the paper's) the
-    database pose's fit leaves the head (frame 4) or a hand (frame 6) beside the person; the
-    second pass, the local fit from the first result and the vote, puts them on it."""
-    from dataclasses import replace
-
+def test_still_frames_tracked_from_scratch_have_head_and_hands_on_the_person(data_dir):
+    """Skeltrack frames 4 and 6, each tracked from scratch: with the paper's single pass the
+    database pose's fit once left the head (frame 4) or a hand (frame 6) beside the person, and
+    the second pass (the local fit from the first result, and the vote) put them on it. Since
+    the local fit lost its in-front push and the arm choice's free-space test its 2 px of slack
+    (2026-12-18, night), one pass puts them there as well (10 of 12 frames with head, shoulders,
+    elbows and hands on the person for 1, 2 and 3 passes alike); the default must keep them."""
     from depthpose.body import load_body_model
     from depthpose.datasets.skeltrack import read_skeltrack
     from depthpose.tracker.database_build import load_or_build_default_database
-    from depthpose.tracker.tracker import Tracker, TrackerParams
+    from depthpose.tracker.tracker import Tracker
 
     recording = read_skeltrack(data_dir / "skeltrack-kinect")
     body = load_body_model(data_dir)
     database = load_or_build_default_database(body, data_dir=data_dir)
+    params = real.skeltrack_params(recording)
+    tracker = Tracker(body, database, params=params)
     off = {}
-    for passes in (1, TrackerParams().initial_passes):
-        params = replace(real.skeltrack_params(recording), initial_passes=passes)
-        tracker = Tracker(body, database, params=params)
-        for k, joint in ((4, "Head"), (6, "HandLeft")):
-            tracker.reset()
-            estimate = tracker.track(recording.depth[k], recording.intrinsics)
-            prepared = real.prepare_frame(recording.depth[k], recording.intrinsics, params=params.prep)
-            verdict = real.on_person(estimate.joints, prepared.depth_m, prepared.intrinsics)
-            off[passes, k] = [n for n in real.SKELTRACK_JOINTS if verdict[JOINT_INDEX[n]] == real.OFF_PERSON]
-            if passes == 1:
-                assert joint in off[passes, k], off
-    assert off[2, 4] == [] and off[2, 6] == [], off
+    for k in (4, 6):
+        tracker.reset()
+        estimate = tracker.track(recording.depth[k], recording.intrinsics)
+        prepared = real.prepare_frame(recording.depth[k], recording.intrinsics, params=params.prep)
+        verdict = real.on_person(estimate.joints, prepared.depth_m, prepared.intrinsics)
+        off[k] = [n for n in real.SKELTRACK_JOINTS if verdict[JOINT_INDEX[n]] == real.OFF_PERSON]
+    assert off == {4: [], 6: []}, off
