@@ -134,3 +134,23 @@ def test_the_documented_plugin_example_runs(walk, tmp_path):
     np.testing.assert_array_equal(Recording.load(out).depth, recording.depth[:6])
     with pytest.raises(SourceError, match="needs --plugin-option recording=REC.npz"):
         plugin_source(EXAMPLE.removeprefix("plugin:"), {})
+
+
+def test_the_background_names_the_floor_and_the_cameras_tilt(data_dir, tmp_path, capsys):
+    import re
+
+    from depthpose.camera import camera_preset
+    from depthpose.sim.scene import Scene
+    from depthpose.sim.sensor import sensor_preset
+
+    intrinsics = camera_preset("kinect-half")
+    shelf = Scene(floor_y=-1.6, pitch_deg=20).background_depth(intrinsics)
+    frames = np.stack([sensor_preset("kinect-half").apply(shelf, np.random.default_rng(k)) for k in range(3)])
+    empty = tmp_path / "empty.npz"
+    Recording(depth=frames, timestamps=np.arange(3) / 30.0, intrinsics=intrinsics).save(empty)
+    assert main(["record", "--source", str(empty), "--background", "--out", str(tmp_path / "bg.npz")]) == 0
+    (line,) = [row for row in capsys.readouterr().out.splitlines() if row.startswith("the floor:")]
+    height, pitch = (
+        float(x) for x in re.search(r"camera ([0-9.]+) m above it, looking down ([0-9.-]+)", line).groups()
+    )
+    assert abs(height - 1.6) < 0.05 and abs(pitch - 20) < 2.0, line

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from depthpose.camera import Intrinsics
 from depthpose.cli import CommandError, StopFlag, add_data_option, positive_float, positive_int
 from depthpose.recording import RecordingError
 from depthpose.sources.base import SourceError
@@ -137,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"wrote the empty scene ({len(recording)} frames, {valid:.0%} of pixels with a reading) to {args.out}"
             )
+            print(_describe_floor(empty, recording.intrinsics))
         else:
             recording.save(args.out)
             size = f"{recording.intrinsics.width}x{recording.intrinsics.height}"
@@ -144,3 +146,18 @@ def run(args: argparse.Namespace) -> int:
     except (RecordingError, OSError) as exc:
         raise CommandError(str(exc)) from None
     return 0
+
+
+def _describe_floor(empty: np.ndarray, intrinsics: Intrinsics) -> str:
+    """One line on the floor of the empty scene (:func:`depthpose.tracker.floor.estimate_floor`):
+    how high the camera is and how far it looks down, or that no floor is in view."""
+    from depthpose.tracker.floor import estimate_floor
+
+    try:
+        floor = estimate_floor(empty, intrinsics)
+    except ValueError as exc:
+        return f"the floor: {exc}"
+    return (
+        f"the floor: the camera {floor.height_m:.2f} m above it, looking down {floor.pitch_deg:.1f} degrees, "
+        f"rolled {floor.roll_deg:.1f}"
+    )

@@ -10,6 +10,7 @@ from depthpose.camera import CAMERA_PRESETS, camera_preset
 from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
 from depthpose.motion.clip import MotionFormatError
 from depthpose.motion.files import load_motion
+from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import SensorModel, sensor_preset
 from depthpose.sim.simulate import Placement, simulate_clip
 
@@ -77,6 +78,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=NOISE_LEVELS,
         help="sensor effects: the preset's, three times as strong, or none",
     )
+    parser.add_argument(
+        "--pitch",
+        type=float,
+        default=0.0,
+        metavar="DEGREES",
+        help="how far the camera looks down (default 0: level; a camera on a shelf or a TV 10-30)",
+    )
+    parser.add_argument(
+        "--camera-height",
+        type=positive_float,
+        default=-Scene().floor_y,
+        metavar="M",
+        help=f"the camera's height above the floor (default {-Scene().floor_y:g})",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
     parser.add_argument("--out", required=True, type=Path, metavar="REC.npz", help="recording to write")
     add_data_option(parser)
@@ -101,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             duration = args.frames / args.fps if args.frames else motion.duration - args.start
             motion = motion.slice_time(args.start, duration)
         placement = Placement(distance_m=args.distance, turn_deg=args.turn)
+        scene = Scene(floor_y=-args.camera_height, pitch_deg=args.pitch)
     except (FileNotFoundError, MotionFormatError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     with tqdm(total=motion.n_frames, desc="simulate", unit="frame", disable=None) as bar:
@@ -109,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
             actor,
             camera,
             sensor,
+            scene=scene,
             placement=placement,
             seed=args.seed,
             meta={"camera": args.camera, "noise": args.noise},

@@ -1,9 +1,10 @@
 """The static scene around the actor, and simple closed meshes for tests and benchmarks.
 
 The paper subtracts a static, pre-recorded background (Baak et al. 2011, Sect. 2); the
-simulator's background is a room corner seen by a level camera: a floor plane below the
-camera and a back wall facing it, rendered analytically per pixel (ray-plane).  The
-actor is composed with it by taking the nearer surface per pixel (:meth:`Scene.compose`).
+simulator's background is a room corner: a floor plane below the camera and a back wall
+facing it, rendered analytically per pixel (ray-plane), seen by a level camera or one looking
+down (``pitch_deg``, a camera on a shelf or a TV).  The actor is composed with it by taking the
+nearer surface per pixel (:meth:`Scene.compose`).
 
 Field of view and placement: with the camera 1.0 m above the floor, a 1.8 m actor is
 entirely in view of the SR4000 (vertical half-angle 18 degrees) from about 3.0 m
@@ -19,39 +20,56 @@ from dataclasses import dataclass
 import numpy as np
 
 from depthpose.camera import Intrinsics
+from depthpose.geometry import rotation_about
 
 
 @dataclass(frozen=True, slots=True)
 class Scene:
-    """Floor and back wall in the camera frame (camera level: no tilt, no roll).
+    """Floor and back wall in the level frame: the camera's frame turned up by its pitch (no roll).
+
+    The level frame has its origin at the camera, Y up (against gravity) and Z forward along
+    the floor; the camera frame is the level frame turned about X by the pitch
+    (:attr:`level_to_camera`).  With no pitch the two are the same.
 
     Attributes
     ----------
     floor_y : float
-        Camera-frame Y of the floor plane, metres (negative: the camera is
-        ``-floor_y`` above the floor).  Default: the camera at 1.0 m, about the hip
-        height of an adult, so that the whole body fits the vertical field of view.
+        Level-frame Y of the floor plane, metres (negative: the camera is ``-floor_y``
+        above the floor).  Default: the camera at 1.0 m, about the hip height of an adult,
+        so that the whole body fits the vertical field of view.
     wall_z : float
-        Camera-frame Z of the back wall (a plane facing the camera), metres; ``inf``
+        Level-frame Z of the back wall (a vertical plane facing the camera), metres; ``inf``
         for no wall.  Default 4.5 m: a living-room depth, inside the SR4000's 5 m
         non-ambiguity range and the Kinect's useful range.
+    pitch_deg : float
+        How far the camera looks down, degrees (0: level; a camera on a shelf 10-30).
     """
 
     floor_y: float = -1.0
     wall_z: float = 4.5
+    pitch_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.floor_y) and self.floor_y < 0):
             raise ValueError(f"`floor_y` must be negative (floor below the camera), got {self.floor_y!r}")
         if not self.wall_z > 0:
             raise ValueError(f"`wall_z` must be positive or inf, got {self.wall_z!r}")
+        if not (math.isfinite(self.pitch_deg) and -60.0 <= self.pitch_deg <= 60.0):
+            raise ValueError(f"`pitch_deg` must be within [-60, 60] degrees, got {self.pitch_deg!r}")
+
+    @property
+    def level_to_camera(self) -> np.ndarray:
+        """(3, 3) the rotation taking level-frame points into the camera frame (about X by
+        ``-pitch_deg``: a point ahead on the level axis appears above the image centre)."""
+        return rotation_about("x", -math.radians(self.pitch_deg))
 
     def background_depth(self, intrinsics: Intrinsics) -> np.ndarray:
         """(H, W) float32 depth of the empty scene, metres (read-only, cached per camera).
 
-        Each pixel's ray ``Z * ((cx - u) / fx, (cy - v) / fy, 1)`` meets the floor at
-        ``Z = floor_y * fy / (cy - v)`` when it points downwards (``v > cy``), and the
-        wall at ``Z = wall_z``; the nearer hit is the depth, ``inf`` if neither.
+        Each pixel's ray ``Z * ((cx - u) / fx, (cy - v) / fy, 1)``, turned into the level
+        frame, meets the floor (``Y = floor_y``) where it points downwards and the wall
+        (``Z = wall_z``) where it points forwards; the nearer hit is the depth (the ray's
+        camera Z is 1 per unit length), ``inf`` if neither.
         """
         return _background_depth(self, intrinsics)
 
@@ -83,12 +101,16 @@ class Scene:
 
 @functools.lru_cache(maxsize=16)
 def _background_depth(scene: Scene, intrinsics: Intrinsics) -> np.ndarray:
+    u = np.arange(intrinsics.width, dtype=np.float64)[None, :]
     v = np.arange(intrinsics.height, dtype=np.float64)[:, None]
-    ray_y = (intrinsics.cy - v) / intrinsics.fy  # ray Y per unit Z, per row
-    with np.errstate(divide="ignore"):
-        floor = np.where(ray_y < 0, scene.floor_y / ray_y, np.inf)
-    depth = np.minimum(floor, scene.wall_z)
-    depth = np.broadcast_to(depth, intrinsics.shape).astype(np.float32)
+    rays = np.stack(
+        np.broadcast_arrays((intrinsics.cx - u) / intrinsics.fx, (intrinsics.cy - v) / intrinsics.fy, 1.0), -1
+    )
+    level = rays @ scene.level_to_camera  # R^T r per pixel: the rays in the level frame
+    with np.errstate(divide="ignore", invalid="ignore"):
+        floor = np.where(level[..., 1] < 0, scene.floor_y / level[..., 1], np.inf)
+        wall = np.where(level[..., 2] > 0, scene.wall_z / level[..., 2], np.inf)
+    depth = np.minimum(floor, wall).astype(np.float32)
     depth.setflags(write=False)
     return depth
 

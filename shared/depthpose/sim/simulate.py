@@ -48,7 +48,8 @@ class Placement:
 
 
 def place_motion(motion: Motion, actor: BodyModel, scene: Scene, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
-    """The clip's poses moved into the camera frame (root positions, rotations)."""
+    """The clip's poses moved into the camera frame (root positions, rotations): turned to face
+    the camera, placed on the floor of the level frame, then into the camera's (its pitch)."""
     joints = motion.joint_positions(actor.rest_joints)
     facing = facing_direction(joints)  # (T, 3) horizontal unit vectors
     mean = facing[:, [0, 2]].sum(axis=0)
@@ -64,6 +65,10 @@ def place_motion(motion: Motion, actor: BodyModel, scene: Scene, placement: Plac
     # Vertical: the clip's lowest vertex sits on the floor.
     lowest = min(float(actor.skin(r, rot)[:, 1].min()) for r, rot in zip(root[::5], rotations[::5]))
     root[:, 1] += scene.floor_y + SOLE_CLEARANCE_M - lowest
+    # Into the camera frame of a camera that looks down (none: the same frame).
+    turn = scene.level_to_camera
+    root = root @ turn.T
+    rotations[:, 0] = turn @ rotations[:, 0]
     return root, rotations
 
 
