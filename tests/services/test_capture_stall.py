@@ -94,22 +94,35 @@ class MetricsLog:
         self._subscriber.undeclare()
 
 
-def test_a_stalled_camera_makes_capture_unhealthy_and_healthy_again(system):
+def health_check(endpoint: str, capsys) -> tuple[int, str]:
+    """``depthpose health capture`` against the test's router: its exit code and what it printed."""
+    from depthpose.cli import main
+
+    capsys.readouterr()
+    code = main(["health", "capture", "--camera-id", CAMERA, "--connect", endpoint])
+    return code, capsys.readouterr().out
+
+
+def test_a_stalled_camera_makes_capture_unhealthy_and_healthy_again(system, capsys):
     processes, network, gateway = system
     metrics = MetricsLog(network.session)
     try:
         capture = network.service(
-            "capture", CAMERA, "--plugin", "stalling_camera:make", "--plugin-option", "before=40", "stall_s=3"
+            "capture", CAMERA, "--plugin", "stalling_camera:make", "--plugin-option", "before=40", "stall_s=5"
         )
         ok = wait_until(lambda: (r := gateway.get("/health")).status_code == 200 and r, START_TIMEOUT_S, "health 200")
         assert ok.json()["cameras"][0]["unhealthy"] == {}
-        # 2 s of frames, then 3 s without: unhealthy from 2 s into the stall until the next frame.
+        # 2 s of frames, then 5 s without: unhealthy from 2 s into the stall until the next frame.
         bad = wait_until(lambda: (r := gateway.get("/health")).status_code == 503 and r, 15.0, "health 503")
+        # The container health check says so too (docker-compose's healthcheck runs it).
+        code, said_by_check = health_check(network.endpoint, capsys)
+        assert code == 1 and "unhealthy: no frame from the source for " in said_by_check, said_by_check
         (problem,) = bad.json()["problems"]
         assert problem.startswith(f"camera {CAMERA}: capture: no frame from the source for ")
         (said,) = bad.json()["cameras"][0]["unhealthy"].values()
         assert said[0].startswith("no frame from the source for ")
         wait_until(lambda: gateway.get("/health").status_code == 200, 15.0, "health 200 again")
+        assert health_check(network.endpoint, capsys)[0] == 0
         assert capture.poll() is None  # capture kept running through the stall
         before = network.metrics("capture", CAMERA).counters["published"]
         wait_until(lambda: network.metrics("capture", CAMERA).counters["published"] > before + 5, 10.0, "frames again")

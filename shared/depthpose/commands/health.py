@@ -2,8 +2,10 @@
 
 A container health check (``docker-compose.yml``) and a quick look on a bare host: connects to
 the router as a client, asks for the liveliness tokens of each named service for the camera
-(``depthpose/@alive/<service>/<camera>.<host>.<pid>``, declared while a service runs) and
-exits 0 when every service has one, 1 otherwise, naming what is missing.  ``--this-host``
+(``depthpose/@alive/<service>/<camera>.<host>.<pid>``, declared while a service runs) and the
+live instances' metrics, and exits 0 when every service has one and none of them reports a
+problem (capture: a camera that has sent no frame for 2 s), 1 otherwise, naming what is
+missing or wrong.  ``--this-host``
 counts only instances on the host (container) it runs on, so a container checks its own
 service rather than a twin elsewhere.  The zenoh options come from the flags, the
 environment and ``--config`` as for ``depthpose service`` (the same ``DEPTHPOSE_ZENOH_*``
@@ -133,8 +135,28 @@ def run_health(args: argparse.Namespace) -> int:
         return 1
     with session:
         found = live_services(session, args.services, camera, this_host=ns.this_host, timeout=ns.timeout)
+        problems = reported_problems(session, found, camera, timeout=ns.timeout)
     where = f" on {socket.gethostname()}" if ns.this_host else ""
     missing = [service for service, instances in found.items() if not instances]
     for service, instances in found.items():
         print(f"{service}[{camera}]{where}: {', '.join(instances) or 'none live'}", flush=True)
-    return 1 if missing else 0
+        for instance in instances:
+            if problems.get(instance):
+                print(f"{service}[{camera}]{where}: {instance} unhealthy: {'; '.join(problems[instance])}", flush=True)
+    return 1 if missing or any(problems.values()) else 0
+
+
+def reported_problems(
+    session: zenoh.Session, found: dict[str, list[str]], camera: str, *, timeout: float
+) -> dict[str, list[str]]:
+    """Per live instance of ``found`` (service -> instances), the problems its metrics report
+    (:attr:`depthpose.messages.MetricsMessage.problems`; an instance that does not answer in
+    time reports none: liveliness says it is there)."""
+    problems: dict[str, list[str]] = {}
+    for service, instances in found.items():
+        if not instances:
+            continue
+        for metrics in bus.query_metrics(session, camera, service, timeout=timeout):
+            if metrics.instance in instances:
+                problems[metrics.instance] = list(metrics.problems)
+    return problems
