@@ -214,6 +214,30 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
     )
 
 
+def test_frames_naming_a_background_nobody_serves_are_dropped_without_asking_each_time(network):
+    # features asks capture for a background it does not hold; when none is served, the frames
+    # that name it are dropped at once for BACKGROUND_RETRY_S, not each after a query.
+    frame = FrameMessage(
+        camera="a",
+        stream=7,
+        seq=0,
+        t_capture_ns=1,
+        intrinsics=SR4000,
+        depth=np.zeros(SR4000.shape, np.uint16),
+        background_id=77,
+    )
+    counters = _counts(network, "features", "a")[0]
+    dropped, queries = counters.get("frame_no_background", 0), counters.get("background_queries", 0)
+    for k in range(4):
+        network.session.put("depthpose/a/frame", encode(dataclasses.replace(frame, seq=k)))
+        wait_until(
+            lambda k=k: _counts(network, "features", "a")[0].get("frame_no_background", 0) == dropped + k + 1,
+            10.0,
+            "features to drop a frame whose background nobody serves",
+        )
+    assert _counts(network, "features", "a")[0].get("background_queries", 0) == queries + 1
+
+
 def test_without_the_lookup_poses_flow_local_only_and_return_with_it(network, clips):
     with PoseCollector(network.session, "a") as poses:
         network.service(

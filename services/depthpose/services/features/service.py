@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 NAME = "features"
 #: How long to wait for the answer when asking capture for a background model (seconds).
 BACKGROUND_QUERY_TIMEOUT_S = 2.0
+#: A background that capture did not serve when asked is not asked for again for this long
+#: (seconds): the frames that name it meanwhile are dropped at once, not each after a query.
+BACKGROUND_RETRY_S = 5.0
 
 
 def default_downsample(width: int) -> int:
@@ -60,6 +63,8 @@ class FeaturesNode(bus.ServiceNode):
         self._features_pub = self.publisher(bus.features_key(self.camera))
         self._extractors: dict[int, FeatureExtractor] = {}
         self._background: BackgroundMessage | None = None
+        #: background id -> when (monotonic s) capture last did not serve it (the negative cache)
+        self._unserved: dict[int, float] = {}
         self._stream: int | None = None
 
     def _extractor(self, width: int) -> FeatureExtractor:
@@ -104,15 +109,27 @@ class FeaturesNode(bus.ServiceNode):
             message = self.decode(payload, BackgroundMessage, "background")
             if message is not None:
                 self._background = message
-        if self._background is None or self._background.background_id != frame.background_id:
-            self._background = self._query_background(frame.background_id) or self._background
-        if self._background is None or self._background.background_id != frame.background_id:
-            log.warning(
-                "features[%s]: frame %d needs background %d, which capture does not serve; dropped",
-                self.camera,
-                frame.seq,
-                frame.background_id,
-            )
+        wanted = frame.background_id
+        if self._background is None or self._background.background_id != wanted:
+            now = time.monotonic()
+            asked = self._unserved.get(wanted)
+            if asked is None or now - asked >= BACKGROUND_RETRY_S:
+                found = self._query_background(wanted)
+                if found is not None:
+                    self._background = found
+                    self._unserved.pop(wanted, None)
+                else:
+                    self._unserved = {k: t for k, t in self._unserved.items() if now - t < BACKGROUND_RETRY_S}
+                    self._unserved[wanted] = now
+                    log.warning(
+                        "features[%s]: frame %d needs background %d, which capture does not serve; its frames "
+                        "are dropped (asked again in %g s)",
+                        self.camera,
+                        frame.seq,
+                        wanted,
+                        BACKGROUND_RETRY_S,
+                    )
+        if self._background is None or self._background.background_id != wanted:
             self.counters.add("frame_no_background")
             return False, None
         if self._background.depth.shape != frame.depth.shape:
@@ -128,6 +145,7 @@ class FeaturesNode(bus.ServiceNode):
         return True, self._background.depth
 
     def _query_background(self, wanted: int) -> BackgroundMessage | None:
+        self.counters.add("background_queries")
         for reply in self.session.get(bus.background_key(self.camera), timeout=BACKGROUND_QUERY_TIMEOUT_S):
             if reply.ok is None:
                 continue
