@@ -203,12 +203,21 @@ def _optional_pose_from_wire(m: dict, name: str) -> JointRotations | None:
     return None if _get(m, name, (dict, type(None))) is None else _pose_from_wire(m, name)
 
 
+#: How far ``R R^T`` of a rotation on the wire may be from the identity (largest entry): the
+#: tracker's rotations are orthonormal to ~1e-12; a scaled or sheared matrix is not one.
+ROTATION_TOLERANCE = 1e-4
+
+
 def _pose_from_wire(m: dict, name: str) -> JointRotations:
     wire = _get(m, name, dict)
     root = unpack_array(wire.get("root_position"), f"{name}.root_position", "<f8", (3,))
     rotations = unpack_array(wire.get("rotations"), f"{name}.rotations", "<f8", (N_JOINTS, 3, 3))
     if not (np.isfinite(root).all() and np.isfinite(rotations).all()):
         raise MessageError("field", f"`{name}` must be finite")
+    off = np.abs(np.einsum("jab,jcb->jac", rotations, rotations) - np.eye(3)).max(axis=(1, 2))
+    if (off > ROTATION_TOLERANCE).any() or (np.linalg.det(rotations) < 0).any():
+        bad = int(np.argmax((off > ROTATION_TOLERANCE) | (np.linalg.det(rotations) < 0)))
+        raise MessageError("field", f"`{name}.rotations[{bad}]` is not a rotation (R R^T = I, det R = +1)")
     return JointRotations(root.copy(), rotations.copy())
 
 
@@ -454,12 +463,16 @@ class PoseMessage(_Header):
         extrema = unpack_array(m.get("extrema"), "extrema", "<f8", (None, 3))
         if len(extrema) > MAX_EXTREMA:
             raise MessageError("array", f"`extrema` holds at most {MAX_EXTREMA} points, got {len(extrema)}")
+        has_person = _get(m, "has_person", bool)
+        joints = unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3))
+        if has_person and not np.isfinite(joints).all():
+            raise MessageError("field", "with a person, `joints` must be finite")
         return cls(
             **cls._header_from(m),
             t_pose_ns=_int(m, "t_pose_ns"),
             latency_ms=_float(m, "latency_ms"),
-            has_person=_get(m, "has_person", bool),
-            joints=unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3)),
+            has_person=has_person,
+            joints=joints,
             states=tuple(states),
             winner=_str(m, "winner", WINNERS),
             local_only=_get(m, "local_only", bool),

@@ -32,9 +32,16 @@ HEADER = {"camera": "cam0", "stream": 7, "seq": 41, "t_capture_ns": 1_765_000_00
 rng = np.random.default_rng(0)
 
 
+def _rotations(n: int) -> np.ndarray:
+    """(n, 3, 3) random rotation matrices (QR of Gaussian matrices, signs fixed, det +1)."""
+    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    q[np.linalg.det(q) < 0, :, 0] *= -1.0
+    return q
+
+
 def _pose() -> JointRotations:
-    root = rng.normal(size=3)
-    return JointRotations(root, np.tile(np.eye(3), (N_JOINTS, 1, 1)) + rng.normal(scale=1e-3, size=(20, 3, 3)))
+    return JointRotations(rng.normal(size=3), _rotations(N_JOINTS))
 
 
 def _frame() -> FrameMessage:
@@ -222,6 +229,22 @@ def test_messages_that_make_no_sense_are_rejected():
         decode(encode(bad_pose), PoseMessage)
     with pytest.raises(MessageError, match="larger|more than"):
         decode(b"\x00" * (MAX_MESSAGE_BYTES + 1), PoseMessage)
+    # Rotations must be rotations: not scaled, sheared or mirrored (hypotheses alike).
+    for k, broken in ((3, 1.01 * p.pose.rotations[3]), (7, p.pose.rotations[7] @ np.diag([1.0, 1.0, -1.0]))):
+        rotations = p.pose.rotations.copy()
+        rotations[k] = broken
+        with pytest.raises(MessageError, match=rf"rotations\[{k}\]` is not a rotation"):
+            decode(encode(dataclasses.replace(p, pose=JointRotations(p.pose.root_position, rotations))), PoseMessage)
+    h = HypothesisMessage(**HEADER, pose=_pose(), previous_seq=40, lookup_ms=0.8)
+    with pytest.raises(MessageError, match="is not a rotation"):
+        shear = h.pose.rotations.copy()
+        shear[0, 0, 1] += 0.01
+        decode(encode(dataclasses.replace(h, pose=JointRotations(h.pose.root_position, shear))), HypothesisMessage)
+    with pytest.raises(MessageError, match="with a person, `joints` must be finite"):
+        joints = p.joints.copy()
+        joints[5, 1] = np.nan
+        decode(encode(dataclasses.replace(p, joints=joints)), PoseMessage)
+    decode(encode(_pose_message(False)), PoseMessage)  # no person: NaN joints are what it sends
 
 
 def test_a_pose_carries_the_persons_bone_scales_when_given():
