@@ -299,6 +299,35 @@ def test_depth_png_is_the_latest_frame_colour_mapped(system):
     assert info["width"] == 80 and info["height"] == 60 and info["seq"] == 5 and info["age_s"] >= 0
 
 
+def test_frames_on_ever_new_camera_ids_do_not_grow_the_gateway(system):
+    from depthpose.services.gateway.state import MAX_CAMERAS
+
+    gw = system.gateway
+    system.tokens.up("capture", "kept")  # a camera with a live service is never forgotten
+
+    def listed():
+        return [c["camera"] for c in gw.get("/api/v1/cameras").json()["cameras"]]
+
+    wait_until(lambda: "kept" in listed(), ARRIVAL_S, "the live camera")
+    before = gw.get("/api/v1/metrics").json()["gateway"]["cameras_forgotten"]
+    flood = [f"flood{k}" for k in range(MAX_CAMERAS + 10)]
+    for k, camera in enumerate(flood):
+        system.publishers.frame(frame_message(camera, k))
+    wait_until(
+        lambda: (
+            gw.get(f"/api/v1/cameras/{flood[-1]}").status_code == 200
+            and gw.get(f"/api/v1/cameras/{flood[-1]}").json()["depth"] is not None
+        ),
+        ARRIVAL_S,
+        "the last flooding frame",
+    )
+    cameras = listed()
+    assert "kept" in cameras and flood[-1] in cameras
+    assert sum(c.startswith("flood") for c in cameras) < MAX_CAMERAS
+    assert gw.get("/api/v1/metrics").json()["gateway"]["cameras_forgotten"] >= before + 10
+    assert "depthpose_gateway_cameras_forgotten_total" in gw.get("/metrics").text
+
+
 def test_openapi_documents_every_route_and_the_viewer_is_served(system):
     gw = system.gateway
     schema = gw.get("/openapi.json").json()

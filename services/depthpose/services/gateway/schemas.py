@@ -85,6 +85,9 @@ class GatewayMetrics(BaseModel):
     rejected: dict[str, int] = Field(description="invalid messages the gateway ignored, per kind")
     websocket_clients: int
     websocket_dropped: int = Field(description="poses not sent to a WebSocket client that fell behind")
+    cameras_forgotten: int = Field(
+        0, description="camera states dropped: quiet for 10 minutes, or past 32 cameras, without a live service"
+    )
 
 
 class MetricsReport(BaseModel):

@@ -50,6 +50,22 @@ FRAME_KEYS = "depthpose/*/frame"
 FPS_WINDOW_S = 2.0
 
 
+#: The cameras the gateway keeps a state (and a newest frame) for, at most: past this a new
+#: camera's state replaces the one longest quiet among those without a live service, so that
+#: messages on ever new camera ids (a misconfigured client, an intruder) cannot grow it.
+MAX_CAMERAS = 32
+#: A camera without a live service whose last pose or frame is older than this is forgotten
+#: (seconds).
+FORGET_AFTER_S = 600.0
+
+
+def _depth_info_of(frame: FrameMessage, arrived: float) -> schemas.DepthInfo:
+    """A frame's size and seq, and its age (``arrived``: monotonic seconds)."""
+    return schemas.DepthInfo(
+        width=frame.intrinsics.width, height=frame.intrinsics.height, seq=frame.seq, age_s=time.monotonic() - arrived
+    )
+
+
 def percentiles(values) -> schemas.Percentiles | None:
     """n, p50, p95 and p99 of ``values`` (None when empty)."""
     if not values:
@@ -140,6 +156,11 @@ class _Camera:
             if (stage == "features" or pose.has_person) and all(k in pose.timings_ms for k in keys):
                 self.stage_ms[stage].append(sum(pose.timings_ms[k] for k in keys))
 
+    @property
+    def active_at(self) -> float:
+        """When a pose or a frame last came (monotonic seconds)."""
+        return max(self.latest_at, self.frame_at)
+
     def fps(self, now: float) -> float | None:
         recent = [t for t in self.arrivals if t >= now - FPS_WINDOW_S]
         if len(recent) < 2:
@@ -209,6 +230,7 @@ class GatewayState:
         self._listeners: set[PoseListener] = set()
         self._rejected: collections.Counter[str] = collections.Counter()
         self._websocket_dropped = 0
+        self._forgotten = 0  # camera states dropped (MAX_CAMERAS, FORGET_AFTER_S)
         self._poses: PoseSubscriber | None = None
         self.open_error: str | None = None
         self.token_key = bus.alive_key("gateway", bus.instance_id("gateway"))
@@ -271,8 +293,18 @@ class GatewayState:
     # --- zenoh callbacks
 
     def _camera(self, camera: str) -> _Camera:
+        """The state of ``camera`` (lock held), made when new: forgetting first the cameras
+        quiet for :data:`FORGET_AFTER_S` and, past :data:`MAX_CAMERAS`, the quietest, of
+        those without a live service."""
         found = self._cameras.get(camera)
         if found is None:
+            now = time.monotonic()
+            live = set(self._alive_by_camera())
+            idle = sorted((e.active_at, c) for c, e in self._cameras.items() if c not in live and c != self.camera)
+            for at, old in idle:
+                if now - at > FORGET_AFTER_S or len(self._cameras) >= MAX_CAMERAS:
+                    del self._cameras[old]
+                    self._forgotten += 1
             found = self._cameras[camera] = _Camera(self.window)
         return found
 
@@ -361,12 +393,12 @@ class GatewayState:
         """What is known of ``camera``; KeyError when it is not known."""
         if camera not in self.cameras():
             raise KeyError(camera)
+        depth = self._depth_info(camera)
         now = time.monotonic()
         with self._lock:
             alive = self._alive_by_camera().get(camera, collections.Counter())
             entry = self._cameras.get(camera)
             latest = entry.latest if entry else None
-            depth = self._depth_info(entry, now) if entry else None
             return schemas.CameraInfo(
                 camera=camera,
                 services=dict(sorted(alive.items())),
@@ -384,33 +416,48 @@ class GatewayState:
             entry = self._cameras.get(camera)
             return (entry.latest, entry.latest_json) if entry else (None, None)
 
-    def _depth_info(self, entry: _Camera, now: float) -> schemas.DepthInfo | None:
-        """The newest frame's size and seq (lock held); decodes it once."""
-        if entry.frame is not None and (entry.decoded is None or entry.decoded[0] is not entry.frame):
-            try:
-                entry.decoded = (entry.frame, decode(entry.frame, FrameMessage))
-            except MessageError as exc:
-                entry.frame, entry.decoded = None, None
+    def _decoded_frame(self, camera: str) -> tuple[_Camera, bytes, FrameMessage, float] | None:
+        """(state, payload, message, arrival) of the newest frame of ``camera`` (None: none, or
+        it was malformed), decoded once per frame and outside the lock that the zenoh callbacks
+        take."""
+        with self._lock:
+            entry = self._cameras.get(camera)
+            if entry is None or entry.frame is None:
+                return None
+            payload, arrived, decoded = entry.frame, entry.frame_at, entry.decoded
+        if decoded is not None and decoded[0] is payload:
+            return entry, payload, decoded[1], arrived
+        try:
+            message = decode(payload, FrameMessage)
+        except MessageError as exc:
+            with self._lock:
+                if entry.frame is payload:
+                    entry.frame, entry.decoded = None, None
                 self._rejected["frame"] += 1
-                log.warning("gateway: rejected a frame message: %s", exc)
-        if entry.frame is None:
+            log.warning("gateway: rejected a frame message: %s", exc)
             return None
-        frame = entry.decoded[1]
-        return schemas.DepthInfo(
-            width=frame.intrinsics.width, height=frame.intrinsics.height, seq=frame.seq, age_s=now - entry.frame_at
-        )
+        with self._lock:
+            if entry.frame is payload:
+                entry.decoded = (payload, message)
+        return entry, payload, message, arrived
+
+    def _depth_info(self, camera: str) -> schemas.DepthInfo | None:
+        """The newest frame's size, seq and age (None before one came)."""
+        found = self._decoded_frame(camera)
+        return None if found is None else _depth_info_of(found[2], found[3])
 
     def depth_png(self, camera: str) -> tuple[bytes, schemas.DepthInfo] | None:
         """The newest depth frame of ``camera`` as a colour-mapped PNG (None before one came).
 
-        The PNG is made outside the lock and kept until a newer frame comes.
+        The frame is decoded and the PNG made outside the lock; the PNG is kept until a newer
+        frame comes.
         """
+        found = self._decoded_frame(camera)
+        if found is None:
+            return None
+        entry, payload, frame, arrived = found
+        info = _depth_info_of(frame, arrived)
         with self._lock:
-            entry = self._cameras.get(camera)
-            info = self._depth_info(entry, time.monotonic()) if entry is not None else None
-            if info is None:
-                return None
-            payload, frame = entry.decoded
             if entry.png is not None and entry.png[0] is payload:
                 return entry.png[1], info
         png = render_depth_png(frame.depth)
@@ -447,6 +494,7 @@ class GatewayState:
                 rejected=dict(sorted(rejected.items())),
                 websocket_clients=len(self._listeners),
                 websocket_dropped=dropped,
+                cameras_forgotten=self._forgotten,
             )
         return schemas.MetricsReport(window=self.window, cameras=report, gateway=gateway)
 

@@ -155,4 +155,10 @@ def render_prometheus(report: MetricsReport, health: Health) -> str:
         "poses not sent to WebSocket clients that fell behind",
         report.gateway.websocket_dropped,
     )
+    out.add(
+        "depthpose_gateway_cameras_forgotten_total",
+        "counter",
+        "camera states dropped (quiet, or too many cameras) without a live service",
+        report.gateway.cameras_forgotten,
+    )
     return out.text()
