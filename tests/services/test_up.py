@@ -95,3 +95,19 @@ def test_up_restarts_a_killed_features_service_and_stops_cleanly(tmp_path, data_
     assert "restarts: features 1" in output  # ... and counted
     assert back_after < RESTART_TIMEOUT_S
     assert not [pid for pid in children if _running(pid)]  # every service stopped
+
+
+def test_a_taken_router_or_gateway_port_is_one_clear_line_before_anything_starts(capsys):
+    from depthpose.cli import main
+
+    for flag in ("--endpoint", "--http-port"):
+        router, gateway = free_port(), free_port()
+        with socket.socket() as taken:  # another program (another `depthpose up`) listens there
+            taken.bind(("127.0.0.1", router if flag == "--endpoint" else gateway))
+            taken.listen()
+            started = time.monotonic()
+            code = main(["up", "--endpoint", f"tcp/127.0.0.1:{router}", "--http-port", str(gateway)])
+        err = capsys.readouterr().err
+        assert code != 0 and time.monotonic() - started < 5.0
+        assert "is taken" in err and "another `depthpose up`" in err and flag in err, err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err

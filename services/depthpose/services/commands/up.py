@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import socket
 import time
 from pathlib import Path
 
@@ -282,6 +283,28 @@ def capture_arguments(args: argparse.Namespace) -> tuple[list[str], str, str]:
     return capture_args, source, rate
 
 
+def check_ports_free(endpoint: str, http_port: int, *, http_host: str = GatewaySettings.host) -> None:
+    """One clear error when the router's TCP (or TLS) port or the gateway's is taken: a second
+    ``depthpose up`` would otherwise start services that join the first one's router while its
+    own router and gateway fail and restart forever."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    checks = [("the gateway's", http_host, http_port, "--http-port")]
+    if proto in ("tcp", "tls") and port.isdigit():
+        checks.insert(0, ("the router's", host.strip("[]"), int(port), "--endpoint"))
+    for what, where, number, flag in checks:
+        family = socket.AF_INET6 if ":" in where else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # a port in TIME_WAIT is free
+            try:
+                probe.bind((where, number))
+            except OSError as exc:
+                raise CommandError(
+                    f"{what} port {where}:{number} is taken ({exc.strerror}): is another `depthpose up` "
+                    f"running? Stop it, or choose another port with {flag}"
+                ) from None
+
+
 def run_up(args: argparse.Namespace) -> int:
     from depthpose.services.supervisor import Supervisor
 
@@ -294,6 +317,7 @@ def run_up(args: argparse.Namespace) -> int:
     capture_args, source, rate = capture_arguments(args)
     if not 1 <= args.http_port <= 65535:
         raise CommandError(f"--http-port must be 1-65535, got {args.http_port}")
+    check_ports_free(args.endpoint, args.http_port)
     specs = up_specs(
         endpoint=args.endpoint,
         camera_id=args.camera_id,
