@@ -111,3 +111,20 @@ def test_a_taken_router_or_gateway_port_is_one_clear_line_before_anything_starts
         assert code != 0 and time.monotonic() - started < 5.0
         assert "is taken" in err and "another `depthpose up`" in err and flag in err, err
         assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_clip_or_recording_capture_could_not_load_is_one_clear_line(tmp_path, capsys):
+    from depthpose.cli import main
+
+    text = tmp_path / "text.npz"
+    text.write_text("not a recording")
+    ports = ["--endpoint", f"tcp/127.0.0.1:{free_port()}", "--http-port", str(free_port())]
+    for argv, words in (
+        (["--motion", "99_99"], "cannot simulate '99_99'"),
+        (["--source", "sim:99_99"], "cannot simulate '99_99'"),
+        (["--recording", str(text)], "not a recording"),
+        (["--source", str(text)], "not a recording"),
+    ):
+        assert main(["up", *argv, *ports]) != 0
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err

@@ -22,6 +22,8 @@ from pathlib import Path
 from depthpose.sources.base import FrameSource, SourceError
 
 KINDS: tuple[str, ...] = ("recording", "sim", "realsense", "k4a", "plugin")
+#: The clip of ``sim`` without one (and of ``depthpose up`` without --motion).
+DEFAULT_CLIP = "02_05"
 #: One line of the syntax, for help texts and errors.
 SYNTAX = "REC.npz, sim[:CLIP], realsense[:SERIAL|:FILE.bag|:FILE.db3], k4a[:FILE.mkv] or plugin:MODULE:FACTORY"
 _REALSENSE_FILES = (".bag", ".db3")
@@ -147,7 +149,7 @@ def open_source(spec: str | SourceSpec, options: SourceOptions = SourceOptions()
 
         sim = options.simulator
         return simulated_source(
-            target or "02_05",
+            target or DEFAULT_CLIP,
             camera=sim.camera,
             actor=sim.actor,
             fps=options.fps or 30.0,

@@ -22,7 +22,7 @@ from depthpose.config import ConfigError, resolve_options, suppress_defaults
 from depthpose.services import SERVICES
 from depthpose.services.gateway.settings import GatewaySettings
 from depthpose.sources.base import SourceError
-from depthpose.sources.spec import SYNTAX, check_spec
+from depthpose.sources.spec import DEFAULT_CLIP, SYNTAX, check_spec
 
 log = logging.getLogger(__name__)
 
@@ -161,9 +161,9 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--motion",
-        default="02_05",
+        default=DEFAULT_CLIP,
         metavar="FILE",
-        help="motion clip to simulate: CMU clip name or .amc/.bvh file (default 02_05)",
+        help=f"motion clip to simulate: CMU clip name or .amc/.bvh file (default {DEFAULT_CLIP})",
     )
     parser.add_argument("--recording", type=Path, metavar="REC.npz", help="stream a recording (as --source REC.npz)")
     parser.add_argument(
@@ -242,6 +242,28 @@ def up_specs(
     return specs
 
 
+def _check_motion(clip: str, data_dir: Path | None) -> None:
+    """A clip that the capture service could not load is one error line here, not a capture
+    that fails and restarts forever."""
+    from depthpose.motion.clip import MotionFormatError
+    from depthpose.motion.files import load_source_motion
+
+    try:
+        load_source_motion(clip, data_dir)
+    except (FileNotFoundError, ValueError, MotionFormatError) as exc:
+        raise CommandError(f"cannot simulate {clip!r}: {exc}") from None
+
+
+def _check_recording(path: Path) -> None:
+    """A recording that the capture service could not read is one error line here."""
+    from depthpose.recording import Recording, RecordingError
+
+    try:
+        Recording.load(path)
+    except RecordingError as exc:
+        raise CommandError(str(exc)) from None
+
+
 def capture_arguments(args: argparse.Namespace) -> tuple[list[str], str, str]:
     """The capture service's arguments of ``up``'s flags, what it streams and at which rate (the banner).
 
@@ -271,6 +293,13 @@ def capture_arguments(args: argparse.Namespace) -> tuple[list[str], str, str]:
         simulated = True
     if simulated:
         capture_args += ["--camera", args.camera]
+        clip = args.motion if args.source is None else (spec.target or DEFAULT_CLIP)
+        _check_motion(clip, args.data)
+    recording = (
+        args.recording if args.source is None else (Path(spec.target or "") if spec.kind == "recording" else None)
+    )
+    if recording is not None:
+        _check_recording(recording)
     if args.background is not None:
         capture_args += ["--background", str(args.background)]
     if args.plugin_option:
