@@ -10,6 +10,8 @@
 #   DEPTHPOSE_DATA          the reference data: a volume name (default depthpose-data, filled by
 #                           `depthpose data fetch` at the first start) or a host directory
 #   DEPTHPOSE_GATEWAY_PORT  host port of the gateway's HTTP API and viewer (default 8000)
+#   DEPTHPOSE_GATEWAY_ADDRESS  host address it is published on (default 127.0.0.1: this host
+#                           only; 0.0.0.0 for the network: the gateway has no authentication)
 #   DEPTHPOSE_ROUTER_PORT   host port of the router for zenoh clients on this host (default
 #                           7447, bound to 127.0.0.1; see deploy/README.md for other machines)
 # A real camera instead of the simulator: override a capture service's command in
@@ -66,7 +68,7 @@ services:
       <<: *environment
       DEPTHPOSE_CAMERA_ID: cam0            # the camera /health requires; every camera is served
     ports:
-      - "${DEPTHPOSE_GATEWAY_PORT:-8000}:8000"
+      - "${DEPTHPOSE_GATEWAY_ADDRESS:-127.0.0.1}:${DEPTHPOSE_GATEWAY_PORT:-8000}:8000"
     healthcheck:
       <<: *healthcheck
       test: ["CMD", "python", "-c",

@@ -177,13 +177,17 @@ def test_health_checks_look_for_each_service_s_own_token(plain):
         assert service["environment"]["DEPTHPOSE_CAMERA_ID"] == name.split("-")[1]
 
 
-def test_the_gateway_listens_on_every_interface_and_its_port_is_published(plain):
+def test_the_gateway_is_published_on_loopback_unless_told_otherwise(plain):
+    # In its container it listens on every interface (the published port reaches it); on the
+    # host only 127.0.0.1 by default: it has no authentication.
     gateway = plain["services"]["gateway"]
     _, _, ns = resolved(gateway)
     assert ns.host == "0.0.0.0"
-    assert [(published, target) for _, published, target in ports(gateway)] == [(8000, ns.port)]
-    other = compose_config(COMPOSE, env={"DEPTHPOSE_GATEWAY_PORT": "8080"})["services"]["gateway"]
-    assert [(published, target) for _, published, target in ports(other)] == [(8080, ns.port)]
+    assert ports(gateway) == [("127.0.0.1", 8000, ns.port)]
+    other = compose_config(COMPOSE, env={"DEPTHPOSE_GATEWAY_PORT": "8080", "DEPTHPOSE_GATEWAY_ADDRESS": "0.0.0.0"})[
+        "services"
+    ]["gateway"]
+    assert ports(other) == [("0.0.0.0", 8080, ns.port)]
 
 
 @pytest.mark.parametrize("cameras", range(1, MAX_CAMERAS + 1))

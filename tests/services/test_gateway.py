@@ -328,6 +328,26 @@ def test_frames_on_ever_new_camera_ids_do_not_grow_the_gateway(system):
     assert "depthpose_gateway_cameras_forgotten_total" in gw.get("/metrics").text
 
 
+def test_websocket_from_another_web_page_is_refused(system):
+    from depthpose.services.gateway.routers.stream import origin_allowed
+
+    gw = system.gateway
+    host = gw.ws_url().split("/")[2]  # 127.0.0.1:PORT
+    before = gw.get("/api/v1/metrics").json()["gateway"]["rejected"].get("websocket_origin", 0)
+    with pytest.raises(InvalidStatus) as refused:  # a page elsewhere, open in the user's browser
+        ws_connect(gw.ws_url(), origin="http://evil.example")
+    assert refused.value.response.status_code == 403
+    with ws_connect(gw.ws_url(), origin=f"http://{host}"):  # the gateway's own viewer
+        pass
+    with ws_connect(gw.ws_url()):  # not a browser: no Origin
+        pass
+    rejected = gw.get("/api/v1/metrics").json()["gateway"]["rejected"]
+    assert rejected["websocket_origin"] == before + 1
+    assert origin_allowed("http://game.example:8080", host, ("http://game.example:8080/",))
+    assert origin_allowed("http://anything.example", host, ("*",))
+    assert not origin_allowed("http://127.0.0.1:1", host, ())
+
+
 def test_openapi_documents_every_route_and_the_viewer_is_served(system):
     gw = system.gateway
     schema = gw.get("/openapi.json").json()

@@ -42,6 +42,7 @@ def create_app(settings: GatewaySettings) -> FastAPI:
             websocket_queue=settings.websocket_queue,
         )
         app.state.gateway = state
+        app.state.allow_origins = settings.allow_origins
         threading.Thread(target=state.connect, name="zenoh-open", daemon=True).start()
         try:
             yield

@@ -71,6 +71,14 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"poses a WebSocket client may fall behind by before losing the oldest (default {d.websocket_queue})",
     )
+    http.add_argument(
+        "--allow-origin",
+        nargs="+",
+        default=list(d.allow_origins),
+        metavar="ORIGIN",
+        help="web pages (origins such as http://game.example:8080, or *) that may open WS /ws/pose besides "
+        "the gateway's own viewer; clients that send no Origin (not browsers) are always let in",
+    )
     bus.add_bus_options(parser)
 
 
@@ -84,6 +92,7 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Ga
         depth_preview=ns.depth_preview,
         window=ns.window,
         websocket_queue=ns.websocket_queue,
+        allow_origins=tuple(ns.allow_origin),
     )
 
 

@@ -25,6 +25,10 @@ class GatewaySettings:
     depth_preview: bool = True  # subscribe to the depth frames for depth.png
     window: int = 300  # poses the latency percentiles are taken over
     websocket_queue: int = 64  # poses a WebSocket client may fall behind by
+    #: Web pages (origins, e.g. ``http://game.example:8080``) allowed to open ``WS /ws/pose``
+    #: besides the gateway's own; ``*``: any. A client that sends no Origin (not a browser) is
+    #: always let in.
+    allow_origins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.host:

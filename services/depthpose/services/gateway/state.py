@@ -369,6 +369,12 @@ class GatewayState:
             self._listeners.add(listener)
         return listener
 
+    def refuse_websocket(self, origin: str) -> None:
+        """Count (as rejected ``websocket_origin``) and log a WebSocket refused for its Origin."""
+        with self._lock:
+            self._rejected["websocket_origin"] += 1
+        log.warning("gateway: refused a WebSocket from origin %r (not allowed: --allow-origin)", origin)
+
     def unlisten(self, listener: PoseListener) -> None:
         with self._lock:
             self._listeners.discard(listener)

@@ -4,12 +4,19 @@ Each message is one pose as JSON text, the schema of ``GET /api/v1/cameras/{came
 (:class:`depthpose.client.SkeletonPose`).  The server only sends; a client that falls behind by more
 than the gateway's WebSocket queue loses the oldest poses (counted in the metrics).  An
 invalid ``camera`` closes the handshake with 1008 (policy violation) before it opens.
+
+A browser sends the page's ``Origin``: only the gateway's own pages (the viewer) and the
+origins of ``--allow-origin`` may open the stream, so that another web page open in the user's
+browser cannot read a local gateway's poses (refused: 403 before the handshake).  A client
+that sends no ``Origin`` (a game, ``websockets``, ``depthpose watch``) is not a web page and is
+let in.
 """
 
 from __future__ import annotations
 
 import asyncio
 from typing import Annotated
+from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from pydantic import AfterValidator
@@ -26,8 +33,22 @@ CameraQuery = Annotated[
 ]
 
 
+def origin_allowed(origin: str | None, host: str | None, allowed: tuple[str, ...]) -> bool:
+    """Whether a WebSocket with this ``Origin`` header may open: none sent (not a browser), the
+    gateway's own (its host and port are the request's ``Host``), or one of ``allowed`` (``*``:
+    any)."""
+    if origin is None or "*" in allowed or origin.rstrip("/") in {a.rstrip("/") for a in allowed}:
+        return True
+    return host is not None and urlsplit(origin).netloc.lower() == host.lower()
+
+
 @router.websocket("/ws/pose")
 async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery = None) -> None:
+    origin = websocket.headers.get("origin")
+    if not origin_allowed(origin, websocket.headers.get("host"), websocket.app.state.allow_origins):
+        state.refuse_websocket(origin or "")
+        await websocket.close(code=1008)  # before accepting: the handshake is refused (403)
+        return
     listener = state.listen(camera, asyncio.get_running_loop())  # before accepting: no pose is missed
     try:
         await websocket.accept()
