@@ -135,7 +135,8 @@ def _counts(net: Network, service: str, camera: str) -> tuple[dict, dict]:
     return m.counters, m.rejected
 
 
-def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
+def _empty_frame(**changes) -> FrameMessage:
+    """A valid frame of camera "a" with no reading (no person), with ``changes``."""
     frame = FrameMessage(
         camera="a",
         stream=1,
@@ -145,6 +146,11 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
         depth=np.zeros(SR4000.shape, np.uint16),
         background_id=0,
     )
+    return dataclasses.replace(frame, **changes)
+
+
+def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
+    frame = _empty_frame()
     good = encode(frame)
     wire = msgpack.unpackb(good)
     wrong_version = msgpack.packb({**wire, "schema": 99})
@@ -217,15 +223,7 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
 def test_frames_naming_a_background_nobody_serves_are_dropped_without_asking_each_time(network):
     # features asks capture for a background it does not hold; when none is served, the frames
     # that name it are dropped at once for BACKGROUND_RETRY_S, not each after a query.
-    frame = FrameMessage(
-        camera="a",
-        stream=7,
-        seq=0,
-        t_capture_ns=1,
-        intrinsics=SR4000,
-        depth=np.zeros(SR4000.shape, np.uint16),
-        background_id=77,
-    )
+    frame = _empty_frame(stream=7, background_id=77)
     counters = _counts(network, "features", "a")[0]
     dropped, queries = counters.get("frame_no_background", 0), counters.get("background_queries", 0)
     for k in range(4):
