@@ -46,20 +46,21 @@ import math
 
 import numpy as np
 
+from depthpose._jit import njit
 from depthpose.body import BodyModel
-from depthpose.camera import Intrinsics
 from depthpose.geometry import rotvec_to_matrix
-from depthpose.skeleton import JOINT_INDEX
-from depthpose.tracker.localopt import (
-    CloudIndex,
-    LocalOptimiser,
-    Pose,
-    capsule_penetration,
-    in_front_depth,
-    torso_penetration,
+from depthpose.skeleton import JOINT_INDEX, N_JOINTS
+from depthpose.tracker._localopt_kernels import (
+    _in_front_depth,
+    _nearest_points,
+    _penetration_depth,
+    _posed_subset,
+    _rotvec_to_matrix,
+    _unoccluded,
 )
-from depthpose.tracker.silhouette import Silhouette, nearest_surface
-from depthpose.tracker.voting import nearest_distances
+from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, Pose, capsule_penetration
+from depthpose.tracker.silhouette import Silhouette, _outside_m, nearest_surface
+from depthpose.tracker.voting import _nearest_distances, nearest_distances
 
 #: The joints whose rotations make an arm (the bones shoulder -> elbow -> wrist -> hand).
 ARM_JOINTS: dict[str, tuple[int, ...]] = {
@@ -142,67 +143,118 @@ def reaching_arm(pose: Pose, positions: np.ndarray, glob: np.ndarray, side: str,
     ``positions``, global rotations ``glob``) by the smallest rotation, so it keeps its twist.
     None when the target lies on the line of the body's down direction through the shoulder
     (no bending plane)."""
-    i_shoulder, i_elbow, i_wrist, i_hand = (JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand"))
-    shoulder, elbow, wrist, hand = positions[[i_shoulder, i_elbow, i_wrist, i_hand]]
-    upper_len = float(np.linalg.norm(elbow - shoulder))
-    fore_len = float(np.linalg.norm(wrist - elbow))
+    rotations = np.array(pose.rotations, dtype=np.float64)
+    ok = _reach(
+        rotations,
+        np.ascontiguousarray(positions, dtype=np.float64),
+        np.ascontiguousarray(glob, dtype=np.float64),
+        _ARM_CHAIN[side],
+        np.ascontiguousarray(target, dtype=np.float64),
+    )
+    return Pose(pose.root_position, rotations) if ok else None
+
+
+#: Per side, the joints shoulder, elbow, wrist, hand and the shoulder centre (of the kernels).
+_ARM_CHAIN = {
+    side: np.array(
+        [*(JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand")), JOINT_INDEX["ShoulderCenter"]]
+    )
+    for side in ("Left", "Right")
+}
+#: The joints no arm reaches for (:data:`REACH_OTHER_END_M`).
+_OTHER_ENDS = np.array([JOINT_INDEX[n] for n in ("Head", "FootLeft", "FootRight")])
+
+
+@njit(cache=True)
+def _rotation_between(a, b):
+    """The rotation turning direction ``a`` onto direction ``b`` (about their common normal):
+    ``I + [v]x + [v]x^2 / (1 + c)`` with ``v = a x b``, ``c = a . b`` (unit vectors)."""
+    na = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    nb = np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+    ax, ay, az, bx, by, bz = a[0] / na, a[1] / na, a[2] / na, b[0] / nb, b[1] / nb, b[2] / nb
+    vx, vy, vz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    c = ax * bx + ay * by + az * bz
+    s = np.sqrt(vx * vx + vy * vy + vz * vz)
+    out = np.eye(3)
+    if s < 1e-9:
+        return out
+    if c < -0.9:  # nearly opposite: 1 + c loses precision, the axis-angle form does not
+        angle = np.arctan2(s, c)
+        _rotvec_to_matrix(np.array([vx / s * angle, vy / s * angle, vz / s * angle]), out)
+        return out
+    k = 1.0 / (1.0 + c)
+    out[0, 0], out[0, 1], out[0, 2] = 1.0 - k * (vy * vy + vz * vz), k * vx * vy - vz, k * vx * vz + vy
+    out[1, 0], out[1, 1], out[1, 2] = k * vx * vy + vz, 1.0 - k * (vx * vx + vz * vz), k * vy * vz - vx
+    out[2, 0], out[2, 1], out[2, 2] = k * vx * vz - vy, k * vy * vz + vx, 1.0 - k * (vx * vx + vy * vy)
+    return out
+
+
+@njit(cache=True)
+def _reach(rotations, positions, glob, chain, target):
+    """:func:`reaching_arm` in place on ``rotations`` (the pose's, copied): False (and
+    ``rotations`` untouched) when there is no bending plane.  ``chain`` as :data:`_ARM_CHAIN`."""
+    i_shoulder, i_elbow, i_wrist, i_hand = chain[0], chain[1], chain[2], chain[3]
+    shoulder, elbow, wrist, hand = positions[i_shoulder], positions[i_elbow], positions[i_wrist], positions[i_hand]
+    upper_len = np.linalg.norm(elbow - shoulder)
+    fore_len = np.linalg.norm(wrist - elbow)
     toward = target - shoulder
-    distance = float(np.linalg.norm(toward))
+    distance = np.linalg.norm(toward)
     if distance < 1e-6:
-        return None
+        return False
     along = toward / distance
-    distance = min(
-        max(distance - float(np.linalg.norm(hand - wrist)), abs(upper_len - fore_len) + 1e-3),
-        upper_len + fore_len - 1e-3,
-    )
-    outward = shoulder - positions[JOINT_INDEX["ShoulderCenter"]]
-    bend = -(glob[0] @ np.array([0.0, 1.0, 0.0])) + REACH_ELBOW_OUT * outward / max(
-        float(np.linalg.norm(outward)), 1e-9
-    )
+    shortest, longest = abs(upper_len - fore_len) + 1e-3, upper_len + fore_len - 1e-3
+    distance = min(max(distance - np.linalg.norm(hand - wrist), shortest), longest)
+    outward = shoulder - positions[chain[4]]
+    bend = -glob[0][:, 1] + REACH_ELBOW_OUT * outward / max(np.linalg.norm(outward), 1e-9)
     bend -= (bend @ along) * along
     if np.linalg.norm(bend) < 1e-6:
-        return None
+        return False
     bend /= np.linalg.norm(bend)
     cos_angle = (upper_len**2 + distance**2 - fore_len**2) / (2.0 * upper_len * distance)
-    angle = math.acos(min(max(cos_angle, -1.0), 1.0))
-    new_elbow = shoulder + upper_len * (math.cos(angle) * along + math.sin(angle) * bend)
+    angle = np.arccos(min(max(cos_angle, -1.0), 1.0))
+    new_elbow = shoulder + upper_len * (np.cos(angle) * along + np.sin(angle) * bend)
     new_wrist = shoulder + distance * along
-    rotations = pose.rotations.copy()
+    wrist_rotation, hand_rotation = rotations[i_wrist].copy(), rotations[i_hand].copy()
     # Bone by bone: the global rotation of the bone ending at joint j turns its vector (glob[j]).
     turn_upper = _rotation_between(elbow - shoulder, new_elbow - shoulder)
     glob_upper = turn_upper @ glob[i_elbow]
     rotations[i_elbow] = glob[i_shoulder].T @ glob_upper
     turn_fore = _rotation_between(turn_upper @ (wrist - elbow), new_wrist - new_elbow)
-    glob_fore = turn_fore @ glob_upper @ pose.rotations[i_wrist]
+    glob_fore = turn_fore @ glob_upper @ wrist_rotation
     rotations[i_wrist] = glob_upper.T @ glob_fore
     turn_hand = _rotation_between(turn_fore @ turn_upper @ (hand - wrist), along)
-    rotations[i_hand] = glob_fore.T @ turn_hand @ glob_fore @ pose.rotations[i_hand]
-    return Pose(pose.root_position, rotations)
+    rotations[i_hand] = glob_fore.T @ turn_hand @ glob_fore @ hand_rotation
+    return True
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation turning direction ``a`` onto direction ``b`` (about their common normal):
-    ``I + [v]x + [v]x^2 / (1 + c)`` with ``v = a x b``, ``c = a . b`` (unit vectors), in
-    plain floats (it runs for every reaching arm's three bones)."""
-    ax, ay, az = (float(t) for t in a)
-    bx, by, bz = (float(t) for t in b)
-    na, nb = math.sqrt(ax * ax + ay * ay + az * az), math.sqrt(bx * bx + by * by + bz * bz)
-    ax, ay, az, bx, by, bz = ax / na, ay / na, az / na, bx / nb, by / nb, bz / nb
-    vx, vy, vz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-    c = ax * bx + ay * by + az * bz
-    s = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if s < 1e-9:
-        return np.eye(3)
-    if c < -0.9:  # nearly opposite: 1 + c loses precision, the axis-angle form does not
-        return rotvec_to_matrix(np.array([vx, vy, vz]) / s * math.atan2(s, c))
-    k = 1.0 / (1.0 + c)
-    return np.array(
-        [
-            [1.0 - k * (vy * vy + vz * vz), k * vx * vy - vz, k * vx * vz + vy],
-            [k * vx * vy + vz, 1.0 - k * (vx * vx + vz * vz), k * vy * vz - vx],
-            [k * vx * vz - vy, k * vy * vz + vx, 1.0 - k * (vx * vx + vy * vy)],
-        ]
-    )
+@njit(cache=True)
+def _reaching(rotations, positions, glob, chain, ends, extrema, limit):
+    """The rotations of up to ``limit`` reaching arms (:meth:`ArmChooser.reaching`), as
+    (count, (limit, 20, 3, 3) rotations)."""
+    out = np.empty((limit, rotations.shape[0], 3, 3))
+    shoulder = positions[chain[0]]
+    reach = 0.0
+    for b in range(3):
+        reach += np.linalg.norm(positions[chain[b + 1]] - positions[chain[b]])
+    reach *= REACH_MARGIN
+    hand = positions[chain[3]]
+    n = 0
+    for e in range(extrema.shape[0]):
+        if n == limit:
+            break
+        target = extrema[e]
+        if np.linalg.norm(target - shoulder) > reach or np.linalg.norm(target - hand) < REACH_SAME_HAND_M:
+            continue
+        near_end = False
+        for k in range(ends.shape[0]):
+            if np.linalg.norm(positions[ends[k]] - target) < REACH_OTHER_END_M:
+                near_end = True
+        if near_end:
+            continue
+        out[n] = rotations
+        if _reach(out[n], positions, glob, chain, target):
+            n += 1
+    return n, out
 
 
 class ArmChooser:
@@ -241,6 +293,7 @@ class ArmChooser:
         # The forearm and the hand: the segments of the wrist and hand joints.
         self._forearm_rows = {side: np.flatnonzero(np.isin(segment, joints[1:])) for side, joints in ARM_JOINTS.items()}
         self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
+        self._is_arm = {side: np.isin(segment, joints) for side, joints in ARM_JOINTS.items()}
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
 
     def choose(
@@ -254,34 +307,32 @@ class ArmChooser:
     ) -> Pose:
         """``winner`` with each arm replaced by the best-scoring of its own, the ``others``',
         the hanging arm and arms reaching for the geodesic ``extrema`` ((n, 3), camera frame;
-        :meth:`reaching`), by :meth:`score`."""
+        :meth:`reaching`), by :meth:`scores`.  ``index`` and ``depth_m`` are in the
+        silhouette's camera."""
         cloud = index.cloud[:: max(1, len(index.cloud) // ARM_CLOUD_SAMPLES)]
         surface_m = nearest_surface(depth_m, ARM_FREE_SPACE_WINDOW_PX)
         pose = winner
         for side, joints in ARM_JOINTS.items():
             chosen = list(joints)
             options = [pose.rotations[chosen]] + [o.rotations[chosen] for o in others] + [self._hanging[side]]
-            candidates: list[Pose] = []
-            for rotations in options:
-                if candidates and any(np.allclose(rotations, c.rotations[chosen], atol=1e-3) for c in candidates):
+            candidates: list[np.ndarray] = []
+            for arm in options:
+                if candidates and any(_same_arm(arm, c[chosen]) for c in candidates):
                     continue  # the same arm (the hypotheses agree)
-                candidate_rotations = pose.rotations.copy()
-                candidate_rotations[chosen] = rotations
-                candidates.append(Pose(pose.root_position, candidate_rotations))
-            posed = [self.optimiser.subset_vertices(pose)]
+                rotations = np.array(pose.rotations, dtype=np.float64)
+                rotations[chosen] = arm
+                candidates.append(rotations)
+            x, _, positions, glob = self.optimiser.subset_vertices(pose)
             if extrema is not None and self.reach_candidates:
-                candidates += self.reaching(pose, posed[0][2], posed[0][3], side, extrema)
+                candidates += [c.rotations for c in self.reaching(pose, positions, glob, side, extrema)]
             if len(candidates) == 1:
                 continue
             # The cloud points the rest of the body leaves unexplained are the arm's to explain.
-            posed += [self.optimiser.subset_vertices(c) for c in candidates[1:]]
-            rest = posed[0][0][self._others[side]]
-            samples = np.ascontiguousarray(cloud[nearest_distances(cloud, rest) > ARM_OWN_POINT_M])
-            scores = [
-                self.score(c, x, positions, side, index, depth_m, silhouette, samples, surface_m)
-                for c, (x, _, positions, _) in zip(candidates, posed)
-            ]
-            pose = candidates[int(np.argmin(scores))]
+            samples = np.ascontiguousarray(cloud[nearest_distances(cloud, x[self._others[side]]) > ARM_OWN_POINT_M])
+            scores = self.scores(
+                Pose(pose.root_position, np.stack(candidates)), side, index, depth_m, silhouette, samples, surface_m
+            )
+            pose = Pose(pose.root_position, candidates[int(np.argmin(scores))])
         return pose
 
     def reaching(
@@ -291,59 +342,62 @@ class ArmChooser:
         ``positions`` and global rotations ``glob``) reaching for one of the ``extrema`` (in
         their order) within its reach and not at the head, a foot or the arm's own hand
         (:func:`reaching_arm`)."""
-        shoulder = positions[JOINT_INDEX[f"Shoulder{side}"]]
-        chain = [JOINT_INDEX[f"{p}{side}"] for p in ("Shoulder", "Elbow", "Wrist", "Hand")]
-        reach = REACH_MARGIN * float(np.linalg.norm(np.diff(positions[chain], axis=0), axis=1).sum())
-        ends = positions[[JOINT_INDEX[n] for n in ("Head", "FootLeft", "FootRight")]]
-        hand = positions[chain[-1]]
-        out: list[Pose] = []
-        for target in np.asarray(extrema, dtype=np.float64):
-            if (
-                np.linalg.norm(target - shoulder) > reach
-                or np.min(np.linalg.norm(ends - target, axis=1)) < REACH_OTHER_END_M
-                or np.linalg.norm(target - hand) < REACH_SAME_HAND_M
-            ):
-                continue
-            candidate = reaching_arm(pose, positions, glob, side, target)
-            if candidate is not None:
-                out.append(candidate)
-                if len(out) == self.reach_candidates:
-                    break
-        return out
+        if not self.reach_candidates or not len(extrema):
+            return []
+        count, rotations = _reaching(
+            np.array(pose.rotations, dtype=np.float64),
+            np.ascontiguousarray(positions, dtype=np.float64),
+            np.ascontiguousarray(glob, dtype=np.float64),
+            _ARM_CHAIN[side],
+            _OTHER_ENDS,
+            np.ascontiguousarray(extrema, dtype=np.float64),
+            self.reach_candidates,
+        )
+        return [Pose(pose.root_position, r) for r in rotations[:count]]
 
-    def score(
+    def scores(
         self,
-        pose: Pose,
-        x: np.ndarray,
-        positions: np.ndarray,
+        candidates: Pose,
         side: str,
         index: CloudIndex,
         depth_m: np.ndarray,
         silhouette: Silhouette,
         samples: np.ndarray,
         surface_m: np.ndarray,
-    ) -> float:
-        """How badly arm ``side`` of ``pose`` (its posed C vertices ``x``, its joint
-        ``positions``) explains the frame (metres, lower is better): the
-        mean distance of its facing C vertices to the cloud, of its C vertices off the
-        silhouette and in front of the nearest surface measured about their pixels
-        (``surface_m``, :data:`ARM_FREE_SPACE_WINDOW_PX`), and of the cloud ``samples`` (those
-        the rest of the body leaves unexplained) to the arm's nearest C vertex, each truncated
-        at :data:`ARM_TRUNCATE_M`; plus ``torso_weight`` times the mean depth of its forearm
-        and hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`) and ``clash_weight``
+    ) -> np.ndarray:
+        """(c,) how badly arm ``side`` of each of the ``candidates`` (one root position, (c,
+        20, 3, 3) rotations) explains the frame (metres, lower is better): the mean distance
+        of its facing C vertices in view to the cloud, of its C vertices off the silhouette
+        and in front of the nearest surface measured about their pixels (``surface_m``,
+        :data:`ARM_FREE_SPACE_WINDOW_PX`), and of the cloud ``samples`` (those the rest of
+        the body leaves unexplained) to the arm's nearest C vertex, each truncated at
+        :data:`ARM_TRUNCATE_M`; plus ``torso_weight`` times the mean depth of its forearm and
+        hand C vertices inside the torso (:data:`ARM_TORSO_RADIUS_M`) and ``clash_weight``
         times their mean depth inside the other arm's forearm and hand (:func:`arm_clash`)."""
-        rows = self._rows[side]
-        _, distances = self.optimiser.facing_distances(
-            pose, index, distance_upper_bound=ARM_TRUNCATE_M, depth_m=depth_m, silhouette=silhouette, rows=rows
+        if index.intrinsics != silhouette.intrinsics:
+            raise ValueError("the cloud's index and the silhouette must be in one camera")
+        rotations = np.ascontiguousarray(candidates.rotations, dtype=np.float64)
+        if rotations.ndim != 4 or rotations.shape[1:] != (N_JOINTS, 3, 3):
+            raise ValueError(f"`candidates.rotations` must be (c, {N_JOINTS}, 3, 3), got {rotations.shape}")
+        return _arm_scores(
+            self.optimiser.skinning,
+            np.array(candidates.root_position, dtype=np.float64),
+            rotations,
+            self._is_arm[side],
+            self._rows[side],
+            self._forearm_rows[side],
+            _ARM_CHAIN[OTHER_SIDE[side]][1:4],
+            index.arrays,
+            (np.ascontiguousarray(depth_m, dtype=np.float32), silhouette.nearest, silhouette.frame, silhouette.camera),
+            np.ascontiguousarray(samples, dtype=np.float64),
+            np.ascontiguousarray(surface_m, dtype=np.float32),
+            (self.torso_weight, self.clash_weight),
         )
-        to_cloud = float(np.minimum(distances, ARM_TRUNCATE_M).mean()) if len(distances) else ARM_TRUNCATE_M
-        arm = x[rows]
-        off = float(np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean())
-        front = _in_front_m(arm, surface_m, silhouette.intrinsics)
-        to_model = float(np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()) if len(samples) else 0.0
-        inside = torso_penetration(x, positions, self._forearm_rows[side], ARM_TORSO_RADIUS_M)
-        clash = arm_clash(x, positions, self._forearm_rows[side], OTHER_SIDE[side], ARM_CLASH_RADIUS_M)
-        return to_cloud + off + front + to_model + self.torso_weight * inside + self.clash_weight * clash
+
+
+def _same_arm(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arms' rotations agree within 1e-3 (as ``np.allclose(a, b, atol=1e-3)``)."""
+    return bool((np.abs(a - b) <= 1e-3 + 1e-5 * np.abs(b)).all())
 
 
 #: The arm on the other side.
@@ -360,9 +414,51 @@ def arm_clash(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, side: str,
     return capsule_penetration(x, chain, rows, radius_m)
 
 
-def _in_front_m(points: np.ndarray, surface_m: np.ndarray, intrinsics: Intrinsics) -> float:
-    """Mean over ``points`` of how far each lies in front of ``surface_m`` (the nearest surface
-    about each pixel, :func:`~depthpose.tracker.silhouette.nearest_surface`) at its pixel, less
-    :data:`ARM_FREE_SPACE_MARGIN_M` (0 where none is measured), each truncated at
-    :data:`ARM_TRUNCATE_M`."""
-    return in_front_depth(points, surface_m, intrinsics, ARM_FREE_SPACE_MARGIN_M, ARM_TRUNCATE_M)
+@njit(cache=True)
+def _arm_scores(
+    skinning, root, candidates, is_arm, rows, forearm_rows, other_arm, index, frame, samples, surface, weights
+):
+    """:meth:`ArmChooser.scores` of each of the ``candidates`` (rotations).  ``frame`` is
+    (depth, nearest, silhouette frame, camera) of the prepared depth image and its
+    :class:`~depthpose.tracker.silhouette.Silhouette`; ``other_arm`` the other arm's elbow,
+    wrist and hand joints; ``weights`` (torso, clash)."""
+    parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals = skinning
+    depth, nearest, silhouette_frame, camera = frame
+    fx, fy, cx, cy = camera
+    cut = silhouette_frame[4:]
+    truncate = ARM_TRUNCATE_M
+    arm = np.empty((rows.shape[0], 3))
+    outside = np.empty(rows.shape[0])
+    out = np.empty(candidates.shape[0])
+    for c in range(candidates.shape[0]):
+        positions, _, x, _, facing = _posed_subset(
+            parents, offsets, pivot_joint, pivot_rest, weight_joint, weight_value, n_weights, rest, rest_normals,
+            root, candidates[c],
+        )  # fmt: skip
+        own = np.empty(facing.shape[0], dtype=np.int64)
+        n = 0
+        for m in range(facing.shape[0]):
+            if is_arm[facing[m]]:
+                own[n] = facing[m]
+                n += 1
+        seen = _unoccluded(x, own[:n], depth, fx, fy, cx, cy, np.inf, cut)
+        to_cloud = truncate
+        if seen.shape[0]:
+            distances = np.empty(seen.shape[0])
+            _nearest_points(
+                x, seen, index, truncate, distances, np.empty(seen.shape[0], dtype=np.int64),
+                np.full(x.shape[0], -1, dtype=np.int64),
+            )  # fmt: skip
+            to_cloud = np.minimum(distances, truncate).mean()
+        for m in range(rows.shape[0]):
+            arm[m] = x[rows[m]]
+        _outside_m(arm, nearest, silhouette_frame, fx, fy, cx, cy, outside)
+        off = np.minimum(outside, truncate).mean()
+        front = _in_front_depth(arm, surface, camera, ARM_FREE_SPACE_MARGIN_M, truncate)
+        to_model = 0.0
+        if samples.shape[0]:
+            to_model = np.minimum(_nearest_distances(samples, arm), truncate).mean()
+        inside = _penetration_depth(x, positions[:3], forearm_rows, ARM_TORSO_RADIUS_M)
+        clash = _penetration_depth(x, positions[other_arm], forearm_rows, ARM_CLASH_RADIUS_M)
+        out[c] = to_cloud + off + front + to_model + weights[0] * inside + weights[1] * clash
+    return out

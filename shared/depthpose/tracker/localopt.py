@@ -40,7 +40,6 @@ from depthpose.tracker._localopt_kernels import (
     _clamp_to_limits,
     _fit,
     _forward_kinematics,
-    _in_front_depth,
     _nearest_points,
     _pairs,
     _penetration_depth,
@@ -190,6 +189,11 @@ class CloudIndex:
     def __len__(self) -> int:
         return len(self.cloud)
 
+    @property
+    def arrays(self) -> tuple:
+        """The index as the kernels take it (``_nearest_points``' ``index`` tuple)."""
+        return self._index
+
     def query(self, points: np.ndarray, *, distance_upper_bound: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """The nearest cloud point of each point, as ``cKDTree.query`` answers it.
 
@@ -251,16 +255,6 @@ def capsule_penetration(x: np.ndarray, axis: np.ndarray, rows: np.ndarray, radiu
             radius_m,
         )
     )
-
-
-def in_front_depth(
-    points: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, margin_m: float, truncate_m: float
-) -> float:
-    """Mean over ``points`` (camera frame) of how far each lies in front of the surface that
-    ``depth_m`` (in ``intrinsics``) measures at its pixel, less ``margin_m`` (0 where nothing
-    is measured), each truncated at ``truncate_m``: the free space a model part fills (metres)."""
-    depth, camera = _depth_image(depth_m, intrinsics)
-    return float(_in_front_depth(np.ascontiguousarray(points, dtype=np.float64), depth, camera, margin_m, truncate_m))
 
 
 def torso_penetration(x: np.ndarray, positions: np.ndarray, rows: np.ndarray, radius_m: float) -> float:
@@ -426,6 +420,12 @@ class LocalOptimiser:
             if vertices is None
             else np.ascontiguousarray(vertices, dtype=np.bool_),
         )
+
+    @property
+    def skinning(self) -> tuple:
+        """The subset C's skinning as the kernels take it (``_posed_subset``'s arguments
+        before the pose)."""
+        return self._skinning
 
     def subset_vertices(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The posed subset C (paper Sect. 3.1) by forward kinematics and blend skinning.
