@@ -203,7 +203,9 @@ def prepare_frame(
     if background_mm is None:
         background_mm = np.zeros((1, 1), dtype=np.uint16)  # not read by the kernel
     foreground = np.empty((h, w), dtype=np.bool_)
-    _foreground(
+    # The kernels after this one visit only the foreground's bounding box, grown by a pixel
+    # (a dropout on its border may be filled): on Kinect frames of one person, a tenth of the image.
+    box = _foreground(
         depth_mm,
         background_mm,
         use_background,
@@ -213,9 +215,9 @@ def prepare_frame(
         foreground,
     )
     depth_mm = depth_mm.copy()
-    _fill_dropouts(depth_mm, foreground, int(params.fill_min_neighbours))
-    mask = np.empty((h, w), dtype=np.bool_)
-    _remove_contour(depth_mm, foreground, int(round(params.contour_jump_m * 1000.0)), mask)
+    _fill_dropouts(depth_mm, foreground, int(params.fill_min_neighbours), box)
+    mask = np.zeros((h, w), dtype=np.bool_)
+    _remove_contour(depth_mm, foreground, int(round(params.contour_jump_m * 1000.0)), box, mask)
 
     n = int(np.count_nonzero(mask))
     depth_m = np.zeros((h, w), dtype=np.float32)
@@ -226,6 +228,7 @@ def prepare_frame(
     _median_backproject(
         depth_mm,
         mask,
+        box,
         intrinsics.fx,
         intrinsics.fy,
         intrinsics.cx,
@@ -285,14 +288,23 @@ def _insert_sorted(buf, m, d):
 
 @njit(cache=True)
 def _foreground(depth, background, use_background, lo_mm, hi_mm, threshold_mm, out):
-    for r in range(depth.shape[0]):
-        for c in range(depth.shape[1]):
+    """The foreground pixels into ``out``; returns their bounding box grown by one pixel
+    (first row, end row, first column, end column; empty when there are none)."""
+    h, w = depth.shape
+    r0, r1, c0, c1 = h, 0, w, 0
+    for r in range(h):
+        for c in range(w):
             d = np.int32(depth[r, c])
             fg = lo_mm <= d <= hi_mm
             if fg and use_background:
                 b = np.int32(background[r, c])
                 fg = b == 0 or d + threshold_mm < b
             out[r, c] = fg
+            if fg:
+                r0, r1, c0, c1 = min(r0, r), max(r1, r + 1), min(c0, c), max(c1, c + 1)
+    if r1 == 0:
+        return 0, 0, 0, 0
+    return max(r0 - 1, 0), min(r1 + 1, h), max(c0 - 1, 0), min(c1 + 1, w)
 
 
 @njit(cache=True)
@@ -309,16 +321,18 @@ def _sorted_neighbours(depth, mask, r, c, buf):
 
 
 @njit(cache=True)
-def _fill_dropouts(depth, foreground, min_neighbours):
-    """Fill pixels without a reading that foreground surrounds (in place, one pass)."""
-    h, w = depth.shape
+def _fill_dropouts(depth, foreground, min_neighbours, box):
+    """Fill pixels without a reading that foreground surrounds (in place, one pass), within
+    ``box`` (of :func:`_foreground`)."""
+    r0, r1, c0, c1 = box
+    size = (r1 - r0) * (c1 - c0)
     buf = np.empty(9, dtype=np.int32)
-    fill_r = np.empty(h * w, dtype=np.int64)
-    fill_c = np.empty(h * w, dtype=np.int64)
-    fill_d = np.empty(h * w, dtype=np.int32)
+    fill_r = np.empty(size, dtype=np.int64)
+    fill_c = np.empty(size, dtype=np.int64)
+    fill_d = np.empty(size, dtype=np.int32)
     n = 0
-    for r in range(h):
-        for c in range(w):
+    for r in range(r0, r1):
+        for c in range(c0, c1):
             if depth[r, c] != 0:
                 continue
             m = _sorted_neighbours(depth, foreground, r, c, buf)
@@ -331,10 +345,13 @@ def _fill_dropouts(depth, foreground, min_neighbours):
 
 
 @njit(cache=True)
-def _remove_contour(depth, foreground, jump_mm, out):
+def _remove_contour(depth, foreground, jump_mm, box, out):
+    """The foreground less its outer ring and the far side of depth jumps into ``out``
+    (zeros outside ``box``, of :func:`_foreground`)."""
     h, w = depth.shape
-    for r in range(h):
-        for c in range(w):
+    r0, r1, c0, c1 = box
+    for r in range(r0, r1):
+        for c in range(c0, c1):
             keep = foreground[r, c]
             if keep:
                 d = np.int32(depth[r, c])
@@ -353,12 +370,14 @@ def _remove_contour(depth, foreground, jump_mm, out):
 
 
 @njit(cache=True)
-def _median_backproject(depth, mask, fx, fy, cx, cy, depth_m, points, cloud, pixels, total):
-    h, w = depth.shape
+def _median_backproject(depth, mask, box, fx, fy, cx, cy, depth_m, points, cloud, pixels, total):
+    """The 3x3 median filter of the masked depths and their points (within ``box``, of
+    :func:`_foreground`), in row-major order."""
+    r0, r1, c0, c1 = box
     buf = np.empty(9, dtype=np.int32)
     n = 0
-    for r in range(h):
-        for c in range(w):
+    for r in range(r0, r1):
+        for c in range(c0, c1):
             if not mask[r, c]:
                 continue
             m = _sorted_neighbours(depth, mask, r, c, buf)
