@@ -508,17 +508,20 @@ def _nearest_labellings(db: PoseDatabase, table: NDArray, labels: NDArray, k: in
 @njit(cache=True)
 def _nearest_by_table(table, labels, bound2, d2, idx):
     """For each labelling p: the k rows with the smallest sum over its seen end effectors e of
-    ``table[labels[p, e], e]``, strictly within ``bound2[p]``, ascending; (inf, n) past them."""
+    ``table[labels[p, e], e]``, strictly within ``bound2[p]``, ascending; (inf, n) past them.
+
+    Block by block of rows, every labelling in turn: the block's part of the table stays in
+    the cache while all labellings read it."""
     n = table.shape[2]
     m = d2.shape[0]
     d2[:] = np.inf
     idx[:] = n
     partial = np.empty(_BLOCK)
-    for p in range(m):
-        size = 0
-        limit = bound2[p]
-        for lo in range(0, n, _BLOCK):
-            width = min(_BLOCK, n - lo)
+    size = np.zeros(m, dtype=np.int64)
+    limit = bound2.copy()
+    for lo in range(0, n, _BLOCK):
+        width = min(_BLOCK, n - lo)
+        for p in range(m):
             partial[:width] = 0.0
             for e in range(labels.shape[1]):
                 q = labels[p, e]
@@ -527,8 +530,9 @@ def _nearest_by_table(table, labels, bound2, d2, idx):
                 row = table[q, e, lo : lo + width]
                 for j in range(width):
                     partial[j] += row[j]
-            size, limit = _keep_smallest(partial, width, lo, d2[p], idx[p], size, limit)
-        _sort_heap(d2[p], idx[p], size)
+            size[p], limit[p] = _keep_smallest(partial, width, lo, d2[p], idx[p], size[p], limit[p])
+    for p in range(m):
+        _sort_heap(d2[p], idx[p], size[p])
 
 
 _COLUMNS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
