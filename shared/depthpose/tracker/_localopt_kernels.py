@@ -212,31 +212,55 @@ def _uncovered_samples(x, samples, camera, height, width, spacing, reach):
         radius = fx * spacing / z
         gu0, gv0 = int(np.floor(su / _COVER_CELL_PX)), int(np.floor(sv / _COVER_CELL_PX))
         # Covered: some vertex within the spacing (the cells it can reach).
-        ring = int(np.ceil(radius / _COVER_CELL_PX))
-        if _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, radius * radius)[0] >= 0:
+        if _covered(u, v, order, start, gw, gh, su, sv, gu0, gv0, int(np.ceil(radius / _COVER_CELL_PX)), radius):
             continue
         # Uncovered: the vertex projecting nearest, within ``reach``.
         limit = fx * reach / z
-        out[m] = _nearest_in_cells(
+        out[m] = _nearest_in_rings(
             u, v, order, start, gw, gh, su, sv, gu0, gv0, int(np.ceil(limit / _COVER_CELL_PX)), limit * limit
-        )[0]
+        )
     return out
 
 
 @njit(cache=True, inline="always")
-def _nearest_in_cells(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, bound2):
-    """(vertex, squared distance) of the vertex projecting nearest to (su, sv) within
-    ``bound2`` among the cells ``ring`` about cell (gu0, gv0); (-1, bound2) when none."""
-    best, best_d2 = -1, bound2
+def _covered(u, v, order, start, gw, gh, su, sv, gu0, gv0, ring, radius):
+    """Whether some vertex projects within ``radius`` of (su, sv), among the cells ``ring``
+    about cell (gu0, gv0)."""
+    bound2 = radius * radius
     for gv in range(max(gv0 - ring, 0), min(gv0 + ring + 1, gh)):
         for gu in range(max(gu0 - ring, 0), min(gu0 + ring + 1, gw)):
             c = gv * gw + gu
             for q in range(start[c], start[c + 1]):
                 i = order[q]
-                d2 = (u[i] - su) ** 2 + (v[i] - sv) ** 2
-                if d2 < best_d2:
-                    best, best_d2 = i, d2
-    return best, best_d2
+                if (u[i] - su) ** 2 + (v[i] - sv) ** 2 < bound2:
+                    return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _nearest_in_rings(u, v, order, start, gw, gh, su, sv, gu0, gv0, rings, bound2):
+    """The vertex projecting nearest to (su, sv) within ``bound2`` among the cells ``rings``
+    about cell (gu0, gv0), -1 when none: ring by ring outwards, until the next ring lies
+    farther than the best found (a cell r rings out is at least ``(r - 1) * cell`` away)."""
+    best, best_d2 = -1, bound2
+    for r in range(rings + 1):
+        reach = (r - 1) * _COVER_CELL_PX
+        if r > 1 and best >= 0 and reach * reach >= best_d2:
+            break
+        for gv in range(max(gv0 - r, 0), min(gv0 + r + 1, gh)):
+            edge = gv == gv0 - r or gv == gv0 + r
+            step = 1 if edge else 2 * r
+            gu = gu0 - r
+            while gu <= gu0 + r:
+                if 0 <= gu < gw:
+                    c = gv * gw + gu
+                    for q in range(start[c], start[c + 1]):
+                        i = order[q]
+                        d2 = (u[i] - su) ** 2 + (v[i] - sv) ** 2
+                        if d2 < best_d2:
+                            best, best_d2 = i, d2
+                gu += max(step, 1)
+    return best
 
 
 @njit(cache=True)
