@@ -42,6 +42,7 @@ score also counts how deep the forearm and hand lie inside the other arm's
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -295,6 +296,14 @@ class ArmChooser:
         self._others = {side: np.flatnonzero(~np.isin(segment, joints)) for side, joints in ARM_JOINTS.items()}
         self._is_arm = {side: np.isin(segment, joints) for side, joints in ARM_JOINTS.items()}
         self._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
+
+    def reshaped(self, optimiser: LocalOptimiser) -> ArmChooser:
+        """This chooser for ``optimiser``, a :meth:`LocalOptimiser.reshaped` of its own (the
+        same subset C in another shape): only the hanging arms change."""
+        out = copy.copy(self)
+        out.optimiser = optimiser
+        out._hanging = {side: hanging_arm(optimiser.body, side) for side in ARM_JOINTS}
+        return out
 
     def choose(
         self,

@@ -127,12 +127,9 @@ class ShapeEstimator:
         self.params = params
         mean = np.full((N_GROUPS, N_GROUPS), 1.0 / N_GROUPS)
         self._prior = params.prior_weight * mean + params.proportion_weight * (np.eye(N_GROUPS) - mean)
+        # The C vertices that inform the shape: all but the hands' and feet's.
+        self._informing = ~np.isin(base.segment[base.correspondence_vertices], THIN_PARTS)
         self.reset()
-
-    def _shape_vertices(self, optimiser: LocalOptimiser) -> np.ndarray:
-        """(k,) the C vertices that inform the shape: all but the hands' and feet's."""
-        segment = optimiser.body.segment[optimiser.subset]
-        return ~np.isin(segment, THIN_PARTS)
 
     def reset(self) -> None:
         """Forget everything seen (a new person)."""
@@ -164,7 +161,7 @@ class ShapeEstimator:
             GROUP_OF_JOINT,
             depth_m=depth_m,
             silhouette=silhouette,
-            vertices=self._shape_vertices(optimiser),
+            vertices=self._informing,
         )
         if not information.any():
             return

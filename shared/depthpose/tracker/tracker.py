@@ -352,7 +352,9 @@ class Fusion:
         )
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
-        self._arms = self._arm_chooser()
+        self._arms = ArmChooser(
+            self.optimiser, params.arm_torso_weight, params.arm_reach_candidates, params.arm_clash_weight
+        )
         self.shape = ShapeEstimator(body, params.shape) if params.personalise else None
         self.group_scales = np.ones(N_GROUPS)
         self._since_shape = 0
@@ -380,14 +382,8 @@ class Fusion:
         self.group_scales = np.asarray(group_scales, dtype=np.float64).copy()
         joints, vertices = personal_body(self.body, self.group_scales)
         self.optimiser, self.database_optimiser, self._mesh = (o.reshaped(joints, vertices) for o in self._base)
-        self._arms = self._arm_chooser()
+        self._arms = self._arms.reshaped(self.optimiser)
         self._since_shape = 0
-
-    def _arm_chooser(self) -> ArmChooser:
-        """The arm choice of the current shape's optimiser."""
-        return ArmChooser(
-            self.optimiser, self.params.arm_torso_weight, self.params.arm_reach_candidates, self.params.arm_clash_weight
-        )
 
     def _learn_shape(self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette) -> None:
         """One frame for the shape estimate; a new shape applied when due and changed."""
