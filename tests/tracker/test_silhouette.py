@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from depthpose.camera import Intrinsics
-from depthpose.tracker.silhouette import MAP_MARGIN_PX, SILHOUETTE_GROWTH_PX, Silhouette, cut_edges
+from depthpose.tracker.silhouette import MAP_MARGIN_PX, SILHOUETTE_GROWTH_PX, Silhouette, cut_edges, nearest_surface
 
 CAMERA = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
@@ -87,3 +87,22 @@ def test_cut_edges():
     depth[5, 0] = 1.0
     np.testing.assert_array_equal(cut_edges(depth), [False, True, True, False])
     assert not cut_edges(np.zeros((0, 0))).any()
+
+
+@pytest.mark.parametrize("radius", [0, 2])
+def test_nearest_surface_is_the_least_reading_within_the_radius_and_zero_elsewhere(radius):
+    """Against a brute-force window minimum, with readings at the image's corner and edge
+    (where the window leaves the image: beyond it nothing is seen) and two bodies."""
+    rng = np.random.default_rng(1)
+    depth = np.zeros(CAMERA.shape, dtype=np.float32)
+    depth[40:70, 50:60] = rng.uniform(2.0, 3.0, (30, 10))
+    depth[0, 0], depth[119, 80], depth[60, 159] = 1.5, 2.5, 3.5
+    depth[100:103, 10:12] = 1.0
+    expected = np.zeros_like(depth)
+    for r in range(depth.shape[0]):
+        for c in range(depth.shape[1]):
+            window = depth[max(r - radius, 0) : r + radius + 1, max(c - radius, 0) : c + radius + 1]
+            readings = window[window > 0]
+            expected[r, c] = readings.min() if readings.size else 0.0
+    np.testing.assert_array_equal(nearest_surface(depth, radius), expected)
+    assert not nearest_surface(np.zeros(CAMERA.shape, np.float32), radius).any()

@@ -127,11 +127,25 @@ def nearest_surface(depth_m: np.ndarray, radius_px: int) -> np.ndarray:
         raise ValueError(f"`depth_m` must be (H, W), got {depth.shape}")
     if radius_px < 0:
         raise ValueError(f"`radius_px` must be >= 0, got {radius_px}")
-    far = np.where(depth > 0, depth, np.float32(np.inf))
-    size = 2 * int(radius_px) + 1
-    near = np.asarray(cv2.erode(far, np.ones((size, size), np.uint8)), dtype=np.float32)
+    out = np.zeros(depth.shape, dtype=np.float32)
+    seen = depth > 0
+    rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+    if not len(rows):
+        return out
+    # Only the readings' bounding box grown by the radius can be near a reading.
+    r = int(radius_px)
+    r0, r1 = max(rows[0] - r, 0), min(rows[-1] + r + 1, depth.shape[0])
+    c0, c1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, depth.shape[1])
+    box = depth[r0:r1, c0:c1]
+    far = np.where(box > 0, box, np.float32(np.inf))
+    # Beyond the image nothing is seen (erode's default border would be the largest float).
+    kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+    near = np.asarray(
+        cv2.erode(far, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=float("inf")), dtype=np.float32
+    )
     near[~np.isfinite(near)] = 0.0
-    return near
+    out[r0:r1, c0:c1] = near
+    return out
 
 
 def cut_edges(depth_m: np.ndarray) -> np.ndarray:
