@@ -14,6 +14,7 @@ and :class:`depthpose.client.SkeletonPose` the same way.
 from __future__ import annotations
 
 import argparse
+import sys
 
 from depthpose.client import PoseSubscriber, SkeletonPose
 from depthpose.skeleton import BONES
@@ -69,19 +70,25 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--camera-id", default="cam0", help="the camera (default cam0; * for every camera)")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the zenoh router (default %(default)s)")
+    parser.add_argument(
+        "--connect-timeout", type=float, default=3.0, help="give up when no router answers in S seconds (default 3)"
+    )
     parser.add_argument("--draw", action="store_true", help="draw each skeleton in text too")
     parser.add_argument("--count", type=int, default=0, help="stop after this many poses (default: never)")
     args = parser.parse_args()
-    with PoseSubscriber(args.camera_id, connect=[args.connect]) as poses:
-        try:
+    try:
+        with PoseSubscriber(args.camera_id, connect=[args.connect], connect_timeout=args.connect_timeout) as poses:
             for n, pose in enumerate(poses, start=1):
                 print(describe(pose), flush=True)
                 if args.draw and pose.has_person:
                     print(draw(pose), flush=True)
                 if n == args.count:
                     break
-        except KeyboardInterrupt:
-            pass
+    except ConnectionError as exc:  # no router answered (depthpose.bus.NoRouterError)
+        print(f"print_skeleton: {exc} (--connect, --connect-timeout)", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        pass
     return 0
 
 

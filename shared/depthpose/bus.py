@@ -27,12 +27,13 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import math
 import os
 import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import FrameType
 from typing import TYPE_CHECKING, Any, Self, TypeVar
 
@@ -54,6 +55,9 @@ log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: The camera id of a single-camera set-up.
 DEFAULT_CAMERA = "cam0"
+#: How long a client command waits for its router before it gives up, by default (seconds); a
+#: service, which waits for its router, says so after this long.
+DEFAULT_CONNECT_TIMEOUT_S = 3.0
 #: Zenoh session modes a service may run in (``router``: ``depthpose router`` only).
 MODES: tuple[str, ...] = ("client", "peer", "router")
 #: Set by the supervisor in its children: a service whose parent is no longer this process
@@ -147,10 +151,16 @@ class BusSettings:
     #: Zenoh's shared-memory transport between processes on one host (messages >= 3 KB).
     shared_memory: bool = True
     zenoh_config: Path | None = None
+    #: A client gives up (:class:`NoRouterError`) when no router answers within this many
+    #: seconds; None: it waits for its router (the services), saying so after
+    #: :data:`DEFAULT_CONNECT_TIMEOUT_S`.  Peers and routers do not wait.
+    connect_timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"`mode` must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.connect_timeout_s is not None and not 0 < self.connect_timeout_s < math.inf:
+            raise ValueError(f"`connect_timeout_s` must be a finite number > 0 or None, got {self.connect_timeout_s!r}")
         for name in ("connect", "listen"):
             endpoints = tuple(getattr(self, name))
             bad = [e for e in endpoints if not isinstance(e, str) or "/" not in e]
@@ -165,8 +175,7 @@ class BusSettings:
         return cls(mode="router", connect=(), listen=listen, **kwargs)
 
 
-#: Client reconnection: first retry after this, doubling up to the maximum (ms).  A client
-#: waits for its router at start-up (connect timeout -1) instead of failing.
+#: Client reconnection: first retry after this, doubling up to the maximum (ms).
 _RETRY = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
 
 
@@ -188,17 +197,77 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         "transport/shared_memory/enabled": settings.shared_memory,
     }
     if settings.mode != "router" and settings.connect:
-        values["connect/timeout_ms"] = -1
+        timeout = settings.connect_timeout_s if settings.mode == "client" else None
+        values["connect/timeout_ms"] = -1 if timeout is None else round(timeout * 1e3)
         values["connect/retry"] = _RETRY
     for key, value in values.items():
         config.insert_json5(key, json.dumps(value))
     return config
 
 
-def open_session(settings: BusSettings) -> zenoh.Session:
-    """A zenoh session for ``settings`` (close it: use it as a context manager)."""
+class NoRouterError(ConnectionError):
+    """No zenoh router answered a client within its ``connect_timeout_s``: the message names the
+    endpoints, the wait, zenoh's reason and what to change."""
+
+    def __init__(self, settings: BusSettings, reason: str, hint: str) -> None:
+        reason = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", reason)  # zenoh's source location: noise here
+        super().__init__(
+            f"no zenoh router answered at {', '.join(settings.connect)} within {settings.connect_timeout_s:g} s "
+            f"({reason}); {hint}"
+        )
+
+
+#: What :class:`NoRouterError` tells a user of the command line to change.
+CLI_HINT = "is the system running there? Check --connect, or wait longer with --connect-timeout S"
+
+
+def open_session(settings: BusSettings, *, hint: str = CLI_HINT) -> zenoh.Session:
+    """A zenoh session for ``settings`` (close it: use it as a context manager).
+
+    A client with a ``connect_timeout_s`` raises :class:`NoRouterError` (its message ends with
+    ``hint``) when no router answers in time; one without waits for its router and logs a
+    warning after :data:`DEFAULT_CONNECT_TIMEOUT_S` that it does.  Ctrl-C (and any signal
+    handler that raises) ends the wait at once.
+    """
     zenoh.init_log_from_env_or("error")
-    return zenoh.open(zenoh_config(settings))
+    if settings.mode != "client":
+        return _open(zenoh_config(settings))
+    waits = settings.connect_timeout_s is None
+    first = replace(settings, connect_timeout_s=DEFAULT_CONNECT_TIMEOUT_S) if waits else settings
+    try:
+        return _open(zenoh_config(first))
+    except zenoh.ZError as exc:
+        if not waits:
+            raise NoRouterError(settings, str(exc), hint) from None
+    log.warning(
+        "no zenoh router answers at %s after %g s; waiting for it (--connect names it; "
+        "--connect-timeout S gives up instead)",
+        ", ".join(settings.connect),
+        DEFAULT_CONNECT_TIMEOUT_S,
+    )
+    return _open(zenoh_config(settings))
+
+
+def _open(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(config)``, on a helper thread when called from the main thread: zenoh blocks
+    there without running Python's signal handlers, so Ctrl-C would wait for it."""
+    if threading.current_thread() is not threading.main_thread():
+        return zenoh.open(config)
+    result: list[zenoh.Session | BaseException] = []
+
+    def run() -> None:
+        try:
+            result.append(zenoh.open(config))
+        except BaseException as exc:  # handed to the caller's thread
+            result.append(exc)
+
+    opener = threading.Thread(target=run, name="zenoh-open", daemon=True)
+    opener.start()
+    while opener.is_alive():
+        opener.join(0.1)  # a signal's handler runs here; KeyboardInterrupt leaves the opener behind
+    if isinstance(result[0], BaseException):
+        raise result[0]
+    return result[0]
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
@@ -218,6 +287,7 @@ def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) ->
             default=[DEFAULT_ENDPOINT],
             help=f"endpoints to connect to (default {DEFAULT_ENDPOINT})",
         )
+        add_connect_timeout_option(group, default=None)
     group.add_argument(
         "--listen",
         nargs="+",
@@ -249,6 +319,24 @@ def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) ->
     )
 
 
+def add_connect_timeout_option(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, *, default: float | None = DEFAULT_CONNECT_TIMEOUT_S
+) -> None:
+    """``--connect-timeout S``: how long a client waits for its router (None: a service's wait)."""
+    from depthpose.cli import positive_float
+
+    parser.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=default,
+        metavar="S",
+        help=f"give up when no router answers within S seconds (default {default:g})"
+        if default is not None
+        else f"give up when no router answers within S seconds (default: wait for it, saying so after "
+        f"{DEFAULT_CONNECT_TIMEOUT_S:g} s)",
+    )
+
+
 def bus_settings(ns: argparse.Namespace, *, router: bool = False) -> BusSettings:
     """The :class:`BusSettings` of options added by :func:`add_bus_options`."""
     common = {
@@ -260,7 +348,7 @@ def bus_settings(ns: argparse.Namespace, *, router: bool = False) -> BusSettings
     }
     if router:
         return BusSettings(mode="router", connect=(), **common)
-    return BusSettings(mode=ns.mode, connect=tuple(ns.connect), **common)
+    return BusSettings(mode=ns.mode, connect=tuple(ns.connect), connect_timeout_s=ns.connect_timeout, **common)
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,8 @@ TrackingState = Literal["not_tracked", "inferred", "tracked"]
 Winner = Literal["local", "database", "none"]
 Point = tuple[float, float, float]
 
+#: What :class:`depthpose.bus.NoRouterError` tells a program using :class:`PoseSubscriber` to change.
+_CONNECT_HINT = "is the system running there? Check `connect`, or wait longer with `connect_timeout`"
 #: How often a waiting :meth:`PoseSubscriber.get` checks whether the subscriber was closed (s).
 _CLOSE_POLL_S = 0.2
 
@@ -500,9 +502,12 @@ class PoseSubscriber:
         ``callback(pose)`` for every valid pose, instead of the queue.
     queue_size : int
         Poses kept for :meth:`get` (>= 1).
+    connect_timeout : float or None
+        Seconds a client waits for its router (default 3); then it raises
+        :class:`depthpose.bus.NoRouterError` (a ``ConnectionError``) naming the endpoints.
+        None: wait until the router answers (Ctrl-C ends the wait).
 
-    Use it as a context manager, or call :meth:`close`.  Opening a client session waits
-    until the router is reachable.
+    Use it as a context manager, or call :meth:`close`.
     """
 
     def __init__(
@@ -515,6 +520,7 @@ class PoseSubscriber:
         session: zenoh.Session | None = None,
         callback: Callable[[SkeletonPose], None] | None = None,
         queue_size: int = 8,
+        connect_timeout: float | None = bus.DEFAULT_CONNECT_TIMEOUT_S,
     ) -> None:
         self.key = bus.pose_key(camera)
         if mode not in ("client", "peer"):
@@ -524,7 +530,10 @@ class PoseSubscriber:
         self._inbox = None if callback is not None else bus.Inbox("pose", self._counters, capacity=queue_size)
         self._owns_session = session is None
         if session is None:
-            session = bus.open_session(bus.BusSettings(mode=mode, connect=tuple(connect), listen=tuple(listen)))
+            settings = bus.BusSettings(
+                mode=mode, connect=tuple(connect), listen=tuple(listen), connect_timeout_s=connect_timeout
+            )
+            session = bus.open_session(settings, hint=_CONNECT_HINT)
         self._session = session
         self._closed = False
         self._subscriber = session.declare_subscriber(self.key, self._on_sample)

@@ -117,22 +117,18 @@ def run_health(args: argparse.Namespace) -> int:
             config_file=getattr(args, "config", None),
             shared_options=bus.add_node_options,
         )
+        # A health check must answer, not wait for a router that is down: it gives up after --timeout.
         settings = bus.BusSettings(
-            mode="client", connect=tuple(ns.connect), shared_memory=False, zenoh_config=ns.zenoh_config
+            mode="client",
+            connect=tuple(ns.connect),
+            shared_memory=False,
+            zenoh_config=ns.zenoh_config,
+            connect_timeout_s=ns.timeout,
         )
         camera = bus.check_camera_id(ns.camera_id)
-    except (ConfigError, ValueError) as exc:
+        session = bus.open_session(settings, hint="is the system running there? Check --connect, or --timeout S")
+    except (ConfigError, ValueError, bus.NoRouterError) as exc:
         raise CommandError(str(exc)) from None
-    # A health check must answer, not wait for a router that is down: fail fast instead of
-    # the services' endless connect (connect/timeout_ms -1).
-    config = bus.zenoh_config(settings)
-    config.insert_json5("connect/timeout_ms", str(int(ns.timeout * 1e3)))
-    zenoh.init_log_from_env_or("error")
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        print(f"health: no router at {', '.join(settings.connect)}: {exc}", flush=True)
-        return 1
     with session:
         found = live_services(session, args.services, camera, this_host=ns.this_host, timeout=ns.timeout)
         problems = reported_problems(session, found, camera, timeout=ns.timeout)

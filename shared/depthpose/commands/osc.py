@@ -60,6 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="ENDPOINT",
         help=f"zenoh endpoints (default {bus.DEFAULT_ENDPOINT})",
     )
+    bus.add_connect_timeout_option(parser)
     parser.set_defaults(func=run_osc)
 
 
@@ -68,22 +69,30 @@ def run_osc(args: argparse.Namespace) -> int:
         target = parse_target(args.target)
         settings = OscSettings(coordinates=args.coordinates, bundle=args.bundle, lost_after_s=args.lost_after)
         bus.pose_key(args.camera_id)
-        bus.BusSettings(mode=args.mode, connect=tuple(args.connect))
+        bus_settings = bus.BusSettings(
+            mode=args.mode, connect=tuple(args.connect), connect_timeout_s=args.connect_timeout
+        )
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    stopping = []
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda signum, frame: stopping.append(signum))
     try:
         bridge = OscBridge(target, settings=settings)
     except OSError as exc:
         raise CommandError(f"cannot send to {args.target}: {exc}") from None
-    with bridge, PoseSubscriber(args.camera_id, connect=args.connect, mode=args.mode) as poses:
-        log.info("osc: poses of %s -> udp %s:%d", args.camera_id, *target)
-        while not stopping:
-            pose = poses.get(timeout=POLL_S)
-            now = time.monotonic()
-            if pose is not None:
-                bridge.handle(pose, now)
-            bridge.check_lost(now)
+    with bridge:
+        try:
+            session = bus.open_session(bus_settings)
+        except bus.NoRouterError as exc:
+            raise CommandError(str(exc)) from None
+        # Signals only set the flag from here on: until the session is open they end the process.
+        stopping = []
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, lambda signum, frame: stopping.append(signum))
+        with session, PoseSubscriber(args.camera_id, session=session) as poses:
+            log.info("osc: poses of %s -> udp %s:%d", args.camera_id, *target)
+            while not stopping:
+                pose = poses.get(timeout=POLL_S)
+                now = time.monotonic()
+                if pose is not None:
+                    bridge.handle(pose, now)
+                bridge.check_lost(now)
     return 0

@@ -34,6 +34,7 @@ def _register_watch(subparsers: argparse._SubParsersAction) -> None:
         metavar="ENDPOINT",
         help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})",
     )
+    bus.add_connect_timeout_option(parser)
     parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
     parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
     parser.set_defaults(func=run_watch)
@@ -85,14 +86,16 @@ def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
 
 def run_watch(args: argparse.Namespace) -> int:
     try:
-        settings = bus.BusSettings(mode="client", connect=tuple(args.connect))
+        settings = bus.BusSettings(mode="client", connect=tuple(args.connect), connect_timeout_s=args.connect_timeout)
         key = bus.pose_key(args.camera_id)
-    except ValueError as exc:
+        session = bus.open_session(settings)
+    except (ValueError, bus.NoRouterError) as exc:
         raise CommandError(str(exc)) from None
+    # Signals only set the flag from here on: until the session is open they end the process.
     stop = StopFlag()
     stats = PoseStats()
     end = math.inf if args.seconds is None else time.monotonic() + args.seconds
-    with bus.open_session(settings) as session:
+    with session:
         alive = bus.alive_instances(session)
         print("live: " + (", ".join(f"{s} {i}" for s, i in sorted(alive)) or "no depthpose service"), flush=True)
         subscriber = session.declare_subscriber(key, lambda sample: stats.add(sample.payload.to_bytes()))

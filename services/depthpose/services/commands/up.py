@@ -88,7 +88,7 @@ def run_service(args: argparse.Namespace) -> int:
     try:
         settings = module.settings_from(ns, data_dir=args.data)
         return module.main(settings)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, bus.NoRouterError) as exc:
         raise CommandError(f"{args.service}: {exc}") from None
 
 
