@@ -194,7 +194,7 @@ def test_show_missing_recording(tmp_path):
 
 def test_show_unwritable_output(tmp_path):
     rec_path = synthetic_recording().save(tmp_path / "rec.npz")
-    with pytest.raises(CommandError, match="cannot write"):
+    with pytest.raises(CommandError, match="the directory .*missing does not exist"):
         run_command(show, ["show", str(rec_path), "--out", str(tmp_path / "missing" / "f.png")])
 
 

@@ -17,10 +17,12 @@ import argparse
 import importlib
 import importlib.util
 import logging
+import os
 import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import FrameType
 
 from depthpose import __version__
@@ -154,6 +156,41 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
     return value
+
+
+def check_output(path: Path, *, flag: str = "--out", directory: bool = False) -> Path:
+    """``path`` if the command can write its output there; else :class:`CommandError` (exit 2).
+
+    Called before the work, so that a typo costs no rendering or tracking.  A file's directory
+    must exist (none is created); an output directory (``directory``: the benchmarks') may be
+    created, but its parent must exist.  Writing is tried (a file created and removed), so that
+    a read-only file system, missing permissions or a directory where a file should be are
+    found, for root too.
+    """
+    where = f"{flag} {path}"
+    if directory and path.is_dir():
+        parent = path
+    elif path.is_dir():
+        raise CommandError(f"{where}: is a directory; give a file name", code=2)
+    elif directory and path.exists():
+        raise CommandError(f"{where}: is a file, not a directory", code=2)
+    else:
+        parent = path.parent
+    if not parent.is_dir():
+        what = "exists but is not a directory" if parent.exists() else "does not exist"
+        raise CommandError(f"{where}: the directory {parent} {what}; create it, or choose another {flag}", code=2)
+    probe = parent / f".depthpose-write-test-{os.getpid()}"
+    try:
+        os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        probe.unlink()
+        if not directory and path.exists():
+            with open(path, "ab"):  # appends nothing: only whether it may be written
+                pass
+    except OSError as exc:
+        raise CommandError(
+            f"{where}: cannot write there ({exc.strerror or exc}); choose another {flag}", code=2
+        ) from None
+    return path
 
 
 class StopFlag:

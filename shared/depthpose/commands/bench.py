@@ -26,7 +26,7 @@ import numpy as np
 from depthpose import __version__
 from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
-from depthpose.cli import Command, CommandError, add_data_option, register_commands
+from depthpose.cli import Command, CommandError, add_data_option, check_output, register_commands
 from depthpose.geometry import rotvec_to_matrix
 from depthpose.motion.files import load_motion
 from depthpose.sim.render import render_depth
@@ -80,6 +80,23 @@ def add_output_option(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_OUT,
         help=f"directory of the JSON report (default {DEFAULT_OUT})",
     )
+
+
+def prepare_output_dir(path: Path) -> Path:
+    """The ``--out DIR`` of a benchmark, checked and created before the work: the default
+    (:data:`DEFAULT_OUT`, under the current directory) with its parent, a DIR given alone (its
+    parent must exist: a typo creates no chain of directories)."""
+    if path == DEFAULT_OUT:
+        try:
+            path.parent.mkdir(exist_ok=True)
+        except OSError:  # a file named so: check_output says it
+            pass
+    check_output(path, directory=True)
+    try:
+        path.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"--out {path}: cannot create it ({exc.strerror or exc})", code=2) from None
+    return path
 
 
 def time_calls(fn: Callable[[int], object], n: int, *, warmup: int = 3) -> np.ndarray:
@@ -146,9 +163,8 @@ def machine_info() -> dict:
 
 
 def write_report(out_dir: Path, name: str, results: dict) -> Path:
-    """Write ``{machine, results}`` to ``out_dir/<name>.json``; returns the path."""
+    """Write ``{machine, results}`` to ``out_dir/<name>.json`` (made by :func:`prepare_output_dir`)."""
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / f"{name}.json"
         path.write_text(json.dumps({"benchmark": name, "machine": machine_info(), "results": results}, indent=2) + "\n")
     except OSError as exc:
@@ -293,6 +309,7 @@ def _register_render(benchmarks: argparse._SubParsersAction) -> None:
 
 
 def run_render(args: argparse.Namespace) -> int:
+    prepare_output_dir(args.out)
     if args.frames < 1:
         raise CommandError(f"--frames must be at least 1, got {args.frames}")
     if not 0.5 <= args.distance < Scene().wall_z:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from depthpose.bench import suite
 from depthpose.cli import CommandError, add_data_option
-from depthpose.commands.bench import add_output_option, machine_info, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
 
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
     from depthpose.bench import accuracy, plots
 
+    prepare_output_dir(args.out)
     body, database = load_tracking_setup(args)
     specs = suite.suite(quick=args.quick, actors=args.actors)
     name = ("quick" if args.quick else "full") + {"other": "", "own": " own-body", "all": " all-actors"}[args.actors]
@@ -122,7 +123,6 @@ def run(args: argparse.Namespace) -> int:
         f"depthpose {machine['depthpose']}, numpy {machine['numpy']}, numba {machine['numba']}."
     )
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "results.json").write_text(
             json.dumps(
                 {

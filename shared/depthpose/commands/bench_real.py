@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from depthpose.cli import CommandError, add_data_option
-from depthpose.commands.bench import add_output_option, machine_info, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
 from depthpose.commands.bench_accuracy import load_tracking_setup
 from depthpose.tracker.tracker import MODES
 
@@ -48,6 +48,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    prepare_output_dir(args.out)
     from depthpose.bench import plots, real
     from depthpose.datasets import utd_mhad
     from depthpose.datasets.skeltrack import read_skeltrack
@@ -90,7 +91,6 @@ def run(args: argparse.Namespace) -> int:
         recording = read_skeltrack(skeltrack_dir)
         skeltrack = real.run_skeltrack(recording, body=body, database=database, params=real.skeltrack_params(recording))
     elapsed = time.perf_counter() - t0
-    args.out.mkdir(parents=True, exist_ok=True)
     machine = machine_info()
     skeltrack_summary = None if skeltrack is None else {k: v for k, v in skeltrack.items() if k != "estimates"}
     document = {

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from depthpose.cli import CommandError, add_data_option, positive_int
-from depthpose.commands.bench import add_output_option, machine_info, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
 from depthpose.commands.bench_accuracy import load_tracking_setup
 
 DEFAULT_FRAMES = 300
@@ -71,6 +71,7 @@ def _run_in_child(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     from depthpose.bench import speed
 
+    prepare_output_dir(args.out)
     if args.frames > speed.SPEED_CLIP_FRAMES - speed.WARMUP_FRAMES:
         raise CommandError(
             f"--frames must be at most {speed.SPEED_CLIP_FRAMES - speed.WARMUP_FRAMES} "
@@ -112,7 +113,6 @@ def run(args: argparse.Namespace) -> int:
         f"{machine['numpy']}, numba {machine['numba']}; " + ", ".join(f"{k}=1" for k in speed.ONE_CORE_ENV) + "."
     )
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "speed.json").write_text(
             json.dumps(
                 {

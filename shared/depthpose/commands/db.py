@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from depthpose.cli import CommandError, add_data_option, positive_float
+from depthpose.cli import CommandError, add_data_option, check_output, positive_float
 from depthpose.tracker import database as dbm
 from depthpose.tracker import database_build as dbb
 
@@ -100,6 +100,8 @@ def _load_body(mesh: str, data_dir):
 def run_build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    if args.out is not None:
+        check_output(args.out)
     try:
         clips = dbb.database_clips(args.data, clips=args.clips, exclude=args.exclude)
     except (FileNotFoundError, ValueError) as exc:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose.camera import Intrinsics
-from depthpose.cli import CommandError, StopFlag, add_data_option, positive_float, positive_int
+from depthpose.cli import CommandError, StopFlag, add_data_option, check_output, positive_float, positive_int
 from depthpose.recording import RecordingError
 from depthpose.sources.base import SourceError
 from depthpose.sources.collect import background_recording, collect_recording, load_background, median_background
@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     if making_background and args.seconds is not None:
         raise CommandError("--background records --frames frames, not --seconds")
     frames = args.frames or (BACKGROUND_FRAMES if making_background else None)
+    check_output(args.out)
     stop = StopFlag()
     try:
         spec = parse_spec(args.source)
@@ -130,7 +131,6 @@ def run(args: argparse.Namespace) -> int:
     progress.show(len(recording), float(recording.timestamps[-1] - recording.timestamps[0]))
     progress.done()
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         if making_background:
             empty = median_background(recording.depth)
             background_recording(empty, recording.intrinsics, frames=len(recording), meta=recording.meta).save(args.out)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose import draw
-from depthpose.cli import CommandError
+from depthpose.cli import CommandError, check_output
 from depthpose.recording import Recording, RecordingError
 from depthpose.skeleton import JOINT_NAMES
 
@@ -121,6 +121,7 @@ def _load_result_frame(path: Path, rec: Recording, index: int) -> dict:
 def run(args: argparse.Namespace) -> int:
     if args.scale is not None and args.scale < 1:
         raise CommandError(f"--scale must be a positive integer, got {args.scale}")
+    check_output(args.out)
     try:
         rec = Recording.load(args.recording)
     except RecordingError as exc:

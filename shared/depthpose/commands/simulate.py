@@ -7,7 +7,7 @@ from pathlib import Path
 
 from depthpose.body import ACTOR_MESHES, load_body_model
 from depthpose.camera import CAMERA_PRESETS, camera_preset
-from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
+from depthpose.cli import CommandError, add_data_option, check_output, positive_float, positive_int
 from depthpose.motion.clip import MotionFormatError
 from depthpose.motion.files import load_motion
 from depthpose.sim.scene import Scene
@@ -101,6 +101,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    check_output(args.out)
     camera = camera_preset(args.camera)
     sensor = {
         "default": sensor_preset(args.camera),
@@ -131,7 +132,10 @@ def run(args: argparse.Namespace) -> int:
             meta={"camera": args.camera, "noise": args.noise},
             progress=lambda done: bar.update(done - bar.n),
         )
-    path = recording.save(args.out)
+    try:
+        path = recording.save(args.out)
+    except OSError as exc:  # taken away during the work
+        raise CommandError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     print(
         f"wrote {path}: {len(recording)} frames {camera.width}x{camera.height} of {motion.source}, actor {actor.name}"
     )

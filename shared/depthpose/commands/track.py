@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose.body import load_body_model
-from depthpose.cli import CommandError, add_data_option, positive_float
+from depthpose.cli import CommandError, add_data_option, check_output, positive_float
 from depthpose.recording import Recording, RecordingError
 from depthpose.skeleton import JOINT_NAMES
 from depthpose.sources.base import SourceError
@@ -109,6 +109,7 @@ def read_source(
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    check_output(args.out)
     recording = read_source(
         args.recording,
         seconds=args.seconds,
@@ -125,8 +126,10 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=len(recording), desc=f"track ({args.mode})", unit="frame", disable=None) as bar:
         run_ = track_recording(tracker, recording, progress=lambda done: bar.update(done - bar.n))
     result = _result_document(args, recording, run_)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1, allow_nan=False))
+    try:
+        args.out.write_text(json.dumps(result, indent=1, allow_nan=False))
+    except OSError as exc:  # taken away during the work
+        raise CommandError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     summary = result["summary"]
     line = (
         f"tracked {summary['frames']} frames ({args.mode}): person found in {summary['frames_with_person']}, "

@@ -31,7 +31,7 @@ import numpy as np
 
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
-from depthpose.commands.bench import add_output_option, print_table, write_report
+from depthpose.commands.bench import add_output_option, prepare_output_dir, print_table, write_report
 from depthpose.messages import MessageError, PoseMessage, decode
 from depthpose.services.commands.up import up_specs
 
@@ -178,6 +178,7 @@ def _free_port() -> int:
 def run(args: argparse.Namespace) -> int:
     from depthpose.services.supervisor import ServiceSpec, Supervisor, depthpose_argv
 
+    prepare_output_dir(args.out)
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
     endpoint = f"tcp/127.0.0.1:{_free_port()}"

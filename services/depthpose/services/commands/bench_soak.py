@@ -28,7 +28,7 @@ import numpy as np
 
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
-from depthpose.commands.bench import add_output_option, print_table, write_report
+from depthpose.commands.bench import add_output_option, prepare_output_dir, print_table, write_report
 from depthpose.services.commands.bench_pipeline import DROP_COUNTERS, FIRST_POSE_TIMEOUT_S, PoseLog, latency_summary
 from depthpose.services.commands.up import up_specs
 
@@ -189,6 +189,7 @@ class _Run:
 def run(args: argparse.Namespace) -> int:
     from depthpose.services.supervisor import Supervisor
 
+    prepare_output_dir(args.out)
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
