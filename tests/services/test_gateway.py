@@ -125,6 +125,9 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
 
 def test_websocket_pushes_every_pose_of_its_camera_in_order(system):
     gw, publishers = system.gateway, system.publishers
+    for camera in ("ws1", "ws2"):  # known to the gateway before their first pose: services live
+        system.tokens.up("fusion", camera)
+        wait_until(lambda: gw.get(f"/api/v1/cameras/{camera}").status_code == 200, ARRIVAL_S, f"{camera} known")
     with (
         ws_connect(gw.ws_url("?camera=ws1")) as one,
         ws_connect(gw.ws_url("?camera=ws2")) as two,
@@ -326,6 +329,33 @@ def test_frames_on_ever_new_camera_ids_do_not_grow_the_gateway(system):
     assert sum(c.startswith("flood") for c in cameras) < MAX_CAMERAS
     assert gw.get("/api/v1/metrics").json()["gateway"]["cameras_forgotten"] >= before + 10
     assert "depthpose_gateway_cameras_forgotten_total" in gw.get("/metrics").text
+
+
+def test_errors_do_not_echo_large_inputs(system):
+    gw = system.gateway
+    huge = "c" * 8192
+    for path in (f"/api/v1/cameras/{huge}/pose", f"/api/v1/cameras/{huge}", f"/api/v1/cameras/{huge}/depth.png"):
+        r = gw.get(path)
+        assert r.status_code == 422 and len(r.content) < 1000, (path, len(r.content))
+        (error,) = r.json()["detail"]
+        assert error["loc"] == ["path", "camera"] and error["input"].endswith("... (8192 characters)")
+    with pytest.raises(InvalidStatus) as refused:  # the WebSocket (request line <= 8 kB): the same 422, as short
+        ws_connect(gw.ws_url(f"?camera={huge[:4096]}"), open_timeout=ARRIVAL_S)
+    assert refused.value.response.status_code == 422 and len(refused.value.response.body) < 1000
+    assert json.loads(refused.value.response.body)["detail"][0]["loc"] == ["query", "camera"]
+
+
+def test_websocket_for_an_unknown_camera_is_refused_like_http(system):
+    gw = system.gateway
+    http = gw.get("/api/v1/cameras/nope/pose")
+    assert http.status_code == 404
+    with pytest.raises(InvalidStatus) as refused:
+        ws_connect(gw.ws_url("?camera=nope"), open_timeout=ARRIVAL_S)
+    assert refused.value.response.status_code == 404
+    assert json.loads(refused.value.response.body) == http.json()  # the same answer, reason included
+    assert http.json()["detail"]["error"] == "unknown_camera" and "no camera 'nope'" in http.json()["detail"]["message"]
+    with ws_connect(gw.ws_url("?camera=gw"), open_timeout=ARRIVAL_S):  # the configured camera: known
+        pass
 
 
 def test_websocket_from_another_web_page_is_refused(system):

@@ -16,6 +16,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from depthpose import __version__
+from depthpose.services.gateway.errors import add_error_handlers
 from depthpose.services.gateway.routers import cameras, health, metrics, skeleton, stream, viewer
 from depthpose.services.gateway.settings import GatewaySettings
 from depthpose.services.gateway.state import GatewayState
@@ -50,6 +51,7 @@ def create_app(settings: GatewaySettings) -> FastAPI:
             state.close()
 
     app = FastAPI(title="depthpose gateway", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    add_error_handlers(app)
     for module in (cameras, skeleton, metrics, health, stream, viewer):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")

@@ -10,6 +10,7 @@ from pydantic import AfterValidator
 from depthpose import bus
 from depthpose.client import SkeletonPose
 from depthpose.services.gateway.deps import StateDep
+from depthpose.services.gateway.errors import error_detail, unknown_camera
 from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
@@ -26,12 +27,11 @@ RETRY_AFTER_S = 1
 
 
 def _unknown(state, camera: str) -> HTTPException:
-    known = ", ".join(state.cameras()) or "none"
-    return HTTPException(404, {"error": "unknown_camera", "message": f"no camera {camera!r}; known: {known}"})
+    return HTTPException(404, unknown_camera(camera, state.cameras()))
 
 
 def _not_yet(error: str, message: str) -> HTTPException:
-    return HTTPException(503, {"error": error, "message": message}, headers={"Retry-After": str(RETRY_AFTER_S)})
+    return HTTPException(503, error_detail(error, message), headers={"Retry-After": str(RETRY_AFTER_S)})
 
 
 @router.get("", response_model=CameraList, summary="Every camera known")

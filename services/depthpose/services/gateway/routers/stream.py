@@ -3,7 +3,9 @@
 Each message is one pose as JSON text, the schema of ``GET /api/v1/cameras/{camera}/pose``
 (:class:`depthpose.client.SkeletonPose`).  The server only sends; a client that falls behind by more
 than the gateway's WebSocket queue loses the oldest poses (counted in the metrics).  An
-invalid ``camera`` closes the handshake with 1008 (policy violation) before it opens.
+invalid ``camera`` is refused before the handshake with HTTP's 422, a camera the gateway does
+not know with HTTP's 404 (``GET /api/v1/cameras/{camera}/pose`` answers the same), the JSON
+body included (:mod:`..errors`).
 
 A browser sends the page's ``Origin``: only the gateway's own pages (the viewer) and the
 origins of ``--allow-origin`` may open the stream, so that another web page open in the user's
@@ -23,6 +25,7 @@ from pydantic import AfterValidator
 
 from depthpose import bus
 from depthpose.services.gateway.deps import StateDep
+from depthpose.services.gateway.errors import deny, unknown_camera
 
 router = APIRouter(tags=["stream"])
 
@@ -48,6 +51,9 @@ async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery
     if not origin_allowed(origin, websocket.headers.get("host"), websocket.app.state.allow_origins):
         state.refuse_websocket(origin or "")
         await websocket.close(code=1008)  # before accepting: the handshake is refused (403)
+        return
+    if camera is not None and camera not in state.cameras():
+        await deny(websocket, 404, unknown_camera(camera, state.cameras()))
         return
     listener = state.listen(camera, asyncio.get_running_loop())  # before accepting: no pose is missed
     try:
