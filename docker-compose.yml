@@ -11,7 +11,9 @@
 #                           `depthpose data fetch` at the first start) or a host directory
 #   DEPTHPOSE_GATEWAY_PORT  host port of the gateway's HTTP API and viewer (default 8000)
 #   DEPTHPOSE_GATEWAY_ADDRESS  host address it is published on (default 127.0.0.1: this host
-#                           only; 0.0.0.0 for the network: the gateway has no authentication)
+#                           only; 0.0.0.0 for the network, then set DEPTHPOSE_GATEWAY_TOKEN)
+#   DEPTHPOSE_GATEWAY_TOKEN the bearer token the gateway's API and WebSocket then need (default
+#                           none; /health needs none; required by deploy/docker-compose.tls.yml)
 #   DEPTHPOSE_ROUTER_PORT   host port of the router for zenoh clients on this host (default
 #                           7447, bound to 127.0.0.1; see deploy/README.md for other machines)
 # A real camera instead of the simulator: override a capture service's command in
@@ -67,6 +69,7 @@ services:
     environment:
       <<: *environment
       DEPTHPOSE_CAMERA_ID: cam0            # the camera /health requires; every camera is served
+      DEPTHPOSE_GATEWAY_TOKEN: ${DEPTHPOSE_GATEWAY_TOKEN:-}   # empty: no token
     ports:
       - "${DEPTHPOSE_GATEWAY_ADDRESS:-127.0.0.1}:${DEPTHPOSE_GATEWAY_PORT:-8000}:8000"
     healthcheck:

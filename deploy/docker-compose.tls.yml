@@ -6,7 +6,8 @@
 # The router runs deploy/zenoh/router-acl.json5 (TLS only, client certificates required, the
 # access rules keyed on their common names); every service connects over tls/router:7447
 # with its own certificate, mounted where deploy/zenoh/client-tls.json5 looks for it.
-# DEPTHPOSE_CERTS names the certificate directory (default ./deploy/certs).  The services run
+# DEPTHPOSE_CERTS names the certificate directory (default ./deploy/certs); DEPTHPOSE_GATEWAY_TOKEN
+# (required) the bearer token of the gateway's HTTP API and WebSocket.  The services run
 # as uid 10001: their private keys must be readable by it (chown 10001 deploy/certs/*-key.pem).
 
 x-tls-environment: &tls-environment
@@ -42,7 +43,11 @@ x-tls-fusion: &tls-fusion
     - ${DEPTHPOSE_CERTS:-./deploy/certs}/fusion-key.pem:/etc/depthpose/certs/client-key.pem:ro
 
 x-tls-gateway: &tls-gateway
-  environment: *tls-environment
+  environment:
+    <<: *tls-environment
+    # The gateway's HTTP API and WebSocket need this bearer token (its /health does not); no
+    # default: `docker-compose up` refuses to start without it (see deploy/README.md).
+    DEPTHPOSE_GATEWAY_TOKEN: ${DEPTHPOSE_GATEWAY_TOKEN:?the TLS variant needs DEPTHPOSE_GATEWAY_TOKEN, the gateway's bearer token (e.g. openssl rand -hex 32)}
   volumes:
     - ${DEPTHPOSE_CERTS:-./deploy/certs}/ca.pem:/etc/depthpose/certs/ca.pem:ro
     - ${DEPTHPOSE_CERTS:-./deploy/certs}/gateway.pem:/etc/depthpose/certs/client.pem:ro

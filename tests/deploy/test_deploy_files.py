@@ -62,9 +62,13 @@ def plain() -> dict:
     return compose_config(COMPOSE)
 
 
+#: The gateway token the TLS variant is configured with in these tests.
+TLS_TOKEN = "t0ken-of-the-test"
+
+
 @pytest.fixture(scope="module")
 def tls() -> dict:
-    return compose_config(COMPOSE, TLS_OVERRIDE)
+    return compose_config(COMPOSE, TLS_OVERRIDE, env={"DEPTHPOSE_GATEWAY_TOKEN": TLS_TOKEN})
 
 
 def depthpose_services(config: dict) -> dict[str, dict]:
@@ -222,6 +226,21 @@ def test_the_tls_variant_runs_the_access_control_router_and_mounts_each_identity
         mounted = mounts(service)
         assert wanted <= set(mounted), name
         assert Path(mounted["/etc/depthpose/certs/client.pem"]).name == f"{name.split('-')[0]}.pem"  # its own
+
+
+def test_the_tls_variant_requires_the_gateway_token_and_the_plain_one_passes_it_on(plain, tls, monkeypatch):
+    from depthpose.services.gateway.service import read_token
+
+    assert tls["services"]["gateway"]["environment"]["DEPTHPOSE_GATEWAY_TOKEN"] == TLS_TOKEN
+    assert plain["services"]["gateway"]["environment"]["DEPTHPOSE_GATEWAY_TOKEN"] == ""  # none by default
+    argv = ["docker-compose", "--project-directory", str(REPO), "-f", str(COMPOSE), "-f", str(TLS_OVERRIDE), "config"]
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(("DEPTHPOSE_", "COMPOSE_"))}
+    refused = subprocess.run(argv, capture_output=True, text=True, cwd=REPO, env=clean, timeout=60)
+    assert refused.returncode != 0 and "the TLS variant needs DEPTHPOSE_GATEWAY_TOKEN" in refused.stderr
+    # What the gateway makes of the two environments (an empty token is none).
+    for value, token in (("", None), (TLS_TOKEN, TLS_TOKEN)):
+        monkeypatch.setenv("DEPTHPOSE_GATEWAY_TOKEN", value)
+        assert read_token(None) == token
 
 
 # ----------------------------------------------------------------------------- zenoh configs

@@ -16,6 +16,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from depthpose import __version__
+from depthpose.services.gateway.auth import TokenMiddleware
 from depthpose.services.gateway.errors import add_error_handlers
 from depthpose.services.gateway.routers import cameras, health, metrics, skeleton, stream, viewer
 from depthpose.services.gateway.settings import GatewaySettings
@@ -52,6 +53,8 @@ def create_app(settings: GatewaySettings) -> FastAPI:
 
     app = FastAPI(title="depthpose gateway", version=__version__, description=DESCRIPTION, lifespan=lifespan)
     add_error_handlers(app)
+    if settings.token is not None:
+        app.add_middleware(TokenMiddleware, token=settings.token)
     for module in (cameras, skeleton, metrics, health, stream, viewer):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")

@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import threading
 import time
 from pathlib import Path
 
 from depthpose import bus
+from depthpose.services.gateway.auth import TOKEN_ENV
 from depthpose.services.gateway.settings import PIPELINE, GatewaySettings
 
 log = logging.getLogger(__name__)
@@ -79,7 +81,27 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         help="web pages (origins such as http://game.example:8080, or *) that may open WS /ws/pose besides "
         "the gateway's own viewer; clients that send no Origin (not browsers) are always let in",
     )
+    http.add_argument(
+        "--token-file",
+        type=Path,
+        metavar="FILE",
+        help="require the token in FILE (its first line) as `Authorization: Bearer TOKEN` on every route but "
+        f"/health, the viewer's page and the API docs (default: ${TOKEN_ENV}, if set; else no token)",
+    )
     bus.add_bus_options(parser)
+
+
+def read_token(path: Path | None) -> str | None:
+    """The gateway's token: the first line of ``path``, else ``$DEPTHPOSE_GATEWAY_TOKEN``, else None."""
+    if path is None:
+        return os.environ.get(TOKEN_ENV, "").strip() or None
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ValueError(f"cannot read the token file {path}: {exc.strerror or exc}") from None
+    if not lines or not lines[0].strip():
+        raise ValueError(f"the token file {path} is empty")
+    return lines[0].strip()
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> GatewaySettings:
@@ -93,6 +115,7 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Ga
         window=ns.window,
         websocket_queue=ns.websocket_queue,
         allow_origins=tuple(ns.allow_origin),
+        token=read_token(ns.token_file),
     )
 
 

@@ -6,7 +6,7 @@ Apart from :mod:`.service` so that the app (:mod:`.app`), the state (:mod:`.stat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from depthpose import bus
 
@@ -29,6 +29,9 @@ class GatewaySettings:
     #: besides the gateway's own; ``*``: any. A client that sends no Origin (not a browser) is
     #: always let in.
     allow_origins: tuple[str, ...] = ()
+    #: The bearer token every route but /health, the viewer's page and the API docs needs
+    #: (:mod:`.auth`); None: none needed.
+    token: str | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -38,6 +41,8 @@ class GatewaySettings:
         unknown = set(self.require) - set(PIPELINE)
         if unknown:
             raise ValueError(f"`require` takes {', '.join(PIPELINE)}, got {', '.join(sorted(unknown))}")
+        if self.token is not None and (not self.token or any(c.isspace() for c in self.token)):
+            raise ValueError("the gateway's token must be a non-empty word without spaces")
         for name in ("window", "websocket_queue"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")

@@ -375,6 +375,12 @@ class GatewayState:
             self._rejected["websocket_origin"] += 1
         log.warning("gateway: refused a WebSocket from origin %r (not allowed: --allow-origin)", origin)
 
+    def refuse_unauthorised(self, path: str, what: str) -> None:
+        """Count (as rejected ``unauthorised``) and log a request refused for its token."""
+        with self._lock:
+            self._rejected["unauthorised"] += 1
+        log.warning("gateway: refused a request for %s with %s (401)", path[:80], what)
+
     def unlisten(self, listener: PoseListener) -> None:
         with self._lock:
             self._listeners.discard(listener)

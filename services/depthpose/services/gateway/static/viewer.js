@@ -15,6 +15,18 @@
 
   const viewer = { skeleton: null, views: new Map(), posesReceived: 0, connected: false };
 
+  // A gateway with a token: open the viewer as /#token=TOKEN; it is kept for the tab's session
+  // and sent with every request (the header for fetch; the query for the <img> and the WebSocket).
+  const TOKEN = (() => {
+    const found = new URLSearchParams(location.hash.slice(1)).get("token");
+    if (found) sessionStorage.setItem("depthpose-token", found);
+    return found || sessionStorage.getItem("depthpose-token");
+  })();
+
+  function withToken(path) {
+    return TOKEN ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(TOKEN)}` : path;
+  }
+
   function side(name) {
     return name.endsWith("Left") ? "left" : name.endsWith("Right") ? "right" : "centre";
   }
@@ -24,7 +36,8 @@
   }
 
   async function getJSON(path) {
-    const response = await fetch(path, { cache: "no-store" });
+    const headers = TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {};
+    const response = await fetch(path, { cache: "no-store", headers });
     return { status: response.status, body: await response.json() };
   }
 
@@ -201,7 +214,7 @@
     refreshDepth() {
       if (!this.hasDepth || this.depthBusy) return;
       this.depthBusy = true;
-      this.img.src = `/api/v1/cameras/${encodeURIComponent(this.camera)}/depth.png?t=${Date.now()}`;
+      this.img.src = withToken(`/api/v1/cameras/${encodeURIComponent(this.camera)}/depth.png?t=${Date.now()}`);
     }
 
     showMetrics(metrics) {
@@ -251,7 +264,7 @@
 
   function connect() {
     const scheme = location.protocol === "https:" ? "wss://" : "ws://";
-    const socket = new WebSocket(`${scheme}${location.host}/ws/pose`);
+    const socket = new WebSocket(`${scheme}${location.host}${withToken("/ws/pose")}`);
     const badge = document.getElementById("connection");
     socket.onopen = () => {
       viewer.connected = true;
