@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from gateway_harness import metrics_message, person_frame, pose_message, start_network_and_gateway, stop
+from gateway_harness import Gateway, metrics_message, person_frame, pose_message, start_network_and_gateway, stop
 from service_harness import START_TIMEOUT_S, wait_until
 from websockets.sync.client import connect as ws_connect
 
@@ -157,13 +157,13 @@ class LiveStream(threading.Thread):
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
     parts = start_network_and_gateway(tmp_path_factory.mktemp("viewer-logs"), camera=CAMERA)
-    gateway, publishers, tokens = parts[2:]
+    processes, network, gateway, publishers, tokens = parts
     for service in ("capture", "features", "lookup", "fusion"):
         tokens.up(service, CAMERA)
     stream = LiveStream(publishers)
     stream.start()
     try:
-        yield types.SimpleNamespace(gateway=gateway)
+        yield types.SimpleNamespace(gateway=gateway, processes=processes, network=network)
     finally:
         stream.stopped.set()
         stream.join(timeout=10)
@@ -179,14 +179,44 @@ def test_the_viewer_draws_the_live_skeleton_and_turns_with_the_mouse(live, tmp_p
         stop_chromium(process)
 
 
+def test_the_viewer_sends_the_token_of_its_address(live, tmp_path):
+    token_file = tmp_path / "token"
+    token_file.write_text("viewer-token\n")
+    gateway = Gateway(live.processes, live.network, "--token-file", str(token_file), camera=CAMERA, name="gw-token")
+    process, url = start_chromium(tmp_path / "profile", tmp_path / "chromium.log")
+    try:
+        with ws_connect(url, max_size=None, open_timeout=PAGE_S) as websocket:
+            devtools = DevTools(websocket)
+            devtools.call("Page.enable")
+            devtools.call("Page.navigate", url=f"{gateway.base_url}/#token=viewer-token")
+
+            def live_with_depth():
+                found = viewer_stats(devtools)
+                camera = found and found["cameras"].get(CAMERA)
+                return camera and found["connected"] and camera["jointsDrawn"] == 20 and camera["depthLoads"] > 0
+
+            wait_until(live_with_depth, PAGE_S, "the viewer of a gateway with a token: poses and depth")
+        metrics = gateway.get("/api/v1/metrics", headers={"Authorization": "Bearer viewer-token"}).json()
+        assert metrics["gateway"]["rejected"].get("unauthorised", 0) == 0  # every request had it
+    finally:
+        stop_chromium(process)
+        gateway.close()
+        live.processes.stop("gw-token")
+
+
+def viewer_stats(devtools: DevTools) -> dict | None:
+    """What the page drew (``window.depthposeViewer.stats()``), None before it runs."""
+    value = devtools.evaluate("window.depthposeViewer ? JSON.stringify(window.depthposeViewer.stats()) : ''")
+    return json.loads(value) if value else None
+
+
 def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
     devtools.call("Emulation.setDeviceMetricsOverride", width=WIDTH, height=HEIGHT, deviceScaleFactor=1, mobile=False)
     devtools.call("Page.enable")
     devtools.call("Page.navigate", url=f"{gateway.base_url}/")
 
     def stats():
-        value = devtools.evaluate("window.depthposeViewer ? JSON.stringify(window.depthposeViewer.stats()) : ''")
-        return json.loads(value) if value else None
+        return viewer_stats(devtools)
 
     def everything_shown():
         found = stats()

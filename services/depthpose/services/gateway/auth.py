@@ -22,8 +22,8 @@ from depthpose.services.gateway.errors import deny, error_detail
 
 #: Where the gateway reads its token when no ``--token-file`` is given.
 TOKEN_ENV = "DEPTHPOSE_GATEWAY_TOKEN"
-#: Routes served without the token.
-OPEN_PATHS = frozenset({"/health", "/", "/docs", "/docs/oauth2-redirect", "/openapi.json"})
+#: Routes served without the token (a browser asks for /favicon.ico by itself: 404, not 401).
+OPEN_PATHS = frozenset({"/health", "/", "/favicon.ico", "/docs", "/docs/oauth2-redirect", "/openapi.json"})
 OPEN_PREFIXES = ("/static/",)
 _CHALLENGE = {"WWW-Authenticate": 'Bearer realm="depthpose"'}
 
