@@ -399,6 +399,10 @@ class Counters:
         with self._lock:
             self._counts[name] += n
 
+    def get(self, name: str) -> int:
+        with self._lock:
+            return self._counts[name]
+
     def reject(self, reason: str) -> None:
         with self._lock:
             self._rejected[reason] += 1
@@ -433,14 +437,19 @@ class Inbox:
 
     Zenoh's callback thread :meth:`put` s each payload; when the inbox is full the oldest
     is dropped and counted (``<name>_dropped``), so with ``capacity`` 1 the newest message
-    wins and a slow stage never works on a stale frame nor lets a queue grow.
+    wins and a slow stage never works on a stale frame nor lets a queue grow.  While
+    ``warming_up()`` says so (the node's first output has not gone yet: kernels compiling),
+    a drop is counted apart, as ``<name>_dropped_warmup``.
     """
 
-    def __init__(self, name: str, counters: Counters, *, capacity: int = 1) -> None:
+    def __init__(
+        self, name: str, counters: Counters, *, capacity: int = 1, warming_up: Callable[[], bool] | None = None
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"`capacity` must be >= 1, got {capacity}")
         self.name = name
         self._counters = counters
+        self._warming_up = warming_up
         self._items: collections.deque[bytes] = collections.deque()
         self._capacity = capacity
         self._ready = threading.Condition()
@@ -449,7 +458,8 @@ class Inbox:
         with self._ready:
             if len(self._items) >= self._capacity:
                 self._items.popleft()
-                self._counters.add(f"{self.name}_dropped")
+                warming_up = self._warming_up is not None and self._warming_up()
+                self._counters.add(f"{self.name}_dropped_warmup" if warming_up else f"{self.name}_dropped")
             self._items.append(payload)
             self._counters.add(f"{self.name}_received")
             self._ready.notify()
@@ -490,7 +500,10 @@ class ServiceNode:
     ``__init__`` and implements :meth:`step`, which waits at most ``timeout`` seconds for
     input and handles it.  :meth:`run` declares the liveliness token (so a token means
     "subscribed and ready"), then steps until :meth:`stop`, publishing the metrics every
-    ``metrics_period_s``.  A step that raises ``ValueError`` (the library refusing what a
+    ``metrics_period_s``.  Until its first output (a count of :attr:`outputs`) the node is
+    *starting*: it says so in a log line and its metrics (``starting``: :attr:`warmup`, what
+    the first input costs), and its inboxes count drops apart (``<input>_dropped_warmup``).
+    A step that raises ``ValueError`` (the library refusing what a
     valid message holds) is logged and counted (``errors``) and the node goes on; any other
     exception ends the process (a bug: the supervisor restarts it).  Use the node as a
     context manager: leaving it undeclares all.
@@ -500,6 +513,10 @@ class ServiceNode:
     service: str = ""
     #: Longest wait inside one :meth:`step` (seconds): the latency of stopping.
     step_timeout_s: float = 0.25
+    #: Counters that count an output: the node is starting until one of them is > 0.
+    outputs: tuple[str, ...] = ("published",)
+    #: What the node does before its first output (logged, and reported while starting).
+    warmup: str = "waiting for its first input"
 
     def __init__(self, session: zenoh.Session, settings: NodeSettings) -> None:
         self.session = session
@@ -512,6 +529,7 @@ class ServiceNode:
         self._stopping = False
         self._metrics_soon = False
         self._started = time.monotonic()
+        self._warm_after_s: float | None = None  # seconds from start to the first output
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
         self._metrics_pub = self.declare(
             session.declare_publisher(
@@ -529,7 +547,7 @@ class ServiceNode:
 
     def inbox(self, key: str, name: str, *, capacity: int = 1) -> Inbox:
         """An :class:`Inbox` fed by a subscriber on ``key``."""
-        box = Inbox(name, self.counters, capacity=capacity)
+        box = Inbox(name, self.counters, capacity=capacity, warming_up=lambda: self.starting)
         self.declare(self.session.declare_subscriber(key, lambda sample: box.put(sample.payload.to_bytes())))
         return box
 
@@ -569,6 +587,21 @@ class ServiceNode:
     def stopping(self) -> bool:
         return self._stopping
 
+    @property
+    def starting(self) -> bool:
+        """Whether the node has produced no output yet."""
+        return not self._note_first_output()
+
+    def _note_first_output(self) -> bool:
+        """Whether the first output has gone (logging, once, how long it took: the start-up cost)."""
+        if self._warm_after_s is None:
+            if not any(self.counters.get(name) for name in self.outputs):
+                return False
+            self._warm_after_s = time.monotonic() - self._started
+            self._metrics_soon = True
+            log.warning("%s[%s]: first output %.1f s after start", self.service, self.camera, self._warm_after_s)
+        return True
+
     def step(self, timeout: float) -> None:
         raise NotImplementedError
 
@@ -576,13 +609,16 @@ class ServiceNode:
         """Declare the liveliness token and step until stopped; returns the exit code 0."""
         self.declare(self.session.liveliness().declare_token(alive_key(self.service, self.instance)))
         log.info("%s[%s] ready as %s", self.service, self.camera, self.instance)
-        next_metrics = time.monotonic()
+        log.warning("%s[%s] starting: %s; healthy from its first output", self.service, self.camera, self.warmup)
+        self._metrics_pub.put(encode(self.metrics()))  # says `starting` while the first step works
+        next_metrics = time.monotonic() + self.settings.metrics_period_s
         while not self._stopping:
             if supervisor_gone():
                 log.warning("%s[%s]: the supervisor is gone; stopping", self.service, self.camera)
                 break
             try:
                 self.step(self.step_timeout_s)
+                self._note_first_output()
             except ValueError as exc:  # the library refused a valid message's content: skip it
                 self.counters.add("errors")
                 log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
@@ -616,6 +652,9 @@ class ServiceNode:
             rejected=rejected,
             timings_ms=self.timings.summary(),
             problems=tuple(self.problems()),
+            starting=f"no output yet after {time.monotonic() - self._started:.0f} s: {self.warmup}"
+            if self.starting
+            else "",
         )
 
     def _serve_metrics(self, query: zenoh.Query) -> None:

@@ -509,6 +509,9 @@ class MetricsMessage:
     #: Why the instance is not healthy now (e.g. capture: no frame from the camera for 2 s);
     #: empty when it is.  Optional on the wire (absent: healthy).
     problems: tuple[str, ...] = ()
+    #: Not empty while the instance has produced no output since it started: what it is doing
+    #: meanwhile (e.g. compiling its kernels on the first frame).  Optional on the wire.
+    starting: str = ""
 
     def to_wire(self) -> dict:
         return {
@@ -521,6 +524,7 @@ class MetricsMessage:
             "rejected": dict(self.rejected),
             "timings_ms": {k: {s: float(x) for s, x in v.items()} for k, v in self.timings_ms.items()},
             "problems": list(self.problems),
+            "starting": self.starting,
         }
 
     @classmethod
@@ -546,6 +550,7 @@ class MetricsMessage:
             **counts,
             timings_ms={k: _float_map(timings, k) for k in timings},
             problems=tuple(problems),
+            starting=_str(m, "starting") if "starting" in m else "",
         )
 
 

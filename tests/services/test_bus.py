@@ -103,6 +103,19 @@ def test_an_inbox_keeps_the_newest_and_counts_what_it_drops():
     assert got == [b"late"]
 
 
+def test_an_inbox_counts_the_drops_of_the_warm_up_apart():
+    counters = bus.Counters()
+    warming_up = [True]
+    box = bus.Inbox("frame", counters, warming_up=lambda: warming_up[0])
+    for k in range(4):  # the first output has not gone: kernels compiling
+        box.put(bytes([k]))
+    warming_up[0] = False
+    for k in range(3):
+        box.put(bytes([k]))
+    counts, _ = counters.snapshot()
+    assert counts == {"frame_received": 7, "frame_dropped_warmup": 3, "frame_dropped": 3}
+
+
 def _options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     parser.add_argument("--fps", type=float, default=30.0)

@@ -52,7 +52,13 @@ def test_health_follows_the_services_liveliness(system):
     body = r.json()
     assert body["status"] == "unavailable" and body["zenoh"] == "connected"
     assert body["cameras"] == [
-        {"camera": "gw", "alive": {}, "missing": ["capture", "features", "lookup", "fusion"], "unhealthy": {}}
+        {
+            "camera": "gw",
+            "alive": {},
+            "missing": ["capture", "features", "lookup", "fusion"],
+            "unhealthy": {},
+            "starting": {},
+        }
     ]
     assert any("gateway" == i["service"] and i["camera"] is None for i in body["instances"])
     instances = {s: tokens.up(s, "gw") for s in ("capture", "features", "lookup", "fusion")}
@@ -70,6 +76,7 @@ def test_health_follows_the_services_liveliness(system):
         "alive": {"features": 1},
         "missing": ["capture", "lookup", "fusion"],
         "unhealthy": {},
+        "starting": {},
     }
     tokens.down("features", other)
     tokens.up("lookup", "gw")
@@ -88,6 +95,19 @@ def test_health_follows_the_services_liveliness(system):
     system.publishers.metrics(dataclasses.replace(stalled, problems=(), uptime_s=6.0))
     wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 after the stall")
     assert 'depthpose_camera_healthy{camera="gw"} 1' in gw.get("/metrics").text
+    # A live instance before its first output (compiling its kernels) makes it 503 "starting".
+    cold = dataclasses.replace(
+        metrics_message("gw", "fusion", instances["fusion"], published=0, uptime_s=3.0),
+        starting="no output yet after 3 s: the first frame runs the kernels",
+    )
+    system.publishers.metrics(cold)
+    r = wait_until(lambda: (r := gw.get("/health")).status_code == 503 and r, ARRIVAL_S, "health 503 (starting)")
+    assert r.json()["status"] == "starting"
+    assert r.json()["problems"] == [f"camera gw: fusion starting ({cold.starting})"]
+    assert r.json()["cameras"][0]["starting"] == {f"fusion/{instances['fusion']}": cold.starting}
+    assert 'depthpose_camera_healthy{camera="gw"} 0' in gw.get("/metrics").text
+    system.publishers.metrics(metrics_message("gw", "fusion", instances["fusion"], published=1, uptime_s=4.0))
+    wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 after the first output")
     assert gw.get("/api/v1/cameras/gw").json()["services"] == {"capture": 1, "features": 1, "fusion": 1, "lookup": 1}
     for service, instance in list(tokens.tokens):
         tokens.down(service, instance)

@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from service_harness import START_TIMEOUT_S, Network, PoseCollector, Processes, wait_until
 
+from depthpose import bus
 from depthpose.camera import SR4000, Intrinsics
+from depthpose.cli import main
 from depthpose.messages import FeaturesMessage, FrameMessage, encode
 from depthpose.recording import Recording
 from depthpose.services.supervisor import depthpose_argv
@@ -97,6 +99,31 @@ def assert_same_as_in_process(poses, estimates, camera: str) -> None:
         np.testing.assert_allclose(pose.joints, est.joints, rtol=0, atol=JOINT_TOLERANCE_M)
         np.testing.assert_allclose(pose.pose.rotations, est.pose.rotations, rtol=0, atol=1e-12)
         assert pose.latency_ms > 0 and pose.timings_ms["total"] > 0
+
+
+def test_a_stage_reports_starting_until_its_first_output(network, clips, capsys):
+    """A features instance that has had no frame yet says so (metrics ``starting``, a log line
+    naming its kernels); its first output ends it, with the start-up cost logged."""
+    network.service("features", "cold")
+    network.wait_alive("cold", services=("features",))
+    (metrics,) = wait_until(lambda: bus.query_metrics(network.session, "cold", "features"), 10.0, "metrics")
+    assert metrics.starting.startswith("no output yet after ") and "kernels" in metrics.starting
+    log = network.processes.log("features-cold")
+    assert "features[cold] starting: the first frame runs the point-cloud and geodesic-extrema kernels" in log
+    assert main(["health", "features", "--camera-id", "cold", "--connect", network.endpoint]) == 1
+    assert " starting: no output yet after " in capsys.readouterr().out  # the container check says so too
+    network.service("capture", "cold", "--recording", str(clips[0]), "--wait-for", "features")
+
+    def warm():
+        found = bus.query_metrics(network.session, "cold", "features")
+        return found and not found[0].starting and found[0]
+
+    metrics = wait_until(warm, START_TIMEOUT_S, "features' first output")
+    assert metrics.counters["published"] > 0
+    assert "features[cold]: first output " in network.processes.log("features-cold")
+    wait_until(lambda: bus.query_metrics(network.session, "cold", "capture"), 10.0, "capture's metrics")
+    assert not bus.query_metrics(network.session, "cold", "capture")[0].starting  # it published
+    assert main(["health", "features", "capture", "--camera-id", "cold", "--connect", network.endpoint]) == 0
 
 
 def test_poses_through_the_services_equal_the_in_process_tracker(network, clips, in_process):

@@ -14,3 +14,9 @@ SERVICES: dict[str, str] = {
     "fusion": "depthpose.services.fusion.service",
     "gateway": "depthpose.services.gateway.service",
 }
+
+#: What the first run of a stage's numba kernels costs (its ``warmup``, logged and reported while
+#: it starts: :class:`depthpose.bus.ServiceNode`).
+KERNELS_FIRST_RUN = (
+    "numba compiles them on an empty cache, tens of seconds, and loads them from the depthpose cache after"
+)

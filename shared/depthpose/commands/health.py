@@ -4,8 +4,8 @@ A container health check (``docker-compose.yml``) and a quick look on a bare hos
 the router as a client, asks for the liveliness tokens of each named service for the camera
 (``depthpose/@alive/<service>/<camera>.<host>.<pid>``, declared while a service runs) and the
 live instances' metrics, and exits 0 when every service has one and none of them reports a
-problem (capture: a camera that has sent no frame for 2 s), 1 otherwise, naming what is
-missing or wrong.  ``--this-host``
+problem (capture: a camera that has sent no frame for 2 s) nor is still starting (no output
+yet: compiling its kernels), 1 otherwise, naming what is missing, wrong or starting.  ``--this-host``
 counts only instances on the host (container) it runs on, so a container checks its own
 service rather than a twin elsewhere.  The zenoh options come from the flags, the
 environment and ``--config`` as for ``depthpose service`` (the same ``DEPTHPOSE_ZENOH_*``
@@ -24,6 +24,7 @@ import zenoh
 from depthpose import bus
 from depthpose.cli import CommandError, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
+from depthpose.messages import MetricsMessage
 
 #: The services a liveliness check knows (those with one instance per camera).
 CHECKED_SERVICES: tuple[str, ...] = ("capture", "features", "lookup", "fusion")
@@ -131,28 +132,33 @@ def run_health(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     with session:
         found = live_services(session, args.services, camera, this_host=ns.this_host, timeout=ns.timeout)
-        problems = reported_problems(session, found, camera, timeout=ns.timeout)
+        reports = reported_metrics(session, found, camera, timeout=ns.timeout)
     where = f" on {socket.gethostname()}" if ns.this_host else ""
     missing = [service for service, instances in found.items() if not instances]
     for service, instances in found.items():
         print(f"{service}[{camera}]{where}: {', '.join(instances) or 'none live'}", flush=True)
         for instance in instances:
-            if problems.get(instance):
-                print(f"{service}[{camera}]{where}: {instance} unhealthy: {'; '.join(problems[instance])}", flush=True)
-    return 1 if missing or any(problems.values()) else 0
+            report = reports.get(instance)
+            if report is not None and report.problems:
+                print(f"{service}[{camera}]{where}: {instance} unhealthy: {'; '.join(report.problems)}", flush=True)
+            if report is not None and report.starting:
+                print(f"{service}[{camera}]{where}: {instance} starting: {report.starting}", flush=True)
+    unwell = any(r.problems or r.starting for r in reports.values())
+    return 1 if missing or unwell else 0
 
 
-def reported_problems(
+def reported_metrics(
     session: zenoh.Session, found: dict[str, list[str]], camera: str, *, timeout: float
-) -> dict[str, list[str]]:
-    """Per live instance of ``found`` (service -> instances), the problems its metrics report
-    (:attr:`depthpose.messages.MetricsMessage.problems`; an instance that does not answer in
-    time reports none: liveliness says it is there)."""
-    problems: dict[str, list[str]] = {}
+) -> dict[str, MetricsMessage]:
+    """Per live instance of ``found`` (service -> instances), its metrics: the problems it
+    reports (:attr:`depthpose.messages.MetricsMessage.problems`) and whether it is still
+    ``starting``; an instance that does not answer in time is missing here (liveliness says it
+    is there: it counts as healthy)."""
+    reports: dict[str, MetricsMessage] = {}
     for service, instances in found.items():
         if not instances:
             continue
         for metrics in bus.query_metrics(session, camera, service, timeout=timeout):
             if metrics.instance in instances:
-                problems[metrics.instance] = list(metrics.problems)
-    return problems
+                reports[metrics.instance] = metrics
+    return reports

@@ -144,6 +144,7 @@ class CaptureNode(bus.ServiceNode):
     """Publishes the frames of a source (see the module docstring for the pacing)."""
 
     service = NAME
+    warmup = "waiting for the services of --wait-for, then its first frame"
 
     def __init__(self, session: zenoh.Session, settings: CaptureSettings, source: FrameSource) -> None:
         super().__init__(session, settings.node)

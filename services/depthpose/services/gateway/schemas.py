@@ -63,7 +63,8 @@ class StageMetrics(BaseModel):
         "null for capture and before any pose"
     )
     received: dict[str, int] = Field(description="messages received per input")
-    dropped: int = Field(description="input messages dropped unprocessed (newest wins)")
+    dropped: int = Field(description="input messages dropped unprocessed (newest wins), after the warm-up")
+    dropped_warmup: int = Field(0, description="input messages dropped before the stage's first output")
     rejected: int = Field(description="input messages rejected as invalid")
     rejected_by_reason: dict[str, int]
     counters: dict[str, int] = Field(description="every counter the service reports")
@@ -111,10 +112,16 @@ class CameraHealth(BaseModel):
         description="live instances that report a problem in their metrics (e.g. capture: no frame from the "
         "camera for 2 s), by SERVICE/INSTANCE",
     )
+    starting: dict[str, str] = Field(
+        default_factory=dict,
+        description="live instances without an output yet (compiling kernels, ...), by SERVICE/INSTANCE",
+    )
 
 
 class Health(BaseModel):
-    status: Literal["ok", "unavailable"]
+    status: Literal["ok", "starting", "unavailable"] = Field(
+        description="ok; starting: every problem is a live service before its first output; unavailable"
+    )
     zenoh: Literal["connecting", "connected", "disconnected"]
     required: list[str] = Field(description="services every camera needs")
     cameras: list[CameraHealth] = Field(

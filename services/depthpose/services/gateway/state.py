@@ -538,6 +538,7 @@ class GatewayState:
             latency_ms=latency,
             received=received,
             dropped=sum(n for name, n in counters.items() if name.endswith("_dropped")),
+            dropped_warmup=sum(n for name, n in counters.items() if name.endswith("_dropped_warmup")),
             rejected=sum(reasons.values()),
             rejected_by_reason=dict(sorted(reasons.items())),
             counters=dict(sorted(counters.items())),
@@ -555,19 +556,26 @@ class GatewayState:
             ]
             # What live instances say of themselves (their latest metrics): camera -> "service/instance" -> problems.
             reported_problems: dict[str, dict[str, list[str]]] = collections.defaultdict(dict)
+            reported_starting: dict[str, dict[str, str]] = collections.defaultdict(dict)
             for (camera, service, instance), r in self._reported.items():
-                if r.latest.problems and (service, instance) in self._alive:
+                if (service, instance) not in self._alive:
+                    continue
+                if r.latest.problems:
                     reported_problems[camera][f"{service}/{instance}"] = list(r.latest.problems)
+                if r.latest.starting:
+                    reported_starting[camera][f"{service}/{instance}"] = r.latest.starting
         problems = (
             []
             if status == "connected"
             else [f"zenoh session {status}" + (f" ({self.open_error})" if self.open_error else "")]
         )
         cameras = []
+        starting_problems: list[str] = []
         for camera in sorted(
             {self.camera}
             | {c for c, counts in alive.items() if any(counts.get(s) for s in PIPELINE)}
             | set(reported_problems)
+            | set(reported_starting)
         ):
             counts = alive.get(camera, collections.Counter())
             missing = [s for s in self.require if not counts.get(s)]
@@ -576,19 +584,25 @@ class GatewayState:
             unhealthy = reported_problems.get(camera, {})
             for instance, said in sorted(unhealthy.items()):
                 problems.extend(f"camera {camera}: {instance.split('/')[0]}: {p}" for p in said)
+            starting = reported_starting.get(camera, {})
+            starting_problems.extend(
+                f"camera {camera}: {instance.split('/')[0]} starting ({said})"
+                for instance, said in sorted(starting.items())
+            )
             cameras.append(
                 schemas.CameraHealth(
                     camera=camera,
                     alive=dict(sorted(counts.items())),
                     missing=missing,
                     unhealthy=dict(sorted(unhealthy.items())),
+                    starting=dict(sorted(starting.items())),
                 )
             )
         return schemas.Health(
-            status="unavailable" if problems else "ok",
+            status="unavailable" if problems else "starting" if starting_problems else "ok",
             zenoh=status,
             required=list(self.require),
             cameras=cameras,
             instances=instances,
-            problems=problems,
+            problems=problems + starting_problems,
         )

@@ -22,6 +22,7 @@ import zenoh
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
+from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import DatabaseLookup, TrackerParams
@@ -54,6 +55,8 @@ class LookupSettings:
 
 class LookupNode(bus.ServiceNode):
     service = NAME
+    outputs = ("published", "no_person")  # features without a person are answered by nothing
+    warmup = f"the first person runs the database lookup kernels ({KERNELS_FIRST_RUN})"
 
     def __init__(
         self,

@@ -87,8 +87,9 @@ def render_prometheus(report: MetricsReport, health: Health) -> str:
         out.add(
             "depthpose_camera_healthy",
             "gauge",
-            "1 when every required service of the camera is live and none reports a problem (e.g. a stalled camera)",
-            0.0 if camera_health.missing or camera_health.unhealthy else 1.0,
+            "1 when every required service of the camera is live, none reports a problem (e.g. a stalled "
+            "camera) and none is still starting",
+            0.0 if camera_health.missing or camera_health.unhealthy or camera_health.starting else 1.0,
             camera=camera_health.camera,
         )
     for camera in report.cameras:
@@ -116,6 +117,13 @@ def render_prometheus(report: MetricsReport, health: Health) -> str:
                     "counter",
                     "input messages a stage dropped unprocessed",
                     stage.dropped,
+                    **labels,
+                )
+                out.add(
+                    "depthpose_stage_dropped_warmup_total",
+                    "counter",
+                    "input messages a stage dropped before its first output",
+                    stage.dropped_warmup,
                     **labels,
                 )
                 for source, n in stage.received.items():

@@ -306,7 +306,8 @@
     const badge = document.getElementById("health");
     try {
       const { body } = await getJSON("/health");
-      badge.textContent = body.status === "ok" ? "healthy" : `unhealthy: ${body.problems.join("; ")}`;
+      const word = body.status === "starting" ? "starting" : "unhealthy";
+      badge.textContent = body.status === "ok" ? "healthy" : `${word}: ${body.problems.join("; ")}`;
       badge.className = `badge ${body.status === "ok" ? "ok" : "down"}`;
       for (const [camera, v] of viewer.views) v.showHealth(body.cameras.find((c) => c.camera === camera));
     } catch (err) {
