@@ -63,6 +63,8 @@ MODES: tuple[str, ...] = ("client", "peer", "router")
 #: Set by the supervisor in its children: a service whose parent is no longer this process
 #: stops (so that a SIGKILLed ``depthpose up`` leaves no orphans behind).
 SUPERVISOR_ENV = "DEPTHPOSE_SUPERVISOR_PID"
+#: The exit code of a supervised node that stayed unhealthy (``NodeSettings.restart_after_s``).
+EXIT_UNHEALTHY = 75
 
 _CAMERA_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _ROOT = "depthpose"
@@ -359,11 +361,17 @@ class NodeSettings:
     camera: str = DEFAULT_CAMERA
     #: Metrics are published this often (seconds) and served on request.
     metrics_period_s: float = 1.0
+    #: A warmed-up node with input waiting but no output for this long reports itself degraded.
+    watchdog_s: float = 2.0
+    #: Under a supervisor, a node unhealthy (degraded, or another problem) this much longer
+    #: exits (:data:`EXIT_UNHEALTHY`) for the supervisor to restart it.
+    restart_after_s: float = 8.0
 
     def __post_init__(self) -> None:
         check_camera_id(self.camera)
-        if not self.metrics_period_s > 0:
-            raise ValueError(f"`metrics_period_s` must be > 0, got {self.metrics_period_s!r}")
+        for name in ("metrics_period_s", "watchdog_s", "restart_after_s"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ValueError(f"`{name}` must be a finite number > 0, got {getattr(self, name)!r}")
 
 
 def add_node_options(parser: argparse.ArgumentParser) -> None:
@@ -377,11 +385,32 @@ def add_node_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--metrics-period", type=float, default=1.0, metavar="S", help="publish the metrics every S seconds (default 1)"
     )
+    d = NodeSettings()
+    parser.add_argument(
+        "--watchdog",
+        type=float,
+        default=d.watchdog_s,
+        metavar="S",
+        help=f"input but no output for S seconds: report degraded (default {d.watchdog_s:g})",
+    )
+    parser.add_argument(
+        "--restart-after",
+        type=float,
+        default=d.restart_after_s,
+        metavar="S",
+        help=f"under `depthpose up`: unhealthy S seconds more, exit to be restarted (default {d.restart_after_s:g})",
+    )
     add_bus_options(parser)
 
 
 def node_settings(ns: argparse.Namespace) -> NodeSettings:
-    return NodeSettings(bus=bus_settings(ns), camera=ns.camera_id, metrics_period_s=ns.metrics_period)
+    return NodeSettings(
+        bus=bus_settings(ns),
+        camera=ns.camera_id,
+        metrics_period_s=ns.metrics_period,
+        watchdog_s=ns.watchdog,
+        restart_after_s=ns.restart_after,
+    )
 
 
 # ----------------------------------------------------------------------------- counting
@@ -482,6 +511,11 @@ class Inbox:
 # ----------------------------------------------------------------------------- service nodes
 
 
+def supervised() -> bool:
+    """Whether this process was started by a supervisor (:data:`SUPERVISOR_ENV`)."""
+    return os.environ.get(SUPERVISOR_ENV, "").isdigit()
+
+
 def supervisor_gone() -> bool:
     """Whether this process was started by a supervisor (:data:`SUPERVISOR_ENV`) that is gone."""
     pid = os.environ.get(SUPERVISOR_ENV, "")
@@ -517,6 +551,8 @@ class ServiceNode:
     outputs: tuple[str, ...] = ("published",)
     #: What the node does before its first output (logged, and reported while starting).
     warmup: str = "waiting for its first input"
+    #: Whether input without output makes the node degraded (capture watches its source instead).
+    watchdog: bool = True
 
     def __init__(self, session: zenoh.Session, settings: NodeSettings) -> None:
         self.session = session
@@ -527,9 +563,13 @@ class ServiceNode:
         self.timings = Timings()
         self._declared: list = []
         self._stopping = False
-        self._metrics_soon = False
         self._started = time.monotonic()
         self._warm_after_s: float | None = None  # seconds from start to the first output
+        self._input_since: float | None = None  # the first input after the last output seen
+        self._outputs_seen = 0
+        self._unhealthy_since: float | None = None
+        self._metrics_now = threading.Event()  # wakes the monitor to publish the metrics
+        self._monitor_stop = threading.Event()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
         self._metrics_pub = self.declare(
             session.declare_publisher(
@@ -548,7 +588,13 @@ class ServiceNode:
     def inbox(self, key: str, name: str, *, capacity: int = 1) -> Inbox:
         """An :class:`Inbox` fed by a subscriber on ``key``."""
         box = Inbox(name, self.counters, capacity=capacity, warming_up=lambda: self.starting)
-        self.declare(self.session.declare_subscriber(key, lambda sample: box.put(sample.payload.to_bytes())))
+
+        def received(sample: zenoh.Sample) -> None:
+            box.put(sample.payload.to_bytes())
+            if self._input_since is None:
+                self._input_since = time.monotonic()
+
+        self.declare(self.session.declare_subscriber(key, received))
         return box
 
     def publisher(self, key: str) -> zenoh.Publisher:
@@ -598,7 +644,7 @@ class ServiceNode:
             if not any(self.counters.get(name) for name in self.outputs):
                 return False
             self._warm_after_s = time.monotonic() - self._started
-            self._metrics_soon = True
+            self.publish_metrics_soon()
             log.warning("%s[%s]: first output %.1f s after start", self.service, self.camera, self._warm_after_s)
         return True
 
@@ -610,23 +656,82 @@ class ServiceNode:
         self.declare(self.session.liveliness().declare_token(alive_key(self.service, self.instance)))
         log.info("%s[%s] ready as %s", self.service, self.camera, self.instance)
         log.warning("%s[%s] starting: %s; healthy from its first output", self.service, self.camera, self.warmup)
-        self._metrics_pub.put(encode(self.metrics()))  # says `starting` while the first step works
-        next_metrics = time.monotonic() + self.settings.metrics_period_s
-        while not self._stopping:
-            if supervisor_gone():
-                log.warning("%s[%s]: the supervisor is gone; stopping", self.service, self.camera)
-                break
-            try:
-                self.step(self.step_timeout_s)
-                self._note_first_output()
-            except ValueError as exc:  # the library refused a valid message's content: skip it
-                self.counters.add("errors")
-                log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
-            if time.monotonic() >= next_metrics or self._metrics_soon:
-                self._metrics_soon = False
-                self._metrics_pub.put(encode(self.metrics()))
-                next_metrics = time.monotonic() + self.settings.metrics_period_s
+        # The metrics go out from their own thread: they still say what is wrong when a step hangs.
+        monitor = threading.Thread(target=self._monitor, name=f"{self.service}-monitor", daemon=True)
+        monitor.start()
+        try:
+            while not self._stopping:
+                if supervisor_gone():
+                    log.warning("%s[%s]: the supervisor is gone; stopping", self.service, self.camera)
+                    break
+                try:
+                    self.step(self.step_timeout_s)
+                    self._note_first_output()
+                except ValueError as exc:  # the library refused a valid message's content: skip it
+                    self.counters.add("errors")
+                    log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
+        finally:
+            self._monitor_stop.set()
+            monitor.join()
         return 0
+
+    #: How often the monitor thread looks at the node (seconds).
+    _MONITOR_S = 0.1
+
+    def _monitor(self) -> None:
+        """Publish the metrics each period (at once when asked) and watch the node's health:
+        under a supervisor, exit when it stays unhealthy ``restart_after_s`` (a hung step
+        cannot end the process itself; the supervisor restarts it)."""
+        next_metrics = time.monotonic()
+        was_unhealthy = False
+        while not self._monitor_stop.is_set():
+            now = time.monotonic()
+            outputs = sum(self.counters.get(name) for name in self.outputs)
+            if outputs != self._outputs_seen:
+                self._outputs_seen, self._input_since = outputs, None
+            problems = self.problems() + self._watchdog_problems(now)
+            if bool(problems) != was_unhealthy:
+                was_unhealthy = bool(problems)
+                self._unhealthy_since = now if problems else None
+                next_metrics = now
+                if problems:
+                    log.warning("%s[%s] unhealthy: %s", self.service, self.camera, "; ".join(problems))
+                else:
+                    log.warning("%s[%s] healthy again", self.service, self.camera)
+            if self._metrics_now.is_set() or now >= next_metrics:
+                self._metrics_now.clear()
+                self._metrics_pub.put(encode(self.metrics()))
+                next_metrics = now + self.settings.metrics_period_s
+            if (
+                self._unhealthy_since is not None
+                and now - self._unhealthy_since > self.settings.restart_after_s
+                and supervised()
+            ):
+                log.error(
+                    "%s[%s]: unhealthy for %.1f s (%s); exiting for the supervisor to restart it",
+                    self.service,
+                    self.camera,
+                    now - self._unhealthy_since,
+                    "; ".join(problems),
+                )
+                logging.shutdown()
+                os._exit(EXIT_UNHEALTHY)  # the main thread may hang: no clean-up to wait for
+            self._metrics_now.wait(self._MONITOR_S)
+
+    def _watchdog_problems(self, now: float) -> list[str]:
+        """``degraded: ...`` when input has waited ``watchdog_s`` without an output (a warm node
+        that is not :meth:`busy`)."""
+        since = self._input_since
+        if not self.watchdog or since is None or now - since <= self.settings.watchdog_s or self.starting:
+            return []
+        if self.busy() is not None:
+            return []
+        return [f"degraded: input but no output for {now - since:.1f} s"]
+
+    def busy(self) -> str | None:
+        """What keeps the node from its output now that is not a fault (a subclass may say,
+        e.g. a kernel compiling), or None; the watchdog lets it be."""
+        return None
 
     def problems(self) -> list[str]:
         """Why this instance is unhealthy right now (empty: healthy); carried by the metrics.
@@ -637,8 +742,8 @@ class ServiceNode:
         return []
 
     def publish_metrics_soon(self) -> None:
-        """Publish the metrics after the current step rather than at the next period."""
-        self._metrics_soon = True
+        """Publish the metrics now rather than at the next period (from any thread)."""
+        self._metrics_now.set()
 
     def metrics(self) -> MetricsMessage:
         counts, rejected = self.counters.snapshot()
@@ -651,7 +756,7 @@ class ServiceNode:
             counters=counts,
             rejected=rejected,
             timings_ms=self.timings.summary(),
-            problems=tuple(self.problems()),
+            problems=tuple(self.problems() + self._watchdog_problems(time.monotonic())),
             starting=f"no output yet after {time.monotonic() - self._started:.0f} s: {self.warmup}"
             if self.starting
             else "",

@@ -145,6 +145,7 @@ class CaptureNode(bus.ServiceNode):
 
     service = NAME
     warmup = "waiting for the services of --wait-for, then its first frame"
+    watchdog = False  # it watches its source instead (--stall-timeout: `problems`)
 
     def __init__(self, session: zenoh.Session, settings: CaptureSettings, source: FrameSource) -> None:
         super().__init__(session, settings.node)

@@ -22,6 +22,7 @@ import zenoh
 from depthpose import bus
 from depthpose.messages import BackgroundMessage, FrameMessage, MessageError, decode, encode
 from depthpose.services import KERNELS_FIRST_RUN
+from depthpose.services.kernels import compiling
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import FeatureExtractor
 from depthpose.tracker.wire import features_to_message
@@ -56,6 +57,7 @@ class FeaturesSettings:
 class FeaturesNode(bus.ServiceNode):
     service = NAME
     warmup = f"the first frame runs the point-cloud and geodesic-extrema kernels ({KERNELS_FIRST_RUN})"
+    busy = staticmethod(compiling)  # a first person's kernels may compile long after the first output
 
     def __init__(self, session: zenoh.Session, settings: FeaturesSettings) -> None:
         super().__init__(session, settings.node)

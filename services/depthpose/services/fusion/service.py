@@ -28,6 +28,7 @@ from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
+from depthpose.services.kernels import compiling
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
 from depthpose.tracker.wire import estimate_to_message, features_from_message, pose_from_wire
@@ -63,6 +64,7 @@ class FusionSettings:
 class FusionNode(bus.ServiceNode):
     service = NAME
     warmup = f"the first frame runs the local optimisation and voting kernels ({KERNELS_FIRST_RUN})"
+    busy = staticmethod(compiling)  # a first person's kernels may compile long after the first output
 
     def __init__(
         self, session: zenoh.Session, settings: FusionSettings, body: BodyModel, params: TrackerParams = TrackerParams()

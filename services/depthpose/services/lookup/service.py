@@ -23,6 +23,7 @@ from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
+from depthpose.services.kernels import compiling
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import DatabaseLookup, TrackerParams
@@ -57,6 +58,7 @@ class LookupNode(bus.ServiceNode):
     service = NAME
     outputs = ("published", "no_person")  # features without a person are answered by nothing
     warmup = f"the first person runs the database lookup kernels ({KERNELS_FIRST_RUN})"
+    busy = staticmethod(compiling)  # a first person's kernels may compile long after the first output
 
     def __init__(
         self,
