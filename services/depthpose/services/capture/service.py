@@ -144,7 +144,7 @@ class CaptureNode(bus.ServiceNode):
     """Publishes the frames of a source (see the module docstring for the pacing)."""
 
     service = NAME
-    warmup = "waiting for the services of --wait-for, then its first frame"
+    warmup = "its first frame from the source"
     watchdog = False  # it watches its source instead (--stall-timeout: `problems`)
 
     def __init__(self, session: zenoh.Session, settings: CaptureSettings, source: FrameSource) -> None:
