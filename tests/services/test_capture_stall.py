@@ -6,7 +6,9 @@ with the next frame; a camera that fails ends capture with one line, not a trace
 from __future__ import annotations
 
 import os
+import re
 import threading
+import time
 
 import pytest
 from gateway_harness import Gateway
@@ -156,3 +158,31 @@ def test_a_camera_that_fails_ends_capture_with_one_line(system):
     log = processes.log("capture-fails")
     assert "the source failed: RuntimeError: the camera was unplugged" in log
     assert "Traceback" not in log
+
+
+def test_under_a_supervisor_a_camera_that_blocks_forever_gets_capture_restarted(system, tmp_path):
+    """As under ``depthpose up``: /health 503 about 2 s into the stall, capture restarted (the
+    camera opened again) 8 s later, by default."""
+    from depthpose.services.supervisor import Backoff, ServiceSpec, Supervisor, depthpose_argv
+
+    _, network, gateway = system
+    argv = depthpose_argv(
+        "service", "capture", "--connect", network.endpoint, "--camera-id", CAMERA,
+        "--plugin", "stalling_camera:make", "--plugin-option", "before=20", "stall_s=100000",
+    )  # fmt: skip
+    with Supervisor([ServiceSpec("capture", argv)], log_dir=tmp_path, backoff=Backoff(initial_s=0.2)) as supervisor:
+
+        def health(status_code: int):
+            supervisor.poll()
+            return (r := gateway.get("/health")).status_code == status_code and r
+
+        wait_until(lambda: health(200), START_TIMEOUT_S, "health 200: frames")
+        bad = wait_until(lambda: health(503), 10.0, "health 503: the camera blocks")
+        assert "capture: no frame from the source for " in bad.json()["problems"][0]
+        reported = time.monotonic()
+        wait_until(lambda: supervisor.poll() or supervisor.restarts["capture"] >= 1, 15.0, "capture restarted")
+        assert time.monotonic() - reported < 10.0  # restart_after_s (8 s) after it said so, and a poll
+        wait_until(lambda: health(200), START_TIMEOUT_S, "health 200: the camera opened again")
+    log = (tmp_path / "capture.log").read_text()
+    assert re.search(r"unhealthy for 8\.\d s \(no frame from the source for ", log), log[-2000:]
+    assert "exiting for the supervisor to restart it" in log and "Traceback" not in log
