@@ -27,12 +27,13 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import math
 import os
 import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import FrameType
 from typing import TYPE_CHECKING, Any, Self, TypeVar
 
@@ -54,11 +55,16 @@ log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: The camera id of a single-camera set-up.
 DEFAULT_CAMERA = "cam0"
+#: How long a client command waits for its router before it gives up, by default (seconds); a
+#: service, which waits for its router, says so after this long.
+DEFAULT_CONNECT_TIMEOUT_S = 3.0
 #: Zenoh session modes a service may run in (``router``: ``depthpose router`` only).
 MODES: tuple[str, ...] = ("client", "peer", "router")
 #: Set by the supervisor in its children: a service whose parent is no longer this process
 #: stops (so that a SIGKILLed ``depthpose up`` leaves no orphans behind).
 SUPERVISOR_ENV = "DEPTHPOSE_SUPERVISOR_PID"
+#: The exit code of a supervised node that stayed unhealthy (``NodeSettings.restart_after_s``).
+EXIT_UNHEALTHY = 75
 
 _CAMERA_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _ROOT = "depthpose"
@@ -147,10 +153,16 @@ class BusSettings:
     #: Zenoh's shared-memory transport between processes on one host (messages >= 3 KB).
     shared_memory: bool = True
     zenoh_config: Path | None = None
+    #: A client gives up (:class:`NoRouterError`) when no router answers within this many
+    #: seconds; None: it waits for its router (the services), saying so after
+    #: :data:`DEFAULT_CONNECT_TIMEOUT_S`.  Peers and routers do not wait.
+    connect_timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"`mode` must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.connect_timeout_s is not None and not 0 < self.connect_timeout_s < math.inf:
+            raise ValueError(f"`connect_timeout_s` must be a finite number > 0 or None, got {self.connect_timeout_s!r}")
         for name in ("connect", "listen"):
             endpoints = tuple(getattr(self, name))
             bad = [e for e in endpoints if not isinstance(e, str) or "/" not in e]
@@ -165,8 +177,7 @@ class BusSettings:
         return cls(mode="router", connect=(), listen=listen, **kwargs)
 
 
-#: Client reconnection: first retry after this, doubling up to the maximum (ms).  A client
-#: waits for its router at start-up (connect timeout -1) instead of failing.
+#: Client reconnection: first retry after this, doubling up to the maximum (ms).
 _RETRY = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
 
 
@@ -188,17 +199,77 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         "transport/shared_memory/enabled": settings.shared_memory,
     }
     if settings.mode != "router" and settings.connect:
-        values["connect/timeout_ms"] = -1
+        timeout = settings.connect_timeout_s if settings.mode == "client" else None
+        values["connect/timeout_ms"] = -1 if timeout is None else round(timeout * 1e3)
         values["connect/retry"] = _RETRY
     for key, value in values.items():
         config.insert_json5(key, json.dumps(value))
     return config
 
 
-def open_session(settings: BusSettings) -> zenoh.Session:
-    """A zenoh session for ``settings`` (close it: use it as a context manager)."""
+class NoRouterError(ConnectionError):
+    """No zenoh router answered a client within its ``connect_timeout_s``: the message names the
+    endpoints, the wait, zenoh's reason and what to change."""
+
+    def __init__(self, settings: BusSettings, reason: str, hint: str) -> None:
+        reason = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", reason)  # zenoh's source location: noise here
+        super().__init__(
+            f"no zenoh router answered at {', '.join(settings.connect)} within {settings.connect_timeout_s:g} s "
+            f"({reason}); {hint}"
+        )
+
+
+#: What :class:`NoRouterError` tells a user of the command line to change.
+CLI_HINT = "is the system running there? Check --connect, or wait longer with --connect-timeout S"
+
+
+def open_session(settings: BusSettings, *, hint: str = CLI_HINT) -> zenoh.Session:
+    """A zenoh session for ``settings`` (close it: use it as a context manager).
+
+    A client with a ``connect_timeout_s`` raises :class:`NoRouterError` (its message ends with
+    ``hint``) when no router answers in time; one without waits for its router and logs a
+    warning after :data:`DEFAULT_CONNECT_TIMEOUT_S` that it does.  Ctrl-C (and any signal
+    handler that raises) ends the wait at once.
+    """
     zenoh.init_log_from_env_or("error")
-    return zenoh.open(zenoh_config(settings))
+    if settings.mode != "client":
+        return _open(zenoh_config(settings))
+    waits = settings.connect_timeout_s is None
+    first = replace(settings, connect_timeout_s=DEFAULT_CONNECT_TIMEOUT_S) if waits else settings
+    try:
+        return _open(zenoh_config(first))
+    except zenoh.ZError as exc:
+        if not waits:
+            raise NoRouterError(settings, str(exc), hint) from None
+    log.warning(
+        "no zenoh router answers at %s after %g s; waiting for it (--connect names it; "
+        "--connect-timeout S gives up instead)",
+        ", ".join(settings.connect),
+        DEFAULT_CONNECT_TIMEOUT_S,
+    )
+    return _open(zenoh_config(settings))
+
+
+def _open(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(config)``, on a helper thread when called from the main thread: zenoh blocks
+    there without running Python's signal handlers, so Ctrl-C would wait for it."""
+    if threading.current_thread() is not threading.main_thread():
+        return zenoh.open(config)
+    result: list[zenoh.Session | BaseException] = []
+
+    def run() -> None:
+        try:
+            result.append(zenoh.open(config))
+        except BaseException as exc:  # handed to the caller's thread
+            result.append(exc)
+
+    opener = threading.Thread(target=run, name="zenoh-open", daemon=True)
+    opener.start()
+    while opener.is_alive():
+        opener.join(0.1)  # a signal's handler runs here; KeyboardInterrupt leaves the opener behind
+    if isinstance(result[0], BaseException):
+        raise result[0]
+    return result[0]
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
@@ -218,6 +289,7 @@ def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) ->
             default=[DEFAULT_ENDPOINT],
             help=f"endpoints to connect to (default {DEFAULT_ENDPOINT})",
         )
+        add_connect_timeout_option(group, default=None)
     group.add_argument(
         "--listen",
         nargs="+",
@@ -249,6 +321,24 @@ def add_bus_options(parser: argparse.ArgumentParser, *, router: bool = False) ->
     )
 
 
+def add_connect_timeout_option(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, *, default: float | None = DEFAULT_CONNECT_TIMEOUT_S
+) -> None:
+    """``--connect-timeout S``: how long a client waits for its router (None: a service's wait)."""
+    from depthpose.cli import positive_float
+
+    parser.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=default,
+        metavar="S",
+        help=f"give up when no router answers within S seconds (default {default:g})"
+        if default is not None
+        else f"give up when no router answers within S seconds (default: wait for it, saying so after "
+        f"{DEFAULT_CONNECT_TIMEOUT_S:g} s)",
+    )
+
+
 def bus_settings(ns: argparse.Namespace, *, router: bool = False) -> BusSettings:
     """The :class:`BusSettings` of options added by :func:`add_bus_options`."""
     common = {
@@ -260,7 +350,7 @@ def bus_settings(ns: argparse.Namespace, *, router: bool = False) -> BusSettings
     }
     if router:
         return BusSettings(mode="router", connect=(), **common)
-    return BusSettings(mode=ns.mode, connect=tuple(ns.connect), **common)
+    return BusSettings(mode=ns.mode, connect=tuple(ns.connect), connect_timeout_s=ns.connect_timeout, **common)
 
 
 @dataclass(frozen=True)
@@ -271,11 +361,17 @@ class NodeSettings:
     camera: str = DEFAULT_CAMERA
     #: Metrics are published this often (seconds) and served on request.
     metrics_period_s: float = 1.0
+    #: A warmed-up node with input waiting but no output for this long reports itself degraded.
+    watchdog_s: float = 2.0
+    #: Under a supervisor, a node unhealthy (degraded, or another problem) this much longer
+    #: exits (:data:`EXIT_UNHEALTHY`) for the supervisor to restart it.
+    restart_after_s: float = 8.0
 
     def __post_init__(self) -> None:
         check_camera_id(self.camera)
-        if not self.metrics_period_s > 0:
-            raise ValueError(f"`metrics_period_s` must be > 0, got {self.metrics_period_s!r}")
+        for name in ("metrics_period_s", "watchdog_s", "restart_after_s"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ValueError(f"`{name}` must be a finite number > 0, got {getattr(self, name)!r}")
 
 
 def add_node_options(parser: argparse.ArgumentParser) -> None:
@@ -289,11 +385,32 @@ def add_node_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--metrics-period", type=float, default=1.0, metavar="S", help="publish the metrics every S seconds (default 1)"
     )
+    d = NodeSettings()
+    parser.add_argument(
+        "--watchdog",
+        type=float,
+        default=d.watchdog_s,
+        metavar="S",
+        help=f"input but no output for S seconds: report degraded (default {d.watchdog_s:g})",
+    )
+    parser.add_argument(
+        "--restart-after",
+        type=float,
+        default=d.restart_after_s,
+        metavar="S",
+        help=f"under `depthpose up`: unhealthy S seconds more, exit to be restarted (default {d.restart_after_s:g})",
+    )
     add_bus_options(parser)
 
 
 def node_settings(ns: argparse.Namespace) -> NodeSettings:
-    return NodeSettings(bus=bus_settings(ns), camera=ns.camera_id, metrics_period_s=ns.metrics_period)
+    return NodeSettings(
+        bus=bus_settings(ns),
+        camera=ns.camera_id,
+        metrics_period_s=ns.metrics_period,
+        watchdog_s=ns.watchdog,
+        restart_after_s=ns.restart_after,
+    )
 
 
 # ----------------------------------------------------------------------------- counting
@@ -310,6 +427,10 @@ class Counters:
     def add(self, name: str, n: int = 1) -> None:
         with self._lock:
             self._counts[name] += n
+
+    def get(self, name: str) -> int:
+        with self._lock:
+            return self._counts[name]
 
     def reject(self, reason: str) -> None:
         with self._lock:
@@ -345,14 +466,19 @@ class Inbox:
 
     Zenoh's callback thread :meth:`put` s each payload; when the inbox is full the oldest
     is dropped and counted (``<name>_dropped``), so with ``capacity`` 1 the newest message
-    wins and a slow stage never works on a stale frame nor lets a queue grow.
+    wins and a slow stage never works on a stale frame nor lets a queue grow.  While
+    ``warming_up()`` says so (the node's first output has not gone yet: kernels compiling),
+    a drop is counted apart, as ``<name>_dropped_warmup``.
     """
 
-    def __init__(self, name: str, counters: Counters, *, capacity: int = 1) -> None:
+    def __init__(
+        self, name: str, counters: Counters, *, capacity: int = 1, warming_up: Callable[[], bool] | None = None
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"`capacity` must be >= 1, got {capacity}")
         self.name = name
         self._counters = counters
+        self._warming_up = warming_up
         self._items: collections.deque[bytes] = collections.deque()
         self._capacity = capacity
         self._ready = threading.Condition()
@@ -361,7 +487,8 @@ class Inbox:
         with self._ready:
             if len(self._items) >= self._capacity:
                 self._items.popleft()
-                self._counters.add(f"{self.name}_dropped")
+                warming_up = self._warming_up is not None and self._warming_up()
+                self._counters.add(f"{self.name}_dropped_warmup" if warming_up else f"{self.name}_dropped")
             self._items.append(payload)
             self._counters.add(f"{self.name}_received")
             self._ready.notify()
@@ -384,6 +511,11 @@ class Inbox:
 # ----------------------------------------------------------------------------- service nodes
 
 
+def supervised() -> bool:
+    """Whether this process was started by a supervisor (:data:`SUPERVISOR_ENV`)."""
+    return os.environ.get(SUPERVISOR_ENV, "").isdigit()
+
+
 def supervisor_gone() -> bool:
     """Whether this process was started by a supervisor (:data:`SUPERVISOR_ENV`) that is gone."""
     pid = os.environ.get(SUPERVISOR_ENV, "")
@@ -402,7 +534,10 @@ class ServiceNode:
     ``__init__`` and implements :meth:`step`, which waits at most ``timeout`` seconds for
     input and handles it.  :meth:`run` declares the liveliness token (so a token means
     "subscribed and ready"), then steps until :meth:`stop`, publishing the metrics every
-    ``metrics_period_s``.  A step that raises ``ValueError`` (the library refusing what a
+    ``metrics_period_s``.  Until its first output (a count of :attr:`outputs`) the node is
+    *starting*: it says so in a log line and its metrics (``starting``: :attr:`warmup`, what
+    the first input costs), and its inboxes count drops apart (``<input>_dropped_warmup``).
+    A step that raises ``ValueError`` (the library refusing what a
     valid message holds) is logged and counted (``errors``) and the node goes on; any other
     exception ends the process (a bug: the supervisor restarts it).  Use the node as a
     context manager: leaving it undeclares all.
@@ -412,6 +547,12 @@ class ServiceNode:
     service: str = ""
     #: Longest wait inside one :meth:`step` (seconds): the latency of stopping.
     step_timeout_s: float = 0.25
+    #: Counters that count an output: the node is starting until one of them is > 0.
+    outputs: tuple[str, ...] = ("published",)
+    #: What the node does before its first output (logged, and reported while starting).
+    warmup: str = "waiting for its first input"
+    #: Whether input without output makes the node degraded (capture watches its source instead).
+    watchdog: bool = True
 
     def __init__(self, session: zenoh.Session, settings: NodeSettings) -> None:
         self.session = session
@@ -422,8 +563,13 @@ class ServiceNode:
         self.timings = Timings()
         self._declared: list = []
         self._stopping = False
-        self._metrics_soon = False
         self._started = time.monotonic()
+        self._warm_after_s: float | None = None  # seconds from start to the first output
+        self._input_since: float | None = None  # the first input after the last output seen
+        self._outputs_seen = 0
+        self._unhealthy_since: float | None = None
+        self._metrics_now = threading.Event()  # wakes the monitor to publish the metrics
+        self._monitor_stop = threading.Event()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
         self._metrics_pub = self.declare(
             session.declare_publisher(
@@ -441,8 +587,14 @@ class ServiceNode:
 
     def inbox(self, key: str, name: str, *, capacity: int = 1) -> Inbox:
         """An :class:`Inbox` fed by a subscriber on ``key``."""
-        box = Inbox(name, self.counters, capacity=capacity)
-        self.declare(self.session.declare_subscriber(key, lambda sample: box.put(sample.payload.to_bytes())))
+        box = Inbox(name, self.counters, capacity=capacity, warming_up=lambda: self.starting)
+
+        def received(sample: zenoh.Sample) -> None:
+            box.put(sample.payload.to_bytes())
+            if self._input_since is None:
+                self._input_since = time.monotonic()
+
+        self.declare(self.session.declare_subscriber(key, received))
         return box
 
     def publisher(self, key: str) -> zenoh.Publisher:
@@ -481,6 +633,21 @@ class ServiceNode:
     def stopping(self) -> bool:
         return self._stopping
 
+    @property
+    def starting(self) -> bool:
+        """Whether the node has produced no output yet."""
+        return not self._note_first_output()
+
+    def _note_first_output(self) -> bool:
+        """Whether the first output has gone (logging, once, how long it took: the start-up cost)."""
+        if self._warm_after_s is None:
+            if not any(self.counters.get(name) for name in self.outputs):
+                return False
+            self._warm_after_s = time.monotonic() - self._started
+            self.publish_metrics_soon()
+            log.warning("%s[%s]: first output %.1f s after start", self.service, self.camera, self._warm_after_s)
+        return True
+
     def step(self, timeout: float) -> None:
         raise NotImplementedError
 
@@ -488,21 +655,83 @@ class ServiceNode:
         """Declare the liveliness token and step until stopped; returns the exit code 0."""
         self.declare(self.session.liveliness().declare_token(alive_key(self.service, self.instance)))
         log.info("%s[%s] ready as %s", self.service, self.camera, self.instance)
-        next_metrics = time.monotonic()
-        while not self._stopping:
-            if supervisor_gone():
-                log.warning("%s[%s]: the supervisor is gone; stopping", self.service, self.camera)
-                break
-            try:
-                self.step(self.step_timeout_s)
-            except ValueError as exc:  # the library refused a valid message's content: skip it
-                self.counters.add("errors")
-                log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
-            if time.monotonic() >= next_metrics or self._metrics_soon:
-                self._metrics_soon = False
-                self._metrics_pub.put(encode(self.metrics()))
-                next_metrics = time.monotonic() + self.settings.metrics_period_s
+        log.warning("%s[%s] starting: %s; healthy from its first output", self.service, self.camera, self.warmup)
+        # The metrics go out from their own thread: they still say what is wrong when a step hangs.
+        monitor = threading.Thread(target=self._monitor, name=f"{self.service}-monitor", daemon=True)
+        monitor.start()
+        try:
+            while not self._stopping:
+                if supervisor_gone():
+                    log.warning("%s[%s]: the supervisor is gone; stopping", self.service, self.camera)
+                    break
+                try:
+                    self.step(self.step_timeout_s)
+                    self._note_first_output()
+                except ValueError as exc:  # the library refused a valid message's content: skip it
+                    self.counters.add("errors")
+                    log.warning("%s[%s]: a message could not be processed: %s", self.service, self.camera, exc)
+        finally:
+            self._monitor_stop.set()
+            monitor.join()
         return 0
+
+    #: How often the monitor thread looks at the node (seconds).
+    _MONITOR_S = 0.1
+
+    def _monitor(self) -> None:
+        """Publish the metrics each period (at once when asked) and watch the node's health:
+        under a supervisor, exit when it stays unhealthy ``restart_after_s`` (a hung step
+        cannot end the process itself; the supervisor restarts it)."""
+        next_metrics = time.monotonic()
+        was_unhealthy = False
+        while not self._monitor_stop.is_set():
+            now = time.monotonic()
+            outputs = sum(self.counters.get(name) for name in self.outputs)
+            if outputs != self._outputs_seen:
+                self._outputs_seen, self._input_since = outputs, None
+            problems = self.problems() + self._watchdog_problems(now)
+            if bool(problems) != was_unhealthy:
+                was_unhealthy = bool(problems)
+                self._unhealthy_since = now if problems else None
+                next_metrics = now
+                if problems:
+                    log.warning("%s[%s] unhealthy: %s", self.service, self.camera, "; ".join(problems))
+                else:
+                    log.warning("%s[%s] healthy again", self.service, self.camera)
+            if self._metrics_now.is_set() or now >= next_metrics:
+                self._metrics_now.clear()
+                self._metrics_pub.put(encode(self.metrics()))
+                next_metrics = now + self.settings.metrics_period_s
+            if (
+                self._unhealthy_since is not None
+                and now - self._unhealthy_since > self.settings.restart_after_s
+                and supervised()
+            ):
+                log.error(
+                    "%s[%s]: unhealthy for %.1f s (%s); exiting for the supervisor to restart it",
+                    self.service,
+                    self.camera,
+                    now - self._unhealthy_since,
+                    "; ".join(problems),
+                )
+                logging.shutdown()
+                os._exit(EXIT_UNHEALTHY)  # the main thread may hang: no clean-up to wait for
+            self._metrics_now.wait(self._MONITOR_S)
+
+    def _watchdog_problems(self, now: float) -> list[str]:
+        """``degraded: ...`` when input has waited ``watchdog_s`` without an output (a warm node
+        that is not :meth:`busy`)."""
+        since = self._input_since
+        if not self.watchdog or since is None or now - since <= self.settings.watchdog_s or self.starting:
+            return []
+        if self.busy() is not None:
+            return []
+        return [f"degraded: input but no output for {now - since:.1f} s"]
+
+    def busy(self) -> str | None:
+        """What keeps the node from its output now that is not a fault (a subclass may say,
+        e.g. a kernel compiling), or None; the watchdog lets it be."""
+        return None
 
     def problems(self) -> list[str]:
         """Why this instance is unhealthy right now (empty: healthy); carried by the metrics.
@@ -513,8 +742,8 @@ class ServiceNode:
         return []
 
     def publish_metrics_soon(self) -> None:
-        """Publish the metrics after the current step rather than at the next period."""
-        self._metrics_soon = True
+        """Publish the metrics now rather than at the next period (from any thread)."""
+        self._metrics_now.set()
 
     def metrics(self) -> MetricsMessage:
         counts, rejected = self.counters.snapshot()
@@ -527,7 +756,10 @@ class ServiceNode:
             counters=counts,
             rejected=rejected,
             timings_ms=self.timings.summary(),
-            problems=tuple(self.problems()),
+            problems=tuple(self.problems() + self._watchdog_problems(time.monotonic())),
+            starting=f"no output yet after {time.monotonic() - self._started:.0f} s: {self.warmup}"
+            if self.starting
+            else "",
         )
 
     def _serve_metrics(self, query: zenoh.Query) -> None:

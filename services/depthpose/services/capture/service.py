@@ -144,6 +144,8 @@ class CaptureNode(bus.ServiceNode):
     """Publishes the frames of a source (see the module docstring for the pacing)."""
 
     service = NAME
+    warmup = "its first frame from the source"
+    watchdog = False  # it watches its source instead (--stall-timeout: `problems`)
 
     def __init__(self, session: zenoh.Session, settings: CaptureSettings, source: FrameSource) -> None:
         super().__init__(session, settings.node)

@@ -27,6 +27,8 @@ import zenoh
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, encode
+from depthpose.services import KERNELS_FIRST_RUN
+from depthpose.services.kernels import compiling
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
 from depthpose.tracker.wire import estimate_to_message, features_from_message, pose_from_wire
@@ -61,6 +63,8 @@ class FusionSettings:
 
 class FusionNode(bus.ServiceNode):
     service = NAME
+    warmup = f"the first frame runs the local optimisation and voting kernels ({KERNELS_FIRST_RUN})"
+    busy = staticmethod(compiling)  # a first person's kernels may compile long after the first output
 
     def __init__(
         self, session: zenoh.Session, settings: FusionSettings, body: BodyModel, params: TrackerParams = TrackerParams()
