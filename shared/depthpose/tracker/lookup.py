@@ -34,6 +34,7 @@ Strategy for ``S`` (paper eq. 1 and the text after it):
 
 from __future__ import annotations
 
+import functools
 import itertools
 import weakref
 from dataclasses import dataclass
@@ -245,28 +246,46 @@ def candidate_labellings(
     perms, augmented = candidate_permutations(extrema, prev_end_effectors, params=params)
     if not out.any() and params.max_unseen == 0:
         return perms, augmented
-    partial = _PARTIAL[min(params.max_unseen + int(out.sum()), N_EXTREMA - 1)]
-    seen = partial >= 0
-    safe = np.where(seen, partial, 0)
-    allowed = (
-        ~np.any(seen & out, axis=1)
-        & (np.sum(~seen & ~out, axis=1) <= params.max_unseen)
-        & ~np.any(~seen & ~out & ~_MAY_BE_UNSEEN, axis=1)
-    )
-    a, b = np.argsort(np.asarray(extrema)[:, 1], kind="stable")[:2]
-    feet = safe[:, list(_FEET)]
-    feet_rule = allowed & np.all(~seen[:, list(_FEET)] | (feet == a) | (feet == b), axis=1)
+    partial, seen, safe, allowed = _allowed_partial_labellings(params.max_unseen, tuple(bool(o) for o in out))
+
+    def feet_rule() -> NDArray[np.bool_]:
+        a, b = np.argsort(np.asarray(extrema)[:, 1], kind="stable")[:2]
+        feet = safe[:, list(_FEET)]
+        return allowed & np.all(~seen[:, list(_FEET)] | (feet == a) | (feet == b), axis=1)
+
     if prev_end_effectors is None:
-        ok = feet_rule
+        ok = feet_rule()
     else:
         prev = np.asarray(prev_end_effectors, dtype=np.float64)
         dist = np.linalg.norm(np.asarray(extrema)[:, None, :] - prev[None, :, :], axis=-1)
         ok = allowed & np.all(~seen | (dist[safe, np.arange(N_EXTREMA)] < params.radius_m), axis=1)
         if out.any() and not ok.any():
-            ok, augmented = feet_rule, True  # a jump: as without a previous frame
+            ok, augmented = feet_rule(), True  # a jump: as without a previous frame
     if out.any():
         return partial[ok], augmented or prev_end_effectors is None
     return np.concatenate([perms, partial[ok]]), augmented
+
+
+@functools.lru_cache(maxsize=64)
+def _allowed_partial_labellings(
+    max_unseen: int, out_of_view: tuple[bool, ...]
+) -> tuple[NDArray[np.intp], NDArray[np.bool_], NDArray[np.intp], NDArray[np.bool_]]:
+    """The partial labellings that :func:`candidate_labellings` may take whatever the extrema:
+    (labellings, their seen end effectors, their extrema with 0 for the unseen, whether each
+    leaves the end effectors ``out_of_view`` unseen, at most ``max_unseen`` others, and the
+    head seen), made once per view."""
+    out = np.array(out_of_view, dtype=bool)
+    partial = _PARTIAL[min(max_unseen + int(out.sum()), N_EXTREMA - 1)]
+    seen = partial >= 0
+    allowed = (
+        ~np.any(seen & out, axis=1)
+        & (np.sum(~seen & ~out, axis=1) <= max_unseen)
+        & ~np.any(~seen & ~out & ~_MAY_BE_UNSEEN, axis=1)
+    )
+    tables = (partial, seen, np.where(seen, partial, 0), allowed)
+    for table in tables:
+        table.setflags(write=False)  # shared by every call
+    return tables
 
 
 def lookup(
