@@ -144,15 +144,9 @@ def pixel_graph(points: np.ndarray, mask: np.ndarray, *, max_edge_m: float = DEF
     n = int(np.count_nonzero(mask))
     node_pixel = np.empty((n, 2), dtype=np.int32)
     node_point = np.empty((n, 3), dtype=np.float32)
-    degree = np.zeros(n, dtype=np.int64)
     if not _number_nodes(mask, points, node_index, node_pixel, node_point):
         raise ValueError("`points` must be finite at every `mask` pixel")
-    _count_edges(node_index, node_pixel, node_point, max_edge_m * max_edge_m, degree)
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(degree, out=indptr[1:])
-    indices = np.empty(indptr[-1], dtype=np.int32)
-    weights = np.empty(indptr[-1], dtype=np.float64)
-    _fill_edges(node_index, node_pixel, node_point, max_edge_m * max_edge_m, indptr, indices, weights)
+    indptr, indices, weights = _edges(node_index, node_pixel, node_point, max_edge_m * max_edge_m)
     return DepthGraph(indptr, indices, weights, node_pixel, node_point)
 
 
@@ -324,24 +318,17 @@ def _edge_length_sq(node_point, a, b):
 
 
 @njit(cache=True)
-def _count_edges(node_index, node_pixel, node_point, max_sq, degree):
+def _edges(node_index, node_pixel, node_point, max_sq):
+    """The CSR edges (indptr, indices, weights) of each node to its 8 neighbours nearer than
+    ``sqrt(max_sq)``, in the order of the neighbour offsets, in one pass over the nodes."""
     h, w = node_index.shape
-    for a in range(node_pixel.shape[0]):
+    n = node_pixel.shape[0]
+    neighbour = np.empty((n, 8), dtype=np.int32)
+    length = np.empty((n, 8))
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for a in range(n):
         r, c = node_pixel[a, 0], node_pixel[a, 1]
-        for k in range(8):
-            i, j = r + _DR[k], c + _DC[k]
-            if 0 <= i < h and 0 <= j < w:
-                b = node_index[i, j]
-                if b >= 0 and _edge_length_sq(node_point, a, b) < max_sq:
-                    degree[a] += 1
-
-
-@njit(cache=True)
-def _fill_edges(node_index, node_pixel, node_point, max_sq, indptr, indices, weights):
-    h, w = node_index.shape
-    for a in range(node_pixel.shape[0]):
-        r, c = node_pixel[a, 0], node_pixel[a, 1]
-        e = indptr[a]
+        m = 0
         for k in range(8):
             i, j = r + _DR[k], c + _DC[k]
             if 0 <= i < h and 0 <= j < w:
@@ -349,9 +336,18 @@ def _fill_edges(node_index, node_pixel, node_point, max_sq, indptr, indices, wei
                 if b >= 0:
                     d2 = _edge_length_sq(node_point, a, b)
                     if d2 < max_sq:
-                        indices[e] = b
-                        weights[e] = math.sqrt(d2)
-                        e += 1
+                        neighbour[a, m] = b
+                        length[a, m] = math.sqrt(d2)
+                        m += 1
+        indptr[a + 1] = indptr[a] + m
+    indices = np.empty(indptr[n], dtype=np.int32)
+    weights = np.empty(indptr[n], dtype=np.float64)
+    for a in range(n):
+        lo = indptr[a]
+        for m in range(indptr[a + 1] - lo):
+            indices[lo + m] = neighbour[a, m]
+            weights[lo + m] = length[a, m]
+    return indptr, indices, weights
 
 
 @njit(cache=True)
