@@ -185,3 +185,78 @@ def test_reaching_candidates_skip_the_head_the_feet_the_own_hand_and_far_extrema
 def test_the_arm_chooser_refuses_a_bad_reach_count(body, count):
     with pytest.raises(ValueError, match="reach_candidates"):
         ArmChooser(LocalOptimiser(body), reach_candidates=count)
+
+
+def test_the_arm_scores_are_their_terms_summed(data_dir, body):
+    """The scoring kernel against its definition term by term in numpy, for the arms of a
+    simulated actor (its own, folded, hanging, reaching out, laid onto the other), both sides: facing C
+    vertices in view to the cloud, off the silhouette, in front of the nearest surface, the
+    unexplained samples to the arm, and the torso and clash terms (weights 2 and 5)."""
+    from depthpose.tracker.limbs import (
+        ARM_CLASH_RADIUS_M,
+        ARM_FREE_SPACE_MARGIN_M,
+        ARM_FREE_SPACE_WINDOW_PX,
+        ARM_TORSO_RADIUS_M,
+        ARM_TRUNCATE_M,
+    )
+    from depthpose.tracker.limbs import OTHER_SIDE as OTHER
+    from depthpose.tracker.silhouette import nearest_surface
+    from depthpose.tracker.voting import nearest_distances
+
+    actor = load_body_model(data_dir, "female1605").scaled(1.0, height_m=1.66)
+    rotations = hanging_rotations(actor)
+    rotations[0] = np.diag([-1.0, 1.0, -1.0])
+    motion = Motion(fps=30.0, root_position=np.zeros((1, 3)), rotations=rotations[None], source="hanging arms")
+    recording = simulate_clip(
+        motion, actor, camera_preset("kinect-half"), sensor_preset("kinect-half"), placement=Placement(3.0), seed=5
+    )
+    root, placed = place_motion(motion, actor, Scene(), Placement(3.0))
+    features = FeatureExtractor().extract(recording.depth[0], recording.intrinsics, recording.background)
+    index = CloudIndex(features.cloud, features.intrinsics)
+    chooser = ArmChooser(LocalOptimiser(body))
+    optimiser, silhouette, camera = chooser.optimiser, features.silhouette, features.intrinsics
+    surface = nearest_surface(features.depth_m, ARM_FREE_SPACE_WINDOW_PX)
+    segment = body.segment[optimiser.subset]
+    clashes = []
+    for side in ("Left", "Right"):
+        arm_joints = list(ARM_JOINTS[side])
+        pose = Pose(root[0], placed[0])
+        folded = placed[0].copy()
+        folded[arm_joints[0]] = rotvec_to_matrix([-np.radians(70), 0.0, 0.0])
+        folded[arm_joints[1]] = rotvec_to_matrix([-np.radians(110), 0.0, 0.0])
+        hanging = placed[0].copy()
+        hanging[arm_joints] = hanging_arm(body, side)
+        _, _, positions, glob = optimiser.subset_vertices(pose)
+        target = positions[JOINT_INDEX[f"Shoulder{side}"]] + np.array([0.1, -0.2, -0.4])
+        onto_other = positions[JOINT_INDEX[f"Hand{OTHER[side]}"]]  # laid onto the other arm: the clash term
+        candidates = [placed[0], folded, hanging] + [
+            reaching_arm(pose, positions, glob, side, t).rotations for t in (target, onto_other)
+        ]
+        x0 = optimiser.subset_vertices(pose)[0]
+        samples = features.cloud[::7][nearest_distances(features.cloud[::7], x0[~np.isin(segment, arm_joints)]) > 0.05]
+        got = chooser.scores(
+            Pose(root[0], np.stack(candidates)), side, index, features.depth_m, silhouette, samples, surface
+        )
+        rows = np.flatnonzero(np.isin(segment, arm_joints))
+        forearm = np.flatnonzero(np.isin(segment, arm_joints[1:]))
+        for rotations_c, score in zip(candidates, got):
+            candidate = Pose(root[0], rotations_c)
+            x, _, joints, _ = optimiser.subset_vertices(candidate)
+            _, distances = optimiser.facing_distances(
+                candidate, index, distance_upper_bound=ARM_TRUNCATE_M, depth_m=features.depth_m, rows=rows
+            )
+            to_cloud = np.minimum(distances, ARM_TRUNCATE_M).mean() if len(distances) else ARM_TRUNCATE_M
+            arm = x[rows]
+            off = np.minimum(silhouette.outside_m(arm), ARM_TRUNCATE_M).mean()
+            u, v = np.rint(camera.project(arm)).astype(int).T
+            seen = surface[np.clip(v, 0, camera.height - 1), np.clip(u, 0, camera.width - 1)].astype(np.float64)
+            seen[(u < 0) | (u >= camera.width) | (v < 0) | (v >= camera.height)] = 0.0
+            front = np.where(seen > 0, np.clip(seen - ARM_FREE_SPACE_MARGIN_M - arm[:, 2], 0, ARM_TRUNCATE_M), 0).mean()
+            to_model = np.minimum(nearest_distances(samples, arm), ARM_TRUNCATE_M).mean()
+            inside = torso_penetration(x, joints, forearm, ARM_TORSO_RADIUS_M)
+            clash = arm_clash(x, joints, forearm, OTHER[side], ARM_CLASH_RADIUS_M)
+            want = to_cloud + off + front + to_model + 2.0 * inside + 5.0 * clash
+            clashes.append(clash)
+            assert score == pytest.approx(want, rel=1e-9, abs=1e-12), side
+        assert got[1] > got[0] and got[4] > got[0]  # folded, laid onto the other: worse than the true arm
+    assert max(clashes) > 0.0005  # the term was exercised

@@ -8,7 +8,7 @@ with the whole-body vote's choice the arms' joints lie 188 mm from the Kinect SD
 average; choosing each arm from the two hypotheses would give 173 mm; adding an arm hanging
 at the side as a third option, 126 mm).  So after the vote each arm is chosen again, among
 the winner's, the other hypothesis' and a hanging arm (:func:`hanging_arm`), by how well
-that arm alone explains the frame (:meth:`ArmChooser.score`); the rest of the body stays the
+that arm alone explains the frame (:meth:`ArmChooser.scores`); the rest of the body stays the
 winner's.
 
 An arm folded onto the chest explains the chest's surface as well as the hanging arm

@@ -88,7 +88,7 @@ class LocalOptParams:
     #: The fit once also pushed each C vertex more than 3 cm in front of the measured surface
     #: back to it (Ganapathi et al. 2012's free-space constraint): an arm held in front of
     #: the chest a few centimetres off the real one was pressed into the chest and kept there.
-    #: Without that push (the arm choice still scores it, ``limbs.ArmChooser.score``), UTD-MHAD
+    #: Without that push (the arm choice still scores it, ``limbs.ArmChooser.scores``), UTD-MHAD
     #: trial 1, hybrid, raw / hands and wrists (mm): 76.0 / 133.4 -> 75.5 / 132.5; quick
     #: simulated suite 60.8 -> 60.2 mm.
     silhouette_weight: float = 1.0
