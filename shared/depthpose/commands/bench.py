@@ -51,6 +51,12 @@ BENCHMARKS: tuple[Command, ...] = (
         "server",
         "the services for minutes: memory, drops, poses per second",
     ),
+    Command(
+        "depthpose.services.commands.bench_faults",
+        ("faults",),
+        "server",
+        "reliability: hostile messages, SIGKILLs, a router restart, a stalled camera",
+    ),
 )
 
 #: Default output directory of the JSON reports.

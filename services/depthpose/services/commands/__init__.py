@@ -1,2 +1,2 @@
 """The ``depthpose`` commands that start services: ``up``, ``service``, ``router`` (:mod:`.up`),
-``bench pipeline`` and ``bench soak``; :mod:`depthpose.cli` registers them."""
+``bench pipeline``, ``bench soak`` and ``bench faults``; :mod:`depthpose.cli` registers them."""

@@ -169,7 +169,7 @@ def _measure(session, log: PoseLog, *, warmup: float, seconds: float) -> dict:
     }
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     prepare_output_dir(args.out)
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     camera_id = "bench"
     log_dir = Path(tempfile.mkdtemp(prefix="depthpose-bench-pipeline-"))
     sim = ["--motion", args.motion, "--camera", args.camera, "--seconds", str(args.clip_seconds)]

@@ -15,7 +15,6 @@ latency; restarts.
 from __future__ import annotations
 
 import argparse
-import socket
 import tempfile
 import threading
 import time
@@ -29,7 +28,13 @@ import numpy as np
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float
 from depthpose.commands.bench import add_output_option, prepare_output_dir, print_table, write_report
-from depthpose.services.commands.bench_pipeline import DROP_COUNTERS, FIRST_POSE_TIMEOUT_S, PoseLog, latency_summary
+from depthpose.services.commands.bench_pipeline import (
+    DROP_COUNTERS,
+    FIRST_POSE_TIMEOUT_S,
+    PoseLog,
+    free_port,
+    latency_summary,
+)
 from depthpose.services.commands.up import up_specs
 
 CAMERA_ID = "soak"
@@ -142,12 +147,6 @@ def rate_summary(samples: list[Sample]) -> dict[str, float]:
 # ----------------------------------------------------------------------------- running
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _gateway_ok(port: int) -> bool:
     try:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/cameras/{CAMERA_ID}/pose", timeout=5) as r:
@@ -192,9 +191,9 @@ def run(args: argparse.Namespace) -> int:
     prepare_output_dir(args.out)
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     log_dir = Path(tempfile.mkdtemp(prefix="depthpose-bench-soak-"))
-    gateway_port = _free_port()
+    gateway_port = free_port()
     capture = [
         "--motion",
         args.motion,
