@@ -13,13 +13,15 @@ Every key expression is built here (:func:`frame_key` ... :func:`alive_key`), pe
 
     depthpose/<camera>/frame | background | features | hypothesis | pose
     depthpose/<camera>/metrics/<service>/<instance>
+    depthpose/<camera>/clock/<service>/<instance>    (queryable: the instance's wall clock)
     depthpose/@alive/<service>/<instance>            (liveliness tokens)
 
 A :class:`ServiceNode` is the shell each service is built on: it declares its inputs as
 :class:`Inbox` es (bounded; the newest message wins and the dropped ones are counted), its
 outputs as BLOCK publishers, counts received, dropped and rejected messages (with the
-reason of :data:`depthpose.messages.REASONS`), publishes and serves its metrics, and holds
-a liveliness token while it runs.
+reason of :data:`depthpose.messages.REASONS`), publishes and serves its metrics, answers
+queries for its wall clock (:class:`ClockOffset` measures another host's against it), and
+holds a liveliness token while it runs.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import logging
 import math
 import os
 import re
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -104,6 +107,11 @@ def pose_key(camera: str = "*") -> str:
 def metrics_key(camera: str = "*", service: str = "*", instance: str = "*") -> str:
     """Metrics of one service instance; ``*`` matches any camera, service or instance."""
     return f"{_ROOT}/{camera if camera == '*' else check_camera_id(camera)}/metrics/{service}/{instance}"
+
+
+def clock_key(camera: str = "*", service: str = "*", instance: str = "*") -> str:
+    """The clock of a service instance (a queryable answering its wall clock); ``*`` matches any."""
+    return f"{_ROOT}/{camera if camera == '*' else check_camera_id(camera)}/clock/{service}/{instance}"
 
 
 def alive_key(service: str = "*", instance: str = "*") -> str:
@@ -577,6 +585,7 @@ class ServiceNode:
             )
         )
         self.declare(session.declare_queryable(self._metrics_key, self._serve_metrics))
+        self.declare(session.declare_queryable(clock_key(self.camera, self.service, self.instance), serve_clock))
 
     # --- declarations
 
@@ -828,6 +837,81 @@ def alive_instances(
             parts = str(reply.ok.key_expr).split("/")
             found.append((parts[2], parts[3]))
     return found
+
+
+# ----------------------------------------------------------------------------- clocks
+
+
+def serve_clock(query: zenoh.Query) -> None:
+    """Answer a clock query with this host's wall clock: Unix ns, int64 little-endian."""
+    query.reply(query.key_expr, struct.pack("<q", time.time_ns()))
+
+
+class ClockOffset:
+    """How far a remote service's wall clock is ahead of this host's (ns), measured as NTP does.
+
+    A latency between two hosts is a difference of two wall clocks; this offset turns a time of
+    this host into one of the remote's (``time.time_ns() + offset_ns``).  Each measurement takes
+    ``samples`` round trips to the remote's clock queryable (:func:`clock_key`) and keeps the one
+    with the shortest round trip (t0 asked, the remote answered r, t1 answered here: offset
+    ``r - (t0 + t1) / 2``, within half that round trip).  An offset no larger than half its round
+    trip cannot be told from zero and counts as zero (one host: no noise added).  Measured on a
+    thread of its own, at once and every ``period_s`` (and when :meth:`refresh` asks: a new
+    stream may come from another host); ``offset_ns`` is 0 until a remote answers.  Declared on
+    ``node``, it stops when the node closes.  Zenoh's timestamps would not do: the hybrid logical
+    clock orders events but does not synchronise clocks (a receiver's clock is pulled forward to
+    a sender's that runs ahead, never measured against it).
+    """
+
+    def __init__(self, node: ServiceNode, service: str, *, samples: int = 5, period_s: float = 10.0) -> None:
+        self.key = clock_key(node.camera, service)
+        self.offset_ns = 0
+        self.round_trip_ns: int | None = None
+        self._session = node.session
+        self._samples = samples
+        self._period_s = period_s
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"clock-{service}", daemon=True)
+        node.declare(self)
+        self._thread.start()
+
+    def measure(self) -> tuple[int, int] | None:
+        """(offset, round trip) in ns of the best of ``samples`` round trips, or None when nobody answers."""
+        best: tuple[int, int] | None = None
+        for _ in range(self._samples):
+            t0 = time.time_ns()
+            remote = next((r.ok.payload.to_bytes() for r in self._session.get(self.key, timeout=1.0) if r.ok), None)
+            t1 = time.time_ns()
+            if remote is None or len(remote) != 8:
+                continue
+            (at,) = struct.unpack("<q", remote)
+            if best is None or t1 - t0 < best[1]:
+                best = (at - (t0 + t1) // 2, t1 - t0)
+        return best
+
+    def refresh(self) -> None:
+        """Measure again now (from any thread)."""
+        self._wake.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                found = self.measure()
+            except zenoh.ZError:  # the session closes
+                return
+            if found is not None:
+                offset, self.round_trip_ns = found
+                self.offset_ns = offset if abs(offset) > self.round_trip_ns // 2 else 0
+                if self.offset_ns:
+                    log.info("the clock of %s is %+.1f ms from this host's", self.key, self.offset_ns / 1e6)
+            self._wake.wait(self._period_s if found is not None else 1.0)
+            self._wake.clear()
+
+    def undeclare(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=5.0)
 
 
 class AliveSet:

@@ -5,7 +5,9 @@ Subscribes ``depthpose/<camera>/features`` (newest wins) and
 :meth:`depthpose.tracker.tracker.Fusion.fuse` on the previous final pose (its own state)
 and the lookup's database hypothesis of the same frame, and publishes the winner on
 ``depthpose/<camera>/pose``: 20 joints, tracking states, the winner, per-stage timings
-and the capture-to-pose latency.
+and the capture-to-pose latency: the pose's time is taken on capture's clock (this host's plus
+the offset :class:`depthpose.bus.ClockOffset` measures), so that the latency does not subtract two
+machines' wall clocks.
 
 The hypothesis is waited for up to ``hypothesis_timeout_ms`` while a lookup instance of
 this camera is alive (liveliness), not at all otherwise.  Without it the frame goes on
@@ -76,6 +78,7 @@ class FusionNode(bus.ServiceNode):
         self._features = self.inbox(bus.features_key(self.camera), "features")
         self._hypotheses = self.inbox(bus.hypothesis_key(self.camera), "hypothesis", capacity=HYPOTHESIS_BACKLOG)
         self._lookups = bus.AliveSet(self, "lookup", self.camera)
+        self._capture_clock = bus.ClockOffset(self, "capture")  # capture may run on another host
         self._pose_pub = self.publisher(bus.pose_key(self.camera))
         self._previous: Pose | None = None
         self._stream: int | None = None
@@ -93,6 +96,7 @@ class FusionNode(bus.ServiceNode):
             return
         if message.stream != self._stream:
             self._stream, self._previous = message.stream, None
+            self._capture_clock.refresh()  # a new capture, maybe elsewhere
             self._pending.clear()
             self.fusion.reset()
         self._next_seq = message.seq + 1
@@ -122,7 +126,7 @@ class FusionNode(bus.ServiceNode):
         timings["lookup"] = lookup_ms
         timings["total"] = sum(timings.values())
         timings["hypothesis_wait"] = wait_ms
-        t_pose_ns = time.time_ns()
+        t_pose_ns = time.time_ns() + self._capture_clock.offset_ns  # on capture's clock, as t_capture_ns
         pose = estimate_to_message(
             message, estimate, carried=carry is not None, local_only=local_only, t_pose_ns=t_pose_ns, timings_ms=timings
         )
