@@ -30,6 +30,7 @@ import dataclasses
 import json
 import os
 import signal
+import socket
 import tempfile
 import threading
 import time
@@ -122,15 +123,26 @@ def wait_for(condition: Callable[[], object], timeout: float, what: str, *, poll
     return value
 
 
-class PoseWatch:
-    """The poses of the camera as they arrive: (received monotonic s, capture ns, local-only)."""
+def _accepts(port: int) -> bool:
+    with socket.socket() as probe:
+        return probe.connect_ex(("127.0.0.1", port)) == 0
 
-    def __init__(self, session) -> None:
+
+class PoseWatch:
+    """The poses of the camera as they arrive: (received monotonic s, capture ns, local-only).
+
+    Only poses from other sessions count: the hostile poses this benchmark puts on the pose key
+    (a ``t_capture_ns`` of 2**63 - 1 among them) would otherwise pass for fusion's.
+    """
+
+    def __init__(self, session: zenoh.Session) -> None:
         self._rows: list[tuple[float, int, bool]] = []
         self._lock = threading.Lock()
-        self._subscriber = session.declare_subscriber(bus.pose_key(CAMERA_ID), self._add)
+        self._subscriber = session.declare_subscriber(
+            bus.pose_key(CAMERA_ID), self._add, allowed_origin=zenoh.Locality.REMOTE
+        )
 
-    def _add(self, sample) -> None:
+    def _add(self, sample: zenoh.Sample) -> None:
         try:
             pose = decode(sample.payload.to_bytes(), PoseMessage)
         except MessageError:
@@ -139,11 +151,14 @@ class PoseWatch:
             self._rows.append((time.monotonic(), pose.t_capture_ns, pose.local_only))
             del self._rows[:-1000]
 
-    def first_after(self, captured_ns: int) -> float | None:
+    def first_after(self, captured_ns: int, *, received_after: float = 0.0) -> float | None:
         """When the first pose with a database hypothesis of a frame captured at or after ``captured_ns``
-        (Unix ns, this host's clock: the system runs here) arrived; None if none yet."""
+        (Unix ns, this host's clock: the system runs here) arrived after ``received_after`` (monotonic
+        s); None if none yet."""
         with self._lock:
-            return next((t for t, c, local in self._rows if c >= captured_ns and not local), None)
+            return next(
+                (t for t, c, local in self._rows if c >= captured_ns and t > received_after and not local), None
+            )
 
     def close(self) -> None:
         self._subscriber.undeclare()
@@ -184,6 +199,8 @@ class System:
     def __enter__(self) -> System:
         self.supervisor.start()
         self._watcher.start()
+        port = int(self.endpoint.rsplit(":", 1)[1])
+        wait_for(lambda: _accepts(port), FIRST_POSE_TIMEOUT_S, "router", poll_s=0.1)
         self.session = bus.open_session(bus.BusSettings(connect=(self.endpoint,)))
         self.poses = PoseWatch(self.session)
         return self
@@ -240,8 +257,8 @@ class System:
 
     def wait_steady(self) -> None:
         """Until poses with a database hypothesis flow (of frames captured from now on)."""
-        since = time.time_ns()
-        wait_for(lambda: self.poses.first_after(since), RECOVERY_TIMEOUT_S, "poses", poll_s=0.05)
+        since, now = time.time_ns(), time.monotonic()
+        wait_for(lambda: self.poses.first_after(since, received_after=now), RECOVERY_TIMEOUT_S, "poses", poll_s=0.05)
 
     def restarted(self, name: str, old_pid: int) -> tuple[float, int]:
         """Wait until ``name`` runs as another process than ``old_pid``: (monotonic s, Unix ns) of then."""
@@ -367,7 +384,9 @@ def run_kill(system: System, name: str) -> dict:
         wait_for(lambda: system.serves_pose(seq), RECOVERY_TIMEOUT_S, "pose from the gateway", poll_s=0.02)
         back, means = time.monotonic(), "the gateway serves a newer pose over HTTP"
     else:
-        back = wait_for(lambda: system.poses.first_after(spawned_ns), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01)
+        back = wait_for(
+            lambda: system.poses.first_after(spawned_ns, received_after=start), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01
+        )
         means = "a full pose of a frame captured after the restart"
     return {"service": name, "restarted_s": restarted - start, "back_s": back - start, "back_means": means}
 
@@ -377,7 +396,9 @@ def run_router_restart(system: System) -> dict:
     start = time.monotonic()
     os.kill(old, signal.SIGTERM)
     restarted, spawned_ns = system.restarted("router", old)
-    back = wait_for(lambda: system.poses.first_after(spawned_ns), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01)
+    back = wait_for(
+        lambda: system.poses.first_after(spawned_ns, received_after=start), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01
+    )
     return {
         "restarted_s": restarted - start,
         "back_s": back - start,
@@ -397,7 +418,9 @@ def run_stall(system: System) -> dict:
     finally:
         system.stall_file.unlink(missing_ok=True)
     restarted, spawned_ns = system.restarted("capture", old)
-    back = wait_for(lambda: system.poses.first_after(spawned_ns), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01)
+    back = wait_for(
+        lambda: system.poses.first_after(spawned_ns, received_after=start), RECOVERY_TIMEOUT_S, "poses", poll_s=0.01
+    )
     return {
         "health_503_s": unhealthy - start,
         "restarted_s": restarted - start,
