@@ -128,3 +128,56 @@ def test_a_clip_or_recording_capture_could_not_load_is_one_clear_line(tmp_path, 
         assert main(["up", *argv, *ports]) != 0
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_second_up_on_a_running_system_is_one_clear_line_within_5_s(tmp_path, data_dir, small_db, clips):
+    """A real first ``up``; a second one on its endpoint (the same camera id, or another) names the
+    running system and the flag to change, and exits before starting anything."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    first = depthpose_argv(
+        "up",
+        "--recording",
+        str(clips[0]),
+        "--db",
+        str(small_db),
+        "--endpoint",
+        endpoint,
+        "--camera-id",
+        "first",
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--http-port",
+        str(free_port()),
+        data_dir=data_dir,
+    )
+    up = subprocess.Popen(first, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_until(lambda: _accepts(port), START_TIMEOUT_S, "the router of the first depthpose up")
+        with bus.open_session(bus.BusSettings(connect=(endpoint,))) as session:
+            wait_until(
+                lambda: {s for s, _ in bus.alive_instances(session, camera="first")} >= {"features", "fusion"},
+                START_TIMEOUT_S,
+                "the first up's services",
+            )
+        for camera, words in (
+            ("first", ["camera first runs already at", "features", "--endpoint", "--camera-id"]),
+            ("second", ["a zenoh router answers at", "--endpoint"]),
+        ):
+            second = depthpose_argv(
+                "up", "--endpoint", endpoint, "--camera-id", camera, "--http-port", str(free_port()), data_dir=data_dir
+            )
+            started = time.monotonic()
+            done = subprocess.run(second, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=30)
+            assert done.returncode != 0 and time.monotonic() - started < 5.0
+            err = done.stderr.strip()
+            assert all(w in err for w in words) and endpoint in err, err
+            assert "Traceback" not in err and len(err.splitlines()) == 1 and "depthpose up:" not in done.stdout, err
+        assert up.poll() is None  # the first system runs on
+    finally:
+        up.send_signal(signal.SIGTERM)
+        try:
+            up.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            up.wait()

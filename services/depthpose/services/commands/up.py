@@ -316,11 +316,10 @@ def check_ports_free(endpoint: str, http_port: int, *, http_host: str = GatewayS
     """One clear error when the router's TCP (or TLS) port or the gateway's is taken: a second
     ``depthpose up`` would otherwise start services that join the first one's router while its
     own router and gateway fail and restart forever."""
-    proto, _, address = endpoint.partition("/")
-    host, _, port = address.rpartition(":")
+    proto, host, port = _endpoint_address(endpoint)
     checks = [("the gateway's", http_host, http_port, "--http-port")]
-    if proto in ("tcp", "tls") and port.isdigit():
-        checks.insert(0, ("the router's", host.strip("[]"), int(port), "--endpoint"))
+    if proto in ("tcp", "tls") and port is not None:
+        checks.insert(0, ("the router's", host, port, "--endpoint"))
     for what, where, number, flag in checks:
         family = socket.AF_INET6 if ":" in where else socket.AF_INET
         with socket.socket(family, socket.SOCK_STREAM) as probe:
@@ -332,6 +331,44 @@ def check_ports_free(endpoint: str, http_port: int, *, http_host: str = GatewayS
                     f"{what} port {where}:{number} is taken ({exc.strerror}): is another `depthpose up` "
                     f"running? Stop it, or choose another port with {flag}"
                 ) from None
+
+
+#: How long ``up`` waits for a router that may already answer on its endpoint (seconds).
+PREFLIGHT_TIMEOUT_S = 1.0
+
+
+def _endpoint_address(endpoint: str) -> tuple[str, str, int | None]:
+    """(protocol, host, port) of a zenoh endpoint (port None when it names none)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    return proto, host.strip("[]"), int(port) if port.isdigit() else None
+
+
+def check_no_system(endpoint: str, camera_id: str) -> None:
+    """One clear error when a zenoh router answers at ``endpoint`` already (another system: a second
+    ``up`` would join its services to it), naming the camera's live services there, if any."""
+    proto, host, port = _endpoint_address(endpoint)
+    if proto in ("tcp", "tls") and port is not None:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.settimeout(PREFLIGHT_TIMEOUT_S)
+            if probe.connect_ex((host, port)) != 0:
+                return  # nothing listens there: the usual case, found at once
+    try:
+        session = bus.open_session(bus.BusSettings(connect=(endpoint,), connect_timeout_s=PREFLIGHT_TIMEOUT_S))
+    except (bus.NoRouterError, ValueError):
+        return  # no router (a port held by another program: check_ports_free says so)
+    with session:
+        services = sorted({s for s, _ in bus.alive_instances(session, camera=camera_id, timeout=PREFLIGHT_TIMEOUT_S)})
+    if services:
+        raise CommandError(
+            f"camera {camera_id} runs already at {endpoint} ({', '.join(services)}): another `depthpose up` serves it. "
+            "Stop it, or start this one with another --endpoint and another --camera-id"
+        )
+    raise CommandError(
+        f"a zenoh router answers at {endpoint} already: another `depthpose up` or router runs there. "
+        "Stop it, or choose another --endpoint"
+    )
 
 
 def run_up(args: argparse.Namespace) -> int:
@@ -346,6 +383,7 @@ def run_up(args: argparse.Namespace) -> int:
     capture_args, source, rate = capture_arguments(args)
     if not 1 <= args.http_port <= 65535:
         raise CommandError(f"--http-port must be 1-65535, got {args.http_port}")
+    check_no_system(args.endpoint, args.camera_id)
     check_ports_free(args.endpoint, args.http_port)
     specs = up_specs(
         endpoint=args.endpoint,
