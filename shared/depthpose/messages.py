@@ -54,6 +54,12 @@ WINNERS: tuple[str, ...] = ("local", "database", "none")
 #: ``depthpose.tracker.tracker.N_VOTING_EXTREMA``; a test checks that they agree).
 MAX_EXTREMA = 20
 
+#: No depth camera reads farther than this (metres): a features message whose cloud, extrema or
+#: centroid lie farther, or whose depth image holds a depth outside [0, this] (or NaN), is rejected
+#: (reason ``field``).  The tracker's kernels index pixels by these values: a finite but absurd one
+#: (a flipped exponent bit: 3e37 m) made fusion read out of bounds and crash (``bench faults``).
+MAX_RANGE_M = 100.0
+
 _LIMITS: dict[str, Any] = {"max_str_len": 1 << 16, "max_array_len": 1 << 12, "max_map_len": 1 << 10, "max_ext_len": 0}
 
 
@@ -357,12 +363,17 @@ class FeaturesMessage(_Header):
             raise MessageError(
                 "field", "with a person, `centroid`, `cloud` and `extrema` must be finite and `extrema` non-empty"
             )
+        if has_person and max(np.abs(a).max(initial=0.0) for a in (cloud, extrema, centroid)) > MAX_RANGE_M:
+            raise MessageError("field", f"`centroid`, `cloud` and `extrema` must lie within {MAX_RANGE_M:g} m")
+        depth_m = unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape)
+        if not ((depth_m >= 0.0) & (depth_m <= MAX_RANGE_M)).all():
+            raise MessageError("field", f"`depth_m` must hold depths of 0-{MAX_RANGE_M:g} m")
         return cls(
             **cls._header_from(m),
             has_person=has_person,
             cloud=cloud,
             intrinsics=intrinsics,
-            depth_m=unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape),
+            depth_m=depth_m,
             centroid=centroid,
             view_angle=view_angle,
             extrema=extrema,

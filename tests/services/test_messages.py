@@ -214,6 +214,17 @@ def test_messages_that_make_no_sense_are_rejected():
     f = _features()
     with pytest.raises(MessageError, match="finite"):  # a person without a centroid
         decode(_tamper(f, centroid=msgpack.unpackb(encode(_features(False)))["centroid"]), FeaturesMessage)
+    # Finite but absurd coordinates or depths (a flipped exponent bit) are refused: kernels index by them.
+    far = _features()
+    cloud = far.cloud.copy()
+    cloud[7, 1] = -3.2e37
+    with pytest.raises(MessageError, match="within 100 m"):
+        decode(encode(dataclasses.replace(far, cloud=cloud)), FeaturesMessage)
+    for bad in (-0.5, np.nan, 1e30):
+        depth = far.depth_m.copy()
+        depth[3, 4] = bad
+        with pytest.raises(MessageError, match="`depth_m` must hold depths"):
+            decode(encode(dataclasses.replace(far, depth_m=depth)), FeaturesMessage)
     too_many = np.zeros((21, 3))
     with pytest.raises(MessageError, match="at most 20"):
         decode(_tamper(f, extrema={"dtype": "<f8", "shape": [21, 3], "data": too_many.tobytes()}), FeaturesMessage)
