@@ -594,13 +594,15 @@ class ServiceNode:
         self._declared.append(entity)
         return entity
 
-    def inbox(self, key: str, name: str, *, capacity: int = 1) -> Inbox:
-        """An :class:`Inbox` fed by a subscriber on ``key``."""
+    def inbox(self, key: str, name: str, *, capacity: int = 1, watched: bool = True) -> Inbox:
+        """An :class:`Inbox` fed by a subscriber on ``key``.  Input on a ``watched`` inbox is work
+        the node owes an output for (the watchdog); one that is not (lookup's final poses, which
+        arrive after its output for their frame) never makes the node degraded."""
         box = Inbox(name, self.counters, capacity=capacity, warming_up=lambda: self.starting)
 
         def received(sample: zenoh.Sample) -> None:
             box.put(sample.payload.to_bytes())
-            if self._input_since is None:
+            if watched and self._input_since is None:
                 self._input_since = time.monotonic()
 
         self.declare(self.session.declare_subscriber(key, received))

@@ -105,3 +105,51 @@ def test_a_hung_stage_is_degraded_named_by_health_and_restarted(system):
     # The new run works: healthy again, features published again.
     wait_until(lambda: health(200), START_TIMEOUT_S, "health 200 after the restart")
     wait_until(lambda: features_published(system.network) > 0, 10.0, "features again")
+
+
+def test_the_final_pose_after_lookups_output_does_not_make_it_degraded(tmp_path, data_dir, small_db):
+    """Lookup answers a frame, then the frame's final pose arrives and no frame follows (a camera
+    that stalls): no output is owed for that pose, so lookup stays healthy (it used to call itself
+    degraded and be restarted along with capture)."""
+    import numpy as np
+    from gateway_harness import pose_message
+
+    from depthpose.camera import SR4000
+    from depthpose.messages import FeaturesMessage, encode
+
+    camera = "quiet"
+    processes = Processes(tmp_path, data_dir)
+    try:
+        network = Network(processes)
+        network.service("lookup", camera, "--db", str(small_db), "--watchdog", str(WATCHDOG_S))
+        network.wait_alive(camera, services=("lookup",))
+        features = FeaturesMessage(
+            camera=camera,
+            stream=7,
+            seq=0,
+            t_capture_ns=1,
+            has_person=False,
+            intrinsics=SR4000,
+            cloud=np.zeros((0, 3), np.float32),
+            depth_m=np.zeros(SR4000.shape, np.float32),
+            centroid=np.full(3, np.nan),
+            view_angle=float("nan"),
+            extrema=np.zeros((0, 3)),
+            timings_ms={"prep": 0.0, "extrema": 0.0},
+        )
+
+        def lookup():
+            found = bus.query_metrics(network.session, camera, "lookup")
+            return found[0] if found else None
+
+        network.session.put(bus.features_key(camera), encode(features))
+        wait_until(lambda: (m := lookup()) and m.counters.get("no_person"), 10.0, "lookup's answer")
+        network.session.put(bus.pose_key(camera), encode(pose_message(camera, 0, has_person=False)))
+        wait_until(lambda: (m := lookup()) and m.counters.get("pose_received"), 10.0, "lookup to get the pose")
+        seen = []
+        deadline = 3 * WATCHDOG_S
+        wait_until(lambda: seen.append(lookup().problems) or len(seen) * 0.2 > deadline, 10.0, "time", poll_s=0.2)
+        assert not any(seen), seen  # never degraded
+        network.close()
+    finally:
+        processes.stop_all()

@@ -72,7 +72,8 @@ class LookupNode(bus.ServiceNode):
         self.follow_max_age = settings.follow_max_age
         self.lookup = DatabaseLookup(body, database, params)
         self._features = self.inbox(bus.features_key(self.camera), "features")
-        self._poses = self.inbox(bus.pose_key(self.camera), "pose")
+        # The final pose of a frame comes after this node's hypothesis of it: no output is owed.
+        self._poses = self.inbox(bus.pose_key(self.camera), "pose", watched=False)
         self._hypothesis_pub = self.publisher(bus.hypothesis_key(self.camera))
         self._last_pose: PoseMessage | None = None
 
