@@ -6,10 +6,12 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from depthpose._jit import compile_notice
 from depthpose.body import load_body_model
 from depthpose.cli import CommandError, add_data_option, check_output, positive_float
 from depthpose.recording import Recording, RecordingError
@@ -123,7 +125,14 @@ def run(args: argparse.Namespace) -> int:
     body = load_body_model(args.data)
     database = load_database(args.db, args.data, body)
     tracker = Tracker(body, database, mode=args.mode, params=TrackerParams(prep=PrepParams(downsample=downsample)))
-    with tqdm(total=len(recording), desc=f"track ({args.mode})", unit="frame", disable=None) as bar:
+    notice = (
+        "track: first run: numba compiles the tracker's kernels (tens of seconds; cached in the depthpose cache "
+        "for the next runs)"
+    )
+    with (
+        tqdm(total=len(recording), desc=f"track ({args.mode})", unit="frame", disable=None) as bar,
+        compile_notice(lambda text: tqdm.write(text, file=sys.stderr), notice),
+    ):
         run_ = track_recording(tracker, recording, progress=lambda done: bar.update(done - bar.n))
     result = _result_document(args, recording, run_)
     try:
