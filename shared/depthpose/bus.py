@@ -449,6 +449,37 @@ class Counters:
             return dict(self._counts), dict(self._rejected)
 
 
+class RateLimitedLog:
+    """Warnings of one kind, at most ``burst`` lines per ``period_s`` seconds: a flood of invalid
+    messages (an intruder, a broken client) is counted in the metrics, not written to the log a
+    line each.  The next line after a period says how many were left out."""
+
+    def __init__(self, logger: logging.Logger, *, burst: int = 10, period_s: float = 10.0) -> None:
+        self._logger = logger
+        self._burst = burst
+        self._period_s = period_s
+        self._lock = threading.Lock()
+        self._window = -math.inf
+        self._logged = self._left_out = 0
+
+    def warning(self, message: str, *args: object) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._window >= self._period_s:
+                if self._left_out:
+                    self._logger.warning(
+                        "... and %d more like it in %g s, not logged (counted in the metrics)",
+                        self._left_out,
+                        self._period_s,
+                    )
+                self._window, self._logged, self._left_out = now, 0, 0
+            if self._logged >= self._burst:
+                self._left_out += 1
+                return
+            self._logged += 1
+        self._logger.warning(message, *args)
+
+
 class Timings:
     """The last ``window`` values of named durations, summarised as n, p50 and p99 (ms)."""
 
@@ -579,6 +610,7 @@ class ServiceNode:
         self._metrics_now = threading.Event()  # wakes the monitor to publish the metrics
         self._monitor_stop = threading.Event()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
+        self._rejections_log = RateLimitedLog(log)
         self._metrics_pub = self.declare(
             session.declare_publisher(
                 self._metrics_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW
@@ -630,7 +662,7 @@ class ServiceNode:
         except MessageError as exc:
             self.counters.add(f"{source}_rejected")
             self.counters.reject(exc.reason)
-            log.warning("%s[%s]: rejected a %s message: %s", self.service, self.camera, source, exc)
+            self._rejections_log.warning("%s[%s]: rejected a %s message: %s", self.service, self.camera, source, exc)
             return None
         return message
 

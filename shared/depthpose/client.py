@@ -526,6 +526,7 @@ class PoseSubscriber:
         if mode not in ("client", "peer"):
             raise ValueError(f"`mode` must be 'client' or 'peer', got {mode!r}")
         self._counters = bus.Counters()
+        self._rejections_log = bus.RateLimitedLog(log)
         self._callback = callback
         self._inbox = None if callback is not None else bus.Inbox("pose", self._counters, capacity=queue_size)
         self._owns_session = session is None
@@ -557,7 +558,7 @@ class PoseSubscriber:
         except MessageError as exc:
             self._counters.add("pose_rejected")
             self._counters.reject(exc.reason)
-            log.warning("rejected a pose message on %s: %s", self.key, exc)
+            self._rejections_log.warning("rejected a pose message on %s: %s", self.key, exc)
             return None
 
     def get(self, timeout: float | None = None) -> SkeletonPose | None:

@@ -172,3 +172,21 @@ def test_configuration_mistakes_are_errors_that_say_where(tmp_path):
             )
     with pytest.raises(ConfigError, match="cannot read"):
         resolve_options(_options, _explicit(), section="capture", config_file=tmp_path / "none.toml", environ={})
+
+
+def test_a_flood_of_warnings_is_logged_a_few_lines_per_period_and_the_rest_counted(caplog, monkeypatch):
+    import logging
+
+    now = [100.0]
+    monkeypatch.setattr(bus.time, "monotonic", lambda: now[0])
+    limited = bus.RateLimitedLog(logging.getLogger("test.flood"), burst=3, period_s=10.0)
+    with caplog.at_level(logging.WARNING, "test.flood"):
+        for k in range(50):
+            limited.warning("rejected %d", k)
+        assert [r.getMessage() for r in caplog.records] == ["rejected 0", "rejected 1", "rejected 2"]
+        now[0] += 10.0  # the next period: first what was left out, then lines again
+        limited.warning("rejected %d", 50)
+    assert [r.getMessage() for r in caplog.records][3:] == [
+        "... and 47 more like it in 10 s, not logged (counted in the metrics)",
+        "rejected 50",
+    ]

@@ -229,6 +229,7 @@ class GatewayState:
         self._reported: dict[tuple[str, str, str], _Reported] = {}  # (camera, service, instance)
         self._listeners: set[PoseListener] = set()
         self._rejected: collections.Counter[str] = collections.Counter()
+        self._rejections_log = bus.RateLimitedLog(log)
         self._websocket_dropped = 0
         self._forgotten = 0  # camera states dropped (MAX_CAMERAS, FORGET_AFTER_S)
         self._poses: PoseSubscriber | None = None
@@ -320,7 +321,7 @@ class GatewayState:
     def _reject(self, kind: str, exc: MessageError, key) -> None:
         with self._lock:
             self._rejected[kind] += 1
-        log.warning("gateway: rejected a %s message on %s: %s", kind, key, exc)
+        self._rejections_log.warning("gateway: rejected a %s message on %s: %s", kind, key, exc)
 
     def _on_metrics(self, sample: zenoh.Sample) -> None:
         try:
@@ -446,7 +447,7 @@ class GatewayState:
                 if entry.frame is payload:
                     entry.frame, entry.decoded = None, None
                 self._rejected["frame"] += 1
-            log.warning("gateway: rejected a frame message: %s", exc)
+            self._rejections_log.warning("gateway: rejected a frame message: %s", exc)
             return None
         with self._lock:
             if entry.frame is payload:
