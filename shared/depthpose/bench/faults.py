@@ -145,15 +145,53 @@ def stalling_source(options: dict[str, str]) -> StallingSource:
 # ----------------------------------------------------------------------------- the report
 
 
-def _ms(seconds: float | None) -> str:
+def _s(seconds: float | None) -> str:
     return "-" if seconds is None else f"{seconds:.2f} s"
 
 
 def markdown(results: dict, *, header: str) -> str:
-    """The report of a run as Markdown: one table per part, each beside its target."""
-    hostile = results["hostile"]
+    """The report of a run as Markdown: one table per part, each beside its target (the parts run
+    before a part the system did not recover from, and that part's reason)."""
     lines = ["# depthpose bench faults", "", header, ""]
-    lines += [
+    if "hostile" in results:
+        lines += _hostile_markdown(results["hostile"])
+    rows = [
+        [f"SIGKILL {k['service']}", _s(k["restarted_s"]), _s(k["back_s"]), k["back_means"]]
+        for k in results.get("kills", [])
+    ]
+    if "router" in results:
+        r = results["router"]
+        rows.append(["router restart (SIGTERM)", _s(r["restarted_s"]), _s(r["back_s"]), r["back_means"]])
+    if "stall" in results:
+        st = results["stall"]
+        rows.append(["stalled source", _s(st["restarted_s"]), _s(st["back_s"]), st["back_means"]])
+    if rows:
+        targets = "; ".join(f"{k}: {TARGETS[k]}" for k in ("kill", "router", "stall"))
+        lines += ["## SIGKILL, router restart, stalled source", "", f"Targets: {targets}.", ""]
+        lines += markdown_table(["fault", "restarted after", "back after", "back means"], rows, left=1)
+        lines.append("")
+    if "stall" in results:
+        lines += [f"Stalled source: `/health` 503 after {_s(results['stall']['health_503_s'])}.", ""]
+    if "cameras" in results:
+        c = results["cameras"]
+        lines += [
+            f"## {c['cameras']} camera ids at the gateway",
+            "",
+            f"Target: {TARGETS['cameras']}.",
+            "",
+            f"Gateway RSS {c['rss_before_mb']:.1f} MB before, {c['rss_after_mb']:.1f} MB after "
+            f"({c['rss_growth_mb']:+.1f} MB); camera states forgotten {c['cameras_forgotten']}, cameras listed "
+            f"{c['cameras_listed']}; the real camera served after: {'yes' if c['real_camera_served'] else 'NO'}.",
+            "",
+        ]
+    if "stopped" in results:
+        stopped = results["stopped"]
+        lines += ["## Stopped", "", f"At {stopped['part']}: {stopped['reason']}; the parts after it did not run.", ""]
+    return "\n".join(lines)
+
+
+def _hostile_markdown(hostile: dict) -> list[str]:
+    lines = [
         f"## Hostile messages: {hostile['messages_per_key']} per key on {len(hostile['keys'])} keys",
         "",
         f"Target: {TARGETS['hostile']}.",
@@ -177,34 +215,7 @@ def markdown(results: dict, *, header: str) -> str:
             for name, m in hostile["memory"].items()
         ],
     )
-    lines += ["", f"Rejected by reason (all services): {_reasons(hostile['rejected_by_reason'])}.", ""]
-    lines += [
-        "## SIGKILL, router restart, stalled source",
-        "",
-        "Targets: " + "; ".join(f"{k}: {TARGETS[k]}" for k in ("kill", "router", "stall")) + ".",
-        "",
-    ]
-    rows = [
-        [f"SIGKILL {k['service']}", _ms(k["restarted_s"]), _ms(k["back_s"]), k["back_means"]] for k in results["kills"]
-    ]
-    router = results["router"]
-    rows.append(["router restart (SIGTERM)", _ms(router["restarted_s"]), _ms(router["back_s"]), router["back_means"]])
-    stall = results["stall"]
-    rows.append(["stalled source", _ms(stall["restarted_s"]), _ms(stall["back_s"]), stall["back_means"]])
-    lines += markdown_table(["fault", "restarted after", "back after", "back means"], rows, left=1)
-    lines += ["", f"Stalled source: `/health` 503 after {_ms(stall['health_503_s'])}.", ""]
-    cams = results["cameras"]
-    lines += [
-        f"## {cams['cameras']} camera ids at the gateway",
-        "",
-        f"Target: {TARGETS['cameras']}.",
-        "",
-        f"Gateway RSS {cams['rss_before_mb']:.1f} MB before, {cams['rss_after_mb']:.1f} MB after "
-        f"({cams['rss_growth_mb']:+.1f} MB); camera states forgotten {cams['cameras_forgotten']}, cameras listed "
-        f"{cams['cameras_listed']}; the real camera served after: {'yes' if cams['real_camera_served'] else 'NO'}.",
-        "",
-    ]
-    return "\n".join(lines)
+    return lines + ["", f"Rejected by reason (all services): {_reasons(hostile['rejected_by_reason'])}.", ""]
 
 
 def _reasons(counts: dict[str, int]) -> str:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import signal
@@ -38,6 +39,7 @@ import urllib.error
 import urllib.request
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -465,18 +467,27 @@ def run_cameras(system: System, valid: dict[str, bytes], n: int, advance) -> dic
     }
 
 
+def _kill_part(system: System, name: str, advance: Callable[[int], object]) -> dict:
+    return run_kill(system, name)
+
+
 def targets_met(results: dict) -> dict[str, bool]:
-    """Whether each part met its target (:data:`depthpose.bench.faults.TARGETS`)."""
-    hostile, stall, cameras = results["hostile"], results["stall"], results["cameras"]
+    """Whether each part met its target (:data:`depthpose.bench.faults.TARGETS`); a part that did
+    not run (the run stopped before it) is not met."""
+    checks: dict[str, Callable[[Any], bool]] = {
+        "hostile": lambda h: (
+            h["same_pids"]
+            and h["restarts"] == 0
+            and h["pose_fps_ratio"] >= 0.95
+            and all(m["rss_growth_mb"] < 20.0 for m in h["memory"].values())
+        ),
+        "kills": lambda kills: all(k["back_s"] <= 1.5 for k in kills),
+        "router": lambda r: r["back_s"] <= 3.0,
+        "stall": lambda s: s["health_503_s"] <= 3.0 and s["restarted_s"] <= 10.0,
+        "cameras": lambda c: c["rss_growth_mb"] < 50.0 and c["real_camera_served"],
+    }
     return {
-        "hostile": hostile["same_pids"]
-        and hostile["restarts"] == 0
-        and hostile["pose_fps_ratio"] >= 0.95
-        and all(m["rss_growth_mb"] < 20.0 for m in hostile["memory"].values()),
-        "kill": all(k["back_s"] <= 1.5 for k in results["kills"]),
-        "router": results["router"]["back_s"] <= 3.0,
-        "stall": stall["health_503_s"] <= 3.0 and stall["restarted_s"] <= 10.0,
-        "cameras": cameras["rss_growth_mb"] < 50.0 and cameras["real_camera_served"],
+        "kill" if part == "kills" else part: part in results and check(results[part]) for part, check in checks.items()
     }
 
 
@@ -502,27 +513,33 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(args.warmup)  # kernels loaded, caches and buffers filled: left out
         valid = sample_messages(system)
         total = args.messages * len(valid) + len(args.kill) + 2 + args.cameras
+        results: dict = {"camera": args.camera, "motion": args.motion, "log_dir": str(log_dir)}
+        parts: list[tuple[str, str, Callable[[Callable[[int], object]], dict]]] = [
+            ("hostile messages", "hostile", lambda advance: run_hostile(system, valid, args, advance))
+        ]
+        parts += [(f"SIGKILL {name}", "kills", functools.partial(_kill_part, system, name)) for name in args.kill]
+        parts += [
+            ("router restart", "router", lambda _: run_router_restart(system)),
+            ("stalled source", "stall", lambda _: run_stall(system)),
+            ("camera ids", "cameras", lambda advance: run_cameras(system, valid, args.cameras, advance)),
+        ]
         with tqdm(total=total, desc="bench faults", unit="step", disable=None) as bar:
-            results: dict = {"camera": args.camera, "motion": args.motion, "log_dir": str(log_dir)}
-            bar.set_postfix_str("hostile messages", refresh=False)
-            results["hostile"] = run_hostile(system, valid, args, bar.update)
-            results["kills"] = []
-            for name in args.kill:
-                bar.set_postfix_str(f"SIGKILL {name}", refresh=False)
-                system.wait_steady()
-                results["kills"].append(run_kill(system, name))
-                bar.update(1)
-            bar.set_postfix_str("router restart", refresh=False)
-            system.wait_steady()
-            results["router"] = run_router_restart(system)
-            bar.update(1)
-            bar.set_postfix_str("stalled source", refresh=False)
-            system.wait_steady()
-            results["stall"] = run_stall(system)
-            bar.update(1)
-            bar.set_postfix_str("camera ids", refresh=False)
-            system.wait_steady()
-            results["cameras"] = run_cameras(system, valid, args.cameras, bar.update)
+            for label, key, work in parts:
+                bar.set_postfix_str(label, refresh=False)
+                try:
+                    if key != "hostile":
+                        system.wait_steady()  # the system recovered from the part before
+                    result = work(bar.update)
+                except CommandError as exc:  # it did not recover: the rest would measure nothing
+                    results["stopped"] = {"part": label, "reason": str(exc)}
+                    tqdm.write(f"bench faults: stopped at {label}: {exc}")
+                    break
+                if key == "kills":
+                    results.setdefault("kills", []).append(result)
+                    bar.update(1)
+                else:
+                    results[key] = result
+                    bar.update(1 if key in ("router", "stall") else 0)
         results["restarts"] = system.supervisor.restarts
     results["targets"] = TARGETS
     results["targets_met"] = targets_met(results)
@@ -556,48 +573,54 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"cannot write the results in {args.out}: {exc.strerror or exc}") from None
     _print_summary(results)
     print(f"{elapsed:.0f} s; wrote {args.out / 'results.json'}, results.md")
-    return 0
+    return 1 if "stopped" in results else 0
 
 
 def _print_summary(results: dict) -> None:
-    hostile, router, stall, cameras = results["hostile"], results["router"], results["stall"], results["cameras"]
-    met = results["targets_met"]
-    rows = [
-        {
-            "part": f"hostile: {hostile['messages']} messages",
-            "figure": f"{hostile['processes_after']}/{hostile['processes_before']} processes, poses/s "
-            f"{hostile['pose_fps_during']:.1f}/{hostile['pose_fps_before']:.1f}, RSS growth max "
-            f"{max(m['rss_growth_mb'] for m in hostile['memory'].values()):+.1f} MB, "
-            f"{sum(hostile['rejected'].values())} rejected",
-            "met": met["hostile"],
-        }
-    ]
-    rows += [
-        {
-            "part": f"SIGKILL {k['service']}",
-            "figure": f"restarted {k['restarted_s']:.2f} s, back {k['back_s']:.2f} s",
-            "met": k["back_s"] <= 1.5,
-        }
-        for k in results["kills"]
-    ]
-    rows.append({"part": "router restart", "figure": f"back {router['back_s']:.2f} s", "met": met["router"]})
-    rows.append(
-        {
-            "part": "stalled source",
-            "figure": f"503 after {stall['health_503_s']:.2f} s, restarted {stall['restarted_s']:.2f} s, "
-            f"back {stall['back_s']:.2f} s",
-            "met": met["stall"],
-        }
-    )
-    rows.append(
-        {
-            "part": f"{cameras['cameras']} camera ids",
-            "figure": f"gateway RSS {cameras['rss_growth_mb']:+.1f} MB, "
-            f"real camera served: {cameras['real_camera_served']}",
-            "met": met["cameras"],
-        }
-    )
+    rows = []
+    if "hostile" in results:
+        h = results["hostile"]
+        rows.append(
+            (
+                f"hostile: {h['messages']} messages",
+                f"{h['processes_after']}/{h['processes_before']} processes, {h['restarts']} restarts, poses/s "
+                f"{h['pose_fps_during']:.1f}/{h['pose_fps_before']:.1f}, RSS growth max "
+                f"{max(m['rss_growth_mb'] for m in h['memory'].values()):+.1f} MB, "
+                f"{sum(h['rejected'].values())} rejected",
+                results["targets_met"]["hostile"],
+            )
+        )
+    for k in results.get("kills", []):
+        rows.append(
+            (
+                f"SIGKILL {k['service']}",
+                f"restarted {k['restarted_s']:.2f} s, back {k['back_s']:.2f} s",
+                k["back_s"] <= 1.5,
+            )
+        )
+    if "router" in results:
+        rows.append(("router restart", f"back {results['router']['back_s']:.2f} s", results["targets_met"]["router"]))
+    if "stall" in results:
+        st = results["stall"]
+        rows.append(
+            (
+                "stalled source",
+                f"503 after {st['health_503_s']:.2f} s, restarted {st['restarted_s']:.2f} s, back {st['back_s']:.2f} s",
+                results["targets_met"]["stall"],
+            )
+        )
+    if "cameras" in results:
+        c = results["cameras"]
+        rows.append(
+            (
+                f"{c['cameras']} camera ids",
+                f"gateway RSS {c['rss_growth_mb']:+.1f} MB, real camera served: {c['real_camera_served']}",
+                results["targets_met"]["cameras"],
+            )
+        )
+    if "stopped" in results:
+        rows.append((f"stopped at {results['stopped']['part']}", results["stopped"]["reason"], False))
     print_table(
-        [{**r, "met": "yes" if r["met"] else "NO"} for r in rows],
+        [{"part": part, "figure": figure, "met": "yes" if met else "NO"} for part, figure, met in rows],
         [("part", "part", "s"), ("figure", "measured", "s"), ("met", "target met", "s")],
     )
