@@ -8,8 +8,9 @@ loopback ports, capture streaming the simulator through a plug-in that can be ma
    bit flips, fields removed or out of range) of a real message on every key the system uses
    (frame, background, features, hypothesis, pose, each service's metrics), at ``--rate``
    messages per second: the processes and their restarts, each one's resident memory and the
-   pose rate (fusion's ``published`` counter) before, during (the sending, at least ``--measure``
-   seconds) and after, and every rejection the services and the gateway count;
+   pose rate (poses of frames captured in the interval, each frame once: fusion's poses of hostile
+   features messages that pass the validation carry an old capture time) before, during (the
+   sending, at least ``--measure`` seconds) and after, and every rejection the services and the gateway count;
 2. **SIGKILL** of each service of ``--kill`` in turn: the time until the supervisor has started it
    again and until poses are back (a pose with a database hypothesis of a frame captured after
    the new process started; for the gateway, its HTTP API serving the pose);
@@ -151,7 +152,7 @@ class PoseWatch:
             return
         with self._lock:
             self._rows.append((time.monotonic(), pose.t_capture_ns, pose.local_only))
-            del self._rows[:-1000]
+            del self._rows[:-50_000]
 
     def first_after(self, captured_ns: int, *, received_after: float = 0.0) -> float | None:
         """When the first pose with a database hypothesis of a frame captured at or after ``captured_ns``
@@ -161,6 +162,11 @@ class PoseWatch:
             return next(
                 (t for t, c, local in self._rows if c >= captured_ns and t > received_after and not local), None
             )
+
+    def frames_between(self, start_ns: int, end_ns: int) -> int:
+        """Frames captured in [start_ns, end_ns) (Unix ns) whose pose arrived, each once."""
+        with self._lock:
+            return len({c for _, c, _ in self._rows if start_ns <= c < end_ns})
 
     def close(self) -> None:
         self._subscriber.undeclare()
@@ -231,15 +237,13 @@ class System:
     def metrics(self) -> dict[str, MetricsMessage]:
         return {m.service: m for m in bus.query_metrics(self.session, CAMERA_ID)}
 
-    def published(self) -> int:
-        found = bus.query_metrics(self.session, CAMERA_ID, "fusion")
-        return found[0].counters.get("published", 0) if found else 0
-
-    def pose_rate(self, seconds: float) -> float:
-        """Poses per second over ``seconds``, from fusion's count."""
-        before, start = self.published(), time.monotonic()
-        time.sleep(seconds)  # the measured interval
-        return (self.published() - before) / (time.monotonic() - start)
+    def pose_rate(self, seconds: float, *, since_ns: int | None = None) -> float:
+        """Poses per second of the frames captured from ``since_ns`` (Unix ns; default now) until
+        ``seconds`` after it, once their poses had a moment to arrive."""
+        start = time.time_ns() if since_ns is None else since_ns
+        end = start + round(seconds * 1e9)
+        time.sleep(max(0.0, (end - time.time_ns()) / 1e9) + 0.5)  # the interval, and its last poses' way
+        return self.poses.frames_between(start, end) / seconds
 
     def http(self, path: str) -> tuple[int, dict | None]:
         """(status, JSON body) of a GET on the gateway; (0, None) when it does not answer."""
@@ -321,7 +325,7 @@ def run_hostile(system: System, valid: dict[str, bytes], args: argparse.Namespac
         (key, hostile_payloads(payload, args.messages, seed=args.seed + i))
         for i, (key, payload) in enumerate(valid.items())
     ]
-    published, start = system.published(), time.monotonic()
+    start, start_ns = time.monotonic(), time.time_ns()
     sent = 0
     for _ in range(args.messages):
         for key, payloads in streams:
@@ -333,8 +337,7 @@ def run_hostile(system: System, valid: dict[str, bytes], args: argparse.Namespac
             time.sleep(ahead)  # the sending rate
         advance(len(streams))
     seconds = time.monotonic() - start
-    time.sleep(max(0.0, start + args.measure - time.monotonic()))  # "during": at least --measure s from the start
-    fps_during = (system.published() - published) / (time.monotonic() - start)
+    fps_during = system.pose_rate(max(seconds, args.measure), since_ns=start_ns)
     time.sleep(2.0)  # the last messages handled
     fps_after = system.pose_rate(args.measure)
     after_metrics = system.metrics()
