@@ -59,6 +59,13 @@ MAX_EXTREMA = 20
 #: (reason ``field``).  The tracker's kernels index pixels by these values: a finite but absurd one
 #: (a flipped exponent bit: 3e37 m) made fusion read out of bounds and crash (``bench faults``).
 MAX_RANGE_M = 100.0
+#: Nor nearer than this (metres): body points (``cloud``) nearer are rejected.  A point a few
+#: micrometres before the lens projects to a radius of millions of pixels, and a kernel searching
+#: rings of pixels around it ran for ever (fusion hung, ``bench faults``).
+MIN_RANGE_M = 0.05
+#: A focal length above this many times the image's larger side (a field of view under 6 degrees)
+#: is no depth camera's; one from a flipped exponent bit made the same search run for ever.
+MAX_FOCAL_PER_SIDE = 10.0
 
 _LIMITS: dict[str, Any] = {"max_str_len": 1 << 16, "max_array_len": 1 << 12, "max_map_len": 1 << 10, "max_ext_len": 0}
 
@@ -163,7 +170,7 @@ def _intrinsics_to_wire(intrinsics: Intrinsics) -> dict:
 def _intrinsics_from_wire(m: dict) -> Intrinsics:
     wire = _get(m, "intrinsics", dict)
     try:
-        return Intrinsics(
+        intrinsics = Intrinsics(
             fx=_float(wire, "fx"),
             fy=_float(wire, "fy"),
             cx=_float(wire, "cx"),
@@ -171,6 +178,12 @@ def _intrinsics_from_wire(m: dict) -> Intrinsics:
             width=_int(wire, "width", minimum=1),
             height=_int(wire, "height", minimum=1),
         )
+        side = max(intrinsics.width, intrinsics.height)
+        if max(intrinsics.fx, intrinsics.fy) > MAX_FOCAL_PER_SIDE * side:
+            raise MessageError("field", f"focal lengths over {MAX_FOCAL_PER_SIDE:g} x {side} px are no depth camera's")
+        if not (0 <= intrinsics.cx <= intrinsics.width and 0 <= intrinsics.cy <= intrinsics.height):
+            raise MessageError("field", "the principal point must lie in the image")
+        return intrinsics
     except ValueError as exc:
         if isinstance(exc, MessageError):
             raise MessageError(exc.reason, f"`intrinsics`: {exc.detail}") from None
@@ -365,6 +378,8 @@ class FeaturesMessage(_Header):
             )
         if has_person and max(np.abs(a).max(initial=0.0) for a in (cloud, extrema, centroid)) > MAX_RANGE_M:
             raise MessageError("field", f"`centroid`, `cloud` and `extrema` must lie within {MAX_RANGE_M:g} m")
+        if has_person and not (cloud[:, 2] >= MIN_RANGE_M).all():
+            raise MessageError("field", f"`cloud` points must lie {MIN_RANGE_M:g} m or more before the camera")
         depth_m = unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape)
         if not ((depth_m >= 0.0) & (depth_m <= MAX_RANGE_M)).all():
             raise MessageError("field", f"`depth_m` must hold depths of 0-{MAX_RANGE_M:g} m")

@@ -55,7 +55,7 @@ def _features(has_person: bool = True) -> FeaturesMessage:
     return FeaturesMessage(
         **HEADER,
         has_person=has_person,
-        cloud=rng.normal(size=(n, 3)).astype(np.float32),
+        cloud=(rng.normal(size=(n, 3)) * 0.3 + [0.0, 0.0, 3.0]).astype(np.float32),  # a body 3 m away
         depth_m=rng.random(SR4000.shape).astype(np.float32),
         intrinsics=SR4000,
         centroid=rng.normal(size=3) if has_person else np.full(3, np.nan),
@@ -225,6 +225,14 @@ def test_messages_that_make_no_sense_are_rejected():
         depth[3, 4] = bad
         with pytest.raises(MessageError, match="`depth_m` must hold depths"):
             decode(encode(dataclasses.replace(far, depth_m=depth)), FeaturesMessage)
+    cloud = far.cloud.copy()
+    cloud[9, 2] = 1e-5  # micrometres before the lens
+    with pytest.raises(MessageError, match="0.05 m or more"):
+        decode(encode(dataclasses.replace(far, cloud=cloud)), FeaturesMessage)
+    for fx, cx in ((1e300, SR4000.cx), (SR4000.fx, -3.0)):
+        odd = dataclasses.replace(SR4000, fx=fx, cx=cx)
+        with pytest.raises(MessageError, match="no depth camera|principal point"):
+            decode(encode(dataclasses.replace(_frame(), intrinsics=odd)), FrameMessage)
     too_many = np.zeros((21, 3))
     with pytest.raises(MessageError, match="at most 20"):
         decode(_tamper(f, extrema={"dtype": "<f8", "shape": [21, 3], "data": too_many.tobytes()}), FeaturesMessage)
