@@ -26,7 +26,7 @@ HEADER = {"camera": "cam0", "stream": 2, "seq": 9, "t_capture_ns": 1_765_000_000
 def _features() -> FrameFeatures:
     return FrameFeatures(
         has_person=True,
-        cloud=rng.normal(size=(300, 3)).astype(np.float32),
+        cloud=(rng.normal(size=(300, 3)) * 0.3 + [0.0, 0.0, 3.0]).astype(np.float32),  # a body 3 m away
         depth_m=rng.random(SR4000.shape).astype(np.float32),
         intrinsics=SR4000,
         centroid=rng.normal(size=3),
