@@ -243,6 +243,11 @@ def open_session(settings: BusSettings, *, hint: str = CLI_HINT) -> zenoh.Sessio
     if settings.mode != "client":
         return _open(zenoh_config(settings))
     waits = settings.connect_timeout_s is None
+    log.info(
+        "connecting to the zenoh router at %s (%s)",
+        ", ".join(settings.connect),
+        "waiting for it" if waits else f"giving up after {settings.connect_timeout_s:g} s",
+    )
     first = replace(settings, connect_timeout_s=DEFAULT_CONNECT_TIMEOUT_S) if waits else settings
     try:
         return _open(zenoh_config(first))

@@ -103,7 +103,8 @@ def test_bench_real_quick_meets_its_limits(quick_run):
     assert hybrid["raw_mm"] < min(by_mode["local"]["raw_mm"], by_mode["db"]["raw_mm"])
     assert all(set(o["per_joint_raw_mm"]) == set(JOINT_NAMES) for o in by_mode.values())
     skeltrack = doc["skeltrack"]
-    assert skeltrack["n_frames"] == 12 and skeltrack["frames_all_on_person"] >= 9  # 9 measured 2026-12-22 (10 before nearest_surface saw nothing beyond the image)
+    # 9 measured 2026-12-22 (10 before nearest_surface saw nothing beyond the image).
+    assert skeltrack["n_frames"] == 12 and skeltrack["frames_all_on_person"] >= 9
     for name in ("results.md", "real_bars.png", "skeltrack.png"):
         assert (out / name).stat().st_size > 1000
 

@@ -140,7 +140,8 @@ def test_sigterm_ends_a_running_watch_within_2_s():
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_signal_ends_a_watch_still_waiting_for_its_router_within_2_s(sig):
     watch = started("-v", "watch", "--connect", closed_endpoint(), "--connect-timeout", "60")
-    time.sleep(2.0)  # started, and waiting in zenoh's open
+    wait_for_line(watch, "connecting to the zenoh router", 60.0)  # past start-up (slow on a loaded machine)
+    time.sleep(0.5)  # and waiting in zenoh's open
     assert watch.poll() is None
     # Until the session is open a signal has its default effect: SIGTERM ends the process, Ctrl-C
     # is KeyboardInterrupt (exit 130).
