@@ -185,8 +185,10 @@ class BusSettings:
         return cls(mode="router", connect=(), listen=listen, **kwargs)
 
 
-#: Client reconnection: first retry after this, doubling up to the maximum (ms).
-_RETRY = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
+#: Client reconnection: first retry after this, doubling up to the maximum (ms).  A restarted
+#: router is up about 1-1.5 s after it went; with a 2 s maximum the clients' retries (0.2, 0.6,
+#: 1.4, 3.0 s after) found it at 3 s (bench faults: poses back 3.2-3.3 s, the target 3).
+_RETRY = {"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 2}
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:
@@ -377,8 +379,9 @@ class NodeSettings:
     #: A warmed-up node with input waiting but no output for this long reports itself degraded.
     watchdog_s: float = 2.0
     #: Under a supervisor, a node unhealthy (degraded, or another problem) this much longer
-    #: exits (:data:`EXIT_UNHEALTHY`) for the supervisor to restart it.
-    restart_after_s: float = 8.0
+    #: exits (:data:`EXIT_UNHEALTHY`) for the supervisor to restart it: a camera silent for
+    #: capture's 2 s stall timeout is restarted about 8 s after its last frame (the target: 10).
+    restart_after_s: float = 6.0
 
     def __post_init__(self) -> None:
         check_camera_id(self.camera)

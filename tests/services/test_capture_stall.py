@@ -162,7 +162,7 @@ def test_a_camera_that_fails_ends_capture_with_one_line(system):
 
 def test_under_a_supervisor_a_camera_that_blocks_forever_gets_capture_restarted(system, tmp_path):
     """As under ``depthpose up``: /health 503 about 2 s into the stall, capture restarted (the
-    camera opened again) 8 s later, by default."""
+    camera opened again) 6 s later, by default."""
     from depthpose.services.supervisor import Backoff, ServiceSpec, Supervisor, depthpose_argv
 
     _, network, gateway = system
@@ -181,8 +181,8 @@ def test_under_a_supervisor_a_camera_that_blocks_forever_gets_capture_restarted(
         assert "capture: no frame from the source for " in bad.json()["problems"][0]
         reported = time.monotonic()
         wait_until(lambda: supervisor.poll() or supervisor.restarts["capture"] >= 1, 15.0, "capture restarted")
-        assert time.monotonic() - reported < 10.0  # restart_after_s (8 s) after it said so, and a poll
+        assert time.monotonic() - reported < 10.0  # restart_after_s (6 s) after it said so, and a poll
         wait_until(lambda: health(200), START_TIMEOUT_S, "health 200: the camera opened again")
     log = (tmp_path / "capture.log").read_text()
-    assert re.search(r"unhealthy for 8\.\d s \(no frame from the source for ", log), log[-2000:]
+    assert re.search(r"unhealthy for 6\.\d s \(no frame from the source for ", log), log[-2000:]
     assert "exiting for the supervisor to restart it" in log and "Traceback" not in log

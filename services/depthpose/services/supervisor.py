@@ -42,7 +42,10 @@ CHILD_THREAD_ENV: dict[str, str] = {
 class Backoff:
     """Restart delays: ``initial_s * 2**(failures - 1)``, at most ``max_s``."""
 
-    initial_s: float = 0.5
+    #: The first restart of a child that ran stably: soon, since a killed stage is missed at
+    #: once (bench faults: poses back 2.5-3.1 s after a SIGKILL with 0.5 s here and a 0.2 s
+    #: poll); a crash loop still backs off, doubling.
+    initial_s: float = 0.1
     max_s: float = 10.0
     #: A child that ran this long has not failed in a row: the delay starts over.
     stable_s: float = 10.0
@@ -203,7 +206,7 @@ class Supervisor:
                 delay,
             )
 
-    def run(self, should_stop: Callable[[], bool], *, period_s: float = 0.2) -> None:
+    def run(self, should_stop: Callable[[], bool], *, period_s: float = 0.05) -> None:
         """Poll every ``period_s`` until ``should_stop()``."""
         while not should_stop():
             self.poll()
