@@ -178,6 +178,16 @@ def write_report(out_dir: Path, name: str, results: dict) -> Path:
     return path
 
 
+def write_results(out_dir: Path, name: str, document: dict, markdown: str) -> None:
+    """Write ``document`` as ``out_dir/<name>.json`` (standard JSON: no NaN) and ``markdown`` as
+    ``out_dir/<name>.md``; a failure is one line (:class:`CommandError`)."""
+    try:
+        (out_dir / f"{name}.json").write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
+        (out_dir / f"{name}.md").write_text(markdown)
+    except OSError as exc:
+        raise CommandError(f"cannot write the results in {out_dir}: {exc.strerror or exc}") from None
+
+
 # ----------------------------------------------------------------------------- bench render
 
 

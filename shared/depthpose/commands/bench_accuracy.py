@@ -7,13 +7,12 @@ Writes ``results.json``, ``results.md`` and the figures ``fig5_sequences.png`` a
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 from depthpose.bench import suite
 from depthpose.cli import CommandError, add_data_option
-from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 
 
 def register(benchmarks: argparse._SubParsersAction) -> None:
@@ -122,22 +121,19 @@ def run(args: argparse.Namespace) -> int:
         f"({machine['cpu_count']} cores, load average {machine['load_average'][0]:.1f}), "
         f"depthpose {machine['depthpose']}, numpy {machine['numpy']}, numba {machine['numba']}."
     )
+    write_results(
+        args.out,
+        "results",
+        {
+            "benchmark": "accuracy",
+            "command": command,
+            "seconds": round(elapsed, 1),
+            "machine": machine,
+            "results": results,
+        },
+        accuracy.markdown(results, header=header),
+    )
     try:
-        (args.out / "results.json").write_text(
-            json.dumps(
-                {
-                    "benchmark": "accuracy",
-                    "command": command,
-                    "seconds": round(elapsed, 1),
-                    "machine": machine,
-                    "results": results,
-                },
-                indent=1,
-                allow_nan=False,
-            )
-            + "\n"
-        )
-        (args.out / "results.md").write_text(accuracy.markdown(results, header=header))
         figures = [plots.sequence_bars(results, args.out / "fig5_sequences.png")]
         if results["hardest_sequence"] is not None:
             figures.append(

@@ -10,7 +10,6 @@ when imported.  Writes ``speed.json``, ``speed.md``, ``table1_stages.png`` and
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -18,7 +17,7 @@ import time
 from pathlib import Path
 
 from depthpose.cli import CommandError, add_data_option, positive_int
-from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.commands.bench_accuracy import load_tracking_setup
 
 DEFAULT_FRAMES = 300
@@ -112,23 +111,20 @@ def run(args: argparse.Namespace) -> int:
         f"{machine['load_average'][0]:.1f} after the run), Python {machine['python']}, numpy "
         f"{machine['numpy']}, numba {machine['numba']}; " + ", ".join(f"{k}=1" for k in speed.ONE_CORE_ENV) + "."
     )
+    write_results(
+        args.out,
+        "speed",
+        {
+            "benchmark": "speed",
+            "command": command,
+            "seconds": round(elapsed, 1),
+            "machine": machine,
+            "environment": {k: os.environ.get(k) for k in speed.ONE_CORE_ENV},
+            "results": results,
+        },
+        speed.markdown(results, header=header),
+    )
     try:
-        (args.out / "speed.json").write_text(
-            json.dumps(
-                {
-                    "benchmark": "speed",
-                    "command": command,
-                    "seconds": round(elapsed, 1),
-                    "machine": machine,
-                    "environment": {k: os.environ.get(k) for k in speed.ONE_CORE_ENV},
-                    "results": results,
-                },
-                indent=1,
-                allow_nan=False,
-            )
-            + "\n"
-        )
-        (args.out / "speed.md").write_text(speed.markdown(results, header=header))
         figures = [
             plots.stage_bars(results, args.out / "table1_stages.png"),
             plots.extrema_passes(results, args.out / "fig3_extrema.png"),

@@ -46,17 +46,16 @@ import zenoh
 
 from depthpose import bus
 from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
-from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, PoseMessage, decode, encode
-from depthpose.services.commands.bench_pipeline import FIRST_POSE_TIMEOUT_S, free_port
+from depthpose.services.commands.bench_pipeline import FIRST_POSE_TIMEOUT_S, add_simulated_clip_options, free_port
 from depthpose.services.commands.bench_soak import rss_mb
 from depthpose.services.commands.up import up_specs
+from depthpose.services.gateway.settings import PIPELINE  # the services whose metrics count rejections
 
 CAMERA_ID = "faults"
 #: The services ``--kill`` may name (in the order they are killed by default).
 KILLABLE: tuple[str, ...] = ("features", "lookup", "fusion", "capture", "gateway")
-#: The services whose metrics count rejections.
-PIPELINE: tuple[str, ...] = ("capture", "features", "lookup", "fusion")
 #: How long a fault may take to recover before the benchmark gives up on it (seconds).
 RECOVERY_TIMEOUT_S = 120.0
 
@@ -95,17 +94,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--warmup", type=float, default=10.0, metavar="S", help="left out after the first pose (default 10 s)"
     )
-    parser.add_argument(
-        "--camera", default="sr4000", choices=("sr4000", "kinect-half"), help="simulated camera (default sr4000)"
-    )
-    parser.add_argument("--motion", default="02_05", metavar="CLIP", help="clip to simulate (default 02_05)")
-    parser.add_argument(
-        "--clip-seconds",
-        type=positive_float,
-        default=5.0,
-        metavar="S",
-        help="simulate the clip's first S seconds, looped (default 5)",
-    )
+    add_simulated_clip_options(parser, clip_seconds=5.0)
     parser.add_argument("--seed", type=int, default=0, help="seed of the hostile messages (default 0)")
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
@@ -556,24 +545,18 @@ def run(args: argparse.Namespace) -> int:
         f"`{command}`, {machine['date']}, {elapsed / 60:.1f} min; {machine['cpu']} ({machine['cpu_count']} cores, "
         f"load average {machine['load_average'][0]:.1f} after the run), depthpose {machine['depthpose']}."
     )
-    try:
-        (args.out / "results.json").write_text(
-            json.dumps(
-                {
-                    "benchmark": "faults",
-                    "command": command,
-                    "seconds": round(elapsed, 1),
-                    "machine": machine,
-                    "results": results,
-                },
-                indent=1,
-                allow_nan=False,
-            )
-            + "\n"
-        )
-        (args.out / "results.md").write_text(markdown(results, header=header))
-    except OSError as exc:
-        raise CommandError(f"cannot write the results in {args.out}: {exc.strerror or exc}") from None
+    write_results(
+        args.out,
+        "results",
+        {
+            "benchmark": "faults",
+            "command": command,
+            "seconds": round(elapsed, 1),
+            "machine": machine,
+            "results": results,
+        },
+        markdown(results, header=header),
+    )
     _print_summary(results)
     print(f"{elapsed:.0f} s; wrote {args.out / 'results.json'}, results.md")
     return 1 if "stopped" in results else 0

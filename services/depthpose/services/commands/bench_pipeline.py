@@ -50,13 +50,9 @@ DROP_COUNTERS: dict[str, tuple[tuple[str, str], ...]] = {
 FIRST_POSE_TIMEOUT_S = 180.0
 
 
-def register(benchmarks: argparse._SubParsersAction) -> None:
-    parser = benchmarks.add_parser(
-        "pipeline",
-        help="the services end to end: latency and fps at 30 fps, maximum fps, drops per stage",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def add_simulated_clip_options(parser: argparse.ArgumentParser, *, clip_seconds: float) -> None:
+    """``--camera``, ``--motion`` and ``--clip-seconds``: what the system benchmarks' capture
+    simulates and loops."""
     parser.add_argument(
         "--camera", default="sr4000", choices=("sr4000", "kinect-half"), help="simulated camera (default sr4000)"
     )
@@ -64,10 +60,20 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--clip-seconds",
         type=positive_float,
-        default=10.0,
+        default=clip_seconds,
         metavar="S",
-        help="simulate the clip's first S seconds, looped (default 10)",
+        help=f"simulate the clip's first S seconds, looped (default {clip_seconds:g})",
     )
+
+
+def register(benchmarks: argparse._SubParsersAction) -> None:
+    parser = benchmarks.add_parser(
+        "pipeline",
+        help="the services end to end: latency and fps at 30 fps, maximum fps, drops per stage",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_simulated_clip_options(parser, clip_seconds=10.0)
     parser.add_argument("--fps", type=positive_float, default=30.0, help="paced input rate (default 30)")
     parser.add_argument("--seconds", type=positive_float, default=30.0, help="paced phase (default 30 s)")
     parser.add_argument(

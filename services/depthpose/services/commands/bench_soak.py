@@ -32,6 +32,7 @@ from depthpose.services.commands.bench_pipeline import (
     DROP_COUNTERS,
     FIRST_POSE_TIMEOUT_S,
     PoseLog,
+    add_simulated_clip_options,
     free_port,
     latency_summary,
 )
@@ -55,17 +56,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--warmup", type=float, default=30.0, metavar="S", help="left out after the first pose (default 30 s)"
     )
-    parser.add_argument(
-        "--camera", default="sr4000", choices=("sr4000", "kinect-half"), help="simulated camera (default sr4000)"
-    )
-    parser.add_argument("--motion", default="02_05", metavar="CLIP", help="clip to simulate (default 02_05)")
-    parser.add_argument(
-        "--clip-seconds",
-        type=positive_float,
-        default=10.0,
-        metavar="S",
-        help="simulate the clip's first S seconds, looped (default 10)",
-    )
+    add_simulated_clip_options(parser, clip_seconds=10.0)
     parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
     add_data_option(parser)
     add_output_option(parser)
