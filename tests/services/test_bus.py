@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import threading
 
 import pytest
@@ -190,3 +192,34 @@ def test_a_flood_of_warnings_is_logged_a_few_lines_per_period_and_the_rest_count
         "... and 47 more like it in 10 s, not logged (counted in the metrics)",
         "rejected 50",
     ]
+
+
+@pytest.mark.parametrize("name", ["watchdog_s", "restart_after_s", "metrics_period_s"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
+def test_node_settings_refuse_a_bad_time(name, value):
+    with pytest.raises(ValueError, match=f"`{name}` must be a finite number > 0"):
+        bus.NodeSettings(**{name: value})
+
+
+@pytest.mark.parametrize("value", [0.0, -3.0, float("nan"), float("inf")])
+def test_bus_settings_refuse_a_bad_connect_timeout(value):
+    with pytest.raises(ValueError, match="`connect_timeout_s` must be a finite number > 0 or None"):
+        bus.BusSettings(connect_timeout_s=value)
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--watchdog", "-1", "`watchdog_s` must be a finite number > 0"),
+        ("--restart-after", "nan", "`restart_after_s` must be a finite number > 0"),
+        ("--connect-timeout", "0", "argument --connect-timeout: must be a finite number > 0"),
+    ],
+)
+def test_a_service_with_a_bad_time_flag_says_so_in_one_line(flag, value, message):
+    run = subprocess.run(
+        [sys.executable, "-m", "depthpose.cli", "service", "features", flag, value, "--connect", "tcp/127.0.0.1:1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode != 0 and message in run.stderr and "Traceback" not in run.stderr, run.stderr
