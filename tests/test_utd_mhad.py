@@ -38,11 +38,13 @@ def throw(utd_dir):
 
 
 def on_body_share(rec: Recording) -> float:
-    """Share of the in-image joints that project onto a pixel with a reading."""
-    uv = np.rint(rec.intrinsics.project(rec.joints)).astype(int)
+    """Share of the known, in-image joints that project onto a pixel with a reading."""
+    known = np.isfinite(rec.joints).all(axis=-1)
+    uv = np.rint(np.nan_to_num(rec.intrinsics.project(rec.joints), nan=-1.0)).astype(int)
     t = np.broadcast_to(np.arange(len(rec))[:, None], uv.shape[:2])
     inside = (
-        (uv[..., 0] >= 0)
+        known
+        & (uv[..., 0] >= 0)
         & (uv[..., 0] < rec.intrinsics.width)
         & (uv[..., 1] >= 0)
         & (uv[..., 1] < rec.intrinsics.height)
@@ -65,7 +67,7 @@ def test_joints_land_on_the_body_after_the_flip(throw):
 
 
 def test_joint_order_and_sides(throw):
-    j = throw.joints[0]
+    j = throw.joints[2]
     assert j[JOINT_INDEX["Head"], 1] > j[JOINT_INDEX["ShoulderCenter"], 1] > j[JOINT_INDEX["Spine"], 1]
     assert j[JOINT_INDEX["Spine"], 1] > j[JOINT_INDEX["HipCenter"], 1] > j[JOINT_INDEX["KneeLeft"], 1]
     # Facing the camera, the person's left is on the camera's right: -X in the camera frame.
@@ -156,6 +158,51 @@ def test_untracked_skeleton_frames_become_unknown(tmp_path):
     skel[:, :, 1] = 0.0  # the SDK lost the person in frame 1
     scipy.io.savemat(depth, {"d_depth": np.full((240, 320, 3), 2000, dtype=np.uint16)})
     scipy.io.savemat(tmp_path / "a2_s3_t1_skeleton.mat", {"d_skel": skel})
-    rec = utd_mhad.read_sequence(utd_mhad.sequence_of(depth))
+    rec = utd_mhad.read_sequence(utd_mhad.sequence_of(depth), skeleton_lead_frames=0)
     assert np.isnan(rec.joints[1]).all() and np.isfinite(rec.joints[[0, 2]]).all()
     assert rec.meta["action_name"] == "swipe right" and rec.meta["subject"] == 3
+
+
+def test_the_skeleton_is_interpolated_to_the_depths_instants(tmp_path):
+    depth = tmp_path / "a2_s3_t1_depth.mat"
+    skel = np.ones((20, 3, 5))
+    skel[:, 0, :] = np.arange(5.0)  # x = the file's frame number
+    skel[3, :, 3] = 0.0  # HipCenter untracked in the file's frame 3
+    scipy.io.savemat(depth, {"d_depth": np.full((240, 320, 5), 2000, dtype=np.uint16)})
+    scipy.io.savemat(tmp_path / "a2_s3_t1_skeleton.mat", {"d_skel": skel})
+    rec = utd_mhad.read_sequence(utd_mhad.sequence_of(depth))
+    head = rec.joints[:, JOINT_INDEX["Head"], 0]
+    # Depth frame t holds the file's skeleton at t - 1.5; before the file's first frame: unknown.
+    np.testing.assert_allclose(head, [np.nan, np.nan, 0.5, 1.5, 2.5])
+    hip = rec.joints[:, JOINT_INDEX["HipCenter"], 0]
+    assert np.isfinite(hip).tolist() == [False, False, True, True, False]  # an unknown neighbour spoils the blend
+    assert "t - 1.5" in rec.meta["joints"]["aligned"]
+    whole = utd_mhad.read_sequence(utd_mhad.sequence_of(depth), skeleton_lead_frames=-1)
+    np.testing.assert_allclose(whole.joints[:, JOINT_INDEX["Head"], 0], [1, 2, 3, 4, np.nan])
+    with pytest.raises(ValueError, match="within"):
+        utd_mhad.read_sequence(utd_mhad.sequence_of(depth), skeleton_lead_frames=np.nan)
+
+
+def test_the_measured_lead_of_the_skeleton(utd_dir):
+    """The depth alone says the files' skeleton runs 1.5 frames ahead: the SDK's arm joints are
+    nearest the depth surface there (swipes, throw, draw x: fast arms)."""
+    leads = np.arange(0.0, 3.01, 0.5)
+    names = ("a1_s1_t1", "a5_s2_t2", "a8_s1_t3", "a2_s2_t1")
+    curves = np.array(
+        [
+            utd_mhad.surface_distance_by_lead(utd_mhad.sequence_of(utd_dir / "Depth" / f"{n}_depth.mat"), leads)
+            for n in names
+        ]
+    )
+    pooled = curves.mean(axis=0)
+    assert 1.0 <= leads[np.argmin(pooled)] <= 2.0
+    at = dict(zip(leads, pooled))
+    assert at[utd_mhad.SKELETON_LEAD_FRAMES] < 0.8 * at[0.0]
+    assert (curves[:, leads == 1.5][:, 0] < curves[:, 0]).all()
+
+
+def test_a_bad_skeleton_lead_is_one_line(utd_dir, tmp_path):
+    with pytest.raises(CommandError, match="--skeleton-lead must be within"):
+        run_import(
+            [str(utd_dir / "Depth" / "a5_s1_t1_depth.mat"), "--skeleton-lead", "inf", "--out", str(tmp_path / "x.npz")]
+        )

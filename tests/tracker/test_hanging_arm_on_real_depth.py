@@ -72,12 +72,13 @@ def utd_recording(data_dir, action: int, subject: int, trial: int):
 def test_the_hanging_left_arm_of_a_real_wave_is_found_at_the_side(data_dir, body, database):
     recording = utd_recording(data_dir, 3, 2, 1)
     reference = recording.joints.astype(np.float64)[:, JOINT_INDEX["HandLeft"]]
-    assert (reference[:, 1] < recording.joints[:, JOINT_INDEX["HipCenter"], 1]).all()  # hangs throughout
+    known = np.isfinite(reference).all(axis=1)  # the first two frames precede the skeleton's first
+    assert (reference[known, 1] < recording.joints[known, JOINT_INDEX["HipCenter"], 1]).all()  # hangs throughout
     distances = {}
     for name, params in (("paper", PAPER), ("default", TrackerParams())):
         run = track_recording(Tracker(body, database, params=params), recording)
         hand = np.stack([e.joints[JOINT_INDEX["HandLeft"]] for e in run.estimates])
-        distances[name] = np.linalg.norm(hand - reference, axis=1)
+        distances[name] = np.linalg.norm(hand - reference, axis=1)[known]
     assert np.median(distances["default"]) < 0.10 and np.mean(distances["default"] < 0.10) > 0.6, distances
     assert np.median(distances["paper"]) > 0.30 and np.mean(distances["paper"] < 0.10) < 0.1, distances
 
@@ -86,7 +87,8 @@ def test_a_hanging_arm_of_a_real_knock_is_not_laid_across_the_chest(data_dir, bo
     recording = utd_recording(data_dir, 19, 1, 1)
     hand = JOINT_INDEX["HandLeft"]
     reference = recording.joints.astype(np.float64)
-    hanging = reference[:, hand, 1] < reference[:, JOINT_INDEX["HipCenter"], 1]
+    known = np.isfinite(reference[:, hand]).all(axis=1)
+    hanging = reference[known, hand, 1] < reference[known, JOINT_INDEX["HipCenter"], 1]
     assert hanging.all()  # hangs throughout
     distances = {}
     for weight in (0.0, TrackerParams().arm_torso_weight):
@@ -94,17 +96,19 @@ def test_a_hanging_arm_of_a_real_knock_is_not_laid_across_the_chest(data_dir, bo
             Tracker(body, database, params=replace(TrackerParams(), arm_torso_weight=weight)), recording
         )
         estimate = np.stack([e.joints[hand] for e in run.estimates])
-        distances[weight] = np.linalg.norm(estimate - reference[:, hand], axis=1)
+        distances[weight] = np.linalg.norm(estimate - reference[:, hand], axis=1)[known]
     with_term, without = distances[TrackerParams().arm_torso_weight], distances[0.0]
     assert np.median(with_term) < 0.10 and np.mean(with_term < 0.10) > 0.8, distances
     assert np.median(without) > 0.25 and np.mean(without < 0.10) < 0.6, distances
 
 
 def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_catch(data_dir, body, database):
-    # Measured (subject 1's catch, trial 1): mean hand distance to the Kinect SDK's hands
-    # left / right 0.45 / 0.26 m without the reaching arms, 0.13 / 0.18 m with them.
+    # Measured (subject 1's catch, trial 1, the skeleton aligned to the depth): mean hand distance
+    # to the Kinect SDK's hands left / right 0.46 / 0.24 m without the reaching arms, 0.13 / 0.14 m
+    # with them.
     recording = utd_recording(data_dir, 20, 1, 1)
     reference = recording.joints.astype(np.float64)
+    known = np.isfinite(reference).all(axis=(1, 2))
     hands = [JOINT_INDEX["HandLeft"], JOINT_INDEX["HandRight"]]
     means = {}
     for count in (0, TrackerParams().arm_reach_candidates):
@@ -112,7 +116,7 @@ def test_arms_that_reach_for_the_extrema_find_the_hands_of_a_real_catch(data_dir
             Tracker(body, database, params=replace(TrackerParams(), arm_reach_candidates=count)), recording
         )
         estimate = np.stack([e.joints[hands] for e in run.estimates])
-        means[count] = np.linalg.norm(estimate - reference[:, hands], axis=2).mean(axis=0)
+        means[count] = np.linalg.norm(estimate - reference[:, hands], axis=2)[known].mean(axis=0)
     with_reach, without = means[TrackerParams().arm_reach_candidates], means[0]
     assert with_reach[0] < 0.17 and with_reach[1] < 0.22, means
     assert without[0] > 0.30 and without.mean() > with_reach.mean() + 0.10, means

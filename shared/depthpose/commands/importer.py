@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from depthpose.cli import CommandError
 from depthpose.datasets import utd_mhad
 from depthpose.datasets.skeltrack import read_skeltrack
@@ -74,6 +76,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--action", type=int, action="append", metavar="A", help="only action A (1-27; repeat for several)"
     )
     utd.add_argument("--subject", type=int, action="append", metavar="S", help="only subject S (repeatable)")
+    utd.add_argument(
+        "--skeleton-lead",
+        type=float,
+        default=utd_mhad.SKELETON_LEAD_FRAMES,
+        metavar="FRAMES",
+        help="frames by which the files' skeleton runs ahead of their depth; the joints are interpolated "
+        f"to the depth's instants (default {utd_mhad.SKELETON_LEAD_FRAMES:g}, measured on the data; "
+        "0 keeps the files' pairing)",
+    )
     utd.set_defaults(func=run_utd_mhad)
 
 
@@ -91,6 +102,10 @@ def run_skeltrack(args: argparse.Namespace) -> int:
 
 
 def run_utd_mhad(args: argparse.Namespace) -> int:
+    if not (np.isfinite(args.skeleton_lead) and abs(args.skeleton_lead) <= utd_mhad.MAX_LEAD_FRAMES):
+        raise CommandError(
+            f"--skeleton-lead must be within +-{utd_mhad.MAX_LEAD_FRAMES:g} frames, got {args.skeleton_lead}"
+        )
     paths = args.paths or [resolve_data_dir(getattr(args, "data", None)) / UTD_MHAD_DIR]
     try:
         sequences = utd_mhad.find_sequences(paths)
@@ -114,7 +129,7 @@ def run_utd_mhad(args: argparse.Namespace) -> int:
     for sequence in sequences:
         out = args.out if single else args.out / f"{sequence.name}.npz"
         try:
-            rec = utd_mhad.read_sequence(sequence)
+            rec = utd_mhad.read_sequence(sequence, skeleton_lead_frames=args.skeleton_lead)
             rec.save(out)
         except RecordingError as exc:
             raise CommandError(str(exc)) from None

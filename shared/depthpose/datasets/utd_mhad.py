@@ -19,7 +19,13 @@ What the files are (checked by projecting the skeletons onto the depth, see
   motion capture: a peer's answer on the same frames, off by several centimetres at hands
   and feet and defining some joints (HipCenter, the shoulders) its own way.  The recording's
   ``meta["joints"]`` says so, and ``depthpose track`` reports distances to a reference
-  rather than errors.
+  rather than errors;
+- the two streams are **not aligned by index**: depth frame ``t`` shows the body that the
+  skeleton's frame ``t - 1.5`` describes (:data:`SKELETON_LEAD_FRAMES`, 50 ms).  Measured on
+  the data alone (:func:`surface_distance_by_lead`): the SDK's elbows, wrists and hands lie
+  27.0 mm from the nearest point of the depth at a lead of 1.5 frames against 42.2 mm at 0,
+  over all 215 sequences; per sequence the best lead has quartiles 1.5 and 1.75 frames.  The
+  importer interpolates the skeleton to the depth's instants.
 """
 
 from __future__ import annotations
@@ -39,6 +45,16 @@ from depthpose.skeleton import JOINT_NAMES, N_JOINTS
 #: The depth camera of the dataset at its 320x240, in the camera's (unmirrored) view.
 UTD_MHAD_CAMERA = Intrinsics(285.63, 285.63, 159.0, 120.0, 320, 240)
 FPS = 30.0
+
+#: Frames by which the skeleton's index runs ahead of the depth's: depth frame ``t`` goes with
+#: the skeleton interpolated at ``t - SKELETON_LEAD_FRAMES`` (module docstring).
+SKELETON_LEAD_FRAMES = 1.5
+#: The largest lead :func:`read_sequence` accepts (a second at 30 fps).
+MAX_LEAD_FRAMES = 30.0
+
+#: The joints whose distance to the depth surface tells the streams' alignment: the fastest
+#: (the arms'), where a frame's shift shows most.
+ALIGNMENT_JOINTS: tuple[str, ...] = ("ElbowLeft", "WristLeft", "HandLeft", "ElbowRight", "WristRight", "HandRight")
 
 #: The file's joint order (``Skeleton_joint_order.txt``) by our names: row k of ``d_skel`` is
 #: joint ``FILE_JOINTS[k]``.
@@ -189,14 +205,18 @@ def _skeleton(sequence: Sequence) -> np.ndarray:
     return skeleton
 
 
-def read_sequence(sequence: Sequence) -> Recording:
+def read_sequence(sequence: Sequence, *, skeleton_lead_frames: float = SKELETON_LEAD_FRAMES) -> Recording:
     """One UTD-MHAD sequence as a :class:`~depthpose.recording.Recording`.
 
     The depth is flipped to the camera's view, the skeleton reordered to
-    :data:`~depthpose.skeleton.JOINT_NAMES` as the recording's ``joints`` (a reference, see
-    the module docstring: ``meta["joints"]``), timestamps ``k / 30`` s, intrinsics
-    :data:`UTD_MHAD_CAMERA`, no background (it was removed at the source).
+    :data:`~depthpose.skeleton.JOINT_NAMES` and interpolated to the depth's instants
+    (:func:`align_skeleton`, ``skeleton_lead_frames``; 0 keeps the file's pairing) as the
+    recording's ``joints`` (a reference, see the module docstring: ``meta["joints"]``),
+    timestamps ``k / 30`` s, intrinsics :data:`UTD_MHAD_CAMERA`, no background (it was removed
+    at the source).
     """
+    if not (np.isfinite(skeleton_lead_frames) and abs(skeleton_lead_frames) <= MAX_LEAD_FRAMES):
+        raise ValueError(f"the skeleton's lead must be within +-{MAX_LEAD_FRAMES} frames, got {skeleton_lead_frames}")
     depth = _load_mat_array(sequence.depth_path, "d_depth")
     if depth.ndim != 3 or depth.shape[:2] != UTD_MHAD_CAMERA.shape:
         raise RecordingError(f"{sequence.depth_path}: d_depth must be (240, 320, T), got {depth.shape}")
@@ -209,9 +229,10 @@ def read_sequence(sequence: Sequence) -> Recording:
     if not np.issubdtype(depth.dtype, np.integer) or depth.min(initial=0) < 0 or depth.max(initial=0) > 65535:
         raise RecordingError(f"{sequence.depth_path}: d_depth must be millimetres (uint16), got {depth.dtype}")
     frames = np.ascontiguousarray(depth.transpose(2, 0, 1)[:, :, ::-1], dtype=np.uint16)
-    joints = skeleton.transpose(2, 0, 1)[:, _FILE_ROW].astype(np.float32)
+    joints = skeleton.transpose(2, 0, 1)[:, _FILE_ROW].astype(np.float64)
     # A skeleton the SDK did not track comes as zeros: unknown, not at the sensor.
     joints[~np.isfinite(joints).all(axis=-1) | (joints[..., 2] <= 0)] = np.nan
+    joints = align_skeleton(joints, skeleton_lead_frames).astype(np.float32)
     meta = {
         "source": "UTD-MHAD (Chen, Jafari, Kehtarnavaz, ICIP 2015): real Microsoft Kinect v1 depth",
         "licence": "freely available for research; cite the paper",
@@ -226,11 +247,59 @@ def read_sequence(sequence: Sequence) -> Recording:
         "files": [sequence.depth_path.name, sequence.skeleton_path.name],
         "mirrored": "stored mirrored; columns flipped to the camera's view on import",
         "background_removed": True,
-        "joints": {"kind": "reference", "by": "Kinect SDK v1", "note": REFERENCE_NOTE},
+        "joints": {
+            "kind": "reference",
+            "by": "Kinect SDK v1",
+            "note": REFERENCE_NOTE,
+            "aligned": f"interpolated to the depth's instants: frame t holds the file's skeleton at "
+            f"t - {skeleton_lead_frames:g} (the streams' offset measured on the data; unknown where "
+            "that instant lies outside the file's frames)",
+        },
     }
     return Recording(
         depth=frames, timestamps=np.arange(len(frames)) / FPS, intrinsics=UTD_MHAD_CAMERA, joints=joints, meta=meta
     )
+
+
+def align_skeleton(joints: np.ndarray, lead_frames: float) -> np.ndarray:
+    """(T, 20, 3): ``joints`` (T, 20, 3, NaN = unknown) linearly interpolated at the instants
+    ``t - lead_frames``; NaN where such an instant lies outside ``[0, T - 1]`` or a joint
+    is unknown at either neighbour."""
+    joints = np.asarray(joints, dtype=np.float64)
+    count = len(joints)
+    instants = np.arange(count) - lead_frames
+    below = np.floor(instants).astype(np.intp)
+    weight = (instants - below)[:, None, None]
+    inside = (below >= 0) & (below <= count - 1) & ((below < count - 1) | (weight[:, 0, 0] == 0))
+    out = np.full_like(joints, np.nan)
+    lo = below[inside]
+    hi = np.minimum(lo + 1, count - 1)
+    w = weight[inside]
+    # A zero weight must not let an unknown upper neighbour spoil a known frame.
+    upper = np.where(w > 0, joints[hi], 0.0)
+    out[inside] = (1 - w) * joints[lo] + w * upper
+    return out
+
+
+def surface_distance_by_lead(sequence: Sequence, leads: Iterable[float]) -> np.ndarray:
+    """The measurement behind :data:`SKELETON_LEAD_FRAMES`: per lead (frames), the mean distance
+    (metres) of the SDK's :data:`ALIGNMENT_JOINTS` aligned by that lead to the nearest point
+    of the depth, over the frames where every lead has a skeleton.  Tracker-independent: the
+    depth and the SDK's joints only."""
+    from scipy.spatial import cKDTree
+
+    recording = read_sequence(sequence, skeleton_lead_frames=0.0)
+    leads = np.asarray(list(leads), dtype=np.float64)
+    arms = [JOINT_NAMES.index(name) for name in ALIGNMENT_JOINTS]
+    aligned = np.stack([align_skeleton(recording.joints, lead)[:, arms] for lead in leads])  # (L, T, 6, 3)
+    frames = np.flatnonzero(np.isfinite(aligned).all(axis=(0, 2, 3)))
+    totals = np.zeros(len(leads))
+    for t in frames:
+        depth = recording.depth[t]
+        points = recording.intrinsics.backproject(depth / 1000.0)[depth > 0]
+        distances, _ = cKDTree(points).query(aligned[:, t].reshape(-1, 3))
+        totals += distances.reshape(len(leads), -1).mean(axis=1)
+    return totals / max(len(frames), 1)
 
 
 def _load_mat_array(path: Path, key: str) -> np.ndarray:
