@@ -61,6 +61,23 @@ def test_offsets_come_from_the_other_subject_in_the_torso_frame():
     assert not real.cross_subject_offsets(runs[:2])[1].any()
 
 
+def test_own_subject_offsets_leave_the_corrected_sequence_out():
+    # Subject 1 is 10 cm low in sequences 1 and 2 but 30 cm low in sequence 3; subject 2 is 5 cm low.
+    runs = [
+        run(1, 1, (0.0, 0.1, 0.0)),
+        run(2, 1, (0.0, 0.1, 0.0)),
+        run(3, 1, (0.0, 0.3, 0.0)),
+        run(1, 2, (0.0, 0.05, 0.0)),
+    ]
+    offsets = real.same_subject_offsets(runs)
+    np.testing.assert_allclose(offsets[0][:, 1], 0.2, atol=0.005)  # sequences 2 and 3: (0.1 + 0.3) / 2
+    np.testing.assert_allclose(offsets[2][:, 1], 0.1, atol=0.005)  # sequence 3 corrected by 1 and 2 only
+    assert not offsets[3].any()  # subject 2 has no other sequence
+    own = real.summarise(runs)["by_mode"]["hybrid"]["by_subject"]["1"]
+    # Sequences 1, 2 left 10 cm off each, sequence 3 20 cm: mean 133 mm (the frames' own mean would give 0).
+    assert own["corrected_own_mm"] == pytest.approx(1000 * (0.1 + 0.1 + 0.2) / 3, abs=3)
+
+
 def test_implausible_reference_frames_are_flagged():
     r = run(1, 1)
     r.reference[3, JOINT_INDEX["HandLeft"]] += [0.0, -1.0, 0.0]  # a 1 m long hand

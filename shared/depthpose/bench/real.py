@@ -9,7 +9,9 @@ Two parts:
   figures are *distances to a reference*, reported two ways: **raw**, and **offset-corrected**:
   each joint moved by a constant offset in the torso's frame of the estimate (columns: the
   body's left, up, forward), the mean of ``R^T (reference - estimate)`` over every frame of the
-  *other* subjects' sequences, never over the frames it corrects (:func:`cross_subject_offsets`).
+  *other* subjects' sequences (:func:`cross_subject_offsets`), and, as a person's calibration
+  would, over the *same* subject's other sequences (:func:`same_subject_offsets`); never over
+  the frames it corrects.
   Frames where the reference itself is implausible (a bone more than
   :data:`REFERENCE_BONE_TOLERANCE` and more than :data:`REFERENCE_BONE_SLACK_M` off the
   subject's median length: limbs crossing, a lost joint) are counted and reported, and stay
@@ -201,6 +203,23 @@ def cross_subject_offsets(runs: Sequence[SequenceRun]) -> dict[int, np.ndarray]:
     return out
 
 
+def same_subject_offsets(runs: Sequence[SequenceRun]) -> list[np.ndarray]:
+    """Per run, the per-joint constant offset estimated on every frame of the same subject's
+    *other* sequences (:func:`torso_offsets`; leave one sequence out); zeros when the subject
+    has no other.  Runs of one mode."""
+    out = []
+    for k, run in enumerate(runs):
+        others = [r for i, r in enumerate(runs) if i != k and r.sequence.subject == run.sequence.subject]
+        if not others:
+            out.append(np.zeros((N_JOINTS, 3)))
+            continue
+        offsets, _ = torso_offsets(
+            np.concatenate([r.estimated for r in others]), np.concatenate([r.reference for r in others])
+        )
+        out.append(offsets)
+    return out
+
+
 def corrected_distances(run: SequenceRun, offsets: np.ndarray) -> np.ndarray:
     """(T, 20) distances to the reference after moving each joint by its offset in the torso frame."""
     frames = torso_frames(run.estimated)
@@ -252,8 +271,9 @@ def summarise(runs: Sequence[SequenceRun], *, within_m: float = WITHIN_M) -> dic
         "reference": utd_mhad.REFERENCE_NOTE,
         "offsets": (
             "per joint, a constant vector in the estimate's torso frame (left, up, forward), the "
-            "mean of R^T (reference - estimate) over every frame of the other subject(s); never "
-            "estimated on the frames it corrects"
+            "mean of R^T (reference - estimate) over every frame of the other subject(s) "
+            "(corrected), or of the same subject's other sequences (corrected, own subject: a "
+            "person's calibration); never estimated on the frames it corrects"
         ),
         "by_mode": {},
     }
@@ -262,18 +282,17 @@ def summarise(runs: Sequence[SequenceRun], *, within_m: float = WITHIN_M) -> dic
         offsets = cross_subject_offsets(mine)
         raw = [r.raw for r in mine]
         corr = [corrected_distances(r, offsets[r.sequence.subject]) for r in mine]
+        own = [corrected_distances(r, o) for r, o in zip(mine, same_subject_offsets(mine))]
         results["by_mode"][mode] = {
-            "overall": _figures(
-                np.concatenate(raw), np.concatenate(corr), np.concatenate([r.ms_per_frame for r in mine]), within_m
-            ),
+            "overall": _figures(*_pick(mine, raw, corr, own, lambda r: True), within_m),
             "by_subject": {
-                str(s): _figures(*_pick(mine, raw, corr, lambda r, s=s: r.sequence.subject == s), within_m)
+                str(s): _figures(*_pick(mine, raw, corr, own, lambda r, s=s: r.sequence.subject == s), within_m)
                 for s in sorted({r.sequence.subject for r in mine})
             },
             "by_action": {
                 str(a): {
                     "name": utd_mhad.ACTIONS[a - 1] if 1 <= a <= len(utd_mhad.ACTIONS) else str(a),
-                    **_figures(*_pick(mine, raw, corr, lambda r, a=a: r.sequence.action == a), within_m),
+                    **_figures(*_pick(mine, raw, corr, own, lambda r, a=a: r.sequence.action == a), within_m),
                 }
                 for a in sorted({r.sequence.action for r in mine})
             },
@@ -285,17 +304,19 @@ def summarise(runs: Sequence[SequenceRun], *, within_m: float = WITHIN_M) -> dic
     return results
 
 
-def _pick(runs, raw, corr, keep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _pick(runs, raw, corr, own, keep) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     chosen = [k for k, r in enumerate(runs) if keep(r)]
     return (
         np.concatenate([raw[k] for k in chosen]),
         np.concatenate([corr[k] for k in chosen]),
+        np.concatenate([own[k] for k in chosen]),
         np.concatenate([runs[k].ms_per_frame for k in chosen]),
     )
 
 
-def _figures(raw: np.ndarray, corr: np.ndarray, ms: np.ndarray, within_m: float) -> dict:
-    """Means in millimetres over the joints of the frames with a pose and a reference."""
+def _figures(raw: np.ndarray, corr: np.ndarray, own: np.ndarray, ms: np.ndarray, within_m: float) -> dict:
+    """Means in millimetres over the joints of the frames with a pose and a reference: raw,
+    corrected by the other subjects' offsets (``corr``) and by the same subject's (``own``)."""
     known = np.isfinite(raw)
     hands = [JOINT_INDEX[n] for n in HAND_JOINTS]
     median_ms = float(np.median(ms)) if len(ms) else float("nan")
@@ -306,9 +327,12 @@ def _figures(raw: np.ndarray, corr: np.ndarray, ms: np.ndarray, within_m: float)
         "corrected_mm": _mm(np.nanmean(corr)),
         "hands_raw_mm": _mm(np.nanmean(raw[:, hands])),
         "hands_corrected_mm": _mm(np.nanmean(corr[:, hands])),
+        "corrected_own_mm": _mm(np.nanmean(own)),
+        "hands_corrected_own_mm": _mm(np.nanmean(own[:, hands])),
         "within_share": round(float(np.count_nonzero(raw < within_m)) / max(int(np.count_nonzero(known)), 1), 4),
         "per_joint_raw_mm": {n: _mm(np.nanmean(raw[:, j])) for j, n in enumerate(JOINT_NAMES)},
         "per_joint_corrected_mm": {n: _mm(np.nanmean(corr[:, j])) for j, n in enumerate(JOINT_NAMES)},
+        "per_joint_corrected_own_mm": {n: _mm(np.nanmean(own[:, j])) for j, n in enumerate(JOINT_NAMES)},
         "median_ms_per_frame": round(median_ms, 3),
         "frames_per_second": round(1000.0 / median_ms, 1) if median_ms > 0 else None,
     }
@@ -445,8 +469,10 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
         "mode",
         "raw (mm)",
         "corrected (mm)",
+        "corrected, own subject (mm)",
         "hands+wrists raw",
         "hands+wrists corr.",
+        "hands+wrists corr., own",
         "within 10 cm (raw)",
         "ms/frame (median)",
         "frames/s",
@@ -459,15 +485,17 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
                 m,
                 _f(o["raw_mm"]),
                 _f(o["corrected_mm"]),
+                _f(o["corrected_own_mm"]),
                 _f(o["hands_raw_mm"]),
                 _f(o["hands_corrected_mm"]),
+                _f(o["hands_corrected_own_mm"]),
                 _pct(o["within_share"]),
                 f"{o['median_ms_per_frame']:.1f}",
                 _f(o["frames_per_second"]),
             ]
         )
     lines += markdown_table(header_row, rows) + [""]
-    lines += ["Per subject, raw / corrected (mm):", ""]
+    lines += ["Per subject, raw / corrected / corrected by the own subject's offsets (mm):", ""]
     subjects = list(results["by_mode"][modes[0]]["by_subject"])
     lines += markdown_table(
         ["subject"] + modes,
@@ -475,13 +503,14 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
             [s]
             + [
                 f"{_f(results['by_mode'][m]['by_subject'][s]['raw_mm'])} / "
-                f"{_f(results['by_mode'][m]['by_subject'][s]['corrected_mm'])}"
+                f"{_f(results['by_mode'][m]['by_subject'][s]['corrected_mm'])} / "
+                f"{_f(results['by_mode'][m]['by_subject'][s]['corrected_own_mm'])}"
                 for m in modes
             ]
             for s in subjects
         ],
     ) + [""]
-    lines += ["Per action, raw / corrected (mm):", ""]
+    lines += ["Per action, raw / corrected / corrected by the own subject's offsets (mm):", ""]
     actions = results["by_mode"][modes[0]]["by_action"]
     lines += markdown_table(
         ["action"] + modes,
@@ -489,20 +518,22 @@ def markdown(results: dict, skeltrack: dict | None = None, *, header: str = "") 
             [f"{a} {actions[a]['name']}"]
             + [
                 f"{_f(results['by_mode'][m]['by_action'][a]['raw_mm'])} / "
-                f"{_f(results['by_mode'][m]['by_action'][a]['corrected_mm'])}"
+                f"{_f(results['by_mode'][m]['by_action'][a]['corrected_mm'])} / "
+                f"{_f(results['by_mode'][m]['by_action'][a]['corrected_own_mm'])}"
                 for m in modes
             ]
             for a in actions
         ],
     ) + [""]
-    lines += ["Per joint, raw / corrected (mm):", ""]
+    lines += ["Per joint, raw / corrected / corrected by the own subject's offsets (mm):", ""]
     lines += markdown_table(
         ["joint"] + modes,
         [
             [n]
             + [
                 f"{_f(results['by_mode'][m]['overall']['per_joint_raw_mm'][n])} / "
-                f"{_f(results['by_mode'][m]['overall']['per_joint_corrected_mm'][n])}"
+                f"{_f(results['by_mode'][m]['overall']['per_joint_corrected_mm'][n])} / "
+                f"{_f(results['by_mode'][m]['overall']['per_joint_corrected_own_mm'][n])}"
                 for m in modes
             ]
             for n in JOINT_NAMES

@@ -7,12 +7,11 @@ Writes ``results.json``, ``results.md``, ``real_bars.png`` and ``skeltrack.png``
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 from depthpose.cli import CommandError, add_data_option
-from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table
+from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.commands.bench_accuracy import load_tracking_setup
 from depthpose.tracker.tracker import MODES
 
@@ -101,12 +100,11 @@ def run(args: argparse.Namespace) -> int:
         "utd_mhad": results,
         "skeltrack": skeltrack_summary,
     }
-    (args.out / "results.json").write_text(json.dumps(document, indent=1, allow_nan=False))
     header = (
         f"# depthpose bench real{' --quick' if args.quick else ''}\n\n"
         f"{time.strftime('%Y-%m-%d')}, {machine['cpu']}, {elapsed:.0f} s\n"
     )
-    (args.out / "results.md").write_text(real.markdown(results, skeltrack_summary, header=header))
+    write_results(args.out, "results", document, real.markdown(results, skeltrack_summary, header=header))
     plots.real_bars(results, args.out / "real_bars.png")
     written = ["results.json", "results.md", "real_bars.png"]
     if skeltrack is not None:
@@ -119,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
             ("mode", "mode", "s"),
             ("raw_mm", "raw (mm)", ".1f"),
             ("corrected_mm", "corrected (mm)", ".1f"),
+            ("corrected_own_mm", "corrected, own subject (mm)", ".1f"),
             ("hands_raw_mm", "hands+wrists raw (mm)", ".1f"),
             ("within_share", "within 10 cm", ".1%"),
             ("median_ms_per_frame", "ms/frame", ".2f"),
