@@ -128,9 +128,10 @@ def test_tracking_a_person_of_another_size(data_dir, body, size):
             scales = tracker.fusion.group_scales
     mean_scale = float(np.exp(np.mean(np.log(scales))))
     assert errors[True] < errors[False] - 0.010, errors
-    # At least a quarter of the way to the actor's size after 3 s (the estimate under-reaches,
-    # the growth most; measured 2026-12-18 with the two-pass initialisation: x1.15 -> 1.045,
-    # 30 % of the way, and it stays there over 8 s; x0.85 -> 0.911, 59 %).  Without the pull
-    # to the model's size (prior_weight 0.01) the estimate settles about 3 % small at every
-    # size (x1.0 -> 0.974, x1.15 -> 1.112 after 6 s): the pull hides that bias at x1.0.
-    assert abs(mean_scale - size) < 0.75 * abs(1.0 - size), scales
+    # At least 40 % of the way to the actor's size after 3 s (the estimate under-reaches,
+    # the growth most; measured 2026-12-22 with prior_weight 0.2: x1.15 -> 1.071, 47 % of
+    # the way; x0.85 -> 0.858, 95 %; with 1.0 on 2026-12-18: 1.045 and 0.911).  The estimate
+    # is about 3 % small at every size (x1.0 -> 0.969): the contour removal shaves the top of
+    # the head and the soles, and a stronger pull to the model's size (prior_weight 1.0) hid
+    # that at x1.0 at the cost of every other size.
+    assert abs(mean_scale - size) < 0.6 * abs(1.0 - size), scales

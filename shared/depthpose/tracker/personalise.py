@@ -89,8 +89,11 @@ class ShapeParams:
     #: Weights of the pulls towards the model's own size (the mean log scale towards 0) and
     #: its own proportions (every group's log scale towards the mean), in units of one
     #: frame's information (~2-60 per group for a body at 3 m).  The depth does not tell
-    #: well where the torso ends and the legs begin, or where the upper arm ends.
-    prior_weight: float = 1.0
+    #: well where the torso ends and the legs begin, or where the upper arm ends.  A weak
+    #: pull to the size (0.2, 2026-12-22; 1.0 before) lets a small or tall person's size
+    #: through: the simulated other bodies 81.6 -> 75.8 mm, UTD-MHAD 68.4 -> 67.6 mm (0.1:
+    #: 79.7, 0.3: 78.5, 0.5: 79.8 mm on the simulated bodies).
+    prior_weight: float = 0.2
     proportion_weight: float = 20.0
     #: Only frames whose winning fit is this close (mean C -> cloud distance, metres) inform
     #: the shape: a fit that has lost the body says nothing about its proportions.
