@@ -99,8 +99,16 @@ def test_bench_speed_writes_table1_and_fig3(tiny_db, tmp_path, monkeypatch):
         assert max(ex["incremental"]["visits_median"][1:]) < 0.5 * min(ex["restarting"]["visits_median"][1:])
         assert ex["scipy"]["visits_median"] == ex["restarting"]["visits_median"]  # every node, every pass
         assert r["extrema"]["agree"]["restarting"] == 1.0
+    distances = {r["distance_m"]: r for r in doc["results"]["distances"]}
+    assert sorted(distances) == [1.0, 1.5, 2.5, 4.0]
+    # A close body gets larger blocks (its points bounded), a far one keeps 2x2; 'fixed' never moves.
+    assert distances[1.0]["camera_points"] > 4 * distances[2.5]["camera_points"]
+    assert min(int(b) for b in distances[1.0]["variants"]["bounded"]["blocks"]) >= 4
+    assert distances[4.0]["variants"]["bounded"]["blocks"] == {"2": 3}
+    assert all(r["variants"]["fixed"]["blocks"] == {"2": 3} for r in distances.values())
     md = (tmp_path / "speed.md").read_text()
     assert "| 176x144 | 176x144 | ours, median |" in md and "| paper | 16.6 |" in md
+    assert "## Bounded cost at any distance" in md and "| 1 m |" in md
     for png in ("table1_stages.png", "fig3_extrema.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

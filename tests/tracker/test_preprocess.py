@@ -11,7 +11,13 @@ import pytest
 
 from depthpose.camera import KINECT, SR4000, Intrinsics
 from depthpose.tracker import preprocess as preprocess_module
-from depthpose.tracker.preprocess import PreparedFrame, PrepParams, downsample_depth, prepare_frame
+from depthpose.tracker.preprocess import (
+    PreparedFrame,
+    PrepParams,
+    downsample_depth,
+    prepare_frame,
+    working_background,
+)
 
 SMALL = Intrinsics(60.0, 60.0, 23.5, 17.5, 48, 36)
 
@@ -248,6 +254,27 @@ def test_downsampling_keeps_the_geometry():
         assert frame.intrinsics == KINECT.scaled(1 / k) and frame.mask.shape == (480 // k, 640 // k)
         npt.assert_allclose(frame.centroid, full.centroid, atol=0.005)
         npt.assert_allclose(frame.cloud.min(axis=0), full.cloud.min(axis=0), atol=0.01 * k)
+
+
+def test_a_block_beyond_the_downsampling_need_not_divide_the_image():
+    """Block 6 of a 640x480 frame: 106x80, the last 4 columns left out; the plate stays where it is,
+    and a background given at the working resolution gives the same frame as at the camera's."""
+    depth = np.zeros(KINECT.shape, np.uint16)
+    depth[100:300, 200:420] = 1500
+    background = np.full(KINECT.shape, 3000, np.uint16)
+    full = prepare_frame(depth, KINECT, background)
+    params = PrepParams(downsample=2)
+    frame = prepare_frame(depth, KINECT, background, params=params, block=6)
+    assert frame.mask.shape == (80, 106) and (frame.intrinsics.width, frame.intrinsics.height) == (106, 80)
+    assert frame.intrinsics.fx == pytest.approx(KINECT.fx / 6) and frame.intrinsics.cx == KINECT.scaled(1 / 6).cx
+    npt.assert_allclose(frame.centroid, full.centroid, atol=0.01)
+    working = working_background(background, KINECT.shape, 6)
+    assert working.shape == (80, 106)
+    npt.assert_array_equal(prepare_frame(depth, KINECT, working, params=params, block=6).mask, frame.mask)
+    with pytest.raises(ValueError, match="`block` must be a multiple"):
+        prepare_frame(depth, KINECT, params=params, block=3)
+    with pytest.raises(ValueError, match="`max_points`"):
+        PrepParams(max_points=-1)
 
 
 def test_bad_arguments_are_refused():

@@ -160,3 +160,32 @@ def test_a_bad_number_of_initial_passes_is_refused(passes):
 
     with pytest.raises(ValueError, match="initial_passes"):
         TrackerParams(initial_passes=passes)
+
+
+def test_the_block_size_bounds_a_close_bodys_points_and_comes_back_with_a_margin():
+    """Plates at 640x480 stand for bodies at several distances (``max_points`` 3,000): the
+    block grows for a near one from the next frame on, returns to 2x2 for a far one, and a
+    body at the bound keeps its block rather than switching every frame."""
+    from depthpose.camera import KINECT
+    from depthpose.tracker.preprocess import PrepParams
+    from depthpose.tracker.tracker import FeatureExtractor
+
+    def plate(rows: int, cols: int, depth_mm: int) -> np.ndarray:
+        depth = np.zeros(KINECT.shape, np.uint16)
+        depth[40 : 40 + rows, 100 : 100 + cols] = depth_mm
+        return depth
+
+    near, middle, far = plate(400, 400, 1000), plate(224, 224, 2000), plate(100, 50, 4000)
+    extractor = FeatureExtractor(PrepParams(downsample=2, max_points=3000))
+    seen = []
+    for depth in (near, near, middle, middle, middle, far, far):
+        features = extractor.extract(depth, KINECT)
+        seen.append((features.intrinsics.width, len(features.cloud), features.has_person))
+    widths = [w for w, _, _ in seen]
+    assert widths[:2] == [320, 80]  # 2x2, then 8x8: 160,000 pixels -> ~2,400 points
+    assert seen[1][1] <= 3000 < seen[0][1]
+    # 50,176 pixels (~43,000 points at the camera's resolution, as 8x8 and 6x6 count them): 4x4
+    # would give ~2,700 points, within the bound but not by the margin: 6x6, and it stays.
+    assert widths[2:5] == [80, 106, 106]
+    # 5,000 pixels: too few points at 6x6 to be a person (~130 at most), 2x2 from the next frame.
+    assert widths[5:] == [106, 320] and seen[6][2]

@@ -11,6 +11,12 @@ frames, downsampled 2x2 by the preparation, ``PrepParams(downsample=2)``, so tha
 includes the downsampling, as the paper's half-resolution preparation time of 1.1 ms against
 1.2 ms suggests), and 320x240 (Kinect at half resolution, simulated at that size).
 
+Bounded cost at any distance (not in the paper, whose SR4000 saw a person at one
+distance): :func:`run_distances` times the same motion of another body than the tracking
+model's (:data:`DISTANCE_ACTOR`) at 1.0, 1.5, 2.5 and 4 m from a 640x480 Kinect, with the
+block size bounded by the body's points (``PrepParams.max_points``, the default) and fixed
+at 2x2 (``max_points=0``, as before), beside the joints' mean error.
+
 Fig. 3 of the paper shows the nodes visited per pass of the geodesic extrema: the
 incremental Dijkstra (:func:`~depthpose.tracker.extrema.geodesic_extrema`) against a
 restarting one (:func:`~depthpose.tracker.extrema.restarting_geodesic_extrema`).
@@ -35,12 +41,12 @@ from scipy.sparse.csgraph import dijkstra
 
 from depthpose.bench.common import Progress, markdown_table, stepper
 from depthpose.bench.suite import FPS
-from depthpose.body import BodyModel
+from depthpose.body import BodyModel, load_body_model
 from depthpose.camera import camera_preset
 from depthpose.motion.files import load_motion
 from depthpose.recording import Recording
 from depthpose.sim.sensor import sensor_preset
-from depthpose.sim.simulate import simulate_clip
+from depthpose.sim.simulate import Placement, simulate_clip
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.database_build import EVALUATION_CLIPS
 from depthpose.tracker.extrema import geodesic_extrema, restarting_geodesic_extrema
@@ -106,6 +112,113 @@ def speed_recording(
     return simulate_clip(motion, body, camera_preset(camera), sensor_preset(camera), seed=7, progress=progress)
 
 
+#: The bounded-cost rows: the distances (metres), their camera, the actor (not the tracking
+#: model: the errors are of another body), the block size fixed and the frames timed.
+DISTANCES_M: tuple[float, ...] = (1.0, 1.5, 2.5, 4.0)
+DISTANCE_CAMERA = "kinect"
+DISTANCE_ACTOR = "female1605"
+DISTANCE_DOWNSAMPLE = 2
+DISTANCE_FRAMES = 90
+#: The joints of the "upper body" error (head, torso, arms): what a close camera sees.
+UPPER_BODY = slice(0, 12)
+
+
+def distance_recording(
+    distance_m: float, n_frames: int, *, actor: BodyModel, data_dir: str | Path | None = None, progress=None
+) -> Recording:
+    """``n_frames`` simulated frames of :data:`SPEED_CLIP` by ``actor`` standing ``distance_m``
+    from the :data:`DISTANCE_CAMERA`."""
+    motion = load_motion(SPEED_CLIP, actor.rest_joints, data_dir=data_dir, fps=FPS)
+    motion = motion.slice_time(0.0, (n_frames - 0.5) / FPS)
+    return simulate_clip(
+        motion,
+        actor,
+        camera_preset(DISTANCE_CAMERA),
+        sensor_preset(DISTANCE_CAMERA),
+        placement=Placement(distance_m=distance_m),
+        seed=7,
+        progress=progress,
+    )
+
+
+def run_distances(
+    *,
+    body: BodyModel,
+    database: PoseDatabase,
+    frames: int = DISTANCE_FRAMES,
+    distances: tuple[float, ...] = DISTANCES_M,
+    data_dir: str | Path | None = None,
+    warmup: int = WARMUP_FRAMES,
+    progress: Progress | None = None,
+) -> list[dict]:
+    """Per distance, the body's points at the camera's resolution and, bounded and fixed, the
+    time per frame (:func:`time_tracker`), the block sizes used and the joints' mean error."""
+    actor = load_body_model(data_dir, DISTANCE_ACTOR)
+    rows = []
+    for distance in distances:
+        recording = distance_recording(
+            distance,
+            frames + warmup,
+            actor=actor,
+            data_dir=data_dir,
+            progress=stepper(progress, f"{distance} m: simulate"),
+        )
+        points = [
+            prepare_frame(f.depth, recording.intrinsics, recording.background).n_points for f in list(recording)[::10]
+        ]
+        variants = {}
+        for name, prep in (
+            ("bounded", PrepParams(downsample=DISTANCE_DOWNSAMPLE)),
+            ("fixed", PrepParams(downsample=DISTANCE_DOWNSAMPLE, max_points=0)),
+        ):
+            variants[name] = time_tracker(
+                recording,
+                body=body,
+                database=database,
+                prep=prep,
+                warmup=warmup,
+                progress=stepper(progress, f"{distance} m: {name}"),
+            )
+        rows.append({"distance_m": distance, "camera_points": int(np.median(points)), "variants": variants})
+    return rows
+
+
+def distance_markdown(rows: list[dict]) -> list[str]:
+    """The bounded-cost table of :func:`run_distances`."""
+    lines = [
+        "## Bounded cost at any distance",
+        "",
+        f"The same clip by {DISTANCE_ACTOR} (not the tracking model) at each distance from a 640x480 "
+        f"Kinect ({DISTANCE_CAMERA} preset): 'bounded' grows the block size beyond 2x2 while the body "
+        "would have more than `PrepParams.max_points` points (the default), 'fixed' keeps 2x2 "
+        "(`max_points=0`). Median ms per frame (wall clock; CPU beside it), the block sizes used "
+        "(frames at each), the joints' mean error (all joints / head, torso and arms: at 1 m the legs "
+        "are out of view).",
+        "",
+    ]
+    table = []
+    for row in rows:
+        for name, v in row["variants"].items():
+            error = v["error_mm"] or {}
+            table.append(
+                [
+                    f"{row['distance_m']:g} m",
+                    f"{row['camera_points']:,}",
+                    name,
+                    f"{v['stages']['total']['median_ms']:.1f}",
+                    f"{v['cpu_total']['median_ms']:.1f}",
+                    ", ".join(f"{b}x{b}: {n}" for b, n in v["blocks"].items()),
+                    f"{_num(error.get('all'))} / {_num(error.get('upper_body'))}",
+                ]
+            )
+    lines += markdown_table(
+        ["distance", "body points at 640x480", "blocks", "ms/frame", "CPU ms", "block sizes (frames)", "error (mm)"],
+        table,
+        left=3,
+    )
+    return lines
+
+
 def _stats(values_ms) -> dict:
     values = np.asarray(values_ms, dtype=np.float64)
     return {
@@ -120,7 +233,7 @@ def time_tracker(
     *,
     body: BodyModel,
     database: PoseDatabase,
-    downsample: int,
+    prep: PrepParams,
     warmup: int = WARMUP_FRAMES,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
@@ -132,14 +245,17 @@ def time_tracker(
         ``frames`` timed; ``stages``: per stage of :data:`~depthpose.tracker.tracker.STAGES` and
         ``total`` the median, p95 and mean wall-clock ms (the tracker's own timings);
         ``cpu_total``: the same of the process CPU time per frame (what one core spent, also on a
-        loaded machine); ``winner_shares``.
+        loaded machine); ``winner_shares``; ``blocks``: how many frames were prepared at each
+        block size; ``error_mm``: the joints' mean error, all and ``upper_body`` (None
+        without ground truth).
     """
     if not 0 <= warmup < len(recording):
         raise ValueError(f"`warmup` must be in [0, {len(recording)}), got {warmup}")
-    tracker = Tracker(body, database, mode="hybrid", params=TrackerParams(prep=PrepParams(downsample=downsample)))
+    tracker = Tracker(body, database, mode="hybrid", params=TrackerParams(prep=prep))
     stages: dict[str, list[float]] = {s: [] for s in STAGES + ("total",)}
-    cpu, winners = [], []
+    cpu, winners, blocks, errors = [], [], [], []
     for k, frame in enumerate(recording):
+        block = tracker.features.block
         c0 = time.process_time()
         estimate = tracker.track(frame.depth, recording.intrinsics, recording.background)
         c1 = time.process_time()
@@ -151,12 +267,27 @@ def time_tracker(
             values.append(estimate.timings_ms[stage])
         cpu.append(1e3 * (c1 - c0))
         winners.append(estimate.winner)
+        blocks.append(block)
+        if frame.joints is not None:
+            errors.append(np.linalg.norm(estimate.joints - frame.joints, axis=-1))
+    error = np.array(errors)
     return {
         "frames": len(cpu),
         "stages": {s: _stats(v) for s, v in stages.items()},
         "cpu_total": _stats(cpu),
         "winner_shares": {w: round(winners.count(w) / len(winners), 4) for w in sorted(set(winners))},
+        "blocks": {str(b): blocks.count(b) for b in sorted(set(blocks))},
+        "error_mm": None
+        if not errors
+        else {
+            "all": _mm_or_none(np.nanmean(error)),
+            "upper_body": _mm_or_none(np.nanmean(error[:, UPPER_BODY])),
+        },
     }
+
+
+def _mm_or_none(value: float) -> float | None:
+    return round(1000.0 * float(value), 1) if np.isfinite(value) else None
 
 
 def scipy_geodesic_extrema(graph: DepthGraph, *, source: int, n: int = N_EXTREMA) -> tuple[np.ndarray, np.ndarray]:
@@ -333,7 +464,7 @@ def run_speed(
             recording,
             body=body,
             database=database,
-            downsample=res.downsample,
+            prep=PrepParams(downsample=res.downsample),
             warmup=warmup,
             progress=stepper(progress, f"{res.label}: track"),
         )
@@ -357,6 +488,14 @@ def run_speed(
         "warmup": warmup,
         "paper_machine": "one 2.6 GHz core, C++",
         "resolutions": rows,
+        "distances": run_distances(
+            body=body,
+            database=database,
+            frames=min(frames, DISTANCE_FRAMES),
+            data_dir=data_dir,
+            warmup=warmup,
+            progress=progress,
+        ),
     }
 
 
@@ -365,7 +504,9 @@ def progress_total(
 ) -> int:
     """Progress total of :func:`run_speed`."""
     cameras = len({r.camera for r in resolutions})
-    return (frames + warmup) * (cameras + 2 * len(resolutions))
+    return (frames + warmup) * (cameras + 2 * len(resolutions)) + (min(frames, DISTANCE_FRAMES) + warmup) * 3 * len(
+        DISTANCES_M
+    )
 
 
 _STAGE_HEADINGS = {
@@ -424,6 +565,8 @@ def markdown(results: dict, *, header: str = "") -> str:
             for r in results["resolutions"]
         ],
     )
+    if results.get("distances"):
+        lines += ["", *distance_markdown(results["distances"])]
     lines += [
         "",
         "## Geodesic extrema: nodes visited per pass (the paper's Fig. 3)",

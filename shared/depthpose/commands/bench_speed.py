@@ -26,12 +26,14 @@ DEFAULT_FRAMES = 300
 def register(benchmarks: argparse._SubParsersAction) -> None:
     parser = benchmarks.add_parser(
         "speed",
-        help="tracker time per stage at 176x144, 88x72 and 320x240 (paper Table 1, Fig. 3)",
+        help="tracker time per stage at 176x144, 88x72 and 320x240 (paper Table 1, Fig. 3), and at 1-4 m",
         description="Time the hybrid tracker per stage (median and p95 over --frames frames, one thread) at "
         "176x144 (SR4000), half resolution 88x72 (the SR4000 frames downsampled 2x2 by the "
         "preparation) and 320x240 (Kinect half), beside the paper's Table 1; and the geodesic "
         "extrema's nodes visited and time per pass: the incremental Dijkstra, a restarting one "
-        "and scipy's csgraph Dijkstra per pass (the paper's Fig. 3). Writes speed.json, speed.md "
+        "and scipy's csgraph Dijkstra per pass (the paper's Fig. 3); and the time per frame of a "
+        "person 1.0, 1.5, 2.5 and 4 m from a 640x480 Kinect, with the block size bounded by the body's "
+        "points and fixed at 2x2. Writes speed.json, speed.md "
         "and PNG figures into --out.",
     )
     parser.add_argument(
@@ -156,6 +158,27 @@ def run(args: argparse.Namespace) -> int:
             ("extrema", "extrema", ".2f"),
             ("lookup", "lookup", ".2f"),
             ("voting", "voting", ".2f"),
+        ],
+    )
+    print("bench speed: a 640x480 Kinect at each distance, the block size bounded by the body's points or fixed at 2x2")
+    print_table(
+        [
+            {
+                "distance": f"{row['distance_m']:g} m",
+                "variant": name,
+                "total": v["stages"]["total"]["median_ms"],
+                "blocks": " ".join(v["blocks"]),
+                "error": float("nan") if v["error_mm"] is None else v["error_mm"]["all"],
+            }
+            for row in results["distances"]
+            for name, v in row["variants"].items()
+        ],
+        [
+            ("distance", "distance", "s"),
+            ("variant", "blocks", "s"),
+            ("total", "ms/frame", ".1f"),
+            ("blocks", "block sizes", "s"),
+            ("error", "error (mm)", ".0f"),
         ],
     )
     print(f"{elapsed:.0f} s; wrote {args.out / 'speed.json'}, speed.md, " + ", ".join(p.name for p in figures))

@@ -63,6 +63,14 @@ class PrepParams:
     #: Kinect v1 640x480 -> 2: 320x240, 4: 160x120.  Intrinsics follow
     #: :meth:`Intrinsics.scaled` with factor ``1 / downsample`` (block centres).
     downsample: int = 1
+    #: Bounded cost at any distance (:class:`~depthpose.tracker.tracker.FeatureExtractor`): the
+    #: block size grows beyond ``downsample`` while the body would have more points than this at
+    #: the working resolution (0: the block size stays ``downsample``).  A person close to the
+    #: sensor covers many more pixels (640x480 Kinect: ~93,000 at 1 m, ~20,500 at 2.5 m), and
+    #: every stage after the preparation costs by the number of points; 6,000 leaves the
+    #: resolutions of the benchmarks alone (UTD-MHAD at 320x240: ~4,600; 640x480 at 2.5 m, 2x2:
+    #: ~5,100; the SR4000 at 3 m: ~1,500).
+    max_points: int = 6000
     #: Fewer body points than this after preparation is "no person" (an explicit state).  A
     #: person 5 m away at 88x72 (the smallest resolution in use) still covers ~250 pixels;
     #: speckle left by a poor background model is far smaller.
@@ -81,6 +89,8 @@ class PrepParams:
             raise ValueError(f"`downsample` must be an integer >= 1, got {self.downsample!r}")
         if self.min_points < 1:
             raise ValueError(f"`min_points` must be >= 1, got {self.min_points!r}")
+        if int(self.max_points) != self.max_points or self.max_points < 0:
+            raise ValueError(f"`max_points` must be an integer >= 0 (0: no bound), got {self.max_points!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +165,7 @@ def prepare_frame(
     background_mm: np.ndarray | None = None,
     *,
     params: PrepParams = PrepParams(),
+    block: int | None = None,
 ) -> PreparedFrame:
     """Body pixels and camera-frame points of one depth frame (paper Sect. 2).
 
@@ -165,16 +176,21 @@ def prepare_frame(
     intrinsics : Intrinsics
         The camera at the resolution of ``depth_mm``.
     background_mm : (H, W) uint16 or None
-        The static background model, same units; None when the background is already
-        removed (every valid reading is foreground).
+        The static background model, same units, at the camera's resolution or already at
+        the working resolution (:func:`working_background`); None when the background is
+        already removed (every valid reading is foreground).
     params : PrepParams
         Thresholds and options.
+    block : int or None
+        The block size of the downsampling, a multiple of ``params.downsample`` (None: that
+        one).  A block beyond ``params.downsample`` need not divide the image: the last
+        rows and columns that do not fill a block are left out.
 
     Returns
     -------
     PreparedFrame
-        At the working resolution (``params.downsample``).  A frame without enough body
-        points has ``has_person == False``; this is never an error.
+        At the working resolution (``block``).  A frame without enough body points has
+        ``has_person == False``; this is never an error.
 
     Examples
     --------
@@ -187,16 +203,13 @@ def prepare_frame(
     if not isinstance(intrinsics, Intrinsics):
         raise TypeError(f"`intrinsics` must be a depthpose.camera.Intrinsics, got {type(intrinsics)!r}")
     depth_mm = _check_depth(depth_mm, "depth_mm", intrinsics.shape)
-    if background_mm is not None:
-        background_mm = _check_depth(background_mm, "background_mm", intrinsics.shape)
-    k = int(params.downsample)
+    camera_shape = depth_mm.shape
+    k = _block_size(params, block, camera_shape)
     if k > 1:
-        if depth_mm.shape[0] % k or depth_mm.shape[1] % k:
-            raise ValueError(f"`params.downsample` ({k}) must divide the image size {depth_mm.shape}")
-        depth_mm = downsample_depth(depth_mm, k)
-        if background_mm is not None:
-            background_mm = downsample_depth(background_mm, k)
-        intrinsics = intrinsics.scaled(1.0 / k)
+        depth_mm = downsample_depth(_whole_blocks(depth_mm, k), k)
+        intrinsics = working_intrinsics(intrinsics, k)
+    if background_mm is not None:
+        background_mm = working_background(background_mm, camera_shape, k)
 
     h, w = depth_mm.shape
     use_background = background_mm is not None
@@ -251,6 +264,44 @@ def prepare_frame(
         n_points=n,
         has_person=n >= params.min_points,
     )
+
+
+def working_intrinsics(intrinsics: Intrinsics, block: int) -> Intrinsics:
+    """The camera of its image downsampled by ``block`` (block centres; a last row or column
+    that does not fill a block is left out)."""
+    if block == 1:
+        return intrinsics
+    scaled = intrinsics.scaled(1.0 / block)
+    return Intrinsics(scaled.fx, scaled.fy, scaled.cx, scaled.cy, intrinsics.width // block, intrinsics.height // block)
+
+
+def working_background(background_mm: np.ndarray, camera_shape: tuple[int, int], block: int) -> np.ndarray:
+    """The background at the working resolution of a ``camera_shape`` image downsampled by
+    ``block``: as it is when it is so already, else downsampled from the camera's resolution
+    (the background is static: :class:`~depthpose.tracker.tracker.FeatureExtractor` keeps the
+    result rather than downsampling it with every frame)."""
+    working = (camera_shape[0] // block, camera_shape[1] // block)
+    if block > 1 and isinstance(background_mm, np.ndarray) and background_mm.shape == working:
+        return _check_depth(background_mm, "background_mm", working)
+    background_mm = _check_depth(background_mm, "background_mm", camera_shape)
+    return background_mm if block == 1 else downsample_depth(_whole_blocks(background_mm, block), block)
+
+
+def _block_size(params: PrepParams, block: int | None, shape: tuple[int, int]) -> int:
+    base = int(params.downsample)
+    if shape[0] % base or shape[1] % base:
+        raise ValueError(f"`params.downsample` ({base}) must divide the image size {shape}")
+    if block is None:
+        return base
+    if int(block) != block or block < base or block % base:
+        raise ValueError(f"`block` must be a multiple of `params.downsample` ({base}), got {block!r}")
+    return int(block)
+
+
+def _whole_blocks(depth_mm: np.ndarray, block: int) -> np.ndarray:
+    """The image without the last rows and columns that do not fill a block."""
+    h, w = depth_mm.shape
+    return depth_mm[: h - h % block, : w - w % block]
 
 
 def _check_depth(image, name: str, shape: tuple[int, int] | None) -> np.ndarray:

@@ -35,7 +35,7 @@ from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParam
 from depthpose.tracker.lookup import LookupParams, lookup
 from depthpose.tracker.normalise import facing_direction, normalise_pose
 from depthpose.tracker.personalise import N_GROUPS, ShapeEstimator, ShapeParams, joint_scales, personal_body
-from depthpose.tracker.preprocess import PrepParams, prepare_frame
+from depthpose.tracker.preprocess import PrepParams, prepare_frame, working_background
 from depthpose.tracker.silhouette import Silhouette
 from depthpose.tracker.viewdir import (
     NormalisingTransform,
@@ -170,13 +170,20 @@ class PoseEstimate:
 class FeatureExtractor:
     """Preparation, viewing direction and geodesic extrema (paper Sect. 2, 3.2), per camera.
 
-    Stateful only through the viewing-direction smoother.
+    Stateful through the viewing-direction smoother and the block size of the downsampling:
+    with ``params.max_points`` the block grows beyond ``params.downsample`` while the body
+    would have more points than that (a person close to the sensor), so that the cost per
+    frame stays bounded at any distance; it shrinks again with a margin
+    (:data:`BLOCK_HYSTERESIS`), so a body at the bound does not switch every frame.  The
+    background is downsampled once per block size, not with every frame.
     """
 
     def __init__(self, params: PrepParams = PrepParams()) -> None:
         self.params = params
         self._smoother = ViewDirectionSmoother()
-        self._graph_params: dict[tuple[float, float], GraphParams] = {}
+        self._graph_params: dict[tuple[float, float, float], GraphParams] = {}
+        self.block = int(params.downsample)
+        self._background: tuple[np.ndarray, int, np.ndarray] | None = None  # (given, block, working)
 
     def reset(self) -> None:
         self._smoother.reset()
@@ -186,7 +193,15 @@ class FeatureExtractor:
     ) -> FrameFeatures:
         """Features of one depth frame (uint16 mm, 0 = no reading); no person -> ``has_person`` False."""
         t0 = time.perf_counter()
-        frame = prepare_frame(depth_mm, intrinsics, background_mm, params=self.params)
+        block = self.block
+        frame = prepare_frame(
+            depth_mm,
+            intrinsics,
+            self._working_background(background_mm, np.shape(depth_mm), block),
+            params=self.params,
+            block=block,
+        )
+        self._next_block(frame.n_points * block * block, np.shape(depth_mm))
         if not frame.has_person:
             self.reset()
             return FrameFeatures(
@@ -200,9 +215,12 @@ class FeatureExtractor:
                 {"prep": (time.perf_counter() - t0) * 1e3, "extrema": 0.0},
             )
         t1 = time.perf_counter()
-        key = (frame.intrinsics.fx, frame.intrinsics.fy)
+        # The edge threshold by the pixel footprint where the body is, up to 3 m: a close body
+        # seen through large blocks must not join an arm to the torso 10 cm behind it.
+        distance = min(GRAPH_DISTANCE_STEP_M * math.ceil(frame.centroid[2] / GRAPH_DISTANCE_STEP_M), 3.0)
+        key = (frame.intrinsics.fx, frame.intrinsics.fy, distance)
         if key not in self._graph_params:
-            self._graph_params[key] = GraphParams.for_camera(frame.intrinsics)
+            self._graph_params[key] = GraphParams.for_camera(frame.intrinsics, distance_m=distance)
         body_graph = build_body_graph(frame.points, frame.mask, params=self._graph_params[key])
         if body_graph.elsewhere.any():  # the person alone: the fit, the vote and the root ignore the others
             frame = frame.restricted_to(frame.mask & ~body_graph.elsewhere)
@@ -224,6 +242,49 @@ class FeatureExtractor:
             extrema,
             {"prep": (t1 - t0 + t3 - t2) * 1e3, "extrema": (t2 - t1 + t4 - t3) * 1e3},
         )
+
+    def _working_background(
+        self, background_mm: np.ndarray | None, shape: tuple[int, ...], block: int
+    ) -> np.ndarray | None:
+        if background_mm is None or block == 1 or len(shape) != 2:
+            return background_mm
+        kept = self._background
+        if kept is not None and kept[0] is background_mm and kept[1] == block:
+            return kept[2]
+        working = working_background(background_mm, (shape[0], shape[1]), block)
+        self._background = (background_mm, block, working)
+        return working
+
+    def _next_block(self, camera_points: int, shape: tuple[int, ...]) -> None:
+        """The block size for the next frame from this one's body points at the camera's
+        resolution (``camera_points``): the least multiple of ``params.downsample`` that
+        brings them within ``params.max_points``; a smaller one than now only when the
+        points stay within the bound by :data:`BLOCK_HYSTERESIS`."""
+        limit = self.params.max_points
+        if not limit or camera_points == 0 or len(shape) != 2:
+            return
+        need = self._least_block(camera_points, limit, min(shape))
+        relaxed = self._least_block(camera_points * BLOCK_HYSTERESIS, limit, min(shape))
+        if need > self.block:
+            self.block = need
+        elif relaxed < self.block:
+            self.block = relaxed
+
+    def _least_block(self, camera_points: float, limit: int, side: int) -> int:
+        base = int(self.params.downsample)
+        block = base
+        while camera_points / (block * block) > limit and side // (block + base) >= MIN_WORKING_SIDE_PX:
+            block += base
+        return block
+
+
+#: The body's distance is rounded up to this for the pixel graph's edge threshold.
+GRAPH_DISTANCE_STEP_M = 0.25
+#: A block size shrinks only when the body's points at the smaller size stay this far within
+#: ``PrepParams.max_points``: a body at the bound keeps its block size.
+BLOCK_HYSTERESIS = 1.3
+#: The block never grows so large that the image's shorter side has fewer pixels than this.
+MIN_WORKING_SIDE_PX = 48
 
 
 class DatabaseLookup:
