@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from depthpose.body import makehuman
-from depthpose.body.kinect import kinect_joints
+from depthpose.body.kinect import KINECT_OFFSETS_M, REFERENCE_STATURE_M, kinect_joints
 from depthpose.geometry import matrix_to_rotvec
 from depthpose.kinematics import forward_kinematics
+from depthpose.orientations import Orientations
 from depthpose.paths import cache_dir, resolve_data_dir
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS, PARENTS
 
@@ -206,6 +207,15 @@ class BodyModel:
         (:mod:`depthpose.body.kinect`): what depthpose outputs and simulates as ground truth."""
         positions, glob = forward_kinematics(self.rest_joints, root_position, rotations)
         return kinect_joints(positions, glob, stature_m=self.stature)
+
+    def orientations(self, root_position: np.ndarray, rotations: np.ndarray) -> Orientations:
+        """The joint orientations of one pose, with this body's bone lengths and the offsets of
+        the Kinect SDK's joints (:mod:`depthpose.orientations`): their forward kinematics gives
+        :meth:`kinect_joints`."""
+        _, glob = forward_kinematics(self.rest_joints, root_position, rotations)
+        lengths = np.linalg.norm(self.rest_joints - self.rest_joints[np.maximum(PARENTS, 0)], axis=1)
+        offsets = KINECT_OFFSETS_M * (self.stature / REFERENCE_STATURE_M)
+        return Orientations.from_global_rotations(root_position, glob, self.frames, lengths, offsets)
 
     def skinning_transforms(
         self, root_position: np.ndarray, rotations: np.ndarray

@@ -25,7 +25,8 @@ from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import MODES, Tracker, TrackerParams
 
-RESULT_FORMAT = 1
+#: 2: frames carry `orientations` (quaternions, bone lengths, joint offsets); 1 did not.
+RESULT_FORMAT = 2
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -173,6 +174,8 @@ def _result_document(args, recording: Recording, run_) -> dict:
             "extrema20": _points(est.extrema20),
             "view_angle_deg": _finite(math.degrees(est.view_angle)) if math.isfinite(est.view_angle) else None,
             "note": est.note,
+            # Joint orientations with the person's bone lengths (docs/messages.md, "Orientations").
+            "orientations": None if est.orientations is None else est.orientations.to_dict(),
         }
         if run_.errors is not None:
             row["joint_error_mm"] = [_finite(1000 * e) for e in run_.errors[k]]

@@ -26,6 +26,7 @@ from depthpose.body import BodyModel
 from depthpose.body.kinect import kinect_joints
 from depthpose.body.model import scaled_joints
 from depthpose.camera import Intrinsics
+from depthpose.orientations import Orientations
 from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENTS, TRACKING_STATES
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
@@ -165,6 +166,9 @@ class PoseEstimate:
     pose: Pose | None = None  # the full pose (root position and rotations)
     note: str = ""  # why the tracker did what it did (lost, no database, ...)
     bone_scales: np.ndarray | None = None  # (20,) the person's bones against the model's (personalised)
+    #: The joints' orientations, bone lengths and joint offsets of ``pose`` on the body it was fitted
+    #: with: their forward kinematics gives ``joints`` (depthpose.orientations); None without a person.
+    orientations: Orientations | None = None
 
 
 class FeatureExtractor:
@@ -453,6 +457,8 @@ class Fusion:
             timings["voting"] += (time.perf_counter() - t) * 1e3
             previous = final  # an initialisation's next pass: the first result as the previous pose
         _, facing, distances, joints = scored[winner]
+        # On the body the joints were computed with (the shape may change below).
+        orientations = self._mesh.body.orientations(final.root_position, final.rotations)
         states = self._joint_states(facing, distances)
         carry: Pose | None = final
         if scores[winner][0] > self.params.lost_distance_m:
@@ -473,6 +479,7 @@ class Fusion:
             pose=final,
             note=note,
             bone_scales=None if self.shape is None else joint_scales(self.group_scales),
+            orientations=orientations,
         )
         return estimate, carry
 

@@ -79,6 +79,7 @@ def estimate_to_message(
         has_person=estimate.has_person,
         joints=estimate.joints,
         bone_scales=estimate.bone_scales,
+        orientations=estimate.orientations,
         states=tuple(estimate.states),
         winner=estimate.winner,
         local_only=local_only,
