@@ -50,7 +50,9 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
+from depthpose.engines import EnginePose, orientations_of, to_engine
 from depthpose.messages import SCHEMA_VERSION, WINNERS, MessageError, PoseMessage, decode
+from depthpose.orientations import Orientations
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, TRACKING_STATES
 
 log = logging.getLogger(__name__)
@@ -58,6 +60,9 @@ log = logging.getLogger(__name__)
 TrackingState = Literal["not_tracked", "inferred", "tracked"]
 Winner = Literal["local", "database", "none"]
 Point = tuple[float, float, float]
+Quaternion = tuple[float, float, float, float]  # (w, x, y, z)
+#: A quaternion of a pose may be this far from unit length (JSON keeps 17 digits; 1e-6 for hand-made ones).
+_UNIT_QUATERNION_TOLERANCE = 1e-6
 
 #: What :class:`depthpose.bus.NoRouterError` tells a program using :class:`PoseSubscriber` to change.
 _CONNECT_HINT = "is the system running there? Check `connect`, or wait longer with `connect_timeout`"
@@ -123,6 +128,16 @@ def _sequence(what: str, name: str, value: object, expected: str) -> Sequence[An
     return cast(Sequence[Any], value)
 
 
+def _quaternion(what: str, name: str, value: object) -> Quaternion:
+    wxyz = _sequence(what, name, value, "a unit quaternion [w, x, y, z]")
+    if len(wxyz) != 4:
+        _fail(what, name, "a unit quaternion [w, x, y, z]", value)
+    q = cast(Quaternion, tuple(_float(what, f"{name}[{i}]", v) for i, v in enumerate(wxyz)))
+    if not abs(math.hypot(*q) - 1.0) <= _UNIT_QUATERNION_TOLERANCE:
+        _fail(what, name, "a unit quaternion [w, x, y, z]", value)
+    return q
+
+
 def _xyz(what: str, name: str, value: object) -> Point:
     if isinstance(value, (tuple, list)) and len(value) == 3:  # what from_message and JSON give: fast
         x, y, z = value
@@ -162,8 +177,17 @@ def _json_xyz(xyz: Point | None) -> str:
     return "null" if xyz is None else f"[{_json_float(xyz[0])},{_json_float(xyz[1])},{_json_float(xyz[2])}]"
 
 
+def _json_numbers(values: tuple[float, ...] | None) -> str:
+    return "null" if values is None else f"[{','.join(map(_json_float, values))}]"
+
+
 def _json_joint(joint: Joint) -> str:
-    return f'{{"name":{_json_str(joint.name)},"position":{_json_xyz(joint.position)},"state":{_json_str(joint.state)}}}'
+    bone_length = "null" if joint.bone_length is None else _json_float(joint.bone_length)
+    return (
+        f'{{"name":{_json_str(joint.name)},"position":{_json_xyz(joint.position)},"state":{_json_str(joint.state)},'
+        f'"orientation":{_json_numbers(joint.orientation)},"local_orientation":{_json_numbers(joint.local_orientation)},'
+        f'"bone_length":{bone_length},"offset":{_json_numbers(joint.offset)}}}'
+    )
 
 
 def _finite_or_none(value: object) -> object:
@@ -298,6 +322,25 @@ class Joint(_Fields):
         )
     )
     state: TrackingState = field(metadata=_doc("tracked, inferred (occluded, estimated) or not_tracked"))
+    # Orientations (depthpose.orientations): None without a person or from a schema 1 sender.
+    orientation: Quaternion | None = field(
+        default=None,
+        metadata=_doc(
+            "absolute orientation of the bone that ends at this joint, camera frame: unit quaternion "
+            "[w, x, y, z]; the bone's +Y runs from the parent joint to this one; null when unknown"
+        ),
+    )
+    local_orientation: Quaternion | None = field(
+        default=None,
+        metadata=_doc("orientation relative to the parent's bone (the root's: to the camera), [w, x, y, z]"),
+    )
+    bone_length: float | None = field(
+        default=None, metadata=_doc("the person's bone from the parent joint to this one, metres (0 for the root)")
+    )
+    offset: Point | None = field(
+        default=None,
+        metadata=_doc("the joint's position from the bone's pivot, metres, in the bone's axes (orientation)"),
+    )
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -305,11 +348,29 @@ class Joint(_Fields):
         if self.position is not None:
             put(self, "position", _xyz("joint", "position", self.position))
         put(self, "state", _str("joint", "state", self.state, TRACKING_STATES))
+        for name in ("orientation", "local_orientation"):
+            if getattr(self, name) is not None:
+                put(self, name, _quaternion("joint", name, getattr(self, name)))
+        if self.bone_length is not None:
+            put(self, "bone_length", _float("joint", "bone_length", self.bone_length))
+        if self.offset is not None:
+            put(self, "offset", _xyz("joint", "offset", self.offset))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of the joint as a dict (``position`` a list or None)."""
-        position = None if self.position is None else list(self.position)
-        return {"name": self.name, "position": position, "state": self.state}
+
+        def listed(value: tuple[float, ...] | None) -> list[float] | None:
+            return None if value is None else list(value)
+
+        return {
+            "name": self.name,
+            "position": listed(self.position),
+            "state": self.state,
+            "orientation": listed(self.orientation),
+            "local_orientation": listed(self.local_orientation),
+            "bone_length": self.bone_length,
+            "offset": listed(self.offset),
+        }
 
     def _compact_json(self) -> str:
         return _json_joint(self)
@@ -381,6 +442,8 @@ class SkeletonPose(_Fields):
                 JOINT_NAMES, np.asarray(message.joints, dtype=np.float64).tolist(), message.states
             )
         )
+        if message.orientations is not None:
+            joints = _with_orientations(joints, message.orientations)
         view_angle = float(message.view_angle)
         return cls(
             schema_version=SCHEMA_VERSION,
@@ -455,6 +518,33 @@ class SkeletonPose(_Fields):
         return np.array(
             [j.position if j.position is not None else (np.nan,) * 3 for j in self.joints], dtype=np.float64
         )
+
+    def orientations(self) -> Orientations | None:
+        """The joints' orientations, bone lengths and offsets as arrays (forward kinematics:
+        :meth:`depthpose.orientations.Orientations.joints`); None when the pose has none."""
+        return orientations_of(self.joints)
+
+    def in_engine(self, engine: str) -> EnginePose | None:
+        """The pose in a game engine's coordinates: ``"unity"``, ``"unreal"`` or ``"godot"``
+        (:mod:`depthpose.engines`); None when the pose has no orientations (no person)."""
+        return to_engine(self, engine)
+
+
+def _with_orientations(joints: tuple[Joint, ...], o: Orientations) -> tuple[Joint, ...]:
+    """``joints`` with the orientations, bone lengths and offsets of ``o``."""
+    rows = zip(joints, o.absolute.tolist(), o.hierarchical.tolist(), o.bone_lengths.tolist(), o.joint_offsets.tolist())
+    return tuple(
+        Joint(
+            name=j.name,
+            position=j.position,
+            state=j.state,
+            orientation=tuple(q),
+            local_orientation=tuple(h),
+            bone_length=length,
+            offset=tuple(d),
+        )
+        for j, q, h, length, d in rows
+    )
 
 
 def _joints(value: object) -> tuple[Joint, ...]:

@@ -32,10 +32,15 @@ import msgpack
 import numpy as np
 
 from depthpose.camera import Intrinsics
+from depthpose.orientations import Orientations
 from depthpose.skeleton import N_JOINTS, TRACKING_STATES
 
-#: The version of this schema; a message with another is rejected (reason ``schema``).
-SCHEMA_VERSION = 1
+#: The version of this schema (what :func:`encode` writes).  Version 2 added the pose's
+#: ``orientations``; everything else is as in version 1.
+SCHEMA_VERSION = 2
+#: The versions :func:`decode` reads; a message of another is rejected (reason ``schema``).  A
+#: version 1 pose has no ``orientations`` (None).
+READABLE_SCHEMAS: tuple[int, ...] = (1, 2)
 
 #: Why a message is rejected: ``malformed`` (not a msgpack map, too large), ``schema``
 #: (missing or other schema version), ``type`` (another message type than expected),
@@ -238,6 +243,50 @@ def _pose_from_wire(m: dict, name: str) -> JointRotations:
         bad = int(np.argmax((off > ROTATION_TOLERANCE) | (np.linalg.det(rotations) < 0)))
         raise MessageError("field", f"`{name}.rotations[{bad}]` is not a rotation (R R^T = I, det R = +1)")
     return JointRotations(root.copy(), rotations.copy())
+
+
+#: The largest offset of a joint from its pivot (metres): the Kinect SDK's are under 0.2 m.
+MAX_JOINT_OFFSET_M = 1.0
+#: The longest bone (metres).
+MAX_BONE_M = 2.0
+
+
+def _orientations_to_wire(o: Orientations | None) -> dict | None:
+    if o is None:
+        return None
+    return {
+        "absolute": pack_array(o.absolute, "<f8"),
+        "hierarchical": pack_array(o.hierarchical, "<f8"),
+        "bone_lengths": pack_array(o.bone_lengths, "<f8"),
+        "joint_offsets": pack_array(o.joint_offsets, "<f8"),
+    }
+
+
+def _optional_orientations(m: dict, pose: JointRotations | None) -> Orientations | None:
+    """The ``orientations`` of a pose message (version 2): nil, or a map of four arrays that
+    goes with ``pose`` (its root position is the root's pivot)."""
+    wire = _get(m, "orientations", (dict, type(None)))
+    if wire is None:
+        return None
+    if pose is None:
+        raise MessageError("field", "`orientations` need the `pose` (its root position)")
+    arrays = {
+        "absolute": unpack_array(wire.get("absolute"), "orientations.absolute", "<f8", (N_JOINTS, 4)),
+        "hierarchical": unpack_array(wire.get("hierarchical"), "orientations.hierarchical", "<f8", (N_JOINTS, 4)),
+        "bone_lengths": unpack_array(wire.get("bone_lengths"), "orientations.bone_lengths", "<f8", (N_JOINTS,)),
+        "joint_offsets": unpack_array(wire.get("joint_offsets"), "orientations.joint_offsets", "<f8", (N_JOINTS, 3)),
+    }
+    if (
+        not (arrays["bone_lengths"] <= MAX_BONE_M).all()
+        or not (np.abs(arrays["joint_offsets"]) <= MAX_JOINT_OFFSET_M).all()
+    ):
+        raise MessageError(
+            "field", f"`orientations`: bones must be 0-{MAX_BONE_M:g} m, joint offsets within {MAX_JOINT_OFFSET_M:g} m"
+        )
+    try:
+        return Orientations(root_position=pose.root_position, **arrays)
+    except ValueError as exc:
+        raise MessageError("field", f"`orientations.{str(exc).lstrip('`')}") from None
 
 
 # ----------------------------------------------------------------------------- messages
@@ -451,6 +500,9 @@ class PoseMessage(_Header):
     #: (20,) the scale of each joint's bone in the person's body against the tracking model
     #: (the personalised body, see depthpose.tracker.personalise); None: not sent (1 each).
     bone_scales: np.ndarray | None = None
+    #: The joints' orientations with the person's bone lengths (depthpose.orientations): their
+    #: forward kinematics gives ``joints``.  None without a person, and from a version 1 sender.
+    orientations: Orientations | None = None
 
     def to_wire(self) -> dict:
         return {
@@ -465,6 +517,7 @@ class PoseMessage(_Header):
             "local_only": bool(self.local_only),
             "carried": bool(self.carried),
             "pose": _pose_to_wire(self.pose),
+            "orientations": _orientations_to_wire(self.orientations),
             "view_angle": float(self.view_angle),
             "extrema": pack_array(self.extrema, "<f8"),
             "scores": {k: [float(a), float(b)] for k, (a, b) in self.scores.items()},
@@ -493,6 +546,8 @@ class PoseMessage(_Header):
         joints = unpack_array(m.get("joints"), "joints", "<f8", (N_JOINTS, 3))
         if has_person and not np.isfinite(joints).all():
             raise MessageError("field", "with a person, `joints` must be finite")
+        pose = _optional_pose_from_wire(m, "pose")
+        orientations = _optional_orientations(m, pose) if m.get("schema", SCHEMA_VERSION) >= 2 else None
         return cls(
             **cls._header_from(m),
             t_pose_ns=_int(m, "t_pose_ns"),
@@ -503,13 +558,14 @@ class PoseMessage(_Header):
             winner=_str(m, "winner", WINNERS),
             local_only=_get(m, "local_only", bool),
             carried=_get(m, "carried", bool),
-            pose=_optional_pose_from_wire(m, "pose"),
+            pose=pose,
             view_angle=_float(m, "view_angle", finite=False),
             extrema=extrema,
             scores={k: (float(a), float(b)) for k, (a, b) in scores.items()},
             timings_ms=_float_map(m, "timings_ms"),
             note=_str(m, "note"),
             bone_scales=_optional_bone_scales(m),
+            orientations=orientations,
         )
 
     @property
@@ -617,8 +673,9 @@ def decode(payload: bytes, kind: type[M]) -> M:
         raise MessageError("malformed", f"not msgpack: {type(exc).__name__}: {exc}") from None
     if not isinstance(m, dict):
         raise MessageError("malformed", f"a message is a map, got {type(m).__name__}")
-    if m.get("schema") != SCHEMA_VERSION:
-        raise MessageError("schema", f"schema version {m.get('schema')!r}, this depthpose reads {SCHEMA_VERSION}")
+    if type(m.get("schema")) is not int or m["schema"] not in READABLE_SCHEMAS:
+        readable = " and ".join(map(str, READABLE_SCHEMAS))
+        raise MessageError("schema", f"schema version {m.get('schema')!r}, this depthpose reads {readable}")
     if m.get("type") != kind.TYPE:
         raise MessageError("type", f"expected a {kind.TYPE} message, got {m.get('type')!r}")
     return kind.from_wire(m)

@@ -299,3 +299,33 @@ def test_the_example_game_client_prints_and_draws_the_live_skeleton(network):
     assert len(lines) == 2 and "HandLeft (+" not in lines[0] and "HandLeft (-0.23, -0.13, 2.50)?" in lines[0]
     drawing = "\n".join(line for line in output.splitlines() if not line.startswith("ex #"))
     assert drawing.count("o") >= 15 and set(drawing) <= set("o. \n")  # the joints (a few share a cell)
+
+
+def test_a_pose_with_orientations_carries_them_per_joint_in_its_json():
+    """Schema 2: every joint's absolute and hierarchical orientation, bone length and offset;
+    the client rebuilds the arrays, their forward kinematics gives the positions, the JSON is
+    still pydantic's byte for byte, and the pose converts to an engine's coordinates."""
+    from pydantic import TypeAdapter
+    from test_messages import _oriented_pose_message
+
+    from depthpose.engines import convert_points
+
+    message = dataclasses.replace(_oriented_pose_message(), camera="cam0")
+    pose = SkeletonPose.from_message(message)
+    head = pose.joint("Head")
+    assert head.orientation == tuple(message.orientations.absolute[3])
+    assert head.local_orientation == tuple(message.orientations.hierarchical[3])
+    assert head.bone_length == message.orientations.bone_lengths[3] and len(head.offset) == 3
+    assert SkeletonPose.from_json(pose.to_json()) == pose
+    assert pose.to_json() == TypeAdapter(SkeletonPose).dump_json(pose).decode()
+    o = pose.orientations()
+    np.testing.assert_allclose(o.root_position, message.pose.root_position, atol=1e-12)
+    np.testing.assert_allclose(o.joints(), pose.positions(), atol=1e-9)
+    unreal = pose.in_engine("unreal")
+    np.testing.assert_allclose(unreal.positions, convert_points(pose.positions(), "unreal"), atol=1e-9)
+    # Without a person, or from a schema 1 sender: null orientations, no engine pose.
+    empty = SkeletonPose.from_message(pose_message("cam0", 5, has_person=False))
+    assert empty.joints[0].orientation is None and '"orientation":null' in empty.to_json()
+    assert empty.orientations() is None and empty.in_engine("unity") is None
+    with pytest.raises(PoseValidationError, match=r"`orientation` must be a unit quaternion"):
+        Joint(name="Head", position=(0.0, 1.0, 2.0), state="tracked", orientation=(1.0, 1.0, 0.0, 0.0))

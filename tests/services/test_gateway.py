@@ -17,7 +17,7 @@ from websockets.sync.client import connect as ws_connect
 
 from depthpose import bus
 from depthpose.client import SkeletonPose
-from depthpose.messages import REASONS, encode
+from depthpose.messages import REASONS, SCHEMA_VERSION, encode
 from depthpose.skeleton import JOINT_NAMES
 
 #: How long a message may take from the test's publisher to the gateway's answers (s).
@@ -132,7 +132,7 @@ def test_pose_endpoint_unknown_camera_no_pose_yet_then_the_latest_pose(system):
     np.testing.assert_allclose([j["position"] for j in body["joints"]], sent.joints, rtol=0, atol=1e-12)
     assert body["joints"][JOINT_NAMES.index("HandLeft")]["state"] == "inferred"
     assert body["latency_ms"] == pytest.approx(12.2) and body["timings_ms"]["local_opt"] == pytest.approx(7.2)
-    assert body["schema_version"] == 1 and body["stream"] == 7 and body["view_angle"] == 0.25
+    assert body["schema_version"] == SCHEMA_VERSION and body["stream"] == 7 and body["view_angle"] == 0.25
 
     system.publishers.pose(pose_message("gw", 3, has_person=False))
     body = wait_for_seq(gw, "gw", 3).json()

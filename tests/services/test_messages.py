@@ -173,7 +173,7 @@ def _tamper(message, **changes) -> bytes:
         (encode(_frame()) + b"\x00", "malformed", "not msgpack"),
         (pickle.dumps({"schema": 1}), "malformed", "not msgpack"),
         (msgpack.packb(msgpack.ExtType(1, b"x")), "malformed", "not msgpack"),
-        (_tamper(_frame(), schema=2), "schema", "schema version 2"),
+        (_tamper(_frame(), schema=3), "schema", "schema version 3, this depthpose reads 1 and 2"),
         (_tamper(_frame(), schema="1"), "schema", "schema version"),
         (msgpack.packb({"type": "frame"}), "schema", "schema version None"),
         (_tamper(_frame(), type="pose"), "type", "expected a frame"),
@@ -277,3 +277,82 @@ def test_a_pose_carries_the_persons_bone_scales_when_given():
         decode(encode(negative), PoseMessage)
     with pytest.raises(MessageError, match="bone_scales"):
         decode(_tamper(p, bone_scales={"dtype": "<f8", "shape": [3], "data": np.ones(3).tobytes()}), PoseMessage)
+
+
+# ----------------------------------------------------------------------------- orientations (schema 2)
+
+
+def _oriented_pose_message() -> PoseMessage:
+    """A pose message whose orientations come from the pose by forward kinematics: a stick
+    figure of bone lengths 0.1-0.4 m and joint offsets of a few centimetres."""
+    from depthpose.kinematics import forward_kinematics
+    from depthpose.orientations import Orientations
+    from depthpose.skeleton import PARENTS
+
+    pose = _pose()
+    rest = np.cumsum(rng.normal(scale=0.15, size=(N_JOINTS, 3)), axis=0)
+    rest[0] = 0.0
+    positions, glob = forward_kinematics(rest, pose.root_position, pose.rotations)
+    lengths = np.linalg.norm(rest - rest[np.maximum(PARENTS, 0)], axis=1)
+    # Bone axes at rest: any rotation whose y runs along the bone.
+    frames = np.tile(np.eye(3), (N_JOINTS, 1, 1))
+    for j in range(1, N_JOINTS):
+        y = (rest[j] - rest[PARENTS[j]]) / lengths[j]
+        x = np.cross(y, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        frames[j] = np.stack([x, y, np.cross(x, y)], axis=1)
+    o = Orientations.from_global_rotations(
+        pose.root_position, glob, frames, lengths, rng.normal(scale=0.03, size=(20, 3))
+    )
+    return dataclasses.replace(_pose_message(), pose=pose, joints=o.joints(), orientations=o)
+
+
+def test_a_pose_carries_its_orientations_and_they_give_its_joints():
+    sent = _oriented_pose_message()
+    got = decode(encode(sent), PoseMessage)
+    o = got.orientations
+    for name in ("absolute", "hierarchical", "bone_lengths", "joint_offsets", "root_position"):
+        np.testing.assert_array_equal(getattr(o, name), getattr(sent.orientations, name))
+    np.testing.assert_allclose(np.linalg.norm(o.absolute, axis=1), 1.0, atol=1e-12)
+    assert np.abs(o.joints() - got.joints).max() < 1e-3  # forward kinematics gives the joints (1e-15 m)
+    wire = msgpack.unpackb(encode(sent))
+    assert wire["schema"] == 2 and wire["orientations"]["absolute"]["shape"] == [20, 4]
+    assert decode(encode(_pose_message(has_person=False)), PoseMessage).orientations is None
+
+
+def test_a_schema_1_pose_still_decodes_without_orientations():
+    """What a depthpose of schema 1 sent: no `orientations` key, `schema` 1."""
+    wire = msgpack.unpackb(encode(_pose_message()))
+    del wire["orientations"]
+    old = decode(msgpack.packb({**wire, "schema": 1}), PoseMessage)
+    assert old.orientations is None and old.has_person and old.pose is not None
+    np.testing.assert_array_equal(old.joints, _tamper_free_joints(wire))
+    for kind, message in ((FrameMessage, _frame()), (FeaturesMessage, _features())):  # every type of schema 1
+        assert decode(_tamper(message, schema=1), kind).seq == 41
+    # Schema 2 requires the key (nil without orientations).
+    with pytest.raises(MessageError, match="`orientations` is missing"):
+        decode(msgpack.packb(wire), PoseMessage)
+
+
+def _tamper_free_joints(wire: dict) -> np.ndarray:
+    j = wire["joints"]
+    return np.frombuffer(j["data"], dtype=j["dtype"]).reshape(j["shape"])
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (lambda o: {**o, "absolute": {**o["absolute"], "data": np.full((20, 4), 0.7).tobytes()}}, "absolute\\[0\\]"),
+        (lambda o: {**o, "hierarchical": {**o["hierarchical"], "shape": [20, 3]}}, "orientations.hierarchical"),
+        (lambda o: {**o, "bone_lengths": {**o["bone_lengths"], "data": np.full(20, 9.0).tobytes()}}, "bones must"),
+        (lambda o: {**o, "joint_offsets": {**o["joint_offsets"], "data": np.full(60, np.nan).tobytes()}}, "offsets"),
+        (lambda o: 5, "`orientations` must be dict/NoneType"),
+    ],
+)
+def test_bad_orientations_are_rejected(change, words):
+    wire = msgpack.unpackb(encode(_oriented_pose_message()))
+    with pytest.raises(MessageError, match=words) as info:
+        decode(msgpack.packb({**wire, "orientations": change(wire["orientations"])}), PoseMessage)
+    assert info.value.reason in ("field", "array")
+    with pytest.raises(MessageError, match="need the `pose`"):
+        decode(msgpack.packb({**wire, "pose": None}), PoseMessage)

@@ -199,7 +199,7 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
             timings_ms={"prep": 0.0, "extrema": 0.0},
         )
     )
-    features_v2 = msgpack.packb({**msgpack.unpackb(features), "schema": 2})
+    features_v3 = msgpack.packb({**msgpack.unpackb(features), "schema": 3})  # a schema not read
     sends = [  # (key, payload, services that must reject it, reason)
         ("frame", b"\xc1 not msgpack", ["features"], "malformed"),
         ("frame", msgpack.packb([1, 2, 3]), ["features"], "malformed"),
@@ -207,7 +207,7 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
         ("frame", wrong_version, ["features"], "schema"),
         ("frame", wrong_dtype, ["features"], "array"),
         ("frame", other_camera, ["features"], "camera"),
-        ("features", features_v2, ["lookup", "fusion"], "schema"),
+        ("features", features_v3, ["lookup", "fusion"], "schema"),
         ("hypothesis", b"\x00\x01", ["fusion"], "malformed"),
         ("pose", msgpack.packb({"schema": 1, "type": "pose"}), ["lookup"], "field"),
     ]
