@@ -54,6 +54,7 @@ COMMANDS: tuple[Command, ...] = (
         "server",
         "start the system, one service or a zenoh router",
     ),
+    Command("depthpose.commands.export", ("export",)),
     Command("depthpose.commands.watch", ("watch",)),
     Command("depthpose.commands.osc", ("osc",)),
     Command("depthpose.commands.health", ("health",)),

@@ -7,12 +7,14 @@ import collections
 import math
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
 from depthpose import bus
-from depthpose.cli import CommandError, StopFlag, positive_float
+from depthpose.cli import CommandError, StopFlag, check_output, positive_float
 from depthpose.messages import MessageError, PoseMessage, decode
+from depthpose.takes import TakeRecorder, add_per_frame_bones_option, take_paths, write_bvh
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -35,18 +37,27 @@ def _register_watch(subparsers: argparse._SubParsersAction) -> None:
         help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})",
     )
     bus.add_connect_timeout_option(parser)
-    parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
+    parser.add_argument("--camera-id", "--camera", default="*", metavar="ID", help="one camera (default: all)")
     parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
+    parser.add_argument(
+        "--bvh",
+        type=Path,
+        metavar="TAKE.bvh",
+        help="also record the poses as a BVH take, written when watch ends (--seconds or Ctrl-C); one "
+        "file per person (camera): TAKE.bvh for one, TAKE-<camera>.bvh for several (docs/gateway.md)",
+    )
+    add_per_frame_bones_option(parser, "--bvh-per-frame-bones")
     parser.set_defaults(func=run_watch)
 
 
 class PoseStats:
     """Poses per camera since the last :meth:`take` (fed from a zenoh callback)."""
 
-    def __init__(self) -> None:
+    def __init__(self, recorder: TakeRecorder | None = None) -> None:
         self._lock = threading.Lock()
         self._poses: dict[str, list[PoseMessage]] = collections.defaultdict(list)
         self.rejected = 0
+        self.recorder = recorder  # also fed every valid pose (under the lock)
 
     def add(self, payload: bytes) -> None:
         try:
@@ -57,6 +68,8 @@ class PoseStats:
             return
         with self._lock:
             self._poses[pose.camera].append(pose)
+            if self.recorder is not None:
+                self.recorder.add(pose)
 
     def take(self) -> dict[str, list[PoseMessage]]:
         with self._lock:
@@ -85,6 +98,8 @@ def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
 
 
 def run_watch(args: argparse.Namespace) -> int:
+    if args.bvh is not None:
+        check_output(args.bvh, flag="--bvh")
     try:
         settings = bus.BusSettings(mode="client", connect=tuple(args.connect), connect_timeout_s=args.connect_timeout)
         key = bus.pose_key(args.camera_id)
@@ -93,7 +108,7 @@ def run_watch(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     # Signals only set the flag from here on: until the session is open they end the process.
     stop = StopFlag()
-    stats = PoseStats()
+    stats = PoseStats(TakeRecorder() if args.bvh is not None else None)
     end = math.inf if args.seconds is None else time.monotonic() + args.seconds
     with session:
         alive = bus.alive_instances(session)
@@ -109,4 +124,22 @@ def run_watch(args: argparse.Namespace) -> int:
         subscriber.undeclare()
     if stats.rejected:
         print(f"rejected {stats.rejected} pose messages that did not validate")
+    if stats.recorder is not None:
+        write_takes(stats.recorder, args.bvh, per_frame_bones=args.per_frame_bones)
     return 0
+
+
+def write_takes(recorder: TakeRecorder, out: Path, *, per_frame_bones: bool = False) -> None:
+    """Write each person's take of ``recorder`` (:func:`depthpose.takes.take_paths`) and say so."""
+    takes = recorder.takes()
+    if not takes:
+        seen = ", ".join(recorder.persons) or "none"
+        raise CommandError(f"--bvh {out}: no pose with a person arrived (cameras seen: {seen}); nothing written")
+    for person, path in take_paths(out, [t.person for t in takes]).items():
+        take = next(t for t in takes if t.person == person)
+        try:
+            write_bvh(take, path, per_frame_bones=per_frame_bones)
+        except OSError as exc:
+            raise CommandError(f"cannot write {path}: {exc.strerror or exc}") from None
+        held = f", {take.held} without the person held" if take.held else ""
+        print(f"wrote {path}: {person}, {len(take.frames)} frames at {take.fps:.3g} fps{held}", flush=True)
