@@ -443,3 +443,29 @@ def test_the_gateway_stops_cleanly_on_sigterm(system, tmp_path):
         "the second gateway's token gone",
     )
     assert "Traceback" not in system.processes.log("gateway-extra")
+
+
+def test_the_pose_route_and_the_websocket_carry_the_orientations(system):
+    """Schema 2 poses: every joint's orientation, local orientation, bone length and offset in
+    the HTTP answer and the WebSocket message; their forward kinematics gives the positions."""
+    from test_messages import _oriented_pose_message
+
+    gw = system.gateway
+    instance = system.tokens.up("fusion", "wsq")
+    wait_until(lambda: gw.get("/api/v1/cameras/wsq").status_code == 200, ARRIVAL_S, "wsq known")
+    sent = dataclasses.replace(_oriented_pose_message(), camera="wsq", seq=3)
+    with ws_connect(gw.ws_url("?camera=wsq")) as ws:
+        wait_until(
+            lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] >= 1, ARRIVAL_S, "the client"
+        )
+        system.publishers.pose(sent)
+        pushed = json.loads(ws.recv(timeout=ARRIVAL_S))
+    body = wait_for_seq(gw, "wsq", 3).json()
+    assert body == pushed
+    head = body["joints"][JOINT_NAMES.index("Head")]
+    np.testing.assert_allclose(head["orientation"], sent.orientations.absolute[3], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(head["local_orientation"], sent.orientations.hierarchical[3], rtol=0, atol=1e-15)
+    assert head["bone_length"] == pytest.approx(sent.orientations.bone_lengths[3])
+    o = SkeletonPose.from_dict(body).orientations()
+    np.testing.assert_allclose(o.joints(), [j["position"] for j in body["joints"]], atol=1e-9)
+    system.tokens.down("fusion", instance)
