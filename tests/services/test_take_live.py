@@ -1,4 +1,4 @@
-"""A live BVH take from the running system: `depthpose watch --camera C --bvh take.bvh` over real
+"""A live BVH take from the running system: `depthpose watch --camera-id C --bvh take.bvh` over real
 zenoh sessions on loopback (a router, the features, lookup and fusion services, capture of a
 simulated clip), read back with an independent BVH reader (tests/bvh_harness.py)."""
 
@@ -51,7 +51,7 @@ def test_watch_records_the_running_systems_poses_as_a_bvh_take(network, clips, t
             "watch",
             "--connect",
             network.endpoint,
-            "--camera",
+            "--camera-id",
             CAMERA,
             "--bvh",
             str(out),
@@ -93,7 +93,8 @@ def test_watch_records_the_running_systems_poses_as_a_bvh_take(network, clips, t
 def test_watch_says_in_one_line_when_no_pose_came_or_the_take_cannot_be_written(network, tmp_path, capsys):
     out = tmp_path / "take.bvh"
     assert (
-        main(["watch", "--connect", network.endpoint, "--camera", "nobody", "--bvh", str(out), "--seconds", "1"]) == 1
+        main(["watch", "--connect", network.endpoint, "--camera-id", "nobody", "--bvh", str(out), "--seconds", "1"])
+        == 1
     )
     assert "--bvh " + str(out) + ": no pose with a person arrived (cameras seen: none); nothing written" in (
         capsys.readouterr().err

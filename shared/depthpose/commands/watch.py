@@ -37,7 +37,7 @@ def _register_watch(subparsers: argparse._SubParsersAction) -> None:
         help=f"router endpoint(s) (default {bus.DEFAULT_ENDPOINT})",
     )
     bus.add_connect_timeout_option(parser)
-    parser.add_argument("--camera-id", "--camera", default="*", metavar="ID", help="one camera (default: all)")
+    parser.add_argument("--camera-id", default="*", metavar="ID", help="one camera (default: all)")
     parser.add_argument("--seconds", type=positive_float, default=None, help="stop after S seconds")
     parser.add_argument(
         "--bvh",
