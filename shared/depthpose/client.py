@@ -129,6 +129,11 @@ def _sequence(what: str, name: str, value: object, expected: str) -> Sequence[An
 
 
 def _quaternion(what: str, name: str, value: object) -> Quaternion:
+    if isinstance(value, (tuple, list)) and len(value) == 4:  # what from_message and JSON give: fast
+        w, x, y, z = value
+        if type(w) is float and type(x) is float and type(y) is float and type(z) is float:
+            if abs(w * w + x * x + y * y + z * z - 1.0) <= 2 * _UNIT_QUATERNION_TOLERANCE:
+                return (w, x, y, z)
     wxyz = _sequence(what, name, value, "a unit quaternion [w, x, y, z]")
     if len(wxyz) != 4:
         _fail(what, name, "a unit quaternion [w, x, y, z]", value)
@@ -436,14 +441,14 @@ class SkeletonPose(_Fields):
         """The pose of a decoded wire message; :class:`PoseValidationError` (a
         :class:`depthpose.messages.MessageError`, reason ``field``) when it names an invalid
         camera id."""
-        joints = tuple(
-            Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
-            for name, xyz, state in zip(
-                JOINT_NAMES, np.asarray(message.joints, dtype=np.float64).tolist(), message.states
+        positions = np.asarray(message.joints, dtype=np.float64).tolist()
+        if message.orientations is None:
+            joints = tuple(
+                Joint(name=name, position=_point(xyz), state=cast(TrackingState, state))
+                for name, xyz, state in zip(JOINT_NAMES, positions, message.states)
             )
-        )
-        if message.orientations is not None:
-            joints = _with_orientations(joints, message.orientations)
+        else:
+            joints = _oriented_joints(positions, message.states, message.orientations)
         view_angle = float(message.view_angle)
         return cls(
             schema_version=SCHEMA_VERSION,
@@ -530,20 +535,28 @@ class SkeletonPose(_Fields):
         return to_engine(self, engine)
 
 
-def _with_orientations(joints: tuple[Joint, ...], o: Orientations) -> tuple[Joint, ...]:
-    """``joints`` with the orientations, bone lengths and offsets of ``o``."""
-    rows = zip(joints, o.absolute.tolist(), o.hierarchical.tolist(), o.bone_lengths.tolist(), o.joint_offsets.tolist())
+def _oriented_joints(positions: list[list[float]], states: Sequence[str], o: Orientations) -> tuple[Joint, ...]:
+    """The joints of a message with its orientations, bone lengths and offsets."""
+    rows = zip(
+        JOINT_NAMES,
+        positions,
+        states,
+        o.absolute.tolist(),
+        o.hierarchical.tolist(),
+        o.bone_lengths.tolist(),
+        o.joint_offsets.tolist(),
+    )
     return tuple(
         Joint(
-            name=j.name,
-            position=j.position,
-            state=j.state,
-            orientation=tuple(q),
-            local_orientation=tuple(h),
+            name=name,
+            position=_point(xyz),
+            state=cast(TrackingState, state),
+            orientation=cast(Quaternion, tuple(q)),
+            local_orientation=cast(Quaternion, tuple(h)),
             bone_length=length,
-            offset=tuple(d),
+            offset=cast(Point, tuple(d)),
         )
-        for j, q, h, length, d in rows
+        for name, xyz, state, q, h, length, d in rows
     )
 
 
