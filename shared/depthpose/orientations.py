@@ -67,31 +67,30 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 def matrix_to_quaternion(matrix: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions (w, x, y, z), ``w >= 0``.
 
-    Shepperd's method: the largest of ``w, x, y, z`` is found from the diagonal first, and the
-    others from the off-diagonal sums, so that no division is by a small number.
+    Strategy (Shepperd's method): the symmetric 4x4 matrix ``K`` of the rotation's entries has
+    rows ``4 q_k q``; the row of the largest diagonal entry (the largest ``|q_k|``) is normalised,
+    so that no component is found by dividing by a small number.
     """
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape[-2:] != (3, 3):
         raise ValueError(f"`matrix` must be (..., 3, 3), got {m.shape}")
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    # 4 w^2, 4 x^2, 4 y^2, 4 z^2 from the diagonal.
-    squares = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    pick = np.argmax(squares, axis=-1)
-    big = np.sqrt(np.maximum(np.take_along_axis(squares, pick[..., None], -1)[..., 0], 1e-300))  # 2 |largest|
-    zy, yz = m[..., 2, 1], m[..., 1, 2]
-    xz, zx = m[..., 0, 2], m[..., 2, 0]
-    yx, xy = m[..., 1, 0], m[..., 0, 1]
-    candidates = np.stack(
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    a, b, c = m21 - m12, m02 - m20, m10 - m01  # 4 w x, 4 w y, 4 w z
+    d, e, f = m01 + m10, m02 + m20, m12 + m21  # 4 x y, 4 x z, 4 y z
+    k = np.stack(
         [
-            np.stack([big, (zy - yz) / big, (xz - zx) / big, (yx - xy) / big], -1),
-            np.stack([(zy - yz) / big, big, (xy + yx) / big, (xz + zx) / big], -1),
-            np.stack([(xz - zx) / big, (xy + yx) / big, big, (yz + zy) / big], -1),
-            np.stack([(yx - xy) / big, (xz + zx) / big, (yz + zy) / big, big], -1),
+            np.stack([1 + m00 + m11 + m22, a, b, c], -1),
+            np.stack([a, 1 + m00 - m11 - m22, d, e], -1),
+            np.stack([b, d, 1 - m00 + m11 - m22, f], -1),
+            np.stack([c, e, f, 1 - m00 - m11 + m22], -1),
         ],
         -2,
     )
-    q = 0.5 * np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    pick = np.argmax(np.diagonal(k, axis1=-2, axis2=-1), axis=-1)
+    q = np.take_along_axis(k, pick[..., None, None], -2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)
 
 

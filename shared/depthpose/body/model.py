@@ -208,11 +208,16 @@ class BodyModel:
         positions, glob = forward_kinematics(self.rest_joints, root_position, rotations)
         return kinect_joints(positions, glob, stature_m=self.stature)
 
-    def orientations(self, root_position: np.ndarray, rotations: np.ndarray) -> Orientations:
+    def orientations(
+        self, root_position: np.ndarray, rotations: np.ndarray, *, global_rotations: np.ndarray | None = None
+    ) -> Orientations:
         """The joint orientations of one pose, with this body's bone lengths and the offsets of
         the Kinect SDK's joints (:mod:`depthpose.orientations`): their forward kinematics gives
-        :meth:`kinect_joints`."""
-        _, glob = forward_kinematics(self.rest_joints, root_position, rotations)
+        :meth:`kinect_joints`.  ``global_rotations`` (20, 3, 3): the pose's, if already known
+        (forward kinematics of this body), else computed."""
+        glob = global_rotations
+        if glob is None:
+            _, glob = forward_kinematics(self.rest_joints, root_position, rotations)
         lengths = np.linalg.norm(self.rest_joints - self.rest_joints[np.maximum(PARENTS, 0)], axis=1)
         offsets = KINECT_OFFSETS_M * (self.stature / REFERENCE_STATURE_M)
         return Orientations.from_global_rotations(root_position, glob, self.frames, lengths, offsets)

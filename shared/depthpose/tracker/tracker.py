@@ -456,9 +456,9 @@ class Fusion:
                     scores[winner] = scored[winner][0]
             timings["voting"] += (time.perf_counter() - t) * 1e3
             previous = final  # an initialisation's next pass: the first result as the previous pose
-        _, facing, distances, joints = scored[winner]
+        _, facing, distances, joints, glob = scored[winner]
         # On the body the joints were computed with (the shape may change below).
-        orientations = self._mesh.body.orientations(final.root_position, final.rotations)
+        orientations = self._mesh.body.orientations(final.root_position, final.rotations, global_rotations=glob)
         states = self._joint_states(facing, distances)
         carry: Pose | None = final
         if scores[winner][0] > self.params.lost_distance_m:
@@ -497,9 +497,9 @@ class Fusion:
 
     def _score(
         self, pose: Pose, index: CloudIndex, features: FrameFeatures, silhouette: Silhouette
-    ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The vote's two distances, the facing C vertices in view (rows of C) with their
-        cloud distances, and the joint positions (20, 3)."""
+        cloud distances, the joint positions (20, 3) and the global rotations (20, 3, 3)."""
         facing, distances = self.optimiser.facing_distances(
             pose, index, distance_upper_bound=TRUNCATE_M, depth_m=features.depth_m, silhouette=silhouette
         )
@@ -510,6 +510,7 @@ class Fusion:
             facing,
             distances,
             joints,
+            glob,
         )
 
     def _joint_states(self, facing: np.ndarray, distances: np.ndarray) -> tuple[str, ...]:
