@@ -168,8 +168,9 @@ def euler_zxy(matrix: np.ndarray) -> np.ndarray:
     ``x`` in [-pi/2, pi/2]; at the gimbal lock (``x = +-pi/2``) ``y`` is 0.
     """
     m = np.asarray(matrix, dtype=np.float64)
-    x = np.arcsin(np.clip(m[..., 2, 1], -1.0, 1.0))
-    locked = np.abs(np.cos(x)) < 1e-9
+    cos_x = np.hypot(m[..., 0, 1], m[..., 1, 1])  # |cos x|, exact where arcsin(m21) is not (near +-pi/2)
+    x = np.arctan2(m[..., 2, 1], cos_x)
+    locked = cos_x < 1e-10
     z = np.where(locked, np.arctan2(m[..., 1, 0], m[..., 0, 0]), np.arctan2(-m[..., 0, 1], m[..., 1, 1]))
     y = np.where(locked, 0.0, np.arctan2(-m[..., 2, 0], m[..., 2, 2]))
     return np.stack([z, x, y], axis=-1)
