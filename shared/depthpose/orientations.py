@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from depthpose.skeleton import N_JOINTS, PARENTS
 
@@ -50,6 +51,23 @@ BONE_AXIS.flags.writeable = False
 
 #: How far from 1 the norm of a quaternion read from outside (a message, a file) may be.
 UNIT_TOLERANCE = 1e-6
+
+
+def bone_axes(directions: ArrayLike) -> np.ndarray:
+    """(..., 3, 3) the axes (columns x, y, z) of bones along (..., 3) ``directions`` at rest.
+
+    The rule of the module docstring, the one home of it (the body model's joint frames,
+    ``depthpose.body.model.joint_frames``, and the BVH rest pose, :mod:`depthpose.takes`, use
+    it): ``y`` along the bone, ``x = y x forward`` (forward = +Z; for a bone within about 17
+    degrees of the forward axis, a foot, ``x = y x up``), ``z = x x y``.
+    """
+    y = np.asarray(directions, dtype=np.float64)
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    x = np.cross(y, [0.0, 0.0, 1.0])
+    along_view = np.linalg.norm(x, axis=-1) < 0.3
+    x = np.where(along_view[..., None], np.cross(y, [0.0, 1.0, 0.0]), x)
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:

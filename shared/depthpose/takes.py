@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from depthpose.messages import PoseMessage
-from depthpose.orientations import Orientations, quaternion_to_matrix
+from depthpose.orientations import Orientations, bone_axes, quaternion_to_matrix
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, children
 
 #: Metres per BVH unit: the file is in centimetres.
@@ -75,21 +75,9 @@ class TakeError(ValueError):
     """A take that cannot be made: the message is one line, for the command line."""
 
 
-def _rest_frame(direction: Sequence[float]) -> np.ndarray:
-    """(3, 3) a bone's axes at rest (columns x, y, z), y along ``direction``: the rule of the
-    bone axes in :mod:`depthpose.orientations` (x = y cross forward, or y cross up for a bone
-    along the forward axis; z = x cross y)."""
-    y = np.asarray(direction, dtype=np.float64)
-    x = np.cross(y, [0.0, 0.0, 1.0])
-    if np.linalg.norm(x) < 0.3:
-        x = np.cross(y, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    return np.stack([x, y, np.cross(x, y)], axis=1)
-
-
 #: (20, 3, 3) every bone's axes in the rest pose; the root's: the identity.
 REST_FRAMES: np.ndarray = np.stack(
-    [np.eye(3) if PARENTS[j] < 0 else _rest_frame(REST_DIRECTIONS[n]) for j, n in enumerate(JOINT_NAMES)]
+    [np.eye(3) if PARENTS[j] < 0 else bone_axes(REST_DIRECTIONS[n]) for j, n in enumerate(JOINT_NAMES)]
 )
 
 

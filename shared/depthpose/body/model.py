@@ -24,7 +24,7 @@ from depthpose.body import makehuman
 from depthpose.body.kinect import KINECT_OFFSETS_M, REFERENCE_STATURE_M, kinect_joints
 from depthpose.geometry import matrix_to_rotvec
 from depthpose.kinematics import forward_kinematics
-from depthpose.orientations import Orientations
+from depthpose.orientations import Orientations, bone_axes
 from depthpose.paths import cache_dir, resolve_data_dir
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS, PARENTS
 
@@ -106,14 +106,8 @@ def joint_frames(rest_joints: np.ndarray) -> np.ndarray:
     """
     rest_joints = np.asarray(rest_joints, dtype=np.float64)
     frames = np.tile(np.eye(3), (N_JOINTS, 1, 1))
-    y = rest_joints[1:] - rest_joints[PARENTS[1:]]
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    x = np.cross(y, [0.0, 0.0, 1.0])
-    # A bone nearly along the view axis (the feet): the flexion axis from +Y instead.
-    along_view = np.linalg.norm(x, axis=1) < 0.3
-    x[along_view] = np.cross(y[along_view], [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x, axis=1, keepdims=True)
-    frames[1:] = np.stack([x, y, np.cross(x, y)], axis=2)
+    # A bone nearly along the view axis (the feet) takes its flexion axis from +Y instead.
+    frames[1:] = bone_axes(rest_joints[1:] - rest_joints[PARENTS[1:]])
     return frames
 
 
