@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,9 +176,10 @@ def test_export_errors_are_one_line(result, tmp_path):
     with pytest.raises(CommandError, match="--out .*nowhere.* does not exist") as caught:
         run(export, ["export", "bvh", str(result), "--out", str(tmp_path / "nowhere" / "take.bvh")])
     assert caught.value.code == 2
-    if os.geteuid() != 0:
-        locked = tmp_path / "locked"
-        locked.mkdir(mode=0o500)
-        with pytest.raises(CommandError, match="cannot write there"):
-            run(export, ["export", "bvh", str(result), "--out", str(locked / "take.bvh")])
+    # A directory this process cannot write in (root ignores permission bits: /sys).
+    locked = Path("/sys") if os.geteuid() == 0 else tmp_path / "locked"
+    locked.mkdir(mode=0o500, exist_ok=True)
+    with pytest.raises(CommandError, match="cannot write there") as caught:
+        run(export, ["export", "bvh", str(result), "--out", str(locked / "take.bvh")])
+    assert caught.value.code == 2
     assert not out.exists()
