@@ -109,7 +109,7 @@ def test_test_module_names_are_unique():
 
 
 #: The import name of each distribution the extras name (where the two differ).
-_IMPORT_NAMES = {"opencv-python-headless": "cv2", "eclipse-zenoh": "zenoh"}
+_IMPORT_NAMES = {"opencv-python-headless": "cv2", "eclipse-zenoh": "zenoh", "python-osc": "pythonosc"}
 
 
 def _requirement_names(requirements: list[str]) -> set[str]:
@@ -242,13 +242,15 @@ def test_the_base_install_alone_runs_the_client_and_the_cli(client_venv):
         check=True,
     ).stdout.split()
     assert set(packages) == {"depthpose", "numpy", "eclipse-zenoh", "msgpack"}
-    seconds, loaded = _timed_import(client_venv, "import depthpose.client, depthpose.osc, depthpose.commands.watch")
+    seconds, loaded = _timed_import(client_venv, "import depthpose.client, depthpose.commands.watch")
     assert loaded == ""
     cli = client_venv.parent / "depthpose"
     run = subprocess.run([cli, "watch", "--help"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and "--camera-id" in run.stdout, run.stderr
     run = subprocess.run([cli, "up"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and "needs the server extra: pip install 'depthpose[server]'" in run.stderr
+    run = subprocess.run([cli, "osc", "--target", "127.0.0.1:7110"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and "needs the osc extra: pip install 'depthpose[osc]'" in run.stderr
 
 
 def test_importing_the_client_is_quick_in_the_base_install(client_venv, record_property):

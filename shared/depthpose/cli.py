@@ -55,7 +55,7 @@ COMMANDS: tuple[Command, ...] = (
         "start the system, one service or a zenoh router",
     ),
     Command("depthpose.commands.watch", ("watch",)),
-    Command("depthpose.commands.osc", ("osc",)),
+    Command("depthpose.commands.osc", ("osc",), "osc", "send the poses as OSC messages (OSCeleton style)"),
     Command("depthpose.commands.health", ("health",)),
 )
 
@@ -68,6 +68,8 @@ EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     # The cameras' SDKs: a source that needs one names it when it is missing (depthpose.sources).
     "realsense": ("pyrealsense2",),
     "k4a": ("av",),
+    # The OSC bridge (depthpose osc): python-osc.
+    "osc": ("pythonosc",),
 }
 
 

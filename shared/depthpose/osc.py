@@ -25,17 +25,22 @@ x grows left to right across the depth image, y top to bottom, z with the distan
 0-1, 0-1 and 0-7 in a room).  ``raw`` sends metres in the depthpose camera frame (+X to the
 camera's left, +Y up, +Z forward).
 
-The OSC 1.0 encoding is written here (strings, int32, float32 and bundles: a few lines),
-so the bridge needs no package; the tests read its packets with python-osc.
+The OSC 1.0 encoding and the UDP client are python-osc's (``pip install 'depthpose[osc]'``);
+this module only maps poses to OSCeleton's addresses and type tags (``s``, ``i``, ``f``: int32
+and float32, never python-osc's guess of int64 or a boolean tag).
 """
 
 from __future__ import annotations
 
 import logging
-import socket
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+from pythonosc.osc_bundle import OscBundle
+from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+from pythonosc.osc_message import OscMessage
+from pythonosc.osc_message_builder import OscMessageBuilder
+from pythonosc.udp_client import UDPClient
 
 from depthpose.client import SkeletonPose
 
@@ -67,41 +72,39 @@ OSCELETON_NAMES: dict[str, str] = {
 
 COORDINATES: tuple[str, ...] = ("normalised", "raw")
 
-#: OSC time tag "immediately" (NTP 0.000...1).
-_IMMEDIATELY = struct.pack(">II", 0, 1)
+
+# ----------------------------------------------------------------------------- OSC 1.0 (python-osc)
 
 
-# ----------------------------------------------------------------------------- OSC 1.0 encoding
-
-
-def _osc_string(text: str) -> bytes:
-    data = text.encode("utf-8") + b"\0"
-    return data + b"\0" * (-len(data) % 4)
-
-
-def encode_message(address: str, *args: int | float | str) -> bytes:
+def osc_message(address: str, *args: int | float | str) -> OscMessage:
     """One OSC message: ``address`` (starts with ``/``) and int32, float32 or string arguments."""
     if not address.startswith("/"):
         raise ValueError(f"`address` must start with '/', got {address!r}")
-    tags, data = [","], []
+    builder = OscMessageBuilder(address)
     for arg in args:
         if isinstance(arg, bool) or not isinstance(arg, (int, float, str)):
             raise TypeError(f"OSC arguments are int, float or str, got {type(arg).__name__}")
-        if isinstance(arg, str):
-            tags.append("s")
-            data.append(_osc_string(arg))
-        elif isinstance(arg, int):
-            tags.append("i")
-            data.append(struct.pack(">i", arg))
-        else:
-            tags.append("f")
-            data.append(struct.pack(">f", arg))
-    return _osc_string(address) + _osc_string("".join(tags)) + b"".join(data)
+        tag = "s" if isinstance(arg, str) else "i" if isinstance(arg, int) else "f"
+        builder.add_arg(arg, tag)
+    return builder.build()
+
+
+def osc_bundle(messages: Sequence[OscMessage]) -> OscBundle:
+    """An OSC bundle of messages, time tag "immediately"."""
+    builder = OscBundleBuilder(IMMEDIATELY)
+    for message in messages:
+        builder.add_content(message)
+    return builder.build()
+
+
+def encode_message(address: str, *args: int | float | str) -> bytes:
+    """The datagram of :func:`osc_message`."""
+    return osc_message(address, *args).dgram
 
 
 def encode_bundle(messages: Sequence[bytes]) -> bytes:
     """An OSC bundle of encoded messages, time tag "immediately"."""
-    return _osc_string("#bundle") + _IMMEDIATELY + b"".join(struct.pack(">i", len(m)) + m for m in messages)
+    return osc_bundle([OscMessage(m) for m in messages]).dgram
 
 
 # ----------------------------------------------------------------------------- poses -> OSC
@@ -151,8 +154,7 @@ class OscBridge:
     def __init__(self, target: tuple[str, int], *, settings: OscSettings = OscSettings()) -> None:
         self.target = target
         self.settings = settings
-        family = socket.getaddrinfo(target[0], target[1], type=socket.SOCK_DGRAM)[0][0]
-        self._socket = socket.socket(family, socket.SOCK_DGRAM)
+        self._client = UDPClient(target[0], target[1])  # resolves the host (IPv4 or IPv6) now
         self._users: dict[str, int] = {}  # camera -> user id
         self._tracked: dict[str, float] = {}  # camera -> when its person was last seen
         self.sent = 0
@@ -163,16 +165,19 @@ class OscBridge:
 
     def packets(self, pose: SkeletonPose, now: float) -> list[bytes]:
         """The datagrams a pose makes at time ``now``; updates who is tracked."""
+        return [p.dgram for p in self._contents(pose, now)]
+
+    def _contents(self, pose: SkeletonPose, now: float) -> list[OscMessage | OscBundle]:
         user = self.user(pose.camera)
-        events: list[bytes] = []
+        events: list[OscMessage] = []
         if pose.has_person:
             if pose.camera not in self._tracked:
-                events += [encode_message("/new_user", user), encode_message("/new_skel", user)]
+                events += [osc_message("/new_user", user), osc_message("/new_skel", user)]
             self._tracked[pose.camera] = now
         elif self._tracked.pop(pose.camera, None) is not None:
-            events.append(encode_message("/lost_user", user))
+            events.append(osc_message("/lost_user", user))
         joints = [
-            encode_message(
+            osc_message(
                 "/joint", OSCELETON_NAMES[j.name], user, *osc_coordinates(j.position, self.settings.coordinates)
             )
             for j in pose.joints
@@ -180,14 +185,15 @@ class OscBridge:
         ]
         return self._pack(events, joints)
 
-    def _pack(self, events: list[bytes], joints: list[bytes]) -> list[bytes]:
+    def _pack(self, events: list[OscMessage], joints: list[OscMessage]) -> list[OscMessage | OscBundle]:
         if not self.settings.bundle:
-            return events + joints
-        return [encode_bundle([e]) for e in events] + ([encode_bundle(joints)] if joints else [])
+            return [*events, *joints]
+        bundles: list[OscMessage | OscBundle] = [osc_bundle([e]) for e in events]
+        return bundles + ([osc_bundle(joints)] if joints else [])
 
     def handle(self, pose: SkeletonPose, now: float) -> None:
         """Send what ``pose`` makes."""
-        self._send(self.packets(pose, now))
+        self._send(self._contents(pose, now))
 
     def check_lost(self, now: float) -> None:
         """Send ``/lost_user`` for every camera whose person was not seen for ``lost_after_s``."""
@@ -200,18 +206,18 @@ class OscBridge:
                 self.settings.lost_after_s,
                 self._users[camera],
             )
-        self._send(self._pack([encode_message("/lost_user", self._users[c]) for c in lost], []))
+        self._send(self._pack([osc_message("/lost_user", self._users[c]) for c in lost], []))
 
-    def _send(self, packets: list[bytes]) -> None:
+    def _send(self, packets: Sequence[OscMessage | OscBundle]) -> None:
         for packet in packets:
             try:
-                self._socket.sendto(packet, self.target)
+                self._client.send(packet)
                 self.sent += 1
             except OSError as exc:  # nobody listens (ICMP unreachable) or the network is down
                 log.debug("osc: sending to %s failed: %s", self.target, exc)
 
     def close(self) -> None:
-        self._socket.close()
+        self._client.close()
 
     def __enter__(self) -> OscBridge:
         return self

@@ -1,16 +1,21 @@
-"""The OSC bridge: the OSC 1.0 encoding, the OSCeleton mapping, and ``depthpose osc`` as a
-process sending to a real UDP socket on 127.0.0.1; packets are read with python-osc."""
+"""The OSC bridge: the OSC 1.0 encoding (python-osc's), the OSCeleton mapping, and ``depthpose
+osc`` as a process sending to a real UDP socket and to a real python-osc OSC server on
+127.0.0.1."""
 
 from __future__ import annotations
 
 import socket
+import threading
+import time
 
 import numpy as np
 import pytest
 from gateway_harness import Publishers, pose_message, waving_joints
+from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_packet import OscPacket
+from pythonosc.osc_server import ThreadingOSCUDPServer
 from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose.client import SkeletonPose
@@ -162,3 +167,72 @@ def test_depthpose_osc_rejects_a_bad_target(capsys):
     for target in ("nohost", "127.0.0.1:0", "127.0.0.1:99999", ":7110"):
         assert main(["osc", "--target", target, "--connect", f"tcp/127.0.0.1:{free_port()}"]) == 1
         assert "`target` must be HOST:PORT" in capsys.readouterr().err, target
+
+
+#: The pose rate of the rate test (poses per second) and how many poses it sends.
+POSE_RATE = 30.0
+PACED_POSES = 60
+
+
+def test_a_python_osc_server_receives_every_joint_of_every_pose_at_the_pose_rate(network):
+    received: dict[str, list[tuple[float, tuple]]] = {}
+    lock = threading.Lock()
+
+    def on_message(address: str, *args: object) -> None:
+        with lock:
+            received.setdefault(address, []).append((time.monotonic(), args))
+
+    dispatcher = Dispatcher()
+    dispatcher.set_default_handler(on_message)
+    server = ThreadingOSCUDPServer(("127.0.0.1", 0), dispatcher)
+    serving = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    serving.start()
+    publishers = Publishers(network.session)
+    port = server.server_address[1]
+    network.processes.start(
+        "osc-rate", "osc", "--target", f"127.0.0.1:{port}", "--camera-id", "oscrate", "--connect", network.endpoint
+    )
+    try:
+        seq = 0
+
+        def bridged() -> bool:
+            nonlocal seq
+            publishers.pose(pose_message("oscrate", seq))
+            seq += 1
+            time.sleep(0.05)  # pacing the publisher, not waiting for the bridge
+            with lock:
+                return bool(received.get("/joint"))
+
+        wait_until(bridged, RECEIVE_S, "the bridge's first /joint", poll_s=0.0)
+        time.sleep(0.5)  # let the poses of the warm-up through before counting
+        with lock:
+            assert received["/new_user"][0][1] == (1,) and received["/new_skel"][0][1] == (1,)
+            received.clear()
+        start = time.monotonic()
+        for k in range(PACED_POSES):  # at the pose rate, on a deadline (no drift)
+            time.sleep(max(0.0, start + k / POSE_RATE - time.monotonic()))
+            publishers.pose(pose_message("oscrate", 100 + k))
+
+        def all_heads() -> bool:
+            with lock:
+                return sum(args[0] == "head" for _, args in received.get("/joint", [])) >= PACED_POSES
+
+        wait_until(all_heads, RECEIVE_S, f"{PACED_POSES} poses' /joint head")
+        time.sleep(0.2)
+        with lock:
+            joints = list(received["/joint"])
+            assert set(received) == {"/joint"}  # no user came or went
+        per_name: dict[str, list[float]] = {}
+        for t, args in joints:
+            assert len(args) == 5 and args[1] == 1 and all(isinstance(v, float) for v in args[2:])
+            per_name.setdefault(str(args[0]), []).append(t)
+        assert sorted(per_name) == sorted(OSCELETON_NAMES.values())  # all 20 joints ...
+        assert {len(times) for times in per_name.values()} == {PACED_POSES}  # ... of every pose, once
+        heads = per_name["head"]
+        rate = (len(heads) - 1) / (heads[-1] - heads[0])
+        assert 0.85 * POSE_RATE <= rate <= 1.15 * POSE_RATE, f"{rate:.1f} poses/s through the bridge"
+        assert network.processes.stop("osc-rate") == 0
+    finally:
+        publishers.close()
+        server.shutdown()
+        server.server_close()
