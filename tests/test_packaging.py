@@ -109,7 +109,12 @@ def test_test_module_names_are_unique():
 
 
 #: The import name of each distribution the extras name (where the two differ).
-_IMPORT_NAMES = {"opencv-python-headless": "cv2", "eclipse-zenoh": "zenoh", "python-osc": "pythonosc"}
+_IMPORT_NAMES = {
+    "opencv-python-headless": "cv2",
+    "eclipse-zenoh": "zenoh",
+    "python-osc": "pythonosc",
+    "prometheus-client": "prometheus_client",
+}
 
 
 def _requirement_names(requirements: list[str]) -> set[str]:

@@ -64,7 +64,18 @@ COMMANDS: tuple[Command, ...] = (
 #: ``server`` includes ``tracker``.
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "tracker": ("scipy", "numba", "cv2", "matplotlib", "tqdm"),
-    "server": ("scipy", "numba", "cv2", "matplotlib", "tqdm", "fastapi", "pydantic", "uvicorn", "websockets"),
+    "server": (
+        "scipy",
+        "numba",
+        "cv2",
+        "matplotlib",
+        "tqdm",
+        "fastapi",
+        "pydantic",
+        "uvicorn",
+        "websockets",
+        "prometheus_client",
+    ),
     # The cameras' SDKs: a source that needs one names it when it is missing (depthpose.sources).
     "realsense": ("pyrealsense2",),
     "k4a": ("av",),
@@ -125,6 +136,7 @@ def _register_stand_in(
     def refuse(args: argparse.Namespace) -> int:
         raise CommandError(message)
 
+    refuse.stand_in = True  # type: ignore[attr-defined]  # main() lets its options through
     parser.set_defaults(func=refuse)
 
 
@@ -230,7 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and not getattr(getattr(args, "func", None), "stand_in", False):
+        parser.parse_args(argv)  # the usual error (exit 2); a stand-in names its extra instead
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )

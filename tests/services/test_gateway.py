@@ -81,7 +81,8 @@ def test_health_follows_the_services_liveliness(system):
     tokens.down("features", other)
     tokens.up("lookup", "gw")
     wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 again")
-    assert "\ndepthpose_up 1\n" in gw.get("/metrics").text
+    up = next(f for f in text_string_to_metric_families(gw.get("/metrics").text) if f.name == "depthpose_up")
+    assert up.type == "gauge" and [s.value for s in up.samples] == [1.0]
     # A live instance that reports a problem in its metrics (capture: a stalled camera) makes it 503.
     stalled = dataclasses.replace(
         metrics_message("gw", "capture", instances["capture"], published=10, uptime_s=5.0),
@@ -290,6 +291,32 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
         metrics["stages"][3]["latency_ms"]["p95"]
     )
     assert sample("depthpose_poses", camera=camera) == n
+    # Real histograms (prometheus-client's), observed as the poses arrived, in seconds.
+    latency = families["depthpose_pose_latency_seconds"]
+    assert latency.type == "histogram"
+    assert sample("depthpose_pose_latency_seconds", camera=camera, le="+Inf") == n
+    got_sum = [s.value for s in latency.samples if s.name.endswith("_sum") and s.labels["camera"] == camera]
+    assert got_sum == [pytest.approx(sum(p.latency_ms for p in sent) / 1000.0)]
+    stages = families["depthpose_stage_latency_seconds"]
+    assert stages.type == "histogram"
+    fusion_count = [
+        s.value
+        for s in stages.samples
+        if s.name.endswith("_count") and s.labels == {"camera": camera, "service": "fusion"}
+    ]
+    assert fusion_count == [len(expected["fusion"])]
+    # The windowed quantiles are summaries now (the same names and quantile samples as before).
+    assert families["depthpose_stage_latency_ms"].type == "summary"
+    assert families["depthpose_pose_latency_ms"].type == "summary"
+    ms_count = [
+        s.value
+        for s in families["depthpose_pose_latency_ms"].samples
+        if s.name.endswith("_count") and s.labels == {"camera": camera}
+    ]
+    assert ms_count == [n]
+    # The gateway process's own numbers (prometheus-client's process collector).
+    assert families["process_cpu_seconds"].type == "counter" and families["process_cpu_seconds"].samples[0].value > 0
+    assert families["process_resident_memory_bytes"].samples[0].value > 10e6
     # A service instance that goes away takes its metrics with it.
     tokens = system.tokens
     instance = tokens.up("features", camera)
@@ -443,3 +470,24 @@ def test_the_gateway_stops_cleanly_on_sigterm(system, tmp_path):
         "the second gateway's token gone",
     )
     assert "Traceback" not in system.processes.log("gateway-extra")
+
+
+def test_each_app_has_a_prometheus_registry_of_its_own():
+    """Two gateways in one process (as FastAPI test clients would be) neither collide in
+    prometheus-client's registry nor share their numbers."""
+    from prometheus_client import generate_latest
+
+    from depthpose.services.gateway.routers.metrics import PrometheusMetrics
+    from depthpose.services.gateway.state import GatewayState
+
+    settings = bus.BusSettings(connect=("tcp/127.0.0.1:9",))
+    one, two = (PrometheusMetrics(GatewayState(settings, camera="reg")) for _ in range(2))
+    for seq in range(3):
+        one.observe(SkeletonPose.from_message(pose_message("reg", seq)))
+
+    def pose_count(metrics) -> list[float]:
+        families = text_string_to_metric_families(generate_latest(metrics.registry).decode())
+        latency = next(f for f in families if f.name == "depthpose_pose_latency_seconds")
+        return [s.value for s in latency.samples if s.name.endswith("_count")]
+
+    assert pose_count(one) == [3.0] and pose_count(two) == []

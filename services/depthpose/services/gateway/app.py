@@ -44,6 +44,8 @@ def create_app(settings: GatewaySettings) -> FastAPI:
             websocket_queue=settings.websocket_queue,
         )
         app.state.gateway = state
+        app.state.prometheus = metrics.PrometheusMetrics(state)  # a registry of this app's own
+        state.pose_observers.append(app.state.prometheus.observe)
         app.state.allow_origins = settings.allow_origins
         threading.Thread(target=state.connect, name="zenoh-open", daemon=True).start()
         try:

@@ -22,6 +22,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -233,6 +234,9 @@ class GatewayState:
         self._websocket_dropped = 0
         self._forgotten = 0  # camera states dropped (MAX_CAMERAS, FORGET_AFTER_S)
         self._poses: PoseSubscriber | None = None
+        #: Called with every valid pose as it arrives, on zenoh's thread, outside the lock
+        #: (the Prometheus histograms: :class:`depthpose.services.gateway.routers.metrics.PrometheusMetrics`).
+        self.pose_observers: list[Callable[[SkeletonPose], None]] = []
         self.open_error: str | None = None
         self.token_key = bus.alive_key("gateway", bus.instance_id("gateway"))
 
@@ -317,6 +321,8 @@ class GatewayState:
             listeners = [lst for lst in self._listeners if lst.camera in (None, pose.camera)]
         for listener in listeners:
             listener.offer(text)
+        for observe in self.pose_observers:
+            observe(pose)
 
     def _reject(self, kind: str, exc: MessageError, key) -> None:
         with self._lock:
