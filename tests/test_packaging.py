@@ -246,7 +246,7 @@ def test_the_base_install_alone_runs_the_client_and_the_cli(client_venv):
         text=True,
         check=True,
     ).stdout.split()
-    assert set(packages) == {"depthpose", "numpy", "eclipse-zenoh", "msgpack"}
+    assert set(packages) == {"depthpose", "numpy", "eclipse-zenoh", "msgpack", "ConfigArgParse"}
     seconds, loaded = _timed_import(client_venv, "import depthpose.client, depthpose.commands.watch")
     assert loaded == ""
     cli = client_venv.parent / "depthpose"

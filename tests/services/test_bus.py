@@ -166,6 +166,9 @@ def test_configuration_mistakes_are_errors_that_say_where(tmp_path):
         ("[captur]\nfps = 3\n", r"unknown table \[captur\]"),
         ('[capture]\nfps = 3\n[zenoh]\nmode = "satellite"\n', "invalid choice"),
         ("fps = [\n", "not valid TOML"),
+        ("[capture]\nfps = [1, 2]\n", "can't be set to a list"),
+        ("camera-id = true\n", "'camera-id' is not a switch"),
+        ("[capture]\nfps = {a = 1}\n", "must be a string, number, boolean or list"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=words):
