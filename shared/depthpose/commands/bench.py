@@ -39,6 +39,7 @@ BENCHMARKS: tuple[Command, ...] = (
     Command("depthpose.commands.bench_accuracy", ("accuracy",), "tracker"),
     Command("depthpose.commands.bench_real", ("real",), "tracker"),
     Command("depthpose.commands.bench_speed", ("speed",), "tracker"),
+    Command("depthpose.commands.bench_smoothing", ("smoothing",), "tracker"),
     Command(
         "depthpose.services.commands.bench_pipeline",
         ("pipeline",),
