@@ -43,7 +43,7 @@ import math
 import numbers
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any, ClassVar, Literal, NoReturn, Self, cast
 
 import numpy as np
@@ -52,6 +52,7 @@ import zenoh
 from depthpose import bus
 from depthpose.messages import SCHEMA_VERSION, WINNERS, MessageError, PoseMessage, decode
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, TRACKING_STATES
+from depthpose.smoothing import OneEuroFilter, OneEuroSettings
 
 log = logging.getLogger(__name__)
 
@@ -480,6 +481,48 @@ def _joints(value: object) -> tuple[Joint, ...]:
     return tuple(joints)
 
 
+#: The cameras a :class:`PoseSmoother` keeps a filter for, at most (the longest unseen go first).
+SMOOTHER_MAX_CAMERAS = 64
+
+
+class PoseSmoother:
+    """Smooths the joint positions of a stream of poses: a One Euro filter per camera
+    (:mod:`depthpose.smoothing`; the trade-off between jitter and lag, and what the defaults
+    measure, is documented there).
+
+    Call it with each pose, in the order they come: it returns the pose with its positions
+    filtered (every other field as it was). The filter runs on the capture time
+    (``t_capture_ns``), so poses dropped on the way only widen a step; it starts afresh with a
+    new stream (capture restarted), a pose without a person, or a gap of ``reset_after_s``.
+
+    Parameters
+    ----------
+    settings : OneEuroSettings
+        ``min_cutoff``, ``beta``, ``d_cutoff`` (defaults: the measured ones).
+    """
+
+    def __init__(self, settings: OneEuroSettings = OneEuroSettings()) -> None:
+        self.settings = settings
+        self._filters: dict[str, tuple[int, OneEuroFilter]] = {}  # camera -> (stream, filter)
+
+    def __call__(self, pose: SkeletonPose) -> SkeletonPose:
+        stream, filter_ = self._filters.pop(pose.camera, (pose.stream, None))
+        if filter_ is None or stream != pose.stream:
+            filter_ = OneEuroFilter(self.settings)
+        self._filters[pose.camera] = (pose.stream, filter_)  # the most recent last
+        while len(self._filters) > SMOOTHER_MAX_CAMERAS:
+            del self._filters[next(iter(self._filters))]
+        if not pose.has_person:
+            filter_.reset()
+            return pose
+        smooth = filter_(pose.positions(), pose.t_capture_ns / 1e9)
+        joints = tuple(
+            j if j.position is None else replace(j, position=(float(p[0]), float(p[1]), float(p[2])))
+            for j, p in zip(pose.joints, smooth)
+        )
+        return replace(pose, joints=joints)
+
+
 class PoseSubscriber:
     """The poses of one camera (``"*"``: every camera) as they arrive over Zenoh.
 
@@ -506,6 +549,9 @@ class PoseSubscriber:
         Seconds a client waits for its router (default 3); then it raises
         :class:`depthpose.bus.NoRouterError` (a ``ConnectionError``) naming the endpoints.
         None: wait until the router answers (Ctrl-C ends the wait).
+    smoothing : OneEuroSettings, True or None
+        Smooth the joint positions (:class:`PoseSmoother`): ``True`` with the default
+        settings; None or False (default): the raw poses.
 
     Use it as a context manager, or call :meth:`close`.
     """
@@ -521,8 +567,14 @@ class PoseSubscriber:
         callback: Callable[[SkeletonPose], None] | None = None,
         queue_size: int = 8,
         connect_timeout: float | None = bus.DEFAULT_CONNECT_TIMEOUT_S,
+        smoothing: OneEuroSettings | bool | None = None,
     ) -> None:
         self.key = bus.pose_key(camera)
+        if smoothing is True:
+            smoothing = OneEuroSettings()
+        if smoothing not in (None, False) and not isinstance(smoothing, OneEuroSettings):
+            raise TypeError(f"`smoothing` must be OneEuroSettings, True or None, got {smoothing!r}")
+        self._smoother = PoseSmoother(smoothing) if isinstance(smoothing, OneEuroSettings) else None
         if mode not in ("client", "peer"):
             raise ValueError(f"`mode` must be 'client' or 'peer', got {mode!r}")
         self._counters = bus.Counters()
@@ -554,7 +606,8 @@ class PoseSubscriber:
 
     def _decode(self, payload: bytes) -> SkeletonPose | None:
         try:
-            return SkeletonPose.from_payload(payload)
+            pose = SkeletonPose.from_payload(payload)
+            return pose if self._smoother is None else self._smoother(pose)
         except MessageError as exc:
             self._counters.add("pose_rejected")
             self._counters.reject(exc.reason)

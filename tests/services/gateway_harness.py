@@ -7,6 +7,7 @@ derived from the reference data; they go through a real router to real processes
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import httpx
@@ -102,6 +103,22 @@ def pose_message(
         timings_ms=timings(seq),
         note="" if has_person else "no person in view",
     )
+
+
+#: The sensor noise of :func:`noisy_still_pose` (metres, per coordinate).
+STILL_NOISE_M = 0.005
+
+
+def noisy_still_pose(camera: str, seq: int, **kwargs) -> PoseMessage:
+    """The pose of frame ``seq`` of a person standing still (the rest joints) whose joints jitter
+    by sensor noise (:data:`STILL_NOISE_M`, the same for the same ``seq``)."""
+    noise = np.random.default_rng(seq).normal(0.0, STILL_NOISE_M, REST_JOINTS.shape)
+    return dataclasses.replace(pose_message(camera, seq, **kwargs), joints=REST_JOINTS + noise)
+
+
+def jitter_m(positions: np.ndarray) -> float:
+    """Mean frame-to-frame motion of a joint ((T, 20, 3) positions), metres per frame."""
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=2).mean())
 
 
 INTRINSICS = Intrinsics(fx=100.0, fy=100.0, cx=40.0, cy=30.0, width=80, height=60)

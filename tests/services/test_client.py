@@ -9,11 +9,11 @@ import threading
 
 import numpy as np
 import pytest
-from gateway_harness import Publishers, pose_message, waving_joints
+from gateway_harness import Publishers, jitter_m, noisy_still_pose, pose_message, waving_joints
 from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose import bus
-from depthpose.client import Joint, PoseSubscriber, PoseValidationError, SkeletonPose
+from depthpose.client import Joint, PoseSmoother, PoseSubscriber, PoseValidationError, SkeletonPose
 from depthpose.messages import MessageError, encode
 from depthpose.skeleton import JOINT_NAMES
 
@@ -209,6 +209,48 @@ def test_a_slow_consumer_gets_the_newest_poses(network):
             assert poses.stats == {"received": 7, "dropped": 5, "rejected": 0}
     finally:
         publishers.close()
+
+
+def test_a_subscriber_with_smoothing_filters_the_joints_of_a_still_person_and_keeps_the_rest(network):
+    publishers = Publishers(network.session)
+    n = 90
+    try:
+        with (
+            PoseSubscriber("smooth", connect=(network.endpoint,), queue_size=n) as raw,
+            PoseSubscriber("smooth", connect=(network.endpoint,), queue_size=n, smoothing=True) as smooth,
+        ):
+            publishers.wait_matched(bus.pose_key("smooth"))
+            for seq in range(n):  # 30 poses a second of capture time (t_capture_ns)
+                publishers.pose(noisy_still_pose("smooth", seq))
+            got_raw = [raw.get(timeout=ARRIVAL_S) for _ in range(n)]
+            got_smooth = [smooth.get(timeout=ARRIVAL_S) for _ in range(n)]
+    finally:
+        publishers.close()
+    assert [p.seq for p in got_raw] == [p.seq for p in got_smooth] == list(range(n))
+    positions_raw = np.stack([p.positions() for p in got_raw])
+    positions_smooth = np.stack([p.positions() for p in got_smooth])
+    ratio = jitter_m(positions_raw[15:]) / jitter_m(positions_smooth[15:])
+    assert ratio >= 3.0, ratio
+    np.testing.assert_array_equal(positions_smooth[0], positions_raw[0])  # the first pose as it came
+    for a, b in zip(got_raw, got_smooth):  # only the positions change
+        assert dataclasses.replace(b, joints=a.joints) == a
+        assert [j.state for j in a.joints] == [j.state for j in b.joints]
+
+
+def test_the_smoother_starts_afresh_with_a_new_stream_or_without_a_person():
+    smoother = PoseSmoother()
+    first = smoother(SkeletonPose.from_message(noisy_still_pose("cam0", 0)))
+    second = smoother(SkeletonPose.from_message(noisy_still_pose("cam0", 1)))
+    raw_second = SkeletonPose.from_message(noisy_still_pose("cam0", 1))
+    assert first == SkeletonPose.from_message(noisy_still_pose("cam0", 0)) and second != raw_second
+    restarted = SkeletonPose.from_message(noisy_still_pose("cam0", 2, stream=8))  # capture restarted
+    assert smoother(restarted) == restarted
+    nobody = SkeletonPose.from_message(pose_message("cam0", 3, stream=8, has_person=False))
+    assert smoother(nobody) == nobody
+    back = SkeletonPose.from_message(noisy_still_pose("cam0", 4, stream=8))
+    assert smoother(back) == back
+    with pytest.raises(TypeError, match="`smoothing`"):
+        PoseSubscriber("x", session=object(), smoothing="yes")  # type: ignore[arg-type]
 
 
 def test_callbacks_on_a_shared_session_and_close_ends_iteration(network):
