@@ -9,16 +9,25 @@ import types
 
 import numpy as np
 import pytest
-from gateway_harness import frame_message, metrics_message, pose_message, start_network_and_gateway, stop
+from gateway_harness import (
+    frame_message,
+    jitter_m,
+    metrics_message,
+    noisy_still_pose,
+    pose_message,
+    start_network_and_gateway,
+    stop,
+)
 from prometheus_client.parser import text_string_to_metric_families
 from service_harness import wait_until
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
 from depthpose import bus
-from depthpose.client import SkeletonPose
+from depthpose.client import PoseSmoother, SkeletonPose
 from depthpose.messages import REASONS, encode
 from depthpose.skeleton import JOINT_NAMES
+from depthpose.smoothing import OneEuroSettings
 
 #: How long a message may take from the test's publisher to the gateway's answers (s).
 ARRIVAL_S = 10.0
@@ -470,6 +479,58 @@ def test_the_gateway_stops_cleanly_on_sigterm(system, tmp_path):
         "the second gateway's token gone",
     )
     assert "Traceback" not in system.processes.log("gateway-extra")
+
+
+def test_smoothing_on_request_in_the_pose_api_and_the_websocket(system):
+    """?smooth=1 (the default One Euro filter) and ?smoothing=one-euro&min_cutoff=..&beta=.. on a
+    running gateway: the answers are the client library's PoseSmoother over the same poses, a
+    still person's joints jitter >= 3x less, the raw stream is unchanged, bad parameters are 422."""
+    gw, publishers, camera = system.gateway, system.publishers, "smooth"
+    n = 60  # fewer than the WebSocket queue (64): none drops
+    custom = OneEuroSettings(min_cutoff=2.0, beta=0.0)
+    custom_query = "smoothing=one-euro&min_cutoff=2&beta=0"
+    sent = [SkeletonPose.from_message(noisy_still_pose(camera, seq)) for seq in range(n + 1)]
+    publishers.pose(noisy_still_pose(camera, 0))
+    wait_for_seq(gw, camera, 0)
+    path = f"/api/v1/cameras/{camera}/pose"
+    # The first request of a setting starts its stream at the newest pose (the filter's first output).
+    assert gw.get(f"{path}?smooth=1").text == sent[0].to_json()
+    assert gw.get(f"{path}?{custom_query}").text == sent[0].to_json()
+    with (
+        ws_connect(gw.ws_url(f"?camera={camera}")) as raw_ws,
+        ws_connect(gw.ws_url(f"?camera={camera}&smooth=1")) as smooth_ws,
+        ws_connect(gw.ws_url(f"?camera={camera}&{custom_query}")) as custom_ws,
+    ):
+        for seq in range(1, n + 1):
+            publishers.pose(noisy_still_pose(camera, seq))
+        raw = [raw_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+        smooth = [smooth_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+        customised = [custom_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+    assert raw == [p.to_json() for p in sent[1:]]  # the raw stream as it was
+    for texts, settings in ((smooth, OneEuroSettings()), (customised, custom)):
+        local = PoseSmoother(settings)  # the WebSocket's own filter starts at its first pose
+        assert texts == [local(p).to_json() for p in sent[1:]]
+    positions = {
+        name: np.stack([SkeletonPose.from_json(t).positions() for t in texts])
+        for name, texts in (("raw", raw), ("smooth", smooth))
+    }
+    ratio = jitter_m(positions["raw"][15:]) / jitter_m(positions["smooth"][15:])
+    assert ratio >= 3.0, ratio
+    # The pose route's streams saw every pose since their first request.
+    wait_for_seq(gw, camera, n)
+    for query, settings in (("smooth=1", OneEuroSettings()), (custom_query, custom)):
+        local = PoseSmoother(settings)
+        expected = [local(p) for p in sent][-1]
+        r = wait_until(lambda: (r := gw.get(f"{path}?{query}")).json()["seq"] == n and r, ARRIVAL_S, query)
+        assert r.text == expected.to_json()
+    assert gw.get(f"{path}?smoothing=off&beta=3").text == sent[n].to_json()
+    assert gw.get(path).text == sent[n].to_json()
+    for bad in ("min_cutoff=-1", "beta=-2", "d_cutoff=0", "smoothing=kalman", "min_cutoff=nan", "smooth=maybe"):
+        r = gw.get(f"{path}?{bad}")
+        assert r.status_code == 422, bad
+        with pytest.raises(InvalidStatus) as refused:
+            ws_connect(gw.ws_url(f"?camera={camera}&{bad}"))
+        assert refused.value.response.status_code == 422, bad
 
 
 def test_each_app_has_a_prometheus_registry_of_its_own():

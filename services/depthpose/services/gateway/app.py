@@ -20,6 +20,7 @@ from depthpose.services.gateway.auth import TokenMiddleware
 from depthpose.services.gateway.errors import add_error_handlers
 from depthpose.services.gateway.routers import cameras, health, metrics, skeleton, stream, viewer
 from depthpose.services.gateway.settings import GatewaySettings
+from depthpose.services.gateway.smoothing import SmoothedPoses
 from depthpose.services.gateway.state import GatewayState
 
 DESCRIPTION = """Read-only HTTP and WebSocket access to the depthpose poses, metrics and services.
@@ -45,7 +46,8 @@ def create_app(settings: GatewaySettings) -> FastAPI:
         )
         app.state.gateway = state
         app.state.prometheus = metrics.PrometheusMetrics(state)  # a registry of this app's own
-        state.pose_observers.append(app.state.prometheus.observe)
+        app.state.smoothed = SmoothedPoses()  # the pose route's ?smooth=1 streams
+        state.pose_observers += [app.state.prometheus.observe, app.state.smoothed.observe]
         app.state.allow_origins = settings.allow_origins
         threading.Thread(target=state.connect, name="zenoh-open", daemon=True).start()
         try:

@@ -12,6 +12,7 @@ from depthpose.client import SkeletonPose
 from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.errors import error_detail, unknown_camera
 from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse
+from depthpose.services.gateway.smoothing import SmoothedDep, SmoothingDep
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
 
@@ -57,9 +58,13 @@ def get_camera(camera: CameraId, state: StateDep) -> CameraInfo:
         503: {"model": ErrorResponse, "description": "no pose yet (retry after Retry-After s)"},
     },
 )
-def get_pose(camera: CameraId, state: StateDep) -> Response:
-    """The newest pose, the same JSON as a WebSocket message of ``/ws/pose``."""
-    _, text = state.latest_pose(camera)
+def get_pose(camera: CameraId, state: StateDep, smoothing: SmoothingDep, smoothed: SmoothedDep) -> Response:
+    """The newest pose, the same JSON as a WebSocket message of ``/ws/pose``; with ``smooth=1``
+    (or ``smoothing=one-euro`` and its parameters) its joint positions smoothed over the poses
+    before it (docs/gateway.md, "Smoothing")."""
+    pose, text = state.latest_pose(camera)
+    if pose is not None and smoothing is not None:
+        text = smoothed.latest(camera, smoothing, pose)
     if text is None:
         if camera not in state.cameras():
             raise _unknown(state, camera)

@@ -1,6 +1,7 @@
 """``WS /ws/pose?camera=ID``: every pose of a camera (or of all cameras) as it arrives.
 
-Each message is one pose as JSON text, the schema of ``GET /api/v1/cameras/{camera}/pose``
+Each message is one pose as JSON text (``?smooth=1``: its positions smoothed, see
+:mod:`..smoothing`), the schema of ``GET /api/v1/cameras/{camera}/pose``
 (:class:`depthpose.client.SkeletonPose`).  The server only sends; a client that falls behind by more
 than the gateway's WebSocket queue loses the oldest poses (counted in the metrics).  An
 invalid ``camera`` is refused before the handshake with HTTP's 422, a camera the gateway does
@@ -24,8 +25,10 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from pydantic import AfterValidator
 
 from depthpose import bus
+from depthpose.client import PoseSmoother, SkeletonPose
 from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.errors import deny, unknown_camera
+from depthpose.services.gateway.smoothing import SmoothingDep
 
 router = APIRouter(tags=["stream"])
 
@@ -46,7 +49,9 @@ def origin_allowed(origin: str | None, host: str | None, allowed: tuple[str, ...
 
 
 @router.websocket("/ws/pose")
-async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery = None) -> None:
+async def pose_stream(
+    websocket: WebSocket, state: StateDep, smoothing: SmoothingDep, camera: CameraQuery = None
+) -> None:
     origin = websocket.headers.get("origin")
     if not origin_allowed(origin, websocket.headers.get("host"), websocket.app.state.allow_origins):
         state.refuse_websocket(origin or "")
@@ -58,7 +63,8 @@ async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery
     listener = state.listen(camera, asyncio.get_running_loop())  # before accepting: no pose is missed
     try:
         await websocket.accept()
-        sender = asyncio.create_task(_send(websocket, listener))
+        smoother = None if smoothing is None else PoseSmoother(smoothing)  # this connection's own filter
+        sender = asyncio.create_task(_send(websocket, listener, smoother))
         receiver = asyncio.create_task(_until_closed(websocket))
         try:
             await asyncio.wait((sender, receiver), return_when=asyncio.FIRST_COMPLETED)
@@ -70,9 +76,12 @@ async def pose_stream(websocket: WebSocket, state: StateDep, camera: CameraQuery
         state.unlisten(listener)
 
 
-async def _send(websocket: WebSocket, listener) -> None:
+async def _send(websocket: WebSocket, listener, smoother: PoseSmoother | None = None) -> None:
     while True:
-        await websocket.send_text(await listener.next())
+        text = await listener.next()
+        if smoother is not None:
+            text = smoother(SkeletonPose.from_json(text)).to_json()
+        await websocket.send_text(text)
 
 
 async def _until_closed(websocket: WebSocket) -> None:
