@@ -22,6 +22,7 @@ from depthpose.cli import main
 from depthpose.messages import FeaturesMessage, FrameMessage, encode
 from depthpose.recording import Recording
 from depthpose.services.supervisor import depthpose_argv
+from depthpose.smoothing import OneEuroFilter, OneEuroSettings
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.evaluate import track_recording
 from depthpose.tracker.tracker import Tracker
@@ -155,6 +156,32 @@ def test_two_cameras_at_once_stay_separate(network, clips, in_process):
     assert not np.allclose(poses_a.poses[-1].joints, poses_b.poses[-1].joints, atol=0.05)
     for service in ("features", "lookup", "fusion"):
         assert network.metrics(service, "b").counters["published"] == len(in_process[1])
+
+
+def test_fusion_smooths_its_published_joints_when_its_configuration_says_so(network, clips, in_process, tmp_path):
+    """[fusion] smoothing = "one-euro" in the configuration file: the published joints are the
+    in-process tracker's through a One Euro filter of those settings; the tracker itself (the
+    rotations, the winners) is unchanged."""
+    config = tmp_path / "depthpose.toml"
+    config.write_text('[fusion]\nsmoothing = "one-euro"\nsmoothing-min-cutoff = 0.5\nsmoothing_beta = 3\n')
+    network.service("features", "s")
+    network.service("lookup", "s", "--db", str(network.db))
+    network.service("fusion", "s", "--hypothesis-timeout-ms", HYPOTHESIS_TIMEOUT_MS, "--config", str(config))
+    network.wait_alive("s")
+    with PoseCollector(network.session, "s") as poses:
+        frame_by_frame(network, "s", clips[0])
+        n = len(in_process[0])
+        poses.wait_for(lambda ps: len(ps) >= n, START_TIMEOUT_S, f"{n} poses")
+        assert network.processes.running["capture-s"].wait(timeout=30) == 0
+    local = OneEuroFilter(OneEuroSettings(min_cutoff=0.5, beta=3.0))
+    moved = 0.0
+    for pose, est in zip(poses.poses, in_process[0]):
+        assert pose.winner == est.winner and pose.states == est.states
+        np.testing.assert_allclose(pose.pose.rotations, est.pose.rotations, rtol=0, atol=1e-12)
+        expected = local(est.joints, pose.t_capture_ns / 1e9) if est.has_person else est.joints
+        np.testing.assert_allclose(pose.joints, expected, rtol=0, atol=JOINT_TOLERANCE_M)
+        moved = max(moved, float(np.nanmax(np.abs(pose.joints - est.joints))))
+    assert moved > 1e-3  # the smoothing did change the joints
 
 
 def _counts(net: Network, service: str, camera: str) -> tuple[dict, dict]:

@@ -14,11 +14,17 @@ this camera is alive (liveliness), not at all otherwise.  Without it the frame g
 with the local optimisation of the previous pose alone (or, with no previous pose, the
 rest pose facing the viewing direction refined against the cloud); the pose says so
 (``local_only`` and ``note``).
+
+``--smoothing one-euro`` (default ``off``) smooths the published joint positions with the One Euro
+filter (:mod:`depthpose.smoothing`; ``--smoothing-min-cutoff``, ``--smoothing-beta``,
+``--smoothing-d-cutoff``) for every client at once. The tracker's own state (the pose carried into
+the next frame, the rotations in the message's ``pose`` that the lookup follows) stays raw.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -28,9 +34,10 @@ import zenoh
 
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
-from depthpose.messages import FeaturesMessage, HypothesisMessage, encode
+from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling
+from depthpose.smoothing import SMOOTHING_METHODS, OneEuroFilter, OneEuroSettings
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
 from depthpose.tracker.wire import estimate_to_message, features_from_message, pose_from_wire
@@ -55,6 +62,8 @@ class FusionSettings:
     #: there already; the wait only covers a lookup slowed by a busy machine.
     hypothesis_timeout_ms: float = 25.0
     data_dir: Path | None = None
+    #: Smooth the published joint positions (None: the raw poses, the default).
+    smoothing: OneEuroSettings | None = None
 
     def __post_init__(self) -> None:
         if not self.hypothesis_timeout_ms >= 0:
@@ -84,6 +93,7 @@ class FusionNode(bus.ServiceNode):
         self._stream: int | None = None
         self._pending: dict[int, HypothesisMessage] = {}  # seq -> hypothesis of the current stream
         self._next_seq = 0  # hypotheses of earlier frames are stale
+        self._smoother = None if settings.smoothing is None else OneEuroFilter(settings.smoothing)
 
     def step(self, timeout: float) -> None:
         payload = self._features.take(timeout)
@@ -99,6 +109,8 @@ class FusionNode(bus.ServiceNode):
             self._capture_clock.refresh()  # a new capture, maybe elsewhere
             self._pending.clear()
             self.fusion.reset()
+            if self._smoother is not None:
+                self._smoother.reset()
         self._next_seq = message.seq + 1
         features = features_from_message(message)
         lookup_ms = wait_ms = 0.0
@@ -130,6 +142,8 @@ class FusionNode(bus.ServiceNode):
         pose = estimate_to_message(
             message, estimate, carried=carry is not None, local_only=local_only, t_pose_ns=t_pose_ns, timings_ms=timings
         )
+        if self._smoother is not None:
+            pose = smoothed(pose, self._smoother)
         self._pose_pub.put(encode(pose))
         self.counters.add("published")
         self.timings.add("latency", pose.latency_ms)
@@ -175,9 +189,19 @@ class FusionNode(bus.ServiceNode):
             del self._pending[min(self._pending)]
 
 
+def smoothed(pose: PoseMessage, smoother: OneEuroFilter) -> PoseMessage:
+    """``pose`` with its joint positions through ``smoother`` (on the capture time); a pose
+    without a person resets it and goes out as it is."""
+    if not pose.has_person:
+        smoother.reset()
+        return pose
+    return dataclasses.replace(pose, joints=smoother(pose.joints, pose.t_capture_ns / 1e9))
+
+
 def add_options(parser: argparse.ArgumentParser) -> None:
     bus.add_node_options(parser)
     d = FusionSettings()
+    e = OneEuroSettings()
     parser.add_argument("--mesh", default=d.mesh, choices=MESHES, help=f"tracking body model (default {d.mesh})")
     parser.add_argument(
         "--hypothesis-timeout-ms",
@@ -187,11 +211,35 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         help="wait this long for the database hypothesis while a lookup is alive "
         f"(default {d.hypothesis_timeout_ms:g})",
     )
+    parser.add_argument(
+        "--smoothing",
+        choices=SMOOTHING_METHODS,
+        default="off",
+        help="smooth the published joint positions: off (default, the raw poses) or one-euro",
+    )
+    parser.add_argument(
+        "--smoothing-min-cutoff", type=float, default=e.min_cutoff, metavar="HZ", help="One Euro: the cutoff at rest"
+    )
+    parser.add_argument(
+        "--smoothing-beta", type=float, default=e.beta, metavar="BETA", help="One Euro: cutoff rise per m/s of speed"
+    )
+    parser.add_argument(
+        "--smoothing-d-cutoff", type=float, default=e.d_cutoff, metavar="HZ", help="One Euro: cutoff of the speed"
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> FusionSettings:
+    smoothing = None
+    if ns.smoothing == "one-euro":
+        smoothing = OneEuroSettings(
+            min_cutoff=ns.smoothing_min_cutoff, beta=ns.smoothing_beta, d_cutoff=ns.smoothing_d_cutoff
+        )
     return FusionSettings(
-        node=bus.node_settings(ns), mesh=ns.mesh, hypothesis_timeout_ms=ns.hypothesis_timeout_ms, data_dir=data_dir
+        node=bus.node_settings(ns),
+        mesh=ns.mesh,
+        hypothesis_timeout_ms=ns.hypothesis_timeout_ms,
+        data_dir=data_dir,
+        smoothing=smoothing,
     )
 
 
