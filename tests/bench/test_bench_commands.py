@@ -1,4 +1,5 @@
-"""Smoke tests of ``depthpose bench accuracy`` and ``bench speed`` on a tiny suite, a few frames."""
+"""Smoke tests of ``depthpose bench accuracy``, ``bench speed`` and ``bench smoothing`` on a tiny
+suite, a few frames."""
 
 import json
 
@@ -11,6 +12,7 @@ from depthpose.bench.suite import Actor, Loss, SequenceSpec
 from depthpose.body import load_body_model
 from depthpose.cli import main
 from depthpose.commands import bench_speed
+from depthpose.skeleton import JOINT_NAMES
 from depthpose.tracker.database_build import build_database_from_clips
 from depthpose.tracker.extrema import geodesic_extrema
 from depthpose.tracker.graph import pixel_graph
@@ -130,6 +132,39 @@ def test_bench_speed_runs_itself_in_a_one_thread_child(monkeypatch, tmp_path):
     ]
     assert all(env[k] == "1" for k in speed.ONE_CORE_ENV)
     assert main(["bench", "speed", "--frames", "1000", "--out", str(tmp_path)]) == 1
+
+
+def test_bench_smoothing_writes_jitter_and_lag(tiny_db, tmp_path, capsys):
+    argv = ["bench", "smoothing", "--frames", "20", "--warmup", "5", "--db", str(tiny_db), "--out", str(tmp_path)]
+    assert main(argv) == 0
+    doc = json.loads((tmp_path / "smoothing.json").read_text())
+    results = doc["results"]
+    assert results["settings"] == {"min_cutoff": 0.3, "beta": 7.0, "d_cutoff": 1.0, "reset_after_s": 0.5}
+    still, moving = results["still"], results["moving"]
+    assert still["jitter_truth_mm"] == 0.0 and still["jitter_raw_mm"] > still["jitter_smoothed_mm"] > 0
+    assert moving["jitter_truth_mm"] > 1.0  # the clip moves
+    assert set(moving["lag_ms"]) == set(JOINT_NAMES) and 0 <= moving["lag_speed_weighted_ms"] <= 200
+    assert list(results["ramp_lag_ms"]) == ["0.25", "0.5", "1", "2"]
+    assert results["ramp_lag_ms"]["1"] < 1e3 / 30  # the filter alone: under a frame at 1 m/s
+    assert "| still |" in (tmp_path / "smoothing.md").read_text()
+    out = capsys.readouterr().out
+    assert "jitter raw mm/frame" in out and "ramp lag:" in out
+    with pytest.raises(SystemExit) as refused:  # argparse refuses it, naming it
+        main([*argv, "--beta", "-1"])
+    assert refused.value.code == 2 and "argument --beta: must be >= 0" in capsys.readouterr().err
+
+
+def test_lag_and_jitter_measures_on_known_tracks():
+    from depthpose.bench.smoothing import jitter_mm, lag_ms
+
+    t = np.arange(90) / 30.0
+    track = np.stack([np.sin(2 * t), np.cos(3 * t), 2 + 0 * t], axis=1)
+    later = np.stack([np.sin(2 * (t - 0.05)), np.cos(3 * (t - 0.05)), 2 + 0 * t], axis=1)  # 50 ms behind
+    assert lag_ms(track, later, 30.0) == pytest.approx(50, abs=1)
+    assert lag_ms(track, track, 30.0) == 0
+    steps = np.zeros((4, 2, 3))
+    steps[:, 0, 0] = [0.0, 0.001, 0.003, 0.006]  # 1, 2, 3 mm; the other joint still
+    assert jitter_mm(steps) == pytest.approx(1.0)
 
 
 def test_scipy_extrema_equal_the_incremental_ones_on_a_hand_made_graph():
