@@ -20,8 +20,11 @@ CONTRACTS = {c["id"]: c for c in PYPROJECT["tool"]["importlinter"]["contracts"]}
 ROOTS = {name: REPO / folder for name, folder in PYPROJECT["tool"]["setuptools"]["package-dir"].items()}
 #: Packages that hold modules of several layers; their ``__init__`` imports nothing.
 CONTAINERS = {"depthpose", "depthpose.commands"}
-#: What a wire-layer module may import besides the standard library and depthpose.
-CLIENT_PACKAGES = {"numpy", "msgpack", "zenoh"}
+#: What a wire-layer module may import besides the standard library and depthpose (the base
+#: install: configargparse for the configuration that depthpose health reads too).
+CLIENT_PACKAGES = {"numpy", "msgpack", "zenoh", "configargparse"}
+#: Wire-layer modules of an extra of their own, and what that extra adds (depthpose[osc]).
+CLIENT_EXTRAS = {"depthpose.osc": {"pythonosc"}, "depthpose.commands.osc": {"pythonosc"}}
 
 
 def source_modules(roots: dict[str, Path] = ROOTS) -> dict[str, Path]:
@@ -155,7 +158,8 @@ def test_the_wire_and_the_client_import_only_numpy_msgpack_and_zenoh():
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
     for module in contract["source_modules"]:
         external = {m for m in GRAPH[module] if not m.startswith("depthpose")} - stdlib
-        assert external <= CLIENT_PACKAGES, f"{module} imports {sorted(external - CLIENT_PACKAGES)}"
+        allowed = CLIENT_PACKAGES | CLIENT_EXTRAS.get(module, set())
+        assert external <= allowed, f"{module} imports {sorted(external - allowed)}"
         assert not (external & set(contract["forbidden_modules"]))
 
 

@@ -134,7 +134,7 @@ def test_the_base_install_is_the_client_and_each_extra_adds_what_the_cli_expects
     from depthpose.cli import EXTRA_MODULES
 
     base = _requirement_names(PYPROJECT["project"]["dependencies"])
-    assert base == {"numpy", "eclipse-zenoh", "msgpack"}
+    assert base == {"numpy", "eclipse-zenoh", "msgpack", "configargparse"}
     extras = PYPROJECT["project"]["optional-dependencies"]
     assert extras["client"] == []
     for extra, modules in EXTRA_MODULES.items():
