@@ -552,3 +552,25 @@ def test_each_app_has_a_prometheus_registry_of_its_own():
         return [s.value for s in latency.samples if s.name.endswith("_count")]
 
     assert pose_count(one) == [3.0] and pose_count(two) == []
+
+
+def test_poses_on_ever_new_camera_ids_grow_neither_the_histograms_nor_the_smoothed_streams():
+    from prometheus_client import generate_latest
+
+    from depthpose.services.gateway.routers.metrics import PrometheusMetrics
+    from depthpose.services.gateway.smoothing import SmoothedPoses
+    from depthpose.services.gateway.state import MAX_CAMERAS, GatewayState
+
+    state = GatewayState(bus.BusSettings(connect=("tcp/127.0.0.1:9",)), camera="c0")
+    metrics, smoothed = PrometheusMetrics(state), SmoothedPoses()
+    state.pose_observers += [metrics.observe, smoothed.observe]
+    first = SkeletonPose.from_message(noisy_still_pose("c0", 0))
+    smoothed.latest("c0", OneEuroSettings(), first)  # a smoothed stream is asked for
+    for k in range(10 * MAX_CAMERAS):  # as the zenoh callback hands them over
+        state._on_pose(SkeletonPose.from_message(noisy_still_pose(f"c{k}", 1)))
+    families = text_string_to_metric_families(generate_latest(metrics.registry).decode())
+    latency = next(f for f in families if f.name == "depthpose_pose_latency_seconds")
+    cameras = {s.labels["camera"] for s in latency.samples}
+    assert len(cameras) <= MAX_CAMERAS + 1 and f"c{10 * MAX_CAMERAS - 1}" in cameras
+    ((_, latest, _),) = smoothed._streams.values()
+    assert len(latest) == MAX_CAMERAS

@@ -22,6 +22,7 @@ from fastapi import Depends, Query
 from starlette.requests import HTTPConnection
 
 from depthpose.client import PoseSmoother, SkeletonPose
+from depthpose.services.gateway.state import MAX_CAMERAS
 from depthpose.smoothing import OneEuroSettings
 
 #: Filter settings the pose route keeps a smoothed stream for, at most.
@@ -66,9 +67,11 @@ class SmoothedPoses:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        #: settings -> (its smoother, camera -> the newest smoothed pose's JSON, when last asked for)
-        self._streams: collections.OrderedDict[OneEuroSettings, tuple[PoseSmoother, dict[str, str], list[float]]]
-        self._streams = collections.OrderedDict()
+        #: settings -> (its smoother, camera -> the newest smoothed pose's JSON (at most MAX_CAMERAS,
+        #: the longest quiet dropped first), when last asked for)
+        self._streams: collections.OrderedDict[
+            OneEuroSettings, tuple[PoseSmoother, collections.OrderedDict[str, str], list[float]]
+        ] = collections.OrderedDict()
 
     def observe(self, pose: SkeletonPose) -> None:
         now = time.monotonic()
@@ -77,13 +80,16 @@ class SmoothedPoses:
                 del self._streams[settings]
             for smoother, latest, _ in self._streams.values():
                 latest[pose.camera] = smoother(pose).to_json()
+                latest.move_to_end(pose.camera)
+                while len(latest) > MAX_CAMERAS:
+                    latest.popitem(last=False)
 
     def latest(self, camera: str, settings: OneEuroSettings, raw: SkeletonPose) -> str:
         """The newest smoothed pose of ``camera`` (``raw``: its newest pose), as JSON."""
         with self._lock:
             found = self._streams.get(settings)
             if found is None:
-                found = self._streams[settings] = (PoseSmoother(settings), {}, [0.0])
+                found = self._streams[settings] = (PoseSmoother(settings), collections.OrderedDict(), [0.0])
                 while len(self._streams) > MAX_SETTINGS:
                     self._streams.popitem(last=False)
             self._streams.move_to_end(settings)

@@ -408,6 +408,11 @@ class GatewayState:
         with self._lock:
             return sorted({self.camera, *self._alive_by_camera(), *self._cameras, *(k[0] for k in self._reported)})
 
+    def pose_cameras(self) -> set[str]:
+        """The cameras the gateway keeps poses for (at most :data:`MAX_CAMERAS`)."""
+        with self._lock:
+            return set(self._cameras)
+
     def camera_info(self, camera: str) -> schemas.CameraInfo:
         """What is known of ``camera``; KeyError when it is not known."""
         if camera not in self.cameras():

@@ -112,7 +112,7 @@ class PrometheusMetrics:
                     self.stage_latency.labels(camera, stage).observe(ms / 1000.0)
                     self._add(camera, stage, ms)
             if len({c for c, _ in self._totals}) > MAX_CAMERAS:
-                self._forget(set(self.state.cameras()))
+                self._forget(self.state.pose_cameras())
 
     def _add(self, camera: str, service: str, ms: float) -> None:
         total = self._totals.setdefault((camera, service), [0, 0.0])
@@ -120,8 +120,8 @@ class PrometheusMetrics:
         total[1] += ms
 
     def _forget(self, known: set[str]) -> None:
-        """Drop the series of cameras the state has forgotten (lock held): hostile messages on ever
-        new camera ids must not grow the registry (the state keeps at most MAX_CAMERAS)."""
+        """Drop the series of cameras the state keeps no poses for (lock held): poses on ever new
+        camera ids must not grow the registry (the state keeps at most MAX_CAMERAS)."""
         for camera, service in [k for k in self._totals if k[0] not in known]:
             del self._totals[(camera, service)]
             try:
