@@ -256,6 +256,8 @@ def test_the_base_install_alone_runs_the_client_and_the_cli(client_venv):
     assert run.returncode == 1 and "needs the server extra: pip install 'depthpose[server]'" in run.stderr
     run = subprocess.run([cli, "osc", "--target", "127.0.0.1:7110"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and "needs the osc extra: pip install 'depthpose[osc]'" in run.stderr
+    run = subprocess.run([client_venv, "-c", "import depthpose.osc"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and "depthpose.osc needs the osc extra: pip install 'depthpose[osc]'" in run.stderr
 
 
 def test_importing_the_client_is_quick_in_the_base_install(client_venv, record_property):

@@ -36,11 +36,16 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from pythonosc.osc_bundle import OscBundle
-from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
-from pythonosc.osc_message import OscMessage
-from pythonosc.osc_message_builder import OscMessageBuilder
-from pythonosc.udp_client import UDPClient
+try:
+    from pythonosc.osc_bundle import OscBundle
+    from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+    from pythonosc.osc_message import OscMessage
+    from pythonosc.osc_message_builder import OscMessageBuilder
+    from pythonosc.udp_client import UDPClient
+except ModuleNotFoundError as exc:  # `pip install depthpose` alone: say what to install
+    raise ModuleNotFoundError(
+        f"depthpose.osc needs the osc extra: pip install 'depthpose[osc]' (missing: {exc.name})", name=exc.name
+    ) from exc
 
 from depthpose.client import SkeletonPose
 

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from gateway_harness import Publishers, pose_message, waving_joints
+from gateway_harness import Publishers, jitter_m, noisy_still_pose, pose_message, waving_joints
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
@@ -236,3 +236,73 @@ def test_a_python_osc_server_receives_every_joint_of_every_pose_at_the_pose_rate
         publishers.close()
         server.shutdown()
         server.server_close()
+
+
+def test_depthpose_osc_smooth_sends_smoothed_joints(network):
+    """Two bridges on the same noisy poses of a still person, raw and --smooth, to two python-osc
+    servers: the smoothed joints jitter >= 3x less (raw coordinates: metres)."""
+    n = 60
+    joints: dict[str, list[tuple]] = {"raw": [], "smooth": []}
+    lock = threading.Lock()
+    servers = {}
+
+    def receiver(name: str):
+        def on_joint(address: str, *args: object) -> None:
+            with lock:
+                joints[name].append(args)
+
+        return on_joint
+
+    for name in joints:
+        dispatcher = Dispatcher()
+        dispatcher.map("/joint", receiver(name))
+        servers[name] = ThreadingOSCUDPServer(("127.0.0.1", 0), dispatcher)
+        serve = threading.Thread(target=servers[name].serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+        serve.start()
+    publishers = Publishers(network.session)
+    for name, extra in (("raw", ()), ("smooth", ("--smooth",))):
+        port = servers[name].server_address[1]
+        network.processes.start(
+            f"osc-{name}", "osc", "--target", f"127.0.0.1:{port}", "--camera-id", "oscsmooth",
+            "--coordinates", "raw", "--connect", network.endpoint, *extra,
+        )  # fmt: skip
+    try:
+        seq = 0
+
+        def both_bridged() -> bool:
+            nonlocal seq
+            publishers.pose(noisy_still_pose("oscsmooth", seq))
+            seq += 1
+            time.sleep(0.05)
+            with lock:
+                return all(joints.values())
+
+        wait_until(both_bridged, RECEIVE_S, "both bridges' first /joint", poll_s=0.0)
+        time.sleep(0.5)
+        with lock:
+            for got in joints.values():
+                got.clear()
+        for k in range(n):  # a new stream (8): both filters start on its first pose
+            publishers.pose(noisy_still_pose("oscsmooth", k, stream=8))
+            time.sleep(1 / 60)
+
+        def all_arrived() -> bool:
+            with lock:
+                return all(len(got) >= 20 * n for got in joints.values())
+
+        wait_until(all_arrived, RECEIVE_S, f"{n} poses at both servers")
+        with lock:
+            positions = {
+                name: np.array([args[2:] for args in got[: 20 * n]], dtype=np.float64).reshape(n, 20, 3)
+                for name, got in joints.items()
+            }
+        ratio = jitter_m(positions["raw"][15:]) / jitter_m(positions["smooth"][15:])
+        assert ratio >= 3.0, ratio
+        np.testing.assert_allclose(positions["smooth"][0], positions["raw"][0], atol=1e-6)  # float32 on the wire
+        for name in joints:
+            assert network.processes.stop(f"osc-{name}") == 0
+    finally:
+        publishers.close()
+        for server in servers.values():
+            server.shutdown()
+            server.server_close()

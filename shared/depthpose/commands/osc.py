@@ -51,6 +51,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=f"a camera silent for S seconds loses its user (default {OscSettings.lost_after_s:g})",
     )
     parser.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="smooth the joint positions with the One Euro filter's defaults (default off: the raw poses)",
+    )
+    parser.add_argument(
         "--mode", choices=("client", "peer"), default="client", help="zenoh mode (default client: through the router)"
     )
     parser.add_argument(
@@ -87,7 +93,8 @@ def run_osc(args: argparse.Namespace) -> int:
         stopping = []
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda signum, frame: stopping.append(signum))
-        with session, PoseSubscriber(args.camera_id, session=session) as poses:
+        smoothing = True if args.smooth else None
+        with session, PoseSubscriber(args.camera_id, session=session, smoothing=smoothing) as poses:
             log.info("osc: poses of %s -> udp %s:%d", args.camera_id, *target)
             while not stopping:
                 pose = poses.get(timeout=POLL_S)
