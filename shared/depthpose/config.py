@@ -142,6 +142,8 @@ def _checked(values: Mapping[str, object], kinds: Mapping[str, tuple[object, obj
             raise ConfigError(f"{source}: unknown option {key!r} (options: {', '.join(sorted(kinds))})")
         if isinstance(value, bool) and kinds[name][0] not in _SWITCHES:
             raise ConfigError(f"{source}: option {key!r} is not a switch, got {value!r}")
+        if kinds[name][0] in _SWITCHES and not isinstance(value, bool):  # ConfigArgParse would take "yes", 1
+            raise ConfigError(f"{source}: option {key!r} is a switch: true or false, got {value!r}")
         if not isinstance(value, (str, int, float, list)):
             raise ConfigError(f"{source}: option {key!r} must be a string, number, boolean or list, got {value!r}")
         checked[name] = value
@@ -211,6 +213,8 @@ def resolve_options(
             value = environ[variable]
             env[variable] = f"[{value}]" if parser.kinds[name][1] in ("+", "*") else value
     try:
+        if config_file and env:  # the file's values are checked even where the environment wins over them
+            parser.parse_args([], config_file_contents="", env_vars={})
         ns = parser.parse_args([], config_file_contents="" if config_file else None, env_vars=env)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (from {config_file or 'no file'} and the environment)") from None

@@ -169,6 +169,7 @@ def test_configuration_mistakes_are_errors_that_say_where(tmp_path):
         ("[capture]\nfps = [1, 2]\n", "can't be set to a list"),
         ("camera-id = true\n", "'camera-id' is not a switch"),
         ("[capture]\nfps = {a = 1}\n", "must be a string, number, boolean or list"),
+        ('[capture]\nloop = "yes"\n', "'loop' is a switch: true or false"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=words):
@@ -177,6 +178,12 @@ def test_configuration_mistakes_are_errors_that_say_where(tmp_path):
             )
     with pytest.raises(ConfigError, match="cannot read"):
         resolve_options(_options, _explicit(), section="capture", config_file=tmp_path / "none.toml", environ={})
+    # A bad value in the file is refused even where the environment sets the option too.
+    path.write_text('[zenoh]\nmode = "satellite"\n')
+    with pytest.raises(ConfigError, match="invalid choice: 'satellite'"):
+        resolve_options(
+            _options, _explicit(), section="capture", config_file=path, environ={"DEPTHPOSE_ZENOH_MODE": "peer"}
+        )
 
 
 def test_a_flood_of_warnings_is_logged_a_few_lines_per_period_and_the_rest_counted(caplog, monkeypatch):
