@@ -9,16 +9,25 @@ import types
 
 import numpy as np
 import pytest
-from gateway_harness import frame_message, metrics_message, pose_message, start_network_and_gateway, stop
+from gateway_harness import (
+    frame_message,
+    jitter_m,
+    metrics_message,
+    noisy_still_pose,
+    pose_message,
+    start_network_and_gateway,
+    stop,
+)
 from prometheus_client.parser import text_string_to_metric_families
 from service_harness import wait_until
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
 from depthpose import bus
-from depthpose.client import SkeletonPose
+from depthpose.client import PoseSmoother, SkeletonPose
 from depthpose.messages import REASONS, SCHEMA_VERSION, encode
 from depthpose.skeleton import JOINT_NAMES
+from depthpose.smoothing import OneEuroSettings
 
 #: How long a message may take from the test's publisher to the gateway's answers (s).
 ARRIVAL_S = 10.0
@@ -81,7 +90,8 @@ def test_health_follows_the_services_liveliness(system):
     tokens.down("features", other)
     tokens.up("lookup", "gw")
     wait_until(lambda: gw.get("/health").status_code == 200, ARRIVAL_S, "health 200 again")
-    assert "\ndepthpose_up 1\n" in gw.get("/metrics").text
+    up = next(f for f in text_string_to_metric_families(gw.get("/metrics").text) if f.name == "depthpose_up")
+    assert up.type == "gauge" and [s.value for s in up.samples] == [1.0]
     # A live instance that reports a problem in its metrics (capture: a stalled camera) makes it 503.
     stalled = dataclasses.replace(
         metrics_message("gw", "capture", instances["capture"], published=10, uptime_s=5.0),
@@ -290,6 +300,32 @@ def test_metrics_per_stage_from_metrics_messages_and_pose_timings(system):
         metrics["stages"][3]["latency_ms"]["p95"]
     )
     assert sample("depthpose_poses", camera=camera) == n
+    # Real histograms (prometheus-client's), observed as the poses arrived, in seconds.
+    latency = families["depthpose_pose_latency_seconds"]
+    assert latency.type == "histogram"
+    assert sample("depthpose_pose_latency_seconds", camera=camera, le="+Inf") == n
+    got_sum = [s.value for s in latency.samples if s.name.endswith("_sum") and s.labels["camera"] == camera]
+    assert got_sum == [pytest.approx(sum(p.latency_ms for p in sent) / 1000.0)]
+    stages = families["depthpose_stage_latency_seconds"]
+    assert stages.type == "histogram"
+    fusion_count = [
+        s.value
+        for s in stages.samples
+        if s.name.endswith("_count") and s.labels == {"camera": camera, "service": "fusion"}
+    ]
+    assert fusion_count == [len(expected["fusion"])]
+    # The windowed quantiles are summaries now (the same names and quantile samples as before).
+    assert families["depthpose_stage_latency_ms"].type == "summary"
+    assert families["depthpose_pose_latency_ms"].type == "summary"
+    ms_count = [
+        s.value
+        for s in families["depthpose_pose_latency_ms"].samples
+        if s.name.endswith("_count") and s.labels == {"camera": camera}
+    ]
+    assert ms_count == [n]
+    # The gateway process's own numbers (prometheus-client's process collector).
+    assert families["process_cpu_seconds"].type == "counter" and families["process_cpu_seconds"].samples[0].value > 0
+    assert families["process_resident_memory_bytes"].samples[0].value > 10e6
     # A service instance that goes away takes its metrics with it.
     tokens = system.tokens
     instance = tokens.up("features", camera)
@@ -469,3 +505,98 @@ def test_the_pose_route_and_the_websocket_carry_the_orientations(system):
     o = SkeletonPose.from_dict(body).orientations()
     np.testing.assert_allclose(o.joints(), [j["position"] for j in body["joints"]], atol=1e-9)
     system.tokens.down("fusion", instance)
+
+
+def test_smoothing_on_request_in_the_pose_api_and_the_websocket(system):
+    """?smooth=1 (the default One Euro filter) and ?smoothing=one-euro&min_cutoff=..&beta=.. on a
+    running gateway: the answers are the client library's PoseSmoother over the same poses, a
+    still person's joints jitter >= 3x less, the raw stream is unchanged, bad parameters are 422."""
+    gw, publishers, camera = system.gateway, system.publishers, "smooth"
+    n = 60  # fewer than the WebSocket queue (64): none drops
+    custom = OneEuroSettings(min_cutoff=2.0, beta=0.0)
+    custom_query = "smoothing=one-euro&min_cutoff=2&beta=0"
+    sent = [SkeletonPose.from_message(noisy_still_pose(camera, seq)) for seq in range(n + 1)]
+    publishers.pose(noisy_still_pose(camera, 0))
+    wait_for_seq(gw, camera, 0)
+    path = f"/api/v1/cameras/{camera}/pose"
+    # The first request of a setting starts its stream at the newest pose (the filter's first output).
+    assert gw.get(f"{path}?smooth=1").text == sent[0].to_json()
+    assert gw.get(f"{path}?{custom_query}").text == sent[0].to_json()
+    with (
+        ws_connect(gw.ws_url(f"?camera={camera}")) as raw_ws,
+        ws_connect(gw.ws_url(f"?camera={camera}&smooth=1")) as smooth_ws,
+        ws_connect(gw.ws_url(f"?camera={camera}&{custom_query}")) as custom_ws,
+    ):
+        for seq in range(1, n + 1):
+            publishers.pose(noisy_still_pose(camera, seq))
+        raw = [raw_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+        smooth = [smooth_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+        customised = [custom_ws.recv(timeout=ARRIVAL_S) for _ in range(n)]
+    assert raw == [p.to_json() for p in sent[1:]]  # the raw stream as it was
+    for texts, settings in ((smooth, OneEuroSettings()), (customised, custom)):
+        local = PoseSmoother(settings)  # the WebSocket's own filter starts at its first pose
+        assert texts == [local(p).to_json() for p in sent[1:]]
+    positions = {
+        name: np.stack([SkeletonPose.from_json(t).positions() for t in texts])
+        for name, texts in (("raw", raw), ("smooth", smooth))
+    }
+    ratio = jitter_m(positions["raw"][15:]) / jitter_m(positions["smooth"][15:])
+    assert ratio >= 3.0, ratio
+    # The pose route's streams saw every pose since their first request.
+    wait_for_seq(gw, camera, n)
+    for query, settings in (("smooth=1", OneEuroSettings()), (custom_query, custom)):
+        local = PoseSmoother(settings)
+        expected = [local(p) for p in sent][-1]
+        r = wait_until(lambda: (r := gw.get(f"{path}?{query}")).json()["seq"] == n and r, ARRIVAL_S, query)
+        assert r.text == expected.to_json()
+    assert gw.get(f"{path}?smoothing=off&beta=3").text == sent[n].to_json()
+    assert gw.get(path).text == sent[n].to_json()
+    for bad in ("min_cutoff=-1", "beta=-2", "d_cutoff=0", "smoothing=kalman", "min_cutoff=nan", "smooth=maybe"):
+        r = gw.get(f"{path}?{bad}")
+        assert r.status_code == 422, bad
+        with pytest.raises(InvalidStatus) as refused:
+            ws_connect(gw.ws_url(f"?camera={camera}&{bad}"))
+        assert refused.value.response.status_code == 422, bad
+
+
+def test_each_app_has_a_prometheus_registry_of_its_own():
+    """Two gateways in one process (as FastAPI test clients would be) neither collide in
+    prometheus-client's registry nor share their numbers."""
+    from prometheus_client import generate_latest
+
+    from depthpose.services.gateway.routers.metrics import PrometheusMetrics
+    from depthpose.services.gateway.state import GatewayState
+
+    settings = bus.BusSettings(connect=("tcp/127.0.0.1:9",))
+    one, two = (PrometheusMetrics(GatewayState(settings, camera="reg")) for _ in range(2))
+    for seq in range(3):
+        one.observe(SkeletonPose.from_message(pose_message("reg", seq)))
+
+    def pose_count(metrics) -> list[float]:
+        families = text_string_to_metric_families(generate_latest(metrics.registry).decode())
+        latency = next(f for f in families if f.name == "depthpose_pose_latency_seconds")
+        return [s.value for s in latency.samples if s.name.endswith("_count")]
+
+    assert pose_count(one) == [3.0] and pose_count(two) == []
+
+
+def test_poses_on_ever_new_camera_ids_grow_neither_the_histograms_nor_the_smoothed_streams():
+    from prometheus_client import generate_latest
+
+    from depthpose.services.gateway.routers.metrics import PrometheusMetrics
+    from depthpose.services.gateway.smoothing import SmoothedPoses
+    from depthpose.services.gateway.state import MAX_CAMERAS, GatewayState
+
+    state = GatewayState(bus.BusSettings(connect=("tcp/127.0.0.1:9",)), camera="c0")
+    metrics, smoothed = PrometheusMetrics(state), SmoothedPoses()
+    state.pose_observers += [metrics.observe, smoothed.observe]
+    first = SkeletonPose.from_message(noisy_still_pose("c0", 0))
+    smoothed.latest("c0", OneEuroSettings(), first)  # a smoothed stream is asked for
+    for k in range(10 * MAX_CAMERAS):  # as the zenoh callback hands them over
+        state._on_pose(SkeletonPose.from_message(noisy_still_pose(f"c{k}", 1)))
+    families = text_string_to_metric_families(generate_latest(metrics.registry).decode())
+    latency = next(f for f in families if f.name == "depthpose_pose_latency_seconds")
+    cameras = {s.labels["camera"] for s in latency.samples}
+    assert len(cameras) <= MAX_CAMERAS + 1 and f"c{10 * MAX_CAMERAS - 1}" in cameras
+    ((_, latest, _),) = smoothed._streams.values()
+    assert len(latest) == MAX_CAMERAS
