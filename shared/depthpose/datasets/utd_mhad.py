@@ -289,9 +289,10 @@ def surface_distance_by_lead(sequence: Sequence, leads: Iterable[float]) -> np.n
     from scipy.spatial import cKDTree
 
     recording = read_sequence(sequence, skeleton_lead_frames=0.0)
+    skeleton = np.asarray(recording.joints, dtype=np.float64)  # read_sequence always gives joints
     leads = np.asarray(list(leads), dtype=np.float64)
     arms = [JOINT_NAMES.index(name) for name in ALIGNMENT_JOINTS]
-    aligned = np.stack([align_skeleton(recording.joints, lead)[:, arms] for lead in leads])  # (L, T, 6, 3)
+    aligned = np.stack([align_skeleton(skeleton, lead)[:, arms] for lead in leads])  # (L, T, 6, 3)
     frames = np.flatnonzero(np.isfinite(aligned).all(axis=(0, 2, 3)))
     totals = np.zeros(len(leads))
     for t in frames:
