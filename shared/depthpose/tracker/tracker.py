@@ -190,7 +190,9 @@ class FeatureExtractor:
         self._background: tuple[np.ndarray, int, np.ndarray] | None = None  # (given, block, working)
 
     def reset(self) -> None:
+        """A new sequence, or nobody in view: the smoother forgets, the block size starts over."""
         self._smoother.reset()
+        self.block = int(self.params.downsample)
 
     def extract(
         self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None
