@@ -104,7 +104,7 @@ def test_bench_speed_writes_table1_and_fig3(tiny_db, tmp_path, monkeypatch):
     distances = {r["distance_m"]: r for r in doc["results"]["distances"]}
     assert sorted(distances) == [1.0, 1.5, 2.5, 4.0]
     # A close body gets larger blocks (its points bounded), a far one keeps 2x2; 'fixed' never moves.
-    assert distances[1.0]["camera_points"] > 4 * distances[2.5]["camera_points"]
+    assert distances[1.0]["camera_points"] > 2.5 * distances[2.5]["camera_points"]
     assert min(int(b) for b in distances[1.0]["variants"]["bounded"]["blocks"]) >= 4
     assert distances[4.0]["variants"]["bounded"]["blocks"] == {"2": 3}
     assert all(r["variants"]["fixed"]["blocks"] == {"2": 3} for r in distances.values())

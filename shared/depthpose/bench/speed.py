@@ -45,6 +45,7 @@ from depthpose.body import BodyModel, load_body_model
 from depthpose.camera import camera_preset
 from depthpose.motion.files import load_motion
 from depthpose.recording import Recording
+from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
 from depthpose.sim.simulate import Placement, simulate_clip
 from depthpose.tracker.database import PoseDatabase
@@ -121,13 +122,24 @@ DISTANCE_DOWNSAMPLE = 2
 DISTANCE_FRAMES = 90
 #: The joints of the "upper body" error (head, torso, arms): what a close camera sees.
 UPPER_BODY = slice(0, 12)
+#: The camera's height above the floor (metres) closer than :data:`HEAD_HEIGHT_WITHIN_M`: at head
+#: height, as a camera on a desk or a screen sees a close user (head, chest and arms); farther,
+#: the scene's default (1 m, the whole body in view from 2.5 m on).  At 1 m a camera 1 m up sees
+#: the trunk and arms only: the head in no frame.
+CLOSE_CAMERA_HEIGHT_M = 1.35
+HEAD_HEIGHT_WITHIN_M = 2.0
+
+
+def distance_scene(distance_m: float) -> Scene:
+    """The scene of a distance row: the camera at :data:`CLOSE_CAMERA_HEIGHT_M` when close."""
+    return Scene(floor_y=-CLOSE_CAMERA_HEIGHT_M) if distance_m < HEAD_HEIGHT_WITHIN_M else Scene()
 
 
 def distance_recording(
     distance_m: float, n_frames: int, *, actor: BodyModel, data_dir: str | Path | None = None, progress=None
 ) -> Recording:
     """``n_frames`` simulated frames of :data:`SPEED_CLIP` by ``actor`` standing ``distance_m``
-    from the :data:`DISTANCE_CAMERA`."""
+    from the :data:`DISTANCE_CAMERA` (:func:`distance_scene`)."""
     motion = load_motion(SPEED_CLIP, actor.rest_joints, data_dir=data_dir, fps=FPS)
     motion = motion.slice_time(0.0, (n_frames - 0.5) / FPS)
     return simulate_clip(
@@ -135,6 +147,7 @@ def distance_recording(
         actor,
         camera_preset(DISTANCE_CAMERA),
         sensor_preset(DISTANCE_CAMERA),
+        scene=distance_scene(distance_m),
         placement=Placement(distance_m=distance_m),
         seed=7,
         progress=progress,
@@ -191,9 +204,10 @@ def distance_markdown(rows: list[dict]) -> list[str]:
         f"The same clip by {DISTANCE_ACTOR} (not the tracking model) at each distance from a 640x480 "
         f"Kinect ({DISTANCE_CAMERA} preset): 'bounded' grows the block size beyond 2x2 while the body "
         "would have more than `PrepParams.max_points` points (the default), 'fixed' keeps 2x2 "
-        "(`max_points=0`). Median ms per frame (wall clock; CPU beside it), the block sizes used "
-        "(frames at each), the joints' mean error (all joints / head, torso and arms: at 1 m the legs "
-        "are out of view).",
+        f"(`max_points=0`); closer than {HEAD_HEIGHT_WITHIN_M:g} m the camera stands "
+        f"{CLOSE_CAMERA_HEIGHT_M:g} m up (head height: the head, chest and arms in view), farther 1 m. Median ms per "
+        "frame (wall clock; CPU beside it), the block sizes used (frames at each), the joints' mean error (all "
+        "joints / head, torso and arms: close up the legs are out of view).",
         "",
     ]
     table = []
