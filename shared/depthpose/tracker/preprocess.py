@@ -205,11 +205,18 @@ def prepare_frame(
     depth_mm = _check_depth(depth_mm, "depth_mm", intrinsics.shape)
     camera_shape = depth_mm.shape
     k = _block_size(params, block, camera_shape)
-    if k > 1:
-        depth_mm = downsample_depth(_whole_blocks(depth_mm, k), k)
-        intrinsics = working_intrinsics(intrinsics, k)
     if background_mm is not None:
         background_mm = working_background(background_mm, camera_shape, k)
+    if k > 1:
+        whole = np.ascontiguousarray(_whole_blocks(depth_mm, k))
+        depth_mm = np.empty((whole.shape[0] // k, whole.shape[1] // k), dtype=np.uint16)
+        if background_mm is None:
+            _block_lower_median(whole, k, depth_mm)
+        else:
+            _block_lower_median_before(
+                whole, k, background_mm, int(round(params.background_threshold_m * 1000.0)), depth_mm
+            )
+        intrinsics = working_intrinsics(intrinsics, k)
 
     h, w = depth_mm.shape
     use_background = background_mm is not None
@@ -324,6 +331,37 @@ def _block_lower_median(depth, k, out):
                     if depth[i, j] != 0:
                         m = _insert_sorted(buf, m, depth[i, j])
             out[r, c] = buf[(m - 1) // 2] if m > 0 else 0
+
+
+@njit(cache=True)
+def _block_lower_median_before(depth, k, background, threshold_mm, out):
+    """:func:`_block_lower_median` where a block can be foreground: a block whose nearest
+    reading is not nearer than its background by more than ``threshold_mm`` cannot be (its
+    lower median is no nearer), and gets that nearest reading instead, with no sort.  The
+    preparation after it sees the same foreground, dropouts and depths (a non-foreground
+    reading is never read but as "a reading"); a Kinect frame is mostly background."""
+    buf = np.empty(k * k, dtype=np.uint16)
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            b = np.int32(background[r, c])
+            nearest = np.int32(65536)
+            for i in range(r * k, r * k + k):
+                for j in range(c * k, c * k + k):
+                    d = np.int32(depth[i, j])
+                    if d != 0 and d < nearest:
+                        nearest = d
+            if nearest == 65536:
+                out[r, c] = 0
+                continue
+            if b != 0 and nearest + threshold_mm >= b:
+                out[r, c] = nearest
+                continue
+            m = 0
+            for i in range(r * k, r * k + k):
+                for j in range(c * k, c * k + k):
+                    if depth[i, j] != 0:
+                        m = _insert_sorted(buf, m, depth[i, j])
+            out[r, c] = buf[(m - 1) // 2]
 
 
 @njit(cache=True, inline="always")
