@@ -151,6 +151,11 @@ def add_data_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_database_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--db DB`` option of the commands that track: another pose database than the default."""
+    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+
+
 def positive_float(text: str) -> float:
     """argparse type: a number > 0."""
     try:

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-from depthpose.cli import CommandError, add_data_option
+from depthpose.cli import CommandError, add_data_option, add_database_option
 from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.commands.bench_accuracy import load_tracking_setup
 from depthpose.tracker.tracker import MODES
@@ -38,7 +37,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
         help="also print the Kinect SDK joints' definitional offsets measured on subject 1 "
         "(hybrid mode; the table of depthpose.body.kinect)",
     )
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

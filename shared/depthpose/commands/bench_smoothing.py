@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-from depthpose.cli import CommandError, add_data_option, positive_int
+from depthpose.cli import CommandError, add_data_option, add_database_option, positive_int
 from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.commands.bench_accuracy import load_tracking_setup
 from depthpose.smoothing import OneEuroSettings
@@ -44,7 +43,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument("--min-cutoff", type=float, default=d.min_cutoff, metavar="HZ", help="cutoff at rest")
     parser.add_argument("--beta", type=_non_negative_float, default=d.beta, help="cutoff rise per m/s of speed")
     parser.add_argument("--d-cutoff", type=float, default=d.d_cutoff, metavar="HZ", help="cutoff of the speed")
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

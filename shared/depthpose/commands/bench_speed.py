@@ -14,9 +14,8 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-from depthpose.cli import CommandError, add_data_option, positive_int
+from depthpose.cli import CommandError, add_data_option, add_database_option, positive_int
 from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.commands.bench_accuracy import load_tracking_setup
 
@@ -44,7 +43,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
         help=f"timed frames per resolution (default {DEFAULT_FRAMES}; at most 454, the "
         "length of the clip after the warm-up)",
     )
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

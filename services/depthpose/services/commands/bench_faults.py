@@ -45,7 +45,7 @@ from typing import Any
 import zenoh
 
 from depthpose import bus
-from depthpose.cli import CommandError, add_data_option, positive_float, positive_int
+from depthpose.cli import CommandError, add_data_option, add_database_option, positive_float, positive_int
 from depthpose.commands.bench import add_output_option, machine_info, prepare_output_dir, print_table, write_results
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, PoseMessage, decode, encode
 from depthpose.services.commands.bench_pipeline import FIRST_POSE_TIMEOUT_S, add_simulated_clip_options, free_port
@@ -96,7 +96,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     )
     add_simulated_clip_options(parser, clip_seconds=5.0)
     parser.add_argument("--seed", type=int, default=0, help="seed of the hostile messages (default 0)")
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

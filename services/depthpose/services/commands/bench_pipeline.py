@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose import bus
-from depthpose.cli import CommandError, add_data_option, positive_float
+from depthpose.cli import CommandError, add_data_option, add_database_option, positive_float
 from depthpose.commands.bench import add_output_option, prepare_output_dir, print_table, write_report
 from depthpose.messages import MessageError, PoseMessage, decode
 from depthpose.services.commands.up import up_specs
@@ -88,7 +88,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--warmup", type=float, default=3.0, metavar="S", help="left out at the start of each phase (default 3 s)"
     )
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

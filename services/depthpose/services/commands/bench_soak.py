@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from depthpose import bus
-from depthpose.cli import CommandError, add_data_option, positive_float
+from depthpose.cli import CommandError, add_data_option, add_database_option, positive_float
 from depthpose.commands.bench import add_output_option, prepare_output_dir, print_table, write_report
 from depthpose.services.commands.bench_pipeline import (
     DROP_COUNTERS,
@@ -57,7 +57,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
         "--warmup", type=float, default=30.0, metavar="S", help="left out after the first pose (default 30 s)"
     )
     add_simulated_clip_options(parser, clip_seconds=10.0)
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
     parser.set_defaults(func=run)

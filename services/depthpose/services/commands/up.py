@@ -17,7 +17,7 @@ from pathlib import Path
 
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
-from depthpose.cli import CommandError, StopFlag, positive_float
+from depthpose.cli import CommandError, StopFlag, add_database_option, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
 from depthpose.services import SERVICES
 from depthpose.services.gateway.settings import GatewaySettings
@@ -191,7 +191,7 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
         metavar="ENDPOINT",
         help=f"where the router listens and everything connects (default {bus.DEFAULT_ENDPOINT})",
     )
-    parser.add_argument("--db", type=Path, metavar="DB", help="pose database (default: the default database)")
+    add_database_option(parser)
     parser.add_argument(
         "--log-dir",
         type=Path,
