@@ -3,6 +3,7 @@ and the real Kinect frames."""
 
 from __future__ import annotations
 
+import dataclasses
 import doctest
 
 import numpy as np
@@ -133,6 +134,43 @@ def test_restarting_baseline_finds_the_same_extrema(seed):
     reachable = int(np.isfinite(inc.geodesic).sum())
     npt.assert_array_equal(res.visits, reachable)  # every pass settles every reachable node
     assert inc.visits[0] == reachable
+
+
+@pytest.mark.parametrize("find", [geodesic_extrema, restarting_geodesic_extrema])
+def test_cut_nodes_are_sources_from_the_start(find):
+    """``cut`` (where the body leaves the view): its nodes are sources with the first one, so
+    every extremum is the farthest node from the source, the cut and the earlier extrema."""
+    graph = random_graph(4)
+    cut = graph.node_pixel[:, 0] == graph.node_pixel[:, 0].max()  # the bottom row leaves the image
+    ex = find(graph, n=8, cut=cut)
+    sources = [ex.source, *np.flatnonzero(cut).tolist()]
+    for k in range(8):
+        reference = multi_source_dijkstra_reference(graph, sources)
+        finite = np.where(np.isfinite(reference), reference, -1.0)
+        assert ex.nodes[k] == np.argmax(finite)
+        sources.append(int(ex.nodes[k]))
+    assert not cut[ex.nodes].any()
+
+
+def test_no_extremum_beside_the_cut_of_a_body_cut_off_by_the_frame():
+    """The stick figure with the image cut at its knees: with the border rows as ``cut``, the
+    first five extrema keep 0.5 m (geodesic) from the cut, head and hands first; only keeping
+    the border rows from being extrema puts the fourth and fifth on the rows beside them."""
+    centres, radii, tips = stick_figure()
+    depth, background = render_spheres(centres, radii, SR4000)
+    knee_row = int(SR4000.project(np.array([0.0, FLOOR_Y + 0.5, 3.0]))[1])
+    camera = dataclasses.replace(SR4000, height=knee_row)
+    frame = prepare_frame(depth[:knee_row], camera, background[:knee_row])
+    graph = build_body_graph(frame.points, frame.mask).graph
+    border = graph.node_pixel[:, 0] >= knee_row - 3
+    with_cut = geodesic_extrema(graph, n=5, cut=border)
+    border_only = geodesic_extrema(graph, n=5, eligible=~border)
+    to_cut = multi_source_dijkstra_reference(graph, np.flatnonzero(border).tolist())
+    assert to_cut[with_cut.nodes].min() > 0.5, to_cut[with_cut.nodes]
+    assert to_cut[border_only.nodes].min() < 0.05, to_cut[border_only.nodes]
+    head_and_hands = tips[[0, 1, 4]]
+    dist = np.linalg.norm(with_cut.points[:3, None] - head_and_hands[None], axis=-1)
+    assert sorted(dist.argmin(axis=1).tolist()) == [0, 1, 2] and dist.min(axis=1).max() < 0.12
 
 
 def test_incremental_passes_visit_far_fewer_nodes_on_a_body(body_graph):

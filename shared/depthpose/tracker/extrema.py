@@ -44,7 +44,12 @@ class GeodesicExtrema:
 
 
 def geodesic_extrema(
-    graph: DepthGraph, *, n: int = 20, source: int | None = None, eligible: np.ndarray | None = None
+    graph: DepthGraph,
+    *,
+    n: int = 20,
+    source: int | None = None,
+    eligible: np.ndarray | None = None,
+    cut: np.ndarray | None = None,
 ) -> GeodesicExtrema:
     """The first ``n`` geodesic extrema by the incremental Dijkstra (paper Sect. 3.2).
 
@@ -60,8 +65,12 @@ def geodesic_extrema(
         The first source node; default: the node nearest to the centroid of all nodes.
     eligible : (n_nodes,) bool or None
         Nodes that may be chosen as extrema (default all).  The others still carry geodesic
-        distances; e.g. the tracker excludes the image border, where a body cut off by the
-        frame ends without being an extremity.
+        distances.
+    cut : (n_nodes,) bool or None
+        Nodes where the body leaves the view (the image border): sources from the start, with
+        the first one, so that no node near a cut is an extremum.  A body cut off by the
+        frame (legs out of view, a close upper body) ends there without an extremity, and
+        only excluding the border itself would make the row beside it the extremum.
 
     Returns
     -------
@@ -78,18 +87,23 @@ def geodesic_extrema(
     >>> ex.pixels[:, 1].tolist(), ex.source                         # both ends, then a midpoint
     ([0, 8, 2], 4)
     """
-    return _extrema(graph, n, source, eligible, restart=False)
+    return _extrema(graph, n, source, eligible, cut, restart=False)
 
 
 def restarting_geodesic_extrema(
-    graph: DepthGraph, *, n: int = 20, source: int | None = None, eligible: np.ndarray | None = None
+    graph: DepthGraph,
+    *,
+    n: int = 20,
+    source: int | None = None,
+    eligible: np.ndarray | None = None,
+    cut: np.ndarray | None = None,
 ) -> GeodesicExtrema:
     """The baseline of paper Fig. 3: a full multi-source Dijkstra from all sources per pass.
 
     Same parameters and result as :func:`geodesic_extrema` (identical extrema up to ties);
     ``visits`` counts the nodes each full pass settles, for the comparison.
     """
-    return _extrema(graph, n, source, eligible, restart=True)
+    return _extrema(graph, n, source, eligible, cut, restart=True)
 
 
 def multi_source_dijkstra_reference(graph: DepthGraph, sources) -> np.ndarray:
@@ -124,8 +138,23 @@ def multi_source_dijkstra_reference(graph: DepthGraph, sources) -> np.ndarray:
     return np.array(dist, dtype=np.float64)
 
 
+def _node_mask(mask: np.ndarray | None, n_nodes: int, name: str, default: bool) -> np.ndarray:
+    if mask is None:
+        return np.full(n_nodes, default, dtype=np.bool_)
+    mask = np.ascontiguousarray(mask, dtype=np.bool_)
+    if mask.shape != (n_nodes,):
+        raise ValueError(f"`{name}` must be ({n_nodes},) bool, got {mask.shape}")
+    return mask
+
+
 def _extrema(
-    graph: DepthGraph, n: int, source: int | None, eligible: np.ndarray | None, *, restart: bool
+    graph: DepthGraph,
+    n: int,
+    source: int | None,
+    eligible: np.ndarray | None,
+    cut: np.ndarray | None,
+    *,
+    restart: bool,
 ) -> GeodesicExtrema:
     if not isinstance(graph, DepthGraph):
         raise TypeError(f"`graph` must be a DepthGraph, got {type(graph)!r}")
@@ -138,26 +167,23 @@ def _extrema(
         source = nearest_node(graph, graph.node_point.mean(axis=0, dtype=np.float64))
     elif not 0 <= int(source) < n_nodes:
         raise ValueError(f"`source` must be a node index in [0, {n_nodes}), got {source!r}")
-    if eligible is None:
-        eligible = np.ones(n_nodes, dtype=np.bool_)
-    else:
-        eligible = np.ascontiguousarray(eligible, dtype=np.bool_)
-        if eligible.shape != (n_nodes,):
-            raise ValueError(f"`eligible` must be ({n_nodes},) bool, got {eligible.shape}")
+    eligible = _node_mask(eligible, n_nodes, "eligible", True)
+    first_sources = np.flatnonzero(_node_mask(cut, n_nodes, "cut", False)).astype(np.int64)
+    first_sources = np.concatenate([np.array([int(source)], dtype=np.int64), first_sources])
     nodes = np.empty(int(n), dtype=np.int64)
     distances = np.empty(int(n), dtype=np.float64)
     visits = np.empty(int(n), dtype=np.int64)
     dist = np.empty(n_nodes, dtype=np.float64)
     # lazy-deletion heap: at most one entry per successful relaxation plus one per source,
     # and the sentinel slot
-    capacity = graph.indices.shape[0] + n_nodes + 2
+    capacity = graph.indices.shape[0] + n_nodes + first_sources.shape[0] + 2
     heap_key = np.empty(capacity, dtype=np.float64)
     heap_node = np.empty(capacity, dtype=np.int64)
     k = _extrema_kernel(
         graph.indptr,
         graph.indices,
         graph.weights,
-        int(source),
+        first_sources,
         restart,
         eligible,
         dist,
@@ -274,11 +300,13 @@ def _farthest(dist, eligible):
 
 @njit(cache=True)
 def _extrema_kernel(
-    indptr, indices, weights, source, restart, eligible, dist, heap_key, heap_node, nodes, distances, visits
+    indptr, indices, weights, first_sources, restart, eligible, dist, heap_key, heap_node, nodes, distances, visits
 ):
     dist[:] = np.inf
-    dist[source] = 0.0
-    size = _heap_push(heap_key, heap_node, 0, 0.0, source)
+    size = 0
+    for s in first_sources:
+        dist[s] = 0.0
+        size = _heap_push(heap_key, heap_node, size, 0.0, s)
     visits[0] = _relax(indptr, indices, weights, dist, heap_key, heap_node, size)
     for i in range(nodes.shape[0]):
         e = _farthest(dist, eligible)
@@ -291,8 +319,9 @@ def _extrema_kernel(
         if restart:  # baseline: all sources, from scratch
             dist[:] = np.inf
             size = 0
-            dist[source] = 0.0
-            size = _heap_push(heap_key, heap_node, size, 0.0, source)
+            for s in first_sources:
+                dist[s] = 0.0
+                size = _heap_push(heap_key, heap_node, size, 0.0, s)
             for j in range(i + 1):
                 dist[nodes[j]] = 0.0
                 size = _heap_push(heap_key, heap_node, size, 0.0, nodes[j])

@@ -53,8 +53,9 @@ STAGES: tuple[str, ...] = ("prep", "local_opt", "extrema", "lookup", "voting")
 
 N_LOOKUP_EXTREMA = 5
 N_VOTING_EXTREMA = 20
-#: Body pixels this close to the image border are never extrema: a body cut off by the frame
-#: (legs out of view, a close upper body) ends there without an extremity.
+#: Body pixels this close to the image border are where a body cut off by the frame (legs out
+#: of view, a close upper body) leaves it: sources of the geodesic extrema from the start, so
+#: that no extremum lies at or beside the cut (``geodesic_extrema(cut=)``).
 BORDER_MARGIN_PX = 3
 
 
@@ -236,7 +237,7 @@ class FeatureExtractor:
         rows, cols = body_graph.graph.node_pixel[:, 0], body_graph.graph.node_pixel[:, 1]
         m = BORDER_MARGIN_PX
         inside = (rows >= m) & (rows < frame.mask.shape[0] - m) & (cols >= m) & (cols < frame.mask.shape[1] - m)
-        extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, eligible=inside).points.astype(np.float64)
+        extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, cut=~inside).points.astype(np.float64)
         t4 = time.perf_counter()
         return FrameFeatures(
             True,
