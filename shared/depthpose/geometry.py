@@ -75,6 +75,13 @@ def rotation_about(axis: str, angle: float) -> np.ndarray:
     raise ValueError(f"`axis` must be 'x', 'y' or 'z', got {axis!r}")
 
 
+def camera_tilt(pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """(3, 3) rotation of level-frame points (Y up) into the frame of a camera looking down by
+    ``pitch_deg`` and rolled by ``roll_deg`` about its optical axis (the angles that
+    :attr:`depthpose.tracker.floor.Floor.pitch_deg` and ``roll_deg`` measure from the floor)."""
+    return rotation_about("z", -np.deg2rad(roll_deg)) @ rotation_about("x", -np.deg2rad(pitch_deg))
+
+
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest 3x3 rotation taking direction ``a`` onto direction ``b``."""
     a = np.asarray(a, float) / np.linalg.norm(a)

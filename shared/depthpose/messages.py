@@ -236,13 +236,20 @@ def _pose_from_wire(m: dict, name: str) -> JointRotations:
     wire = _get(m, name, dict)
     root = unpack_array(wire.get("root_position"), f"{name}.root_position", "<f8", (3,))
     rotations = unpack_array(wire.get("rotations"), f"{name}.rotations", "<f8", (N_JOINTS, 3, 3))
-    if not (np.isfinite(root).all() and np.isfinite(rotations).all()):
+    if not np.isfinite(root).all():
+        raise MessageError("field", f"`{name}` must be finite")
+    return JointRotations(root.copy(), _rotations_from_wire(rotations, f"{name}.rotations"))
+
+
+def _rotations_from_wire(rotations: np.ndarray, name: str) -> np.ndarray:
+    """A copy of (n, 3, 3) ``rotations`` checked to be rotations (finite, R R^T = I, det +1)."""
+    if not np.isfinite(rotations).all():
         raise MessageError("field", f"`{name}` must be finite")
     off = np.abs(np.einsum("jab,jcb->jac", rotations, rotations) - np.eye(3)).max(axis=(1, 2))
     if (off > ROTATION_TOLERANCE).any() or (np.linalg.det(rotations) < 0).any():
         bad = int(np.argmax((off > ROTATION_TOLERANCE) | (np.linalg.det(rotations) < 0)))
-        raise MessageError("field", f"`{name}.rotations[{bad}]` is not a rotation (R R^T = I, det R = +1)")
-    return JointRotations(root.copy(), rotations.copy())
+        raise MessageError("field", f"`{name}[{bad}]` is not a rotation (R R^T = I, det R = +1)")
+    return rotations.copy()
 
 
 #: The largest offset of a joint from its pivot (metres): the Kinect SDK's are under 0.2 m.
@@ -379,8 +386,11 @@ class FeaturesMessage(_Header):
 
     The cloud travels in the camera frame together with the normalising transform
     (``centroid``, ``view_angle``): the normalised cloud is that transform applied to it,
-    and the fusion stage works in the camera frame.  The fields are those of the tracker's
-    ``FrameFeatures`` (:mod:`depthpose.tracker.wire` converts).
+    and the fusion stage works in the camera frame.  For a camera the features stage levels
+    (tilted: a camera on a shelf looking down) the cloud, the depth image, its intrinsics and
+    the extrema are those of a level camera at its place, and ``to_camera`` turns them into the
+    camera's frame (absent: none; the pose messages are always in the camera's frame).  The
+    fields are those of the tracker's ``FrameFeatures`` (:mod:`depthpose.tracker.wire` converts).
     """
 
     TYPE: ClassVar[str] = "features"
@@ -393,10 +403,12 @@ class FeaturesMessage(_Header):
     view_angle: float  # smoothed viewing direction, radians (NaN: no person)
     extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema, camera frame
     timings_ms: dict[str, float]  # "prep" and "extrema"
+    to_camera: np.ndarray | None = None  # (3, 3) float64 rotation, level frame -> camera frame
 
     def to_wire(self) -> dict:
         return {
             **self._header(),
+            **({} if self.to_camera is None else {"to_camera": pack_array(self.to_camera, "<f8")}),
             "has_person": bool(self.has_person),
             "intrinsics": _intrinsics_to_wire(self.intrinsics),
             "cloud": pack_array(self.cloud, "<f4"),
@@ -432,6 +444,11 @@ class FeaturesMessage(_Header):
         depth_m = unpack_array(m.get("depth_m"), "depth_m", "<f4", intrinsics.shape)
         if not ((depth_m >= 0.0) & (depth_m <= MAX_RANGE_M)).all():
             raise MessageError("field", f"`depth_m` must hold depths of 0-{MAX_RANGE_M:g} m")
+        to_camera = None
+        if m.get("to_camera") is not None:
+            to_camera = _rotations_from_wire(
+                unpack_array(m["to_camera"], "to_camera", "<f8", (3, 3))[None], "to_camera"
+            )[0]
         return cls(
             **cls._header_from(m),
             has_person=has_person,
@@ -442,6 +459,7 @@ class FeaturesMessage(_Header):
             view_angle=view_angle,
             extrema=extrema,
             timings_ms=_float_map(m, "timings_ms"),
+            to_camera=to_camera,
         )
 
 

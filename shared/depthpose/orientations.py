@@ -237,6 +237,20 @@ class Orientations:
         offsets = np.einsum("jba,jb->ja", frames, np.asarray(joint_offsets, dtype=np.float64))
         return cls(root_position, absolute, hierarchical_from_absolute(absolute), bone_lengths, offsets)
 
+    def turned(self, rotation: np.ndarray) -> Orientations:
+        """The orientations of the pose turned by ``rotation`` (3, 3) about the camera: every
+        absolute orientation and the root's hierarchical one turn, the rest stays."""
+        q = matrix_to_quaternion(np.asarray(rotation, dtype=np.float64))
+        hierarchical = self.hierarchical.copy()
+        hierarchical[0] = quaternion_multiply(q, hierarchical[0])
+        return Orientations(
+            rotate(q, self.root_position),
+            canonical(quaternion_multiply(q, self.absolute)),
+            canonical(hierarchical),
+            self.bone_lengths,
+            self.joint_offsets,
+        )
+
     def pivots(self) -> np.ndarray:
         """(20, 3) the pivots by forward kinematics from the root (module docstring)."""
         bones = self.bone_lengths[:, None] * rotate(self.absolute, BONE_AXIS)

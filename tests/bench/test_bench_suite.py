@@ -12,6 +12,7 @@ from depthpose.bench.suite import (
     OWN_BODY_SUITE,
     QUICK_OWN_BODY_SUITE,
     QUICK_SUITE,
+    TILTED_SUITE,
     Actor,
     Loss,
     SequenceSpec,
@@ -47,8 +48,10 @@ def test_the_full_suite_covers_what_the_issue_asks():
     assert (
         tags
         == documented
-        == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise", "recovery", "own-body"}
+        == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise", "recovery", "own-body", "tilt"}
     )
+    pitches = sorted(s.scene.pitch_deg for s in FULL_SUITE if "tilt" in s.tags)
+    assert pitches == [10.0, 20.0, 30.0] and any(s.scene.roll_deg for s in FULL_SUITE)
     for specs in (FULL_SUITE, OWN_BODY_SUITE):
         assert {s.camera for s in specs} == set(CAMERA_PRESETS)
         assert {s.heavy_noise for s in specs} == {False, True}
@@ -74,7 +77,8 @@ def test_no_default_sequence_is_on_the_tracking_models_own_body():
     for part in ("arms", "legs", "torso"):
         off = [f - 1 for p, f in factors if p == part]
         assert min(off) <= -0.05 and max(off) >= 0.05 and max(map(abs, off)) <= 0.12 + 1e-9, part
-    assert len(OWN_BODY_SUITE) == len(FULL_SUITE) == 41
+    assert len(OWN_BODY_SUITE) == len(FULL_SUITE) - len(TILTED_SUITE) == 41
+    assert FULL_SUITE[41:] == TILTED_SUITE and all(s.scene.pitch_deg > 0 for s in TILTED_SUITE)
     for own, other in zip(OWN_BODY_SUITE, FULL_SUITE):
         assert other.name.startswith(own.name.split("-")[0]) and other.name.endswith(other.actor.mesh)
         assert (

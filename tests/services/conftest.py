@@ -24,16 +24,22 @@ def small_db(body, data_dir, tmp_path_factory) -> Path:
     )
 
 
-def simulated_clip(body, data_dir, path: Path, *, seconds: float, seed: int, turn_deg: float = 0.0) -> Path:
-    """The boxing clip's first seconds through the SR4000, saved at ``path``."""
+def simulated_clip(
+    body, data_dir, path: Path, *, seconds: float, seed: int, turn_deg: float = 0.0, pitch_deg: float = 0.0
+) -> Path:
+    """The boxing clip's first seconds through the SR4000, saved at ``path`` (``pitch_deg``: the
+    camera 1.6 m up looking down, the actor 3.5 m away)."""
     from depthpose.camera import SR4000
     from depthpose.motion.files import load_motion
+    from depthpose.sim.scene import Scene
     from depthpose.sim.sensor import sensor_preset
     from depthpose.sim.simulate import Placement, simulate_clip
 
     motion = load_motion("02_05", body.rest_joints, data_dir=data_dir, fps=30).slice_time(0.0, seconds)
+    scene = Scene(floor_y=-1.6, pitch_deg=pitch_deg) if pitch_deg else Scene()
+    placement = Placement(distance_m=3.5, turn_deg=turn_deg) if pitch_deg else Placement(turn_deg=turn_deg)
     recording = simulate_clip(
-        motion, body, SR4000, sensor_preset("sr4000"), seed=seed, placement=Placement(turn_deg=turn_deg)
+        motion, body, SR4000, sensor_preset("sr4000"), seed=seed, placement=placement, scene=scene
     )
     recording.save(path)
     return path
@@ -46,4 +52,12 @@ def clips(body, data_dir, tmp_path_factory) -> tuple[Path, Path]:
     return (
         simulated_clip(body, data_dir, folder / "a.npz", seconds=0.7, seed=3),
         simulated_clip(body, data_dir, folder / "b.npz", seconds=0.7, seed=4, turn_deg=25.0),
+    )
+
+
+@pytest.fixture(scope="session")
+def tilted_clip(body, data_dir, tmp_path_factory) -> Path:
+    """A short clip of a camera looking down 15 degrees (the features stage levels it)."""
+    return simulated_clip(
+        body, data_dir, tmp_path_factory.mktemp("tilted") / "t.npz", seconds=0.5, seed=5, pitch_deg=15.0
     )

@@ -104,6 +104,9 @@ def test_every_message_round_trips_exactly():
             assert getattr(f, name).dtype == getattr(sent, name).dtype
         assert f.has_person is has_person and f.timings_ms == sent.timings_ms
         assert f.intrinsics == SR4000 and (f.view_angle == 0.3 or math.isnan(f.view_angle))
+        assert f.to_camera is None and "to_camera" not in msgpack.unpackb(encode(sent))  # a level camera
+    levelled = dataclasses.replace(_features(), to_camera=_rotations(1)[0])
+    np.testing.assert_array_equal(decode(encode(levelled), FeaturesMessage).to_camera, levelled.to_camera)
 
     pose = _pose()
     h = decode(encode(HypothesisMessage(**HEADER, pose=pose, previous_seq=40, lookup_ms=0.8)), HypothesisMessage)
@@ -259,6 +262,10 @@ def test_messages_that_make_no_sense_are_rejected():
         shear = h.pose.rotations.copy()
         shear[0, 0, 1] += 0.01
         decode(encode(dataclasses.replace(h, pose=JointRotations(h.pose.root_position, shear))), HypothesisMessage)
+    with pytest.raises(MessageError, match=r"`to_camera\[0\]` is not a rotation"):
+        decode(encode(dataclasses.replace(_features(), to_camera=np.diag([1.0, 1.0, -1.0]))), FeaturesMessage)
+    with pytest.raises(MessageError, match="`to_camera` must be finite"):
+        decode(encode(dataclasses.replace(_features(), to_camera=np.full((3, 3), np.nan))), FeaturesMessage)
     with pytest.raises(MessageError, match="with a person, `joints` must be finite"):
         joints = p.joints.copy()
         joints[5, 1] = np.nan

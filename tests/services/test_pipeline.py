@@ -19,7 +19,7 @@ from service_harness import START_TIMEOUT_S, Network, PoseCollector, Processes, 
 from depthpose import bus
 from depthpose.camera import SR4000, Intrinsics
 from depthpose.cli import main
-from depthpose.messages import FeaturesMessage, FrameMessage, encode
+from depthpose.messages import FeaturesMessage, FrameMessage, decode, encode
 from depthpose.recording import Recording
 from depthpose.services.supervisor import depthpose_argv
 from depthpose.smoothing import OneEuroFilter, OneEuroSettings
@@ -90,15 +90,15 @@ def frame_by_frame(net: Network, camera: str, recording) -> None:
     )
 
 
-def assert_same_as_in_process(poses, estimates, camera: str) -> None:
+def assert_same_as_in_process(poses, estimates, camera: str, *, atol: float = JOINT_TOLERANCE_M) -> None:
     assert [p.seq for p in poses] == list(range(len(estimates)))
     assert {p.camera for p in poses} == {camera} and len({p.stream for p in poses}) == 1
     for pose, est in zip(poses, estimates):
         assert pose.has_person == est.has_person and pose.winner == est.winner
         assert pose.states == est.states and pose.note == est.note
         assert not pose.local_only
-        np.testing.assert_allclose(pose.joints, est.joints, rtol=0, atol=JOINT_TOLERANCE_M)
-        np.testing.assert_allclose(pose.pose.rotations, est.pose.rotations, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pose.joints, est.joints, rtol=0, atol=atol)
+        np.testing.assert_allclose(pose.pose.rotations, est.pose.rotations, rtol=0, atol=1e-3 * atol)
         assert pose.latency_ms > 0 and pose.timings_ms["total"] > 0
 
 
@@ -138,6 +138,28 @@ def test_poses_through_the_services_equal_the_in_process_tracker(network, clips,
     # frame, fused twice from the database pose alone at first (no previous pose), equals the
     # in-process tracker's, so the database pose crossed the wire intact.
     assert not any(p.local_only for p in poses.poses)
+
+
+def test_a_tilted_camera_through_the_services_is_levelled_as_in_process(network, tilted_clip, body, small_db):
+    """The features stage levels the camera looking down 15 degrees (``to_camera`` in its
+    messages), the poses come out in the camera's frame as the in-process tracker's.  Not bit
+    for bit: lookup follows the published pose, which is turned into the camera's frame and
+    back (1e-16 m), where the in-process tracker keeps the level one."""
+    estimates = track_recording(Tracker(body, PoseDatabase.load(small_db)), Recording.load(tilted_clip)).estimates
+    features = []
+    subscriber = network.session.declare_subscriber(
+        bus.features_key("a"), lambda sample: features.append(decode(sample.payload.to_bytes(), FeaturesMessage))
+    )
+    try:
+        with PoseCollector(network.session, "a") as poses:
+            frame_by_frame(network, "a", tilted_clip)
+            poses.wait_for(lambda ps: len(ps) >= len(estimates), START_TIMEOUT_S, f"{len(estimates)} poses")
+            assert network.processes.running["capture-a"].wait(timeout=30) == 0
+    finally:
+        subscriber.undeclare()
+    assert_same_as_in_process(poses.poses, estimates, "a", atol=1e-6)
+    tilt = np.degrees(np.arccos([f.to_camera[1, 1] for f in features]))
+    assert len(features) == len(estimates) and np.allclose(tilt, 15.0, atol=1.5), tilt
 
 
 def test_two_cameras_at_once_stay_separate(network, clips, in_process):

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from depthpose.camera import camera_preset
+from depthpose.geometry import camera_tilt
 from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
-from depthpose.tracker.floor import estimate_floor
+from depthpose.tracker.floor import LevelView, estimate_floor, level_rotation
 
 # (camera, pitch in degrees, camera height in metres): a level camera at hip height, and
 # cameras on a shelf looking down 10-30 degrees from up to 2 m.
@@ -28,6 +29,53 @@ def test_the_floor_of_the_empty_scene_gives_the_pitch_within_2_degrees(camera, p
     assert abs(floor.pitch_deg - pitch) < 2.0, floor  # measured: within 0.8 degrees
     assert abs(floor.roll_deg) < 2.0 and abs(floor.height_m - height) < 0.10, floor  # measured: 6 cm
     np.testing.assert_allclose(floor.normal, scene.level_to_camera @ [0.0, 1.0, 0.0], atol=0.035)
+
+
+@pytest.mark.parametrize(("pitch", "roll"), [(0, 6), (20, 8), (30, -5), (10, -12)])
+def test_the_floor_gives_pitch_and_roll_of_a_rolled_camera(pitch, roll):
+    intrinsics = camera_preset("kinect-half")
+    scene = Scene(floor_y=-1.8, wall_z=6.5, pitch_deg=pitch, roll_deg=roll)
+    background = sensor_preset("kinect-half").apply(scene.background_depth(intrinsics), np.random.default_rng(5))
+    floor = estimate_floor(background, intrinsics)
+    # measured: within 0.3 degrees; the pitch as a ray looks down after the roll (20, 8: 20.2)
+    assert abs(floor.roll_deg - roll) < 1.0 and abs(floor.pitch_deg - pitch) < 1.0, floor
+    np.testing.assert_allclose(level_rotation(floor.normal), scene.level_to_camera.T, atol=0.03)
+
+
+def test_the_level_view_sees_the_floor_level_and_every_point_where_a_level_camera_would():
+    """A camera looking down 25 degrees and rolled 7: through its :class:`LevelView` the floor's
+    rows each lie at one depth (a level camera's floor), a point of the real image lands at the
+    level camera's projection of the turned point with the turned point's depth, and the view
+    holds the whole real image with its principal point inside."""
+    camera = camera_preset("kinect-half")
+    scene = Scene(floor_y=-1.5, wall_z=6.5, pitch_deg=25, roll_deg=7)
+    metres = scene.background_depth(camera)
+    background = np.where(np.isfinite(metres), np.round(metres * 1000), 0).astype(np.uint16)
+    view = LevelView.turned(scene.level_to_camera.T, camera)
+    level = view.warp(background)
+    assert level.shape == view.intrinsics.shape and level.dtype == np.uint16
+    assert view.tilt_deg == pytest.approx(math.degrees(math.acos(scene.level_to_camera[1, 1])))
+    assert 0 <= view.intrinsics.cx <= view.intrinsics.width and 0 <= view.intrinsics.cy <= view.intrinsics.height
+    # The nearest real pixel's depth: on the floor 3 m away a pixel's step is Z^2 / (h fy) = 20 mm.
+    floor_rows = [r for r in range(level.shape[0]) if (level[r] > 0).sum() > 100 and level[r].max() < 3000]
+    spreads = [np.ptp(level[r][level[r] > 0]) for r in floor_rows]
+    assert len(floor_rows) > 50 and max(spreads) <= 25, max(spreads)
+    rng = np.random.default_rng(0)
+    u, v = rng.integers(20, camera.width - 20, 400), rng.integers(20, camera.height - 20, 400)
+    near = background[v, u] < 3000
+    u, v = u[near], v[near]
+    z = background[v, u] / 1000.0
+    points = np.stack([(camera.cx - u) / camera.fx * z, (camera.cy - v) / camera.fy * z, z], 1)
+    turned = points @ view.to_level.T
+    lu, lv = np.rint(view.intrinsics.project(turned)).astype(int).T
+    np.testing.assert_allclose(level[lv, lu] / 1000.0, turned[:, 2], atol=0.025)  # a pixel's step on the floor
+    footprint = view.footprint()
+    assert footprint[lv, lu].all() and 0.55 < footprint.mean() < 0.95
+    assert view.footprint(2).shape == (level.shape[0] // 2, level.shape[1] // 2)
+    np.testing.assert_allclose(view.to_camera @ view.to_level, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(camera_tilt(25, 7), scene.level_to_camera)
+    with pytest.raises(ValueError, match="uint16"):
+        view.warp(background.astype(np.float32))
 
 
 def test_a_level_scene_renders_as_the_ray_meets_the_floor_and_the_wall():
@@ -70,6 +118,8 @@ def test_scene_pitch_is_checked():
         Scene(pitch_deg=75.0)
     with pytest.raises(ValueError, match="pitch_deg"):
         Scene(pitch_deg=float("nan"))
+    with pytest.raises(ValueError, match="roll_deg"):
+        Scene(roll_deg=50.0)
 
 
 def test_an_actor_simulated_before_a_camera_looking_down_stands_on_its_floor(data_dir):

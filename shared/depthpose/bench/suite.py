@@ -15,7 +15,8 @@ mesh (the MakeHuman base mesh itself, ``base``, 13,380 vertices; the proxies ``f
 ``proxy741``), a stature (1.55-1.95 m) and per-bone proportions (arms, legs or torso 5-12 %
 longer or shorter), shown as e.g. ``base 1.62 m, arms x1.08``.  The suite is the own-body set
 (:data:`OWN_BODY_SUITE`, the suite as it was up to 2026-12-17, 41 sequences) with every
-sequence on another actor: the 33 on the model's own body take :data:`ACTORS` in turn (the
+sequence on another actor, and three sequences of a tilted camera (:data:`TILTED_SUITE`): the
+33 on the model's own body take :data:`ACTORS` in turn (the
 three meshes in turn, statures and proportions spread), the 8 of other actors the extremes
 (statures from 1.55 to 1.95 m, proportions up to +-12 %).  Clip window, camera, noise, turn,
 room and loss stay, and so do the placements but where a taller actor needs more room
@@ -37,13 +38,17 @@ What the sequences cover (the ``covers`` of each sequence and the body tag, :att
 ``noise``      the heavy-noise sensor (:meth:`~depthpose.sim.sensor.SensorModel.heavy`, 3x noise,
                flying pixels and dropout)
 ``recovery``   an injected loss: one frame of garbage, or a jump (a stretch of the motion skipped)
+``tilt``       a camera looking down 10, 20 and 30 degrees from 1.5-2.2 m (one also rolled by 5), as on
+               a shelf or a TV: the features stage levels it by the floor of the background
+               (:data:`TILTED_SUITE`, in the default suite only)
 ``actor``      a body other than the tracking model's (every sequence of the default suite; in the
                own-body set the female1605 and proxy741 meshes, the model scaled by 0.9 and 1.1,
                and per-bone scales of +-10 %, arms vs legs)
 ``own-body``   the tracking model's own body (male1591 unscaled): the inverse crime, reported apart
 
-:data:`QUICK_SUITE` takes eleven sequences of the default suite, cut to at most 2 s, covering
-every tag but ``own-body``; :data:`QUICK_OWN_BODY_SUITE` the same eleven of the own-body set.
+:data:`QUICK_SUITE` takes twelve sequences of the default suite, cut to at most 2 s, covering
+every tag but ``own-body``; :data:`QUICK_OWN_BODY_SUITE` the same eleven of the own-body set
+(the tilted camera's twelfth has no twin there).
 """
 
 from __future__ import annotations
@@ -496,9 +501,48 @@ def _other_bodies(own_body_set: tuple[SequenceSpec, ...]) -> dict[str, SequenceS
 
 _TWINS = _other_bodies(OWN_BODY_SUITE)
 
+#: A camera looking down (tag ``tilt``), at the Kinect's 320x240: the camera higher the more
+#: it looks down and the actor nearer, so that every joint stays in view (:func:`framing`).
+TILTED_SUITE: tuple[SequenceSpec, ...] = (
+    SequenceSpec(
+        "punch-tilt10",
+        "02_05",
+        0.0,
+        4.0,
+        ("arms", "tilt"),
+        camera="kinect-half",
+        actor=ACTORS[1],
+        placement=Placement(distance_m=3.2),
+        scene=Scene(floor_y=-1.5, wall_z=6.5, pitch_deg=10.0),
+    ),
+    SequenceSpec(
+        "sword-tilt20",
+        "02_08",
+        0.0,
+        4.0,
+        ("arms", "turn", "occlusion", "tilt"),
+        camera="kinect-half",
+        actor=ACTORS[3],
+        placement=Placement(distance_m=3.2),
+        scene=Scene(floor_y=-1.8, wall_z=6.5, pitch_deg=20.0),
+    ),
+    SequenceSpec(
+        "punch-tilt30-roll5",
+        "02_05",
+        5.0,
+        4.0,
+        ("arms", "turn", "tilt"),
+        camera="kinect-half",
+        actor=ACTORS[6],
+        placement=Placement(distance_m=2.6),
+        scene=Scene(floor_y=-2.2, wall_z=6.5, pitch_deg=30.0, roll_deg=5.0),
+    ),
+)
+
 #: The full suite, the default (see the module docstring): every sequence of the own-body set
-#: on another body, 41 sequences, 4,767 frames (the paper's benchmark: 28 sequences, 7,900).
-FULL_SUITE: tuple[SequenceSpec, ...] = tuple(_TWINS.values())
+#: on another body, and the tilted camera's: 44 sequences, 5,127 frames (the paper's
+#: benchmark: 28 sequences, 7,900).
+FULL_SUITE: tuple[SequenceSpec, ...] = tuple(_TWINS.values()) + TILTED_SUITE
 
 QUICK_DURATION_S = 2.0
 _QUICK_NAMES = (
@@ -523,8 +567,11 @@ def _shortened(spec: SequenceSpec, duration_s: float) -> SequenceSpec:
 
 
 #: The quick suite, the default with ``quick``: sequences of every kind on other bodies, at
-#: most 2 s each (about 640 frames).
-QUICK_SUITE: tuple[SequenceSpec, ...] = tuple(_shortened(_TWINS[name], QUICK_DURATION_S) for name in _QUICK_NAMES)
+#: most 2 s each (about 700 frames).
+QUICK_SUITE: tuple[SequenceSpec, ...] = tuple(
+    _shortened(spec, QUICK_DURATION_S)
+    for spec in [_TWINS[name] for name in _QUICK_NAMES] + [s for s in TILTED_SUITE if s.name == "punch-tilt30-roll5"]
+)
 #: The quick suite of the own-body set (as it was up to 2026-12-17).
 QUICK_OWN_BODY_SUITE: tuple[SequenceSpec, ...] = tuple(
     _shortened(next(s for s in OWN_BODY_SUITE if s.name == name), QUICK_DURATION_S) for name in _QUICK_NAMES

@@ -86,6 +86,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="how far the camera looks down (default 0: level; a camera on a shelf or a TV 10-30)",
     )
     parser.add_argument(
+        "--roll",
+        type=float,
+        default=0.0,
+        metavar="DEGREES",
+        help="how far the camera is rolled about its optical axis (default 0; positive: the floor "
+        "leans towards the image's left edge's side up... see docs/cameras.md)",
+    )
+    parser.add_argument(
         "--camera-height",
         type=positive_float,
         default=-Scene().floor_y,
@@ -117,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
             duration = args.frames / args.fps if args.frames else motion.duration - args.start
             motion = motion.slice_time(args.start, duration)
         placement = Placement(distance_m=args.distance, turn_deg=args.turn)
-        scene = Scene(floor_y=-args.camera_height, pitch_deg=args.pitch)
+        scene = Scene(floor_y=-args.camera_height, pitch_deg=args.pitch, roll_deg=args.roll)
     except (FileNotFoundError, MotionFormatError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     with tqdm(total=motion.n_frames, desc="simulate", unit="frame", disable=None) as bar:

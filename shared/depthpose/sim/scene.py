@@ -3,8 +3,8 @@
 The paper subtracts a static, pre-recorded background (Baak et al. 2011, Sect. 2); the
 simulator's background is a room corner: a floor plane below the camera and a back wall
 facing it, rendered analytically per pixel (ray-plane), seen by a level camera or one looking
-down (``pitch_deg``, a camera on a shelf or a TV).  The actor is composed with it by taking the
-nearer surface per pixel (:meth:`Scene.compose`).
+down (``pitch_deg``, a camera on a shelf or a TV) and rolled (``roll_deg``).  The actor is
+composed with it by taking the nearer surface per pixel (:meth:`Scene.compose`).
 
 Field of view and placement: with the camera 1.0 m above the floor, a 1.8 m actor is
 entirely in view of the SR4000 (vertical half-angle 18 degrees) from about 3.0 m
@@ -20,16 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from depthpose.camera import Intrinsics
-from depthpose.geometry import rotation_about
+from depthpose.geometry import camera_tilt
 
 
 @dataclass(frozen=True, slots=True)
 class Scene:
-    """Floor and back wall in the level frame: the camera's frame turned up by its pitch (no roll).
+    """Floor and back wall in the level frame: the camera's frame turned level.
 
     The level frame has its origin at the camera, Y up (against gravity) and Z forward along
-    the floor; the camera frame is the level frame turned about X by the pitch
-    (:attr:`level_to_camera`).  With no pitch the two are the same.
+    the floor; the camera frame is the level frame turned about X by the pitch, then about Z
+    by the roll (:attr:`level_to_camera`).  With neither the two are the same.
 
     Attributes
     ----------
@@ -43,11 +43,15 @@ class Scene:
         non-ambiguity range and the Kinect's useful range.
     pitch_deg : float
         How far the camera looks down, degrees (0: level; a camera on a shelf 10-30).
+    roll_deg : float
+        How far the camera is rolled about its optical axis, degrees (positive: the floor's
+        normal leans towards the camera's +X, its left; a camera standing a little askew).
     """
 
     floor_y: float = -1.0
     wall_z: float = 4.5
     pitch_deg: float = 0.0
+    roll_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.floor_y) and self.floor_y < 0):
@@ -56,12 +60,15 @@ class Scene:
             raise ValueError(f"`wall_z` must be positive or inf, got {self.wall_z!r}")
         if not (math.isfinite(self.pitch_deg) and -60.0 <= self.pitch_deg <= 60.0):
             raise ValueError(f"`pitch_deg` must be within [-60, 60] degrees, got {self.pitch_deg!r}")
+        if not (math.isfinite(self.roll_deg) and -45.0 <= self.roll_deg <= 45.0):
+            raise ValueError(f"`roll_deg` must be within [-45, 45] degrees, got {self.roll_deg!r}")
 
     @property
     def level_to_camera(self) -> np.ndarray:
         """(3, 3) the rotation taking level-frame points into the camera frame (about X by
-        ``-pitch_deg``: a point ahead on the level axis appears above the image centre)."""
-        return rotation_about("x", -math.radians(self.pitch_deg))
+        ``-pitch_deg``: a point ahead on the level axis appears above the image centre; then
+        about Z by ``-roll_deg``)."""
+        return camera_tilt(self.pitch_deg, self.roll_deg)
 
     def background_depth(self, intrinsics: Intrinsics) -> np.ndarray:
         """(H, W) float32 depth of the empty scene, metres (read-only, cached per camera).

@@ -12,6 +12,12 @@ whole frame when the floor is a narrow band of it; a plane through the corner of
 holds points of both only in a strip along the corner, and is not taken for the floor
 (``min_extent_m``).
 
+:class:`LevelView` undoes the tilt: the depth image as a level camera at the same place would
+see it (a pure rotation of the camera: each pixel's ray turned, its depth the turned point's Z),
+so that everything after it (the viewing direction about the vertical, the lookup's normalised
+query, the lowest extrema as the feet, the body's root below the chest) sees an upright person,
+as the paper's level camera does.  The tracker's results are turned back into the camera frame.
+
 References
 ----------
 M. A. Fischler, R. C. Bolles, "Random Sample Consensus: A Paradigm for Model Fitting with
@@ -23,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from depthpose.camera import Intrinsics
@@ -164,3 +171,139 @@ def _in_plane_extent(points: np.ndarray) -> float:
     if len(points) < 3:
         return 0.0
     return float(np.linalg.svd(points - points.mean(axis=0), compute_uv=False)[1] / math.sqrt(len(points)))
+
+
+@dataclass(frozen=True, eq=False)
+class LevelView:
+    """A level camera at the real camera's place, and the warp of depth images into it.
+
+    The level frame has Y along the floor's normal (up) and Z along the camera's optical axis
+    projected onto the floor (no turn about the vertical); its virtual camera keeps the real
+    one's focal lengths, with the principal point and size that hold every pixel of the real
+    image (a camera looking down 20 degrees: the level image is about a third taller).
+
+    Attributes
+    ----------
+    to_level : (3, 3) float64
+        Rotation of camera-frame points into the level frame (``p_level = to_level @ p``).
+    camera : Intrinsics
+        The real camera.
+    intrinsics : Intrinsics
+        The level camera's.
+    """
+
+    to_level: np.ndarray
+    camera: Intrinsics
+    intrinsics: Intrinsics
+    _map_u: np.ndarray  # (H', W') float32: the real image's column each level pixel looks at
+    _map_v: np.ndarray  # (H', W') float32: ... and row
+    _scale: np.ndarray  # (H', W') float32: level depth / real depth along the pixel's ray
+
+    @classmethod
+    def of(cls, floor: Floor, camera: Intrinsics) -> LevelView:
+        """The level view of a camera that sees ``floor``."""
+        return cls.turned(level_rotation(floor.normal), camera)
+
+    @classmethod
+    def turned(cls, to_level: np.ndarray, camera: Intrinsics) -> LevelView:
+        """The view of ``camera`` turned by ``to_level`` (camera frame -> level frame)."""
+        to_level = np.asarray(to_level, dtype=np.float64)
+        # The real image's border, turned: where it lands fixes the level image's extent.
+        u = np.concatenate(
+            [
+                np.arange(camera.width),
+                np.arange(camera.width),
+                np.zeros(camera.height),
+                np.full(camera.height, camera.width - 1.0),
+            ]
+        )
+        v = np.concatenate(
+            [
+                np.zeros(camera.width),
+                np.full(camera.width, camera.height - 1.0),
+                np.arange(camera.height),
+                np.arange(camera.height),
+            ]
+        )
+        rays = _rays(camera, u, v) @ to_level.T
+        if (rays[:, 2] <= 0.05).any():
+            raise ValueError("the camera is tilted so far that part of its view points behind a level camera")
+        a = -camera.fx * rays[:, 0] / rays[:, 2]  # u' - cx'
+        b = -camera.fy * rays[:, 1] / rays[:, 2]  # v' - cy'
+        # The principal point stays in the image (0 in both ranges), as every camera's does.
+        cx, cy = -math.floor(min(a.min(), 0.0)), -math.floor(min(b.min(), 0.0))
+        level = Intrinsics(
+            fx=camera.fx,
+            fy=camera.fy,
+            cx=float(cx),
+            cy=float(cy),
+            width=int(math.ceil(max(a.max(), 0.0))) + cx + 1,
+            height=int(math.ceil(max(b.max(), 0.0))) + cy + 1,
+        )
+        uu, vv = np.meshgrid(np.arange(level.width, dtype=np.float64), np.arange(level.height, dtype=np.float64))
+        back = _rays(level, uu.ravel(), vv.ravel()) @ to_level  # level rays in the camera frame
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ahead = back[:, 2] > 1e-6
+            z = np.where(ahead, back[:, 2], 1.0)
+            map_u = np.where(ahead, camera.cx - camera.fx * back[:, 0] / z, -1.0)
+            map_v = np.where(ahead, camera.cy - camera.fy * back[:, 1] / z, -1.0)
+        shape = (level.height, level.width)
+        return cls(
+            to_level=to_level,
+            camera=camera,
+            intrinsics=level,
+            _map_u=map_u.reshape(shape).astype(np.float32),
+            _map_v=map_v.reshape(shape).astype(np.float32),
+            _scale=(1.0 / z).reshape(shape).astype(np.float32),  # a level ray (Z 1) is Z = back_z in the camera's
+        )
+
+    def footprint(self, block: int = 1) -> np.ndarray:
+        """(H' // block, W' // block) bool: the level pixels the real camera sees (at a working
+        resolution of ``block`` x ``block`` blocks: every pixel of the block seen)."""
+        cam = self.camera
+        seen = (
+            (self._map_u > -0.5)
+            & (self._map_u < cam.width - 0.5)
+            & (self._map_v > -0.5)
+            & (self._map_v < cam.height - 0.5)
+        )
+        h, w = seen.shape[0] // block, seen.shape[1] // block
+        return seen[: h * block, : w * block].reshape(h, block, w, block).all(axis=(1, 3))
+
+    @property
+    def to_camera(self) -> np.ndarray:
+        """(3, 3) rotation of level-frame points into the camera frame."""
+        return self.to_level.T
+
+    @property
+    def tilt_deg(self) -> float:
+        """The angle between the camera's and the level frame's Y axes (pitch and roll together)."""
+        return math.degrees(math.acos(float(np.clip(self.to_level[1, 1], -1.0, 1.0))))
+
+    def warp(self, depth_mm: np.ndarray) -> np.ndarray:
+        """(H', W') uint16 millimetres: ``depth_mm`` of the real camera as the level camera sees it
+        (the nearest real pixel along each level ray; 0 where the real camera saw nothing)."""
+        depth_mm = np.asarray(depth_mm)
+        if depth_mm.shape != self.camera.shape or depth_mm.dtype != np.uint16:
+            raise ValueError(
+                f"`depth_mm` must be {self.camera.shape} uint16 millimetres, got {depth_mm.shape} {depth_mm.dtype}"
+            )
+        seen = cv2.remap(
+            depth_mm, self._map_u, self._map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        return np.minimum(np.rint(seen * self._scale), 65535).astype(np.uint16)
+
+
+def level_rotation(normal: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of camera-frame points into the level frame of a floor with ``normal``
+    (camera frame, up): Y along the normal, Z the optical axis projected onto the floor."""
+    y = np.asarray(normal, dtype=np.float64)
+    y = y / np.linalg.norm(y)
+    z = np.array([0.0, 0.0, 1.0]) - y[2] * y
+    z /= np.linalg.norm(z)
+    return np.stack([np.cross(y, z), y, z])
+
+
+def _rays(camera: Intrinsics, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n, 3) the rays (Z 1) of pixels ``(u, v)``, in the camera's frame."""
+    return np.stack([(camera.cx - u) / camera.fx, (camera.cy - v) / camera.fy, np.ones_like(u, dtype=np.float64)], 1)

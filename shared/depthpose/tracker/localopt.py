@@ -113,6 +113,14 @@ class Pose:
     root_position: np.ndarray  # (3,) float64 metres
     rotations: np.ndarray  # (20, 3, 3) float64
 
+    def turned(self, rotation: np.ndarray) -> Pose:
+        """The pose turned by ``rotation`` (3, 3) about the camera (the root and its
+        orientation; the joints' local rotations stay)."""
+        r = np.asarray(rotation, dtype=np.float64)
+        rotations = np.array(self.rotations, dtype=np.float64)
+        rotations[0] = r @ rotations[0]
+        return Pose(r @ np.asarray(self.root_position, dtype=np.float64), rotations)
+
 
 def clamp_to_limits(body: BodyModel, rotations: np.ndarray) -> np.ndarray:
     """Rotations with every joint's rotation vector (in its frame) clipped to the limits.

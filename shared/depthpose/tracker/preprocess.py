@@ -75,6 +75,11 @@ class PrepParams:
     #: person 5 m away at 88x72 (the smallest resolution in use) still covers ~250 pixels;
     #: speckle left by a poor background model is far smaller.
     min_points: int = 100
+    #: A camera tilted by at least this from level (pitch and roll together, degrees, from the
+    #: floor in the background frame: :func:`depthpose.tracker.floor.estimate_floor`) is levelled
+    #: by the features stage (:class:`depthpose.tracker.floor.LevelView`); ``inf``: never.
+    #: Below it the paper's level camera is assumed (a camera set up level is a degree or so off).
+    level_min_tilt_deg: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_depth_m < self.max_depth_m:
@@ -89,6 +94,8 @@ class PrepParams:
             raise ValueError(f"`downsample` must be an integer >= 1, got {self.downsample!r}")
         if self.min_points < 1:
             raise ValueError(f"`min_points` must be >= 1, got {self.min_points!r}")
+        if not self.level_min_tilt_deg >= 0.0:
+            raise ValueError(f"`level_min_tilt_deg` must be >= 0 degrees (inf: never), got {self.level_min_tilt_deg!r}")
         if int(self.max_points) != self.max_points or self.max_points < 0:
             raise ValueError(f"`max_points` must be an integer >= 0 (0: no bound), got {self.max_points!r}")
 

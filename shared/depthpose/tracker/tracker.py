@@ -20,6 +20,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from depthpose.body import BodyModel
@@ -30,6 +31,7 @@ from depthpose.orientations import Orientations
 from depthpose.skeleton import END_EFFECTOR_INDEX, JOINT_INDEX, N_JOINTS, PARENTS, TRACKING_STATES
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.extrema import geodesic_extrema
+from depthpose.tracker.floor import LevelView, estimate_floor
 from depthpose.tracker.graph import GraphParams, build_body_graph
 from depthpose.tracker.limbs import ARM_CLASH_WEIGHT, ARM_TORSO_WEIGHT, REACH_CANDIDATES, ArmChooser
 from depthpose.tracker.localopt import CloudIndex, LocalOptimiser, LocalOptParams, Pose
@@ -127,7 +129,8 @@ class TrackerParams:
 @dataclass(frozen=True, eq=False)
 class FrameFeatures:
     """The features stage's output for one frame (paper Sect. 2 and 3.2): what the lookup
-    and the fusion stages need, in the camera frame."""
+    and the fusion stages need, in the camera frame, or for a tilted camera in the frame of a
+    level camera at its place (``to_camera``; :class:`depthpose.tracker.floor.LevelView`)."""
 
     has_person: bool
     cloud: np.ndarray  # (n, 3) float32, the prepared body points
@@ -137,6 +140,8 @@ class FrameFeatures:
     view_angle: float  # smoothed viewing direction phi, radians (see viewdir)
     extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema in the order found
     timings_ms: dict[str, float]  # "prep" and "extrema"
+    #: (3, 3) rotation of these features' frame into the camera's; None: they are the camera's.
+    to_camera: np.ndarray | None = None
 
     @property
     def normalising_transform(self) -> NormalisingTransform:
@@ -171,6 +176,19 @@ class PoseEstimate:
     #: with: their forward kinematics gives ``joints`` (depthpose.orientations); None without a person.
     orientations: Orientations | None = None
 
+    def turned(self, rotation: np.ndarray) -> PoseEstimate:
+        """The estimate turned by ``rotation`` (3, 3) about the camera: from a level camera's
+        frame into the camera's (:attr:`FrameFeatures.to_camera`)."""
+        r = np.asarray(rotation, dtype=np.float64)
+        return replace(
+            self,
+            joints=self.joints @ r.T,
+            extrema5=self.extrema5 @ r.T,
+            extrema20=self.extrema20 @ r.T,
+            pose=None if self.pose is None else self.pose.turned(r),
+            orientations=None if self.orientations is None else self.orientations.turned(r),
+        )
+
 
 class FeatureExtractor:
     """Preparation, viewing direction and geodesic extrema (paper Sect. 2, 3.2), per camera.
@@ -189,6 +207,14 @@ class FeatureExtractor:
         self._graph_params: dict[tuple[float, float, float], GraphParams] = {}
         self.block = int(params.downsample)
         self._background: tuple[np.ndarray, int, np.ndarray] | None = None  # (given, block, working)
+        # (given background, camera, its level view or None, the background as the view sees it)
+        self._level: tuple[np.ndarray, Intrinsics, LevelView | None, np.ndarray] | None = None
+        self._cut_band: tuple[tuple, np.ndarray] | None = None  # ((shape, block, view), band)
+
+    @property
+    def level_view(self) -> LevelView | None:
+        """The level view of the last frame's camera (None: taken as level, or no background)."""
+        return None if self._level is None else self._level[2]
 
     def reset(self) -> None:
         """A new sequence, or nobody in view: the smoother forgets, the block size starts over."""
@@ -198,8 +224,17 @@ class FeatureExtractor:
     def extract(
         self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None
     ) -> FrameFeatures:
-        """Features of one depth frame (uint16 mm, 0 = no reading); no person -> ``has_person`` False."""
+        """Features of one depth frame (uint16 mm, 0 = no reading); no person -> ``has_person`` False.
+
+        A camera whose background frame shows it tilted (``params.level_min_tilt_deg``) is
+        levelled: the frame and the background are seen through its :class:`LevelView` and the
+        features are in the level frame (``to_camera``)."""
         t0 = time.perf_counter()
+        view = self._level_view(background_mm, intrinsics)
+        if view is not None:
+            assert self._level is not None
+            depth_mm, background_mm, intrinsics = view.warp(depth_mm), self._level[3], view.intrinsics
+        to_camera = None if view is None else view.to_camera
         block = self.block
         frame = prepare_frame(
             depth_mm,
@@ -220,6 +255,7 @@ class FeatureExtractor:
                 math.nan,
                 np.zeros((0, 3)),
                 {"prep": (time.perf_counter() - t0) * 1e3, "extrema": 0.0},
+                to_camera,
             )
         t1 = time.perf_counter()
         # The edge threshold by the pixel footprint where the body is, up to 3 m: a close body
@@ -235,9 +271,8 @@ class FeatureExtractor:
         phi = self._smoother.update(fit_view_direction(frame.cloud, frame.centroid))
         t3 = time.perf_counter()
         rows, cols = body_graph.graph.node_pixel[:, 0], body_graph.graph.node_pixel[:, 1]
-        m = BORDER_MARGIN_PX
-        inside = (rows >= m) & (rows < frame.mask.shape[0] - m) & (cols >= m) & (cols < frame.mask.shape[1] - m)
-        extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, cut=~inside).points.astype(np.float64)
+        cut = self._cut_pixels(frame.mask.shape, block, view)[rows, cols]
+        extrema = geodesic_extrema(body_graph.graph, n=N_VOTING_EXTREMA, cut=cut).points.astype(np.float64)
         t4 = time.perf_counter()
         return FrameFeatures(
             True,
@@ -248,7 +283,43 @@ class FeatureExtractor:
             phi,
             extrema,
             {"prep": (t1 - t0 + t3 - t2) * 1e3, "extrema": (t2 - t1 + t4 - t3) * 1e3},
+            to_camera,
         )
+
+    def _level_view(self, background_mm: np.ndarray | None, intrinsics: Intrinsics) -> LevelView | None:
+        """The level view of a camera tilted by ``params.level_min_tilt_deg`` or more, from the
+        floor of its background frame (once per background); None for a level camera, without
+        a background, or when the background shows no floor."""
+        if background_mm is None or not math.isfinite(self.params.level_min_tilt_deg):
+            return None
+        kept = self._level
+        if kept is not None and kept[0] is background_mm and kept[1] == intrinsics:
+            return kept[2]
+        view = None
+        try:
+            floor = estimate_floor(background_mm, intrinsics)
+            view = LevelView.of(floor, intrinsics)
+        except ValueError:
+            pass  # no floor in view (or tilted past what a level camera can show): taken as level
+        if view is not None and view.tilt_deg < self.params.level_min_tilt_deg:
+            view = None
+        self._level = (background_mm, intrinsics, view, background_mm if view is None else view.warp(background_mm))
+        return view
+
+    def _cut_pixels(self, shape: tuple[int, ...], block: int, view: LevelView | None) -> np.ndarray:
+        """(H, W) bool at the working resolution: the pixels within :data:`BORDER_MARGIN_PX` of
+        where the camera's view ends (the image border; for a level view, its footprint's)."""
+        key = (tuple(shape), block, view)
+        if self._cut_band is not None and self._cut_band[0] == key:
+            return self._cut_band[1]
+        seen = np.ones(shape, dtype=np.uint8) if view is None else view.footprint(block)[: shape[0], : shape[1]]
+        size = 2 * BORDER_MARGIN_PX + 1
+        inner = cv2.erode(
+            seen.astype(np.uint8), np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        band = seen.astype(bool) & ~np.asarray(inner, dtype=bool)
+        self._cut_band = (key, band)
+        return band
 
     def _working_background(
         self, background_mm: np.ndarray | None, shape: tuple[int, ...], block: int
@@ -475,7 +546,8 @@ class Fusion:
         refine_database: bool = True,
         note: str = "",
     ) -> tuple[PoseEstimate, Pose | None]:
-        """The final pose of a frame and the pose to carry to the next (None: lost).
+        """The final pose of a frame (camera frame) and the pose to carry to the next (the
+        features' frame; None: lost).
 
         ``previous`` is locally optimised into the "local" hypothesis; ``database_pose`` is
         refined (unless ``refine_database`` is False, the ``db`` ablation) into the
@@ -545,6 +617,8 @@ class Fusion:
             bone_scales=None if self.shape is None else joint_scales(self.group_scales),
             orientations=orientations,
         )
+        if features.to_camera is not None:  # a levelled camera: the answer in the camera's frame
+            estimate = estimate.turned(features.to_camera)
         return estimate, carry
 
     @staticmethod

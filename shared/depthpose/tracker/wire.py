@@ -42,6 +42,7 @@ def features_to_message(
         view_angle=features.view_angle,
         extrema=features.extrema,
         timings_ms=features.timings_ms,
+        to_camera=features.to_camera,
     )
 
 
@@ -56,6 +57,7 @@ def features_from_message(message: FeaturesMessage) -> FrameFeatures:
         view_angle=message.view_angle,
         extrema=message.extrema,
         timings_ms=message.timings_ms,
+        to_camera=message.to_camera,
     )
 
 

@@ -91,7 +91,10 @@ class LookupNode(bus.ServiceNode):
         previous, previous_seq = self._previous_for(message)
         t = time.perf_counter()
         bone_scales = None if self._last_pose is None else self._last_pose.bone_scales
-        pose = self.lookup.hypothesis(features_from_message(message), previous, bone_scales)
+        features = features_from_message(message)
+        if previous is not None and features.to_camera is not None:
+            previous = previous.turned(features.to_camera.T)  # the published pose into the level frame
+        pose = self.lookup.hypothesis(features, previous, bone_scales)
         lookup_ms = (time.perf_counter() - t) * 1e3
         self.timings.add("lookup", lookup_ms)
         self._hypothesis_pub.put(
