@@ -90,8 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=0.0,
         metavar="DEGREES",
-        help="how far the camera is rolled about its optical axis (default 0; positive: the floor "
-        "leans towards the image's left edge's side up... see docs/cameras.md)",
+        help="how far the camera is rolled about its optical axis (default 0; positive: turned "
+        "clockwise as seen from behind it, the floor's far edge rising to the right of the image)",
     )
     parser.add_argument(
         "--camera-height",

@@ -44,8 +44,9 @@ class Scene:
     pitch_deg : float
         How far the camera looks down, degrees (0: level; a camera on a shelf 10-30).
     roll_deg : float
-        How far the camera is rolled about its optical axis, degrees (positive: the floor's
-        normal leans towards the camera's +X, its left; a camera standing a little askew).
+        How far the camera is rolled about its optical axis, degrees (positive: turned
+        clockwise as seen from behind it, the floor's far edge rising to the right of the
+        image; the floor's normal leans towards the camera's +X).
     """
 
     floor_y: float = -1.0

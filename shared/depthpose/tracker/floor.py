@@ -268,7 +268,7 @@ class LevelView:
             & (self._map_v < cam.height - 0.5)
         )
         h, w = seen.shape[0] // block, seen.shape[1] // block
-        return seen[: h * block, : w * block].reshape(h, block, w, block).all(axis=(1, 3))
+        return np.asarray(seen[: h * block, : w * block].reshape(h, block, w, block).all(axis=(1, 3)))
 
     @property
     def to_camera(self) -> np.ndarray:
