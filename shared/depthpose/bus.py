@@ -66,6 +66,8 @@ MODES: tuple[str, ...] = ("client", "peer", "router")
 #: Set by the supervisor in its children: a service whose parent is no longer this process
 #: stops (so that a SIGKILLed ``depthpose up`` leaves no orphans behind).
 SUPERVISOR_ENV = "DEPTHPOSE_SUPERVISOR_PID"
+#: Set to "1" by the supervisor in a standby process (:func:`await_promotion`).
+STANDBY_ENV = "DEPTHPOSE_STANDBY"
 #: The exit code of a supervised node that stayed unhealthy (``NodeSettings.restart_after_s``).
 EXIT_UNHEALTHY = 75
 
@@ -563,6 +565,33 @@ def supervised() -> bool:
     return os.environ.get(SUPERVISOR_ENV, "").isdigit()
 
 
+def await_promotion(warm_up: Callable[[], None] | None = None) -> bool:
+    """A standby's wait (:data:`STANDBY_ENV` set by the supervisor), else nothing: True at once.
+
+    A standby is a service process started ahead of need, so that a crashed or killed one is
+    replaced by a process that has done its imports, loaded its models and (``warm_up``) run its
+    kernels once: it then waits, before opening a zenoh session or a port, until the supervisor
+    promotes it with a line on stdin (True; later calls return True at once) or closes stdin
+    (False: the caller exits, no longer needed).
+    """
+    if os.environ.get(STANDBY_ENV) != "1":
+        return True
+    started = time.monotonic()
+    if warm_up is not None:
+        try:
+            warm_up()
+        except Exception:  # a warm-up is an optimisation: the promoted process runs the same code again
+            log.exception("standby: the warm-up failed; waiting all the same")
+    log.info("standby: ready after %.1f s; waiting to be promoted", time.monotonic() - started)
+    import sys
+
+    promoted = bool(sys.stdin.buffer.readline())
+    os.environ.pop(STANDBY_ENV, None)
+    if promoted:
+        log.info("standby: promoted")
+    return promoted
+
+
 def supervisor_gone() -> bool:
     """Whether this process was started by a supervisor (:data:`SUPERVISOR_ENV`) that is gone."""
     pid = os.environ.get(SUPERVISOR_ENV, "")
@@ -831,14 +860,19 @@ class ServiceNode:
         self.close()
 
 
-def run_node(make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings) -> int:
+def run_node(
+    make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings, *, warm_up: Callable[[], None] | None = None
+) -> int:
     """Open a session, build the node, run it until SIGINT or SIGTERM, close everything.
 
     ``make_node(session)`` builds the node (loading models may take a while: the token is
-    only declared once it runs).
+    only declared once it runs).  A standby process first runs ``warm_up`` and waits to be
+    promoted (:func:`await_promotion`; 0 when it is not).
     """
     import signal
 
+    if not await_promotion(warm_up):
+        return 0
     with open_session(bus) as session:
         node = make_node(session)
         with node:

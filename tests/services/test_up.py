@@ -7,10 +7,12 @@ import signal
 import socket
 import subprocess
 import time
+from pathlib import Path
 
 from service_harness import START_TIMEOUT_S, PoseCollector, free_port, wait_until
 
 from depthpose import bus
+from depthpose.bus import SUPERVISOR_ENV
 from depthpose.services.supervisor import depthpose_argv
 
 #: Poses must be back this soon after the features service was killed (seconds): the
@@ -93,8 +95,25 @@ def test_up_restarts_a_killed_features_service_and_stops_cleanly(tmp_path, data_
     assert "depthpose/up/pose" in output and endpoint in output  # where to look
     assert "features" in output and "exited with signal 9" in output  # logged ...
     assert "restarts: features 1" in output  # ... and counted
+    assert "promoted the standby of features" in output  # the waiting second process took over
     assert back_after < RESTART_TIMEOUT_S
     assert not [pid for pid in children if _running(pid)]  # every service stopped
+    assert not _children_of(up.pid)  # the standbys too
+
+
+def _children_of(supervisor_pid: int) -> list[int]:
+    """The processes still running that the supervisor ``supervisor_pid`` started (by their environment)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            environ = (entry / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"{SUPERVISOR_ENV}={supervisor_pid}".encode() in environ and _running(int(entry.name)):
+            found.append(int(entry.name))
+    return found
 
 
 def test_a_taken_router_or_gateway_port_is_one_clear_line_before_anything_starts(capsys):

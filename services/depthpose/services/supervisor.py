@@ -8,6 +8,14 @@ when the supervisor is gone (:data:`depthpose.bus.SUPERVISOR_ENV`).
 A child that exits while the supervisor runs is restarted after a back-off that doubles
 with each failure in a row (``initial_s`` up to ``max_s``) and starts over once a child has
 run ``stable_s`` seconds; every restart is logged and counted.
+
+A child whose spec asks for a *standby* has a second process started beside it that does its
+imports, loads its models, runs its kernels once and then waits
+(:func:`depthpose.bus.await_promotion`).  When the child exits, its restart promotes the
+standby (a line on its stdin) instead of starting a new interpreter, and a new standby is
+started :data:`STANDBY_DELAY_S` later (not at once: it would take the promoted process's CPU
+while that one starts).  A killed stage is then back in the time of a session and a frame, not
+of a start (``bench faults``: docs/services.md).
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from depthpose.bus import SUPERVISOR_ENV
+from depthpose.bus import STANDBY_ENV, SUPERVISOR_ENV
 
 log = logging.getLogger(__name__)
 
@@ -54,12 +62,18 @@ class Backoff:
         return min(self.max_s, self.initial_s * 2 ** max(0, failures - 1))
 
 
+#: A new standby is started this long after its predecessor was promoted (seconds), or after
+#: a standby died (then doubling, as a child's back-off).
+STANDBY_DELAY_S = 2.0
+
+
 @dataclass(frozen=True)
 class ServiceSpec:
-    """A child process: its name in logs and its command line."""
+    """A child process: its name in logs, its command line, and whether it has a standby."""
 
     name: str
     argv: tuple[str, ...]
+    standby: bool = False
 
 
 def depthpose_argv(*args: str, data_dir: str | os.PathLike | None = None, verbose: int = 0) -> tuple[str, ...]:
@@ -79,6 +93,9 @@ class _Child:
         self.failures = 0  # exits in a row, each before running stable_s
         self.restarts = 0
         self.restart_at: float | None = None
+        self.standby: subprocess.Popen | None = None  # waiting to be promoted (spec.standby)
+        self.standby_at: float | None = None  # when to start the next standby
+        self.standby_failures = 0  # standbys that died in a row
 
 
 class Supervisor:
@@ -134,12 +151,20 @@ class Supervisor:
                 for name, c in self._children.items()
             }
 
+    def standby_pids(self) -> dict[str, int]:
+        """The pid of every child's standby that waits now."""
+        with self._lock:
+            return {name: c.standby.pid for name, c in self._children.items() if c.standby and c.standby.poll() is None}
+
     # --- control
 
     def start(self) -> None:
         with self._lock:
             for child in self._children.values():
                 self._spawn(child)
+            for child in self._children.values():
+                if child.spec.standby:
+                    self._spawn_standby(child)
 
     def add(self, spec: ServiceSpec) -> None:
         """Start one more child (a name not in use)."""
@@ -148,6 +173,8 @@ class Supervisor:
                 raise ValueError(f"a service {spec.name!r} runs already")
             child = self._children[spec.name] = _Child(spec)
             self._spawn(child)
+            if spec.standby:
+                self._spawn_standby(child)
 
     def remove(self, name: str) -> int | None:
         """Stop one child and forget it; returns its exit code."""
@@ -155,16 +182,16 @@ class Supervisor:
             child = self._children.pop(name)
             return self._terminate([child]).get(name)
 
-    def _spawn(self, child: _Child) -> None:
+    def _popen(self, child: _Child, *, standby: bool) -> subprocess.Popen:
         output = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             output = open(self.log_dir / f"{child.spec.name}.log", "ab")
         try:
-            child.process = subprocess.Popen(
+            return subprocess.Popen(
                 child.spec.argv,
-                env=self.env,
-                stdin=subprocess.DEVNULL,
+                env={**self.env, STANDBY_ENV: "1"} if standby else self.env,
+                stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
                 stdout=output,
                 stderr=subprocess.STDOUT if output else None,
                 start_new_session=True,
@@ -172,9 +199,35 @@ class Supervisor:
         finally:
             if output is not None:
                 output.close()
+
+    def _spawn(self, child: _Child) -> None:
+        child.process = self._popen(child, standby=False)
         child.started = time.monotonic()
         child.restart_at = None
         log.info("started %s (pid %d)", child.spec.name, child.process.pid)
+
+    def _spawn_standby(self, child: _Child) -> None:
+        child.standby = self._popen(child, standby=True)
+        child.standby_at = None
+        log.info("started a standby of %s (pid %d)", child.spec.name, child.standby.pid)
+
+    def _restart(self, child: _Child, now: float) -> None:
+        """Promote the child's standby if one waits, else start a new process."""
+        standby, child.standby = child.standby, None
+        if standby is not None and standby.poll() is None and standby.stdin is not None:
+            try:
+                standby.stdin.write(b"go\n")
+                standby.stdin.flush()
+            except OSError:  # it died just now
+                standby = None
+            if standby is not None:
+                child.process, child.started, child.restart_at = standby, now, None
+                child.standby_at = now + STANDBY_DELAY_S
+                log.info("promoted the standby of %s (pid %d)", child.spec.name, standby.pid)
+                return
+        self._spawn(child)
+        if child.spec.standby and child.standby_at is None:
+            child.standby_at = now + STANDBY_DELAY_S
 
     def poll(self) -> None:
         """Notice exited children and restart those whose back-off is over."""
@@ -183,10 +236,11 @@ class Supervisor:
 
     def _poll(self, now: float) -> None:
         for child in self._children.values():
+            self._watch_standby(child, now)
             if child.restart_at is not None:
                 if now >= child.restart_at:
                     child.restarts += 1
-                    self._spawn(child)
+                    self._restart(child, now)
                 continue
             code = child.process.poll()
             if code is None or self._stopping:
@@ -206,6 +260,26 @@ class Supervisor:
                 delay,
             )
 
+    def _watch_standby(self, child: _Child, now: float) -> None:
+        """A standby that died is noted (and replaced after a back-off); one that is due is started."""
+        if self._stopping or not child.spec.standby:
+            return
+        if child.standby is not None and (code := child.standby.poll()) is not None:
+            child.standby_failures += 1
+            delay = self.backoff.max_s if child.standby_failures > 3 else STANDBY_DELAY_S * 2**child.standby_failures
+            log.warning(
+                "the standby of %s (pid %d) exited with code %s; another in %.0f s",
+                child.spec.name,
+                child.standby.pid,
+                code,
+                delay,
+            )
+            child.standby, child.standby_at = None, now + delay
+        elif child.standby is not None and now - child.started >= self.backoff.stable_s:
+            child.standby_failures = 0
+        if child.standby is None and child.standby_at is not None and now >= child.standby_at:
+            self._spawn_standby(child)
+
     def run(self, should_stop: Callable[[], bool], *, period_s: float = 0.05) -> None:
         """Poll every ``period_s`` until ``should_stop()``."""
         while not should_stop():
@@ -219,6 +293,11 @@ class Supervisor:
             return self._terminate(list(self._children.values())[::-1])
 
     def _terminate(self, children: list[_Child]) -> dict[str, int | None]:
+        for child in children:  # a standby's stdin closed: it exits (await_promotion)
+            if child.standby is not None:
+                if child.standby.stdin is not None:
+                    child.standby.stdin.close()
+                child.standby.terminate()
         running = [c for c in children if c.process is not None and c.process.poll() is None]
         for child in running:
             child.process.send_signal(signal.SIGTERM)
@@ -235,6 +314,14 @@ class Supervisor:
                 )
                 child.process.kill()
                 child.process.wait()
+        for child in children:
+            if child.standby is not None:
+                try:
+                    child.standby.wait(timeout=self.stop_timeout_s)
+                except subprocess.TimeoutExpired:
+                    child.standby.kill()
+                    child.standby.wait()
+                child.standby = None
         return {c.spec.name: (c.process.returncode if c.process else None) for c in children}
 
     def __enter__(self) -> Supervisor:

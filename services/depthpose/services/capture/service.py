@@ -424,5 +424,7 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Ca
 
 def main(settings: CaptureSettings) -> int:
     """Run the capture service until stopped or, without looping, until the source ends."""
+    if not bus.await_promotion():  # a standby opens its source (a camera: one process at a time) once promoted
+        return 0
     source = settings.make_source()
     return bus.run_node(lambda session: CaptureNode(session, settings, source), settings.node.bus)

@@ -50,7 +50,7 @@ from depthpose.commands.bench import add_output_option, machine_info, prepare_ou
 from depthpose.messages import FrameMessage, MessageError, MetricsMessage, PoseMessage, decode, encode
 from depthpose.services.commands.bench_pipeline import FIRST_POSE_TIMEOUT_S, add_simulated_clip_options, free_port
 from depthpose.services.commands.bench_soak import rss_mb
-from depthpose.services.commands.up import up_specs
+from depthpose.services.commands.up import add_standby_option, up_specs
 from depthpose.services.gateway.settings import PIPELINE  # the services whose metrics count rejections
 
 CAMERA_ID = "faults"
@@ -96,6 +96,7 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     )
     add_simulated_clip_options(parser, clip_seconds=5.0)
     parser.add_argument("--seed", type=int, default=0, help="seed of the hostile messages (default 0)")
+    add_standby_option(parser)
     add_database_option(parser)
     add_data_option(parser)
     add_output_option(parser)
@@ -188,6 +189,7 @@ class System:
             db=args.db,
             data_dir=args.data,
             http_port=self.gateway_port,
+            standby=args.standby,
         )
         self.supervisor = Supervisor(specs, log_dir=log_dir)
         self._stop = threading.Event()
@@ -505,7 +507,12 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(args.warmup)  # kernels loaded, caches and buffers filled: left out
         valid = sample_messages(system)
         total = args.messages * len(valid) + len(args.kill) + 2 + args.cameras
-        results: dict = {"camera": args.camera, "motion": args.motion, "log_dir": str(log_dir)}
+        results: dict = {
+            "camera": args.camera,
+            "motion": args.motion,
+            "standby": args.standby,
+            "log_dir": str(log_dir),
+        }
         parts: list[tuple[str, str, Callable[[Callable[[int], object]], dict]]] = [
             ("hostile messages", "hostile", lambda advance: run_hostile(system, valid, args, advance))
         ]
@@ -539,7 +546,9 @@ def run(args: argparse.Namespace) -> int:
     machine = machine_info()
     command = (
         f"depthpose bench faults --messages {args.messages} --rate {args.rate:g} --kill {' '.join(args.kill)} "
-        f"--cameras {args.cameras} --out {args.out}" + (f" --db {args.db}" if args.db else "")
+        f"--cameras {args.cameras} --out {args.out}"
+        + (f" --db {args.db}" if args.db else "")
+        + ("" if args.standby else " --no-standby")
     )
     header = (
         f"`{command}`, {machine['date']}, {elapsed / 60:.1f} min; {machine['cpu']} ({machine['cpu_count']} cores, "

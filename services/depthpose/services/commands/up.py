@@ -205,8 +205,21 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
         metavar="PORT",
         help=f"port of the gateway's HTTP API and viewer on 127.0.0.1 (default {GatewaySettings.port})",
     )
+    add_standby_option(parser)
     _add_config_option(parser)
     parser.set_defaults(func=run_up)
+
+
+def add_standby_option(parser: argparse.ArgumentParser) -> None:
+    """``--standby`` / ``--no-standby``: a waiting second process per service (the default)."""
+    parser.add_argument(
+        "--standby",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="keep a second process of each service ready (imports, models, kernels loaded), which "
+        "takes over at once when one dies (default; about 150 MB of memory each); --no-standby: "
+        "a dead service is started afresh (about 1.5 s until poses are back)",
+    )
 
 
 def up_specs(
@@ -219,8 +232,10 @@ def up_specs(
     data_dir=None,
     verbose: int = 0,
     http_port: int = GatewaySettings.port,
+    standby: bool = True,
 ):
-    """The processes of ``depthpose up``: the router, then the pipeline (capture last)."""
+    """The processes of ``depthpose up``: the router, then the pipeline (capture last), each
+    service of the pipeline with a standby unless ``standby`` is False."""
     from depthpose.services.supervisor import ServiceSpec, depthpose_argv
 
     common = ["--connect", endpoint, "--camera-id", camera_id] + (["--config", str(config)] if config else [])
@@ -236,7 +251,9 @@ def up_specs(
     for name in ("features", "lookup", "fusion", "gateway", "capture"):
         specs.append(
             ServiceSpec(
-                name, depthpose_argv("service", name, *common, *per_service[name], data_dir=data_dir, verbose=verbose)
+                name,
+                depthpose_argv("service", name, *common, *per_service[name], data_dir=data_dir, verbose=verbose),
+                standby=standby,
             )
         )
     return specs
@@ -394,6 +411,7 @@ def run_up(args: argparse.Namespace) -> int:
         data_dir=args.data,
         verbose=args.verbose,
         http_port=args.http_port,
+        standby=args.standby,
     )
     logging.getLogger("depthpose.services.supervisor").setLevel(logging.INFO)
     stop = StopFlag()

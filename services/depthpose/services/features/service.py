@@ -22,7 +22,7 @@ import zenoh
 from depthpose import bus
 from depthpose.messages import BackgroundMessage, FrameMessage, MessageError, decode, encode
 from depthpose.services import KERNELS_FIRST_RUN
-from depthpose.services.kernels import compiling
+from depthpose.services.kernels import compiling, warm_up_features
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import FeatureExtractor
 from depthpose.tracker.wire import features_to_message
@@ -180,4 +180,4 @@ def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> Fe
 
 def main(settings: FeaturesSettings) -> int:
     """Run the features service until stopped."""
-    return bus.run_node(lambda session: FeaturesNode(session, settings), settings.node.bus)
+    return bus.run_node(lambda session: FeaturesNode(session, settings), settings.node.bus, warm_up=warm_up_features)

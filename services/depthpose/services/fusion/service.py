@@ -36,7 +36,7 @@ from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
-from depthpose.services.kernels import compiling
+from depthpose.services.kernels import compiling, warm_up_fusion
 from depthpose.smoothing import SMOOTHING_METHODS, OneEuroFilter, OneEuroSettings
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
@@ -248,4 +248,6 @@ def main(settings: FusionSettings) -> int:
     from depthpose.body import load_body_model
 
     body = load_body_model(settings.data_dir, settings.mesh)
-    return bus.run_node(lambda session: FusionNode(session, settings, body), settings.node.bus)
+    return bus.run_node(
+        lambda session: FusionNode(session, settings, body), settings.node.bus, warm_up=lambda: warm_up_fusion(body)
+    )

@@ -125,6 +125,8 @@ def main(settings: GatewaySettings) -> int:
 
     from depthpose.services.gateway.app import create_app
 
+    if not bus.await_promotion():  # a standby binds its port once promoted
+        return 0
     config = uvicorn.Config(
         create_app(settings),
         host=settings.host,

@@ -23,7 +23,7 @@ from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
-from depthpose.services.kernels import compiling
+from depthpose.services.kernels import compiling, warm_up_lookup
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import DatabaseLookup, TrackerParams
@@ -177,4 +177,8 @@ def main(settings: LookupSettings) -> int:
     body = load_body_model(settings.data_dir, settings.mesh)
     database = load_database(settings.db, body, settings.data_dir)
     log.info("lookup[%s]: %d database poses", settings.node.camera, len(database))
-    return bus.run_node(lambda session: LookupNode(session, settings, body, database), settings.node.bus)
+    return bus.run_node(
+        lambda session: LookupNode(session, settings, body, database),
+        settings.node.bus,
+        warm_up=lambda: warm_up_lookup(body, database),
+    )
