@@ -565,7 +565,7 @@ def supervised() -> bool:
     return os.environ.get(SUPERVISOR_ENV, "").isdigit()
 
 
-def await_promotion(warm_up: Callable[[], None] | None = None) -> bool:
+def await_promotion(warm_up: Callable[[], object] | None = None) -> bool:
     """A standby's wait (:data:`STANDBY_ENV` set by the supervisor), else nothing: True at once.
 
     A standby is a service process started ahead of need, so that a crashed or killed one is
@@ -861,7 +861,7 @@ class ServiceNode:
 
 
 def run_node(
-    make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings, *, warm_up: Callable[[], None] | None = None
+    make_node: Callable[[zenoh.Session], ServiceNode], bus: BusSettings, *, warm_up: Callable[[], object] | None = None
 ) -> int:
     """Open a session, build the node, run it until SIGINT or SIGTERM, close everything.
 
