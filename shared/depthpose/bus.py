@@ -66,7 +66,8 @@ MODES: tuple[str, ...] = ("client", "peer", "router")
 #: Set by the supervisor in its children: a service whose parent is no longer this process
 #: stops (so that a SIGKILLed ``depthpose up`` leaves no orphans behind).
 SUPERVISOR_ENV = "DEPTHPOSE_SUPERVISOR_PID"
-#: Set to "1" by the supervisor in a standby process (:func:`await_promotion`).
+#: Set by the supervisor in a standby process (:func:`await_promotion`): the file descriptor
+#: on which it says that it is ready.
 STANDBY_ENV = "DEPTHPOSE_STANDBY"
 #: The exit code of a supervised node that stayed unhealthy (``NodeSettings.restart_after_s``).
 EXIT_UNHEALTHY = 75
@@ -570,11 +571,12 @@ def await_promotion(warm_up: Callable[[], object] | None = None) -> bool:
 
     A standby is a service process started ahead of need, so that a crashed or killed one is
     replaced by a process that has done its imports, loaded its models and (``warm_up``) run its
-    kernels once: it then waits, before opening a zenoh session or a port, until the supervisor
-    promotes it with a line on stdin (True; later calls return True at once) or closes stdin
-    (False: the caller exits, no longer needed).
+    kernels once: it says so on the descriptor the variable names and then waits, before opening
+    a zenoh session or a port, until the supervisor promotes it with a line on stdin (True; later
+    calls return True at once) or closes stdin (False: the caller exits, no longer needed).
     """
-    if os.environ.get(STANDBY_ENV) != "1":
+    ready_fd = os.environ.get(STANDBY_ENV, "")
+    if not ready_fd.isdigit():
         return True
     started = time.monotonic()
     if warm_up is not None:
@@ -583,6 +585,11 @@ def await_promotion(warm_up: Callable[[], object] | None = None) -> bool:
         except Exception:  # a warm-up is an optimisation: the promoted process runs the same code again
             log.exception("standby: the warm-up failed; waiting all the same")
     log.info("standby: ready after %.1f s; waiting to be promoted", time.monotonic() - started)
+    try:
+        os.write(int(ready_fd), b"ready\n")
+        os.close(int(ready_fd))
+    except OSError:
+        pass  # the supervisor does not listen: it promotes all the same
     import sys
 
     promoted = bool(sys.stdin.buffer.readline())

@@ -110,14 +110,16 @@ def test_a_killed_child_with_a_standby_is_replaced_by_it_and_a_new_standby_follo
     spec = ServiceSpec("w", (sys.executable, "-c", WAITER, str(log)), standby=True)
     supervisor = Supervisor([spec], backoff=Backoff(initial_s=0.05))
     with supervisor:
-        wait_until(lambda: len(_lines(log)) == 2, 20.0, "the child running and its standby waiting")
+        wait_until(supervisor.standbys_ready, 20.0, "the standby ready")
         first, standby = supervisor.pids()["w"], supervisor.standby_pids()["w"]
+        wait_until(lambda: len(_lines(log)) == 2, 20.0, "the child running and its standby waiting")
         assert sorted(_lines(log)) == sorted([str(first), f"standby {standby}"])
         os.kill(first, signal.SIGKILL)
         wait_until(lambda: supervisor.poll() or supervisor.pids()["w"] == standby, 5.0, "the standby promoted")
         wait_until(lambda: str(standby) in _lines(log), 5.0, "the promoted standby running")
-        assert supervisor.restarts == {"w": 1}
+        assert supervisor.restarts == {"w": 1} and not supervisor.standbys_ready()  # none until the next is
         wait_until(lambda: supervisor.poll() or supervisor.standby_pids().get("w"), 20.0, "a new standby")
+        wait_until(supervisor.standbys_ready, 20.0, "the new standby ready")
         second = supervisor.standby_pids()["w"]
         wait_until(lambda: f"standby {second}" in _lines(log), 20.0, "the new standby waiting")
         assert second not in (first, standby)

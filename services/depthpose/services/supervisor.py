@@ -94,6 +94,7 @@ class _Child:
         self.restarts = 0
         self.restart_at: float | None = None
         self.standby: subprocess.Popen | None = None  # waiting to be promoted (spec.standby)
+        self.standby_ready: int | None = None  # the pipe on which the standby says it is ready; None: it did
         self.standby_at: float | None = None  # when to start the next standby
         self.standby_failures = 0  # standbys that died in a row
 
@@ -182,7 +183,9 @@ class Supervisor:
             child = self._children.pop(name)
             return self._terminate([child]).get(name)
 
-    def _popen(self, child: _Child, *, standby: bool) -> subprocess.Popen:
+    def _popen(self, child: _Child, *, ready_fd: int | None = None) -> subprocess.Popen:
+        """The child's process; a standby's (stdin a pipe) when given ``ready_fd``, the write end
+        of the pipe on which it says that it is ready."""
         output = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -190,29 +193,57 @@ class Supervisor:
         try:
             return subprocess.Popen(
                 child.spec.argv,
-                env={**self.env, STANDBY_ENV: "1"} if standby else self.env,
-                stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
+                env=self.env if ready_fd is None else {**self.env, STANDBY_ENV: str(ready_fd)},
+                stdin=subprocess.DEVNULL if ready_fd is None else subprocess.PIPE,
                 stdout=output,
                 stderr=subprocess.STDOUT if output else None,
                 start_new_session=True,
+                pass_fds=() if ready_fd is None else (ready_fd,),
             )
         finally:
             if output is not None:
                 output.close()
 
     def _spawn(self, child: _Child) -> None:
-        child.process = self._popen(child, standby=False)
+        child.process = self._popen(child)
         child.started = time.monotonic()
         child.restart_at = None
         log.info("started %s (pid %d)", child.spec.name, child.process.pid)
 
     def _spawn_standby(self, child: _Child) -> None:
-        child.standby = self._popen(child, standby=True)
+        read_end, write_end = os.pipe()
+        try:
+            child.standby = self._popen(child, ready_fd=write_end)
+        except BaseException:
+            os.close(read_end)
+            raise
+        finally:
+            os.close(write_end)
+        os.set_blocking(read_end, False)
+        self._close_ready(child)
+        child.standby_ready = read_end
         child.standby_at = None
         log.info("started a standby of %s (pid %d)", child.spec.name, child.standby.pid)
 
+    @staticmethod
+    def _close_ready(child: _Child) -> None:
+        if child.standby_ready is not None:
+            os.close(child.standby_ready)
+            child.standby_ready = None
+
+    def standbys_ready(self) -> bool:
+        """Whether every child that has standbys has one that is ready (warmed up, waiting)."""
+        with self._lock:
+            for child in self._children.values():
+                if child.spec.standby:
+                    self._watch_standby(child, time.monotonic())
+                    if child.standby is None or child.standby_ready is not None:
+                        return False
+            return True
+
     def _restart(self, child: _Child, now: float) -> None:
         """Promote the child's standby if one waits, else start a new process."""
+        self._close_ready(child)
         standby, child.standby = child.standby, None
         if standby is not None and standby.poll() is None and standby.stdin is not None:
             try:
@@ -264,6 +295,15 @@ class Supervisor:
         """A standby that died is noted (and replaced after a back-off); one that is due is started."""
         if self._stopping or not child.spec.standby:
             return
+        if child.standby_ready is not None:  # has it said that it is ready?
+            try:
+                said = os.read(child.standby_ready, 64)
+            except BlockingIOError:
+                said = b""
+            except OSError:
+                said = b"?"
+            if said:
+                self._close_ready(child)
         if child.standby is not None and (code := child.standby.poll()) is not None:
             child.standby_failures += 1
             delay = self.backoff.max_s if child.standby_failures > 3 else STANDBY_DELAY_S * 2**child.standby_failures
@@ -274,6 +314,7 @@ class Supervisor:
                 code,
                 delay,
             )
+            self._close_ready(child)
             child.standby, child.standby_at = None, now + delay
         elif child.standby is not None and now - child.started >= self.backoff.stable_s:
             child.standby_failures = 0
@@ -298,6 +339,7 @@ class Supervisor:
                 if child.standby.stdin is not None:
                     child.standby.stdin.close()
                 child.standby.terminate()
+            self._close_ready(child)
         running = [c for c in children if c.process is not None and c.process.poll() is None]
         for child in running:
             child.process.send_signal(signal.SIGTERM)

@@ -253,7 +253,9 @@ class System:
         return seq if isinstance(seq, int) and seq > after_seq else None
 
     def wait_steady(self) -> None:
-        """Until poses with a database hypothesis flow (of frames captured from now on)."""
+        """Until poses with a database hypothesis flow (of frames captured from now on) and every
+        standby is ready again (a standby's warm-up takes CPU the part measured would want)."""
+        wait_for(self.supervisor.standbys_ready, RECOVERY_TIMEOUT_S, "the standbys ready", poll_s=0.05)
         since, now = time.time_ns(), time.monotonic()
         wait_for(lambda: self.poses.first_after(since, received_after=now), RECOVERY_TIMEOUT_S, "poses", poll_s=0.05)
 
