@@ -609,6 +609,50 @@ M = TypeVar("M", bound=Message)
 #: A zenoh entity kept by a node (subscriber, publisher, queryable, token).
 E = TypeVar("E")
 
+#: The capacity of an inbox read by :meth:`ServiceNode.take_newest`: the frames that arrived
+#: while the stage worked on one, so that the newest in the stream is among them.
+ORDERED_INBOX = 8
+#: :meth:`ServiceNode.take_newest`: a stream's seq advances at most this many frames per second
+#: (cameras run at 30-90 fps; capture counts every frame it reads) ...
+MAX_SEQ_RATE = 1000.0
+#: ... after this many frames of slack ...
+SEQ_SLACK = 30
+#: ... unless this many messages in a row, each near the one before, jump there together.
+SEQ_RESYNC = 5
+
+
+class _StreamOrder:
+    """Where an input's stream stands: the stream and seq last taken, and when."""
+
+    def __init__(self) -> None:
+        self.stream: int | None = None
+        self.seq = -1
+        self.at = 0.0
+        self.ahead: list[int] = []  # the seqs of the last messages that jumped ahead, in a row
+
+    def choose(self, messages: list, now: float) -> tuple[Any | None, int, int]:
+        """(the message to take or None, how many were stale, how many jumped ahead)."""
+        limit = self.seq + SEQ_SLACK + MAX_SEQ_RATE * (now - self.at)
+        current = [m for m in messages if m.stream == self.stream]
+        stale = sum(m.seq <= self.seq for m in current)
+        fresh = [m for m in current if self.seq < m.seq <= limit]
+        jumped = [m for m in current if m.seq > limit]
+        if fresh:
+            self.ahead = []
+        elif jumped:
+            self.ahead = [*self.ahead, *sorted(m.seq for m in jumped)][-SEQ_RESYNC:]
+            steps = [b - a for a, b in zip(self.ahead, self.ahead[1:])]
+            if len(self.ahead) == SEQ_RESYNC and all(0 < step <= SEQ_SLACK for step in steps):
+                fresh = [max(jumped, key=lambda m: m.seq)]  # the stream really is there now
+                jumped = [m for m in jumped if m is not fresh[0]]
+        others = [m for m in messages if m.stream != self.stream]
+        pick = max(fresh, key=lambda m: m.seq) if fresh else (others[-1] if others else None)
+        if pick is not None:
+            if pick.stream != self.stream:
+                self.ahead = []
+            self.stream, self.seq, self.at = pick.stream, pick.seq, now
+        return pick, stale, len(jumped)
+
 
 class ServiceNode:
     """The zenoh shell of one service instance for one camera.
@@ -655,6 +699,7 @@ class ServiceNode:
         self._monitor_stop = threading.Event()
         self._metrics_key = metrics_key(self.camera, self.service, self.instance)
         self._rejections_log = RateLimitedLog(log)
+        self._order: dict[str, _StreamOrder] = {}  # per input of take_newest
         self._metrics_pub = self.declare(
             session.declare_publisher(
                 self._metrics_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW
@@ -709,6 +754,48 @@ class ServiceNode:
             self._rejections_log.warning("%s[%s]: rejected a %s message: %s", self.service, self.camera, source, exc)
             return None
         return message
+
+    def take_newest(self, inbox: Inbox, kind: type[M], source: str, timeout: float) -> M | None:
+        """The newest message of a capture stream waiting in ``inbox`` (a message type with
+        ``stream`` and ``seq``; every waiting payload is decoded), or None after ``timeout``
+        without one.
+
+        Newest wins, by the message's place in its capture stream, not by arrival: a message
+        no later in the stream than the last one taken (a duplicate, a reordered or replayed
+        old frame) is stale and dropped (``<source>_stale``); one that jumps further ahead than
+        the stream could have advanced since (:data:`MAX_SEQ_RATE` frames per second, after
+        :data:`SEQ_SLACK`) is rejected (reason ``field``) unless :data:`SEQ_RESYNC` messages in a row
+        say so; older valid ones are dropped (``<source>_dropped``).  A message of another
+        stream (capture started again) is taken when none of the current one is.  So a flood of
+        valid copies of a past message cannot displace the frames that keep coming.
+        """
+        first = inbox.take(timeout)
+        if first is None:
+            return None
+        candidates = []
+        for payload in (first, *inbox.take_all()):
+            message = self.decode(payload, kind, source)
+            if message is not None:
+                candidates.append(message)
+        state = self._order.setdefault(source, _StreamOrder())
+        chosen, stale, jumped = state.choose(candidates, time.monotonic())
+        if stale:
+            self.counters.add(f"{source}_stale", stale)
+        for _ in range(jumped):
+            self.counters.add(f"{source}_rejected")
+            self.counters.reject("field")
+        if jumped:
+            self._rejections_log.warning(
+                "%s[%s]: rejected %d %s message(s) whose seq jumps ahead of the stream",
+                self.service,
+                self.camera,
+                jumped,
+                source,
+            )
+        dropped = len(candidates) - stale - jumped - (chosen is not None)
+        if dropped:
+            self.counters.add(f"{source}_dropped", dropped)
+        return chosen
 
     # --- running
 

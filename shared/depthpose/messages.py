@@ -25,6 +25,7 @@ carry increasing ``seq`` numbers; every downstream message repeats ``camera``, `
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, Self, TypeVar
 
@@ -352,12 +353,16 @@ class FrameMessage(_Header):
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class BackgroundMessage:
-    """The background model of a camera (``depthpose/<camera>/background``, also queryable)."""
+    """The background model of a camera (``depthpose/<camera>/background``, also queryable).
+
+    Its id is its content's (:func:`background_content_id`), checked on receipt: a background
+    whose depth does not give its id (damaged, or not what capture published) is rejected.
+    """
 
     TYPE: ClassVar[str] = "background"
 
     camera: str
-    background_id: int  # > 0; frames name the background they go with
+    background_id: int  # > 0, background_content_id(depth); frames name the background they go with
     intrinsics: Intrinsics
     depth: np.ndarray  # (H, W) uint16 millimetres, the empty scene
 
@@ -372,12 +377,18 @@ class BackgroundMessage:
     @classmethod
     def from_wire(cls, m: dict) -> BackgroundMessage:
         intrinsics = _intrinsics_from_wire(m)
-        return cls(
-            camera=_str(m, "camera"),
-            background_id=_int(m, "background_id", minimum=1),
-            intrinsics=intrinsics,
-            depth=unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape),
-        )
+        background_id = _int(m, "background_id", minimum=1)
+        depth = unpack_array(m.get("depth"), "depth", "<u2", intrinsics.shape)
+        if background_content_id(depth) != background_id:
+            raise MessageError("field", f"`background_id` {background_id} is not its depth's content id")
+        return cls(camera=_str(m, "camera"), background_id=background_id, intrinsics=intrinsics, depth=depth)
+
+
+def background_content_id(depth: np.ndarray) -> int:
+    """The id of a background frame's content: a non-zero CRC-32 of its shape and its bytes as
+    little-endian uint16 (the wire's)."""
+    data = np.ascontiguousarray(depth, dtype="<u2")
+    return zlib.crc32(repr(data.shape).encode() + data.tobytes()) or 1
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -105,6 +105,36 @@ def test_an_inbox_keeps_the_newest_and_counts_what_it_drops():
     assert got == [b"late"]
 
 
+def test_the_newest_in_the_stream_wins_not_the_last_to_arrive():
+    """ServiceNode.take_newest's rule (bus._StreamOrder): copies of a past frame are stale, a seq
+    that jumps further ahead than the stream can move is refused until 5 in a row agree, a new
+    stream is taken when its own has nothing new."""
+    from types import SimpleNamespace as M
+
+    order = bus._StreamOrder()
+    pick, stale, jumped = order.choose([M(stream=1, seq=10)], now=0.0)
+    assert (pick.seq, stale, jumped) == (10, 0, 0)
+    # a flood of copies of frame 10 around the real frame 11: frame 11 wins, the copies are stale
+    batch = [M(stream=1, seq=10), M(stream=1, seq=11), M(stream=1, seq=10), M(stream=1, seq=10)]
+    pick, stale, jumped = order.choose(batch, now=0.033)
+    assert (pick.seq, stale, jumped) == (11, 3, 0)
+    # a flipped bit makes a seq of 2**40: refused, and the real frame 12 still follows
+    pick, stale, jumped = order.choose([M(stream=1, seq=2**40), M(stream=1, seq=12)], now=0.066)
+    assert (pick.seq, stale, jumped) == (12, 0, 1)
+    assert order.choose([M(stream=1, seq=2**40)], now=0.07) == (None, 0, 1)
+    # after a long gap the stream may be far ahead: accepted when the time allows it ...
+    pick, _, jumped = order.choose([M(stream=1, seq=12 + 3000)], now=10.0)
+    assert pick.seq == 3012 and jumped == 0
+    # ... or when five frames in a row, each near the one before, say the stream is there
+    for k in range(4):
+        assert order.choose([M(stream=1, seq=900_000 + k)], now=10.01 + k * 0.001)[0] is None
+    assert order.choose([M(stream=1, seq=900_004)], now=10.02)[0].seq == 900_004
+    # capture started again: another stream, taken when the current one has nothing new
+    pick, stale, _ = order.choose([M(stream=2, seq=0), M(stream=1, seq=5)], now=10.05)  # 5: a stale copy
+    assert (pick.stream, pick.seq, stale) == (2, 0, 1)
+    assert order.choose([M(stream=2, seq=1)], now=10.08)[0].seq == 1
+
+
 def test_an_inbox_counts_the_drops_of_the_warm_up_apart():
     counters = bus.Counters()
     warming_up = [True]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from depthpose.camera import SR4000
+from depthpose.messages import background_content_id
 from depthpose.recording import Recording
-from depthpose.services.capture.service import background_id
 from depthpose.sources.base import FrameSource, SourceError
 from depthpose.sources.plugin import plugin_source
 from depthpose.sources.recording import RecordingSource, simulated_source
@@ -39,9 +39,9 @@ def test_a_recording_plays_at_its_timestamps_or_a_set_rate_and_loops():
 
 def test_background_ids_follow_the_content():
     a, b = _recording().background, _recording().background.copy()
-    assert background_id(a) == background_id(b) != 0
+    assert background_content_id(a) == background_content_id(b) != 0
     b[0, 0] += 1
-    assert background_id(a) != background_id(b)
+    assert background_content_id(a) != background_content_id(b)
 
 
 def test_the_simulator_renders_a_clip_once_and_streams_it(data_dir):

@@ -23,6 +23,7 @@ from depthpose.messages import (
     MessageError,
     MetricsMessage,
     PoseMessage,
+    background_content_id,
     decode,
     encode,
 )
@@ -93,8 +94,15 @@ def test_every_message_round_trips_exactly():
     assert got.t_capture_ns == HEADER["t_capture_ns"] and got.depth.dtype == np.uint16
     np.testing.assert_array_equal(got.depth, original.depth)
 
-    background = BackgroundMessage(camera="cam0", background_id=3, intrinsics=SR4000, depth=original.depth)
+    background = BackgroundMessage(
+        camera="cam0", background_id=background_content_id(original.depth), intrinsics=SR4000, depth=original.depth
+    )
     np.testing.assert_array_equal(decode(encode(background), BackgroundMessage).depth, original.depth)
+    # the id is the content's: a damaged depth (or a made-up id) is refused
+    damaged = original.depth.copy()
+    damaged[3, 4] ^= 1
+    with pytest.raises(MessageError, match="not its depth's content id"):
+        decode(encode(dataclasses.replace(background, depth=damaged)), BackgroundMessage)
 
     for has_person in (True, False):
         sent = _features(has_person)

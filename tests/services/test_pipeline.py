@@ -285,10 +285,18 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
         10.0,
         "features to count a frame it could not process",
     )
-    # The services keep running: their tokens are there, and a valid frame still goes through.
+    # The services keep running: their tokens are there, and a valid frame still goes through;
+    # a copy of a frame already taken (the same place in its stream) is stale, dropped and counted.
     network.wait_alive("a")
-    published = _counts(network, "features", "a")[0].get("published", 0)
-    network.session.put("depthpose/a/frame", good)
+    counters = _counts(network, "features", "a")[0]
+    published, stale = counters.get("published", 0), counters.get("frame_stale", 0)
+    network.session.put("depthpose/a/frame", good)  # seq 0 again: the odd frame's
+    wait_until(
+        lambda: _counts(network, "features", "a")[0].get("frame_stale", 0) == stale + 1,
+        10.0,
+        "features to drop a stale copy",
+    )
+    network.session.put("depthpose/a/frame", encode(dataclasses.replace(frame, seq=1)))
     wait_until(
         lambda: _counts(network, "features", "a")[0].get("published", 0) == published + 1,
         10.0,

@@ -30,7 +30,6 @@ import argparse
 import logging
 import os
 import time
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +37,7 @@ import zenoh
 
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
-from depthpose.messages import BackgroundMessage, FrameMessage, PoseMessage, encode
+from depthpose.messages import BackgroundMessage, FrameMessage, PoseMessage, background_content_id, encode
 from depthpose.sources.base import FrameSource, SourceError, SourceFrame
 from depthpose.sources.collect import load_background
 from depthpose.sources.reader import FrameReader
@@ -135,11 +134,6 @@ class CaptureSettings:
         return source
 
 
-def background_id(background) -> int:
-    """A non-zero id of a background frame's content (CRC-32 of shape and bytes)."""
-    return zlib.crc32(repr(background.shape).encode() + background.tobytes()) or 1
-
-
 class CaptureNode(bus.ServiceNode):
     """Publishes the frames of a source (see the module docstring for the pacing)."""
 
@@ -162,7 +156,7 @@ class CaptureNode(bus.ServiceNode):
         if source.background is not None:
             self._background = BackgroundMessage(
                 camera=self.camera,
-                background_id=background_id(source.background),
+                background_id=background_content_id(source.background),
                 intrinsics=source.intrinsics,
                 depth=source.background,
             )

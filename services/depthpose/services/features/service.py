@@ -62,7 +62,7 @@ class FeaturesNode(bus.ServiceNode):
     def __init__(self, session: zenoh.Session, settings: FeaturesSettings) -> None:
         super().__init__(session, settings.node)
         self.downsample = settings.downsample
-        self._frames = self.inbox(bus.frame_key(self.camera), "frame")
+        self._frames = self.inbox(bus.frame_key(self.camera), "frame", capacity=bus.ORDERED_INBOX)
         self._backgrounds = self.inbox(bus.background_key(self.camera), "background")
         self._features_pub = self.publisher(bus.features_key(self.camera))
         self._extractors: dict[int, FeatureExtractor] = {}
@@ -78,10 +78,7 @@ class FeaturesNode(bus.ServiceNode):
         return self._extractors[factor]
 
     def step(self, timeout: float) -> None:
-        payload = self._frames.take(timeout)
-        if payload is None:
-            return
-        frame = self.decode(payload, FrameMessage, "frame")
+        frame = self.take_newest(self._frames, FrameMessage, "frame", timeout)
         if frame is None:
             return
         usable, background = self._background_for(frame)
@@ -111,8 +108,9 @@ class FeaturesNode(bus.ServiceNode):
             return True, None
         for payload in self._backgrounds.take_all():
             message = self.decode(payload, BackgroundMessage, "background")
-            if message is not None:
-                self._background = message
+            held = self._background
+            if message is not None and (held is None or message.background_id != held.background_id):
+                self._background = message  # (the same id is the same content: the one held stays, with its floor)
         wanted = frame.background_id
         if self._background is None or self._background.background_id != wanted:
             now = time.monotonic()

@@ -84,7 +84,7 @@ class FusionNode(bus.ServiceNode):
         self.hypothesis_timeout_s = settings.hypothesis_timeout_ms / 1e3
         self.fusion = Fusion(body, params)
         self._rest = DatabaseLookup(body, None, params)  # the start pose without a database
-        self._features = self.inbox(bus.features_key(self.camera), "features")
+        self._features = self.inbox(bus.features_key(self.camera), "features", capacity=bus.ORDERED_INBOX)
         self._hypotheses = self.inbox(bus.hypothesis_key(self.camera), "hypothesis", capacity=HYPOTHESIS_BACKLOG)
         self._lookups = bus.AliveSet(self, "lookup", self.camera)
         self._capture_clock = bus.ClockOffset(self, "capture")  # capture may run on another host
@@ -96,13 +96,10 @@ class FusionNode(bus.ServiceNode):
         self._smoother = None if settings.smoothing is None else OneEuroFilter(settings.smoothing)
 
     def step(self, timeout: float) -> None:
-        payload = self._features.take(timeout)
-        if payload is None:
+        message = self.take_newest(self._features, FeaturesMessage, "features", timeout)
+        if message is None:
             for early in self._hypotheses.take_all():  # validated and counted while idle too
                 self._keep(early, self._next_seq)
-            return
-        message = self.decode(payload, FeaturesMessage, "features")
-        if message is None:
             return
         if message.stream != self._stream:
             self._stream, self._previous = message.stream, None

@@ -71,18 +71,15 @@ class LookupNode(bus.ServiceNode):
         super().__init__(session, settings.node)
         self.follow_max_age = settings.follow_max_age
         self.lookup = DatabaseLookup(body, database, params)
-        self._features = self.inbox(bus.features_key(self.camera), "features")
+        self._features = self.inbox(bus.features_key(self.camera), "features", capacity=bus.ORDERED_INBOX)
         # The final pose of a frame comes after this node's hypothesis of it: no output is owed.
         self._poses = self.inbox(bus.pose_key(self.camera), "pose", watched=False)
         self._hypothesis_pub = self.publisher(bus.hypothesis_key(self.camera))
         self._last_pose: PoseMessage | None = None
 
     def step(self, timeout: float) -> None:
-        payload = self._features.take(timeout)
+        message = self.take_newest(self._features, FeaturesMessage, "features", timeout)
         self._follow()
-        if payload is None:
-            return
-        message = self.decode(payload, FeaturesMessage, "features")
         if message is None:
             return
         if not message.has_person:
