@@ -600,3 +600,35 @@ def test_poses_on_ever_new_camera_ids_grow_neither_the_histograms_nor_the_smooth
     assert len(cameras) <= MAX_CAMERAS + 1 and f"c{10 * MAX_CAMERAS - 1}" in cameras
     ((_, latest, _),) = smoothed._streams.values()
     assert len(latest) == MAX_CAMERAS
+
+
+def test_metrics_reports_on_ever_new_camera_ids_are_bounded_and_a_live_instance_is_kept():
+    """Metrics messages of instances without a liveliness token (ever new camera ids) keep at most
+    MAX_CAMERAS reports, the oldest going first; a live instance's report stays."""
+    from depthpose.messages import MetricsMessage
+    from depthpose.services.gateway.state import MAX_CAMERAS, GatewayState
+
+    state = GatewayState(bus.BusSettings(connect=("tcp/127.0.0.1:9",)), camera="c0")
+
+    def report(camera: str, instance: str) -> types.SimpleNamespace:
+        message = MetricsMessage(
+            service="features",
+            instance=instance,
+            camera=camera,
+            pid=1,
+            uptime_s=1.0,
+            counters={"published": 1},
+            rejected={},
+            timings_ms={},
+        )
+        payload = types.SimpleNamespace(to_bytes=lambda: encode(message))
+        return types.SimpleNamespace(payload=payload, key_expr=bus.metrics_key(camera, "features", instance))
+
+    state._alive.add(("features", "c0.host.1"))  # as its liveliness token would
+    state._on_metrics(report("c0", "c0.host.1"))
+    for k in range(10 * MAX_CAMERAS):
+        state._on_metrics(report(f"x{k}", f"x{k}.host.1"))
+    cameras = state.cameras()
+    assert "c0" in cameras and f"x{10 * MAX_CAMERAS - 1}" in cameras and "x0" not in cameras
+    assert len(state._reported) == MAX_CAMERAS + 1 and ("c0", "features", "c0.host.1") in state._reported
+    assert state._forgotten == 9 * MAX_CAMERAS

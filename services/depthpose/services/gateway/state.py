@@ -53,7 +53,9 @@ FPS_WINDOW_S = 2.0
 
 #: The cameras the gateway keeps a state (and a newest frame) for, at most: past this a new
 #: camera's state replaces the one longest quiet among those without a live service, so that
-#: messages on ever new camera ids (a misconfigured client, an intruder) cannot grow it.
+#: messages on ever new camera ids (a misconfigured client, an intruder) cannot grow it.  The
+#: metrics reports of service instances without a liveliness token are bounded alike: past
+#: this many, the oldest goes.
 MAX_CAMERAS = 32
 #: A camera without a live service whose last pose or frame is older than this is forgotten
 #: (seconds).
@@ -341,6 +343,11 @@ class GatewayState:
         key = (message.camera, message.service, message.instance)
         with self._lock:
             old = self._reported.get(key)
+            if old is None and key[1:] not in self._alive:  # reports of no live instance: a bounded few
+                orphans = [k for k in self._reported if k[1:] not in self._alive]
+                for stale in orphans[: max(0, len(orphans) + 1 - MAX_CAMERAS)]:
+                    del self._reported[stale]
+                    self._forgotten += 1
             self._reported[key] = _Reported(message, old.latest if old else None)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
