@@ -19,6 +19,7 @@ from depthpose.recording import RecordingError
 #: Folders of the imported data sets inside the data directory.
 SKELTRACK_DIR = "skeltrack-kinect"
 UTD_MHAD_DIR = "utd-mhad"
+PCL_PEOPLE_FILE = "pcl-people/five_people.pcd"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,6 +88,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     utd.set_defaults(func=run_utd_mhad)
 
+    pcd = formats.add_parser(
+        "pcd",
+        help="an organised Point Cloud Library cloud (PCD v0.7) as a one-frame recording",
+        description="Import a PCD v0.7 file (DATA ascii, binary or binary_compressed, fields x y z in "
+        "metres, NaN = no reading) of an organised cloud (HEIGHT > 1): each point's Z becomes the depth "
+        "of its pixel, the pinhole intrinsics are fitted to the points; no background, no joints "
+        "(e.g. the real Kinect frame of five people, pcl-people/five_people.pcd).",
+    )
+    pcd.add_argument(
+        "file",
+        metavar="FILE.pcd",
+        type=Path,
+        nargs="?",
+        help=f"the cloud (default: {PCL_PEOPLE_FILE} in the data directory)",
+    )
+    pcd.add_argument("--out", metavar="REC.npz", type=Path, required=True, help="recording to write")
+    pcd.set_defaults(func=run_pcd)
+
 
 def run_skeltrack(args: argparse.Namespace) -> int:
     directory = args.directory or resolve_data_dir(getattr(args, "data", None)) / SKELTRACK_DIR
@@ -134,4 +153,23 @@ def run_utd_mhad(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             raise CommandError(str(exc)) from None
         print(f"wrote {out}: {sequence.name} ({sequence.action_name}), {len(rec)} frames {rec.shape[1]}x{rec.shape[0]}")
+    return 0
+
+
+def run_pcd(args: argparse.Namespace) -> int:
+    from depthpose.datasets.pcd import pcd_to_recording, read_pcd
+
+    path = args.file or resolve_data_dir(getattr(args, "data", None)) / PCL_PEOPLE_FILE
+    try:
+        cloud = read_pcd(path)
+        rec = pcd_to_recording(cloud, source=path.name)
+        rec.save(args.out)
+    except RecordingError as exc:
+        raise CommandError(str(exc)) from None
+    c = rec.intrinsics
+    seen = float(np.mean(rec.depth[0] > 0))
+    print(
+        f"wrote {args.out}: 1 frame {c.width}x{c.height} from {path} ({cloud.data}; {100 * seen:.0f} % of the "
+        f"pixels with a reading; fitted fx {c.fx:g}, fy {c.fy:g}, cx {c.cx:g}, cy {c.cy:g})"
+    )
     return 0
