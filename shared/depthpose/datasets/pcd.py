@@ -220,11 +220,11 @@ def lzf_decompress(data: bytes | np.ndarray, size: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _lzf(source, out):
+def _lzf(source: np.ndarray, out: np.ndarray) -> int:
     """Decompresses ``source`` into ``out``; the bytes written, or -1 on a damaged block."""
     i, o, n, m = 0, 0, source.shape[0], out.shape[0]
     while i < n:
-        ctrl = np.int64(source[i])
+        ctrl = int(source[i])
         i += 1
         if ctrl < 32:  # a literal run
             length = ctrl + 1
@@ -238,11 +238,11 @@ def _lzf(source, out):
             if length == 7:
                 if i >= n:
                     return -1
-                length += np.int64(source[i])
+                length += int(source[i])
                 i += 1
             if i >= n:
                 return -1
-            ref = o - ((ctrl & 31) << 8) - np.int64(source[i]) - 1
+            ref = o - ((ctrl & 31) << 8) - int(source[i]) - 1
             i += 1
             length += 2
             if ref < 0 or o + length > m:
@@ -299,7 +299,7 @@ def _ascii(body: bytes, values_per_point: int, points: int, path: Path) -> list[
     return [table[:, k] for k in range(values_per_point)]
 
 
-def _compressed(body: bytes, dtypes, counts, points: int, path: Path) -> list[np.ndarray]:
+def _compressed(body: bytes, dtypes: list[np.dtype], counts: list[int], points: int, path: Path) -> list[np.ndarray]:
     if len(body) < 8:
         raise RecordingError(f"{path}: binary_compressed data without its two sizes")
     compressed, size = (int(v) for v in np.frombuffer(body[:8], dtype="<u4"))
