@@ -1,0 +1,241 @@
+"""People in a depth frame: the readings split into connected surfaces, and those shaped like a
+standing person kept (issue "Several people": segmentation; the paper tracks one).
+
+1. The floor's readings go (within :attr:`PeopleParams.floor_band_m` of the floor plane,
+   :mod:`depthpose.tracker.floor`), and with a background frame the readings it explains.
+2. The rest is labelled into 4-connected regions of the image, two neighbouring pixels joined
+   when their depths differ by less than :attr:`PeopleParams.jump_m` (times the depth, over
+   2 m: a step grows with the distance): people standing apart, or one in front of another, are
+   separate regions even where they touch in the image.
+3. Regions of one person cut apart (an arm held away from the body, a person partly hidden by
+   another in front) are joined when their places on the floor lie within
+   :attr:`PeopleParams.merge_m` of each other.
+4. A region wider than one person stands (people touching at the same depth, a person against a
+   table) is split in two or three by k-means over the places of its readings on the floor,
+   when the parts are people no wider than :attr:`PeopleParams.max_single_width_m` and the
+   rest too low to be anyone (furniture); a person with the arms spread stays whole (each half
+   is wider than that).
+5. A region is a person when it is shaped like one: standing on the floor (its lowest reading
+   near it, when the floor is known), 0.9-2.3 m tall, at most 2 m wide (arms spread) and 1 m
+   deep, with enough readings for its distance.  Walls, desks and chairs are not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from depthpose._jit import njit
+from depthpose.camera import Intrinsics
+from depthpose.tracker.floor import Floor
+
+#: Regions of fewer readings are noise (flying pixels, speckle), left out before joining.
+MIN_FRAGMENT_POINTS = 30
+
+
+@dataclass(frozen=True, slots=True)
+class PeopleParams:
+    """What a person is (see the module docstring; metres)."""
+
+    floor_band_m: float = 0.08
+    background_m: float = 0.10
+    jump_m: float = 0.10
+    min_height_m: float = 0.9
+    max_height_m: float = 2.3
+    max_width_m: float = 2.0
+    #: A region wider than this may be people touching: split when every part is a person.
+    max_single_width_m: float = 0.75
+    max_depth_m: float = 1.0
+    #: The lowest reading of a person within this of the floor (when the floor is known).
+    max_lift_m: float = 0.5
+    #: At least this many readings at 1 m (fewer with the square of the distance).
+    min_points_at_1m: int = 20_000
+    merge_m: float = 0.35
+
+
+@dataclass(frozen=True)
+class Person:
+    """A person found in a frame: their pixels and where they stand."""
+
+    mask: np.ndarray  # (H, W) bool
+    n_points: int
+    centroid: np.ndarray  # (3,) float64, camera frame, metres
+    height_m: float  # extent along the up direction
+    width_m: float  # horizontal extent across the view
+    depth_m: float  # extent along the view
+
+
+def segment_people(
+    depth_mm: np.ndarray,
+    intrinsics: Intrinsics,
+    *,
+    floor: Floor | None = None,
+    background_mm: np.ndarray | None = None,
+    params: PeopleParams = PeopleParams(),
+) -> list[Person]:
+    """The people in a depth frame (uint16 mm, 0 = no reading), nearest first (module docstring)."""
+    depth_mm = np.asarray(depth_mm)
+    if depth_mm.shape != intrinsics.shape or depth_mm.dtype != np.uint16:
+        raise ValueError(
+            f"`depth_mm` must be {intrinsics.shape} uint16 millimetres, got {depth_mm.shape} {depth_mm.dtype}"
+        )
+    z = depth_mm.astype(np.float64) / 1000.0
+    rows, cols = np.mgrid[0 : intrinsics.height, 0 : intrinsics.width]
+    points = np.stack([(intrinsics.cx - cols) / intrinsics.fx * z, (intrinsics.cy - rows) / intrinsics.fy * z, z], -1)
+    keep = depth_mm > 0
+    up = np.array([0.0, 1.0, 0.0]) if floor is None else floor.normal
+    height = points @ up + (0.0 if floor is None else floor.height_m)
+    if floor is not None:
+        keep &= height > params.floor_band_m
+    if background_mm is not None:
+        background = np.asarray(background_mm, dtype=np.float64) / 1000.0
+        keep &= (background == 0) | (z < background - params.background_m)
+    labels, n = _label(np.where(keep, z, 0.0), params.jump_m)
+    regions = []
+    for label in range(1, n + 1):
+        mask = labels == label
+        count = int(mask.sum())
+        centroid_z = float(z[mask].mean())
+        if (
+            count
+            < params.min_points_at_1m * (intrinsics.fx * intrinsics.fy) / (525.0 * 525.0) / max(centroid_z, 0.5) ** 2
+        ):
+            continue
+        regions.append(mask)
+    people = _merged([_describe(m, points, height) for m in regions], up, params)
+    split = [part for p in people for part in _split(p, points, height, up, floor, params)]
+    shaped = [p for p in split if _person_shaped(p, points, height, floor, params)]
+    return sorted(shaped, key=lambda p: float(np.linalg.norm(p.centroid)))
+
+
+def _describe(mask: np.ndarray, points: np.ndarray, height: np.ndarray) -> Person:
+    p = points[mask]
+    h = height[mask]
+    return Person(
+        mask=mask,
+        n_points=int(mask.sum()),
+        centroid=p.mean(axis=0),
+        height_m=float(np.percentile(h, 99.5) - np.percentile(h, 0.5)),
+        width_m=float(np.percentile(p[:, 0], 99) - np.percentile(p[:, 0], 1)),
+        depth_m=float(np.percentile(p[:, 2], 99) - np.percentile(p[:, 2], 1)),
+    )
+
+
+def _merged(people: list[Person], up: np.ndarray, params: PeopleParams) -> list[Person]:
+    """Regions whose places on the floor lie within ``merge_m`` joined (one person cut apart)."""
+    merged = list(people)
+    changed = True
+    while changed:
+        changed = False
+        for a in range(len(merged)):
+            for b in range(a + 1, len(merged)):
+                da = merged[a].centroid - (merged[a].centroid @ up) * up
+                db = merged[b].centroid - (merged[b].centroid @ up) * up
+                if np.linalg.norm(da - db) < params.merge_m:
+                    mask = merged[a].mask | merged[b].mask
+                    n = merged[a].n_points + merged[b].n_points
+                    centroid = (merged[a].centroid * merged[a].n_points + merged[b].centroid * merged[b].n_points) / n
+                    merged[a] = Person(
+                        mask=mask,
+                        n_points=n,
+                        centroid=centroid,
+                        height_m=max(merged[a].height_m, merged[b].height_m),
+                        width_m=max(merged[a].width_m, merged[b].width_m),
+                        depth_m=max(merged[a].depth_m, merged[b].depth_m),
+                    )
+                    del merged[b]
+                    changed = True
+                    break
+            if changed:
+                break
+    return merged
+
+
+def _split(
+    person: Person, points: np.ndarray, height: np.ndarray, up: np.ndarray, floor: Floor | None, params: PeopleParams
+) -> list[Person]:
+    """``person`` in two or three parts if it is wider than one person and splits into people no
+    wider than that and parts too low to be anyone (k-means over the floor places of its
+    readings), else as it is."""
+    if person.width_m <= params.max_single_width_m:
+        return [person]
+    rows, cols = np.nonzero(person.mask)
+    p = points[rows, cols]
+    flat = p - np.outer(p @ up, up)  # the readings' places on the floor
+    for k in (2, 3):
+        assignment = _kmeans(flat, k)
+        parts = []
+        for j in range(k):
+            mask = np.zeros_like(person.mask)
+            mask[rows[assignment == j], cols[assignment == j]] = True
+            parts.append(_describe(mask, points, height))
+        single = [
+            q.width_m <= params.max_single_width_m and _person_shaped(q, points, height, floor, params) for q in parts
+        ]
+        if any(single) and all(ok or q.height_m < params.min_height_m for ok, q in zip(single, parts)):
+            return parts
+    return [person]
+
+
+def _kmeans(x: np.ndarray, k: int, *, iterations: int = 20) -> np.ndarray:
+    """(n,) the cluster of each row of ``x`` (k-means, started from the points spread farthest
+    along the first principal axis)."""
+    centred = x - x.mean(axis=0)
+    axis = np.linalg.svd(centred[:: max(1, len(x) // 2000)], full_matrices=False)[2][0]
+    order = np.argsort(centred @ axis)
+    centres = x[order[np.linspace(0, len(x) - 1, k + 2)[1:-1].astype(int)]]
+    assignment = np.zeros(len(x), dtype=np.int64)
+    for _ in range(iterations):
+        assignment = np.argmin(((x[:, None, :] - centres[None]) ** 2).sum(-1), axis=1)
+        new = np.array([x[assignment == j].mean(axis=0) if (assignment == j).any() else centres[j] for j in range(k)])
+        if np.allclose(new, centres):
+            break
+        centres = new
+    return assignment
+
+
+def _person_shaped(
+    person: Person, points: np.ndarray, height: np.ndarray, floor: Floor | None, params: PeopleParams
+) -> bool:
+    h = height[person.mask]
+    if floor is not None and float(np.percentile(h, 0.5)) > params.max_lift_m:
+        return False  # floating: a desk top, a shelf, a picture on the wall
+    return (
+        params.min_height_m <= person.height_m <= params.max_height_m
+        and person.width_m <= params.max_width_m
+        and person.depth_m <= params.max_depth_m
+    )
+
+
+@njit(cache=True)
+def _label(z, jump_m):
+    """4-connected regions of the pixels with z > 0, neighbours joined when their depths differ by
+    less than ``jump_m`` times max(1, z / 2): (labels (H, W) int32, 0 for none; their count)."""
+    height, width = z.shape
+    labels = np.zeros((height, width), dtype=np.int32)
+    stack = np.empty(height * width, dtype=np.int64)
+    n = 0
+    for r0 in range(height):
+        for c0 in range(width):
+            if z[r0, c0] <= 0.0 or labels[r0, c0] != 0:
+                continue
+            n += 1
+            labels[r0, c0] = n
+            top = 0
+            stack[top] = r0 * width + c0
+            top += 1
+            while top > 0:
+                top -= 1
+                r, c = divmod(stack[top], width)
+                here = z[r, c]
+                limit = jump_m * max(1.0, here / 2.0)
+                for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < height and 0 <= cc < width and labels[rr, cc] == 0:
+                        there = z[rr, cc]
+                        if there > 0.0 and abs(there - here) < limit:
+                            labels[rr, cc] = n
+                            stack[top] = rr * width + cc
+                            top += 1
+    return labels, n

@@ -1,0 +1,121 @@
+"""People in a depth frame (depthpose.tracker.people): simulated scenes of 1-4 people (apart,
+touching, one behind another), furniture that is no person, and the real Kinect frame of five."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depthpose.camera import camera_preset
+from depthpose.datasets.pcd import pcd_to_recording, read_pcd
+from depthpose.paths import resolve_data_dir
+from depthpose.sim.render import render_depth
+from depthpose.sim.scene import Scene, box_mesh, merge_meshes, stand_in_body
+from depthpose.tracker.floor import estimate_floor
+from depthpose.tracker.people import segment_people
+
+CAMERA = camera_preset("kinect-half")
+SCENE = Scene(floor_y=-1.0, wall_z=6.5)
+FIVE_PEOPLE = resolve_data_dir() / "pcl-people" / "five_people.pcd"
+
+
+def person(x: float, z: float, height: float = 1.75):
+    vertices, faces = stand_in_body(distance_m=z, floor_y=SCENE.floor_y, height_m=height)
+    return vertices + [x, 0.0, 0.0], faces
+
+
+def frame(*meshes):
+    """(depth, background) uint16 mm of the meshes in the simulator's room."""
+    vertices, faces = merge_meshes(meshes)
+    depth = SCENE.compose(render_depth(vertices, faces, CAMERA), CAMERA)
+    room = SCENE.background_depth(CAMERA)
+
+    def mm(m):
+        return np.where(np.isfinite(m), np.round(m * 1000), 0).astype(np.uint16)
+
+    return mm(depth), mm(room)
+
+
+def found(*meshes, use_background: bool = False):
+    depth, background = frame(*meshes)
+    floor = estimate_floor(background, CAMERA)
+    return segment_people(depth, CAMERA, floor=floor, background_mm=background if use_background else None)
+
+
+@pytest.mark.parametrize(
+    ("where", "expected"),
+    [
+        ([(0.0, 3.0)], 1),
+        ([(-0.6, 3.0), (0.6, 3.2)], 2),  # apart
+        ([(-0.9, 3.4), (-0.3, 2.6), (0.4, 3.0), (1.0, 3.6)], 4),
+    ],
+)
+def test_people_standing_apart_are_each_found_nearest_first(where, expected):
+    people = found(*(person(x, z) for x, z in where))
+    assert len(people) == expected
+    distances = [float(np.linalg.norm(p.centroid)) for p in people]
+    assert distances == sorted(distances)
+    for p in people:
+        assert 1.5 < p.height_m < 1.9 and p.width_m < 0.75
+    # each where a person stands: the centroids' X within 0.1 m of the placements
+    xs = sorted(float(p.centroid[0]) for p in people)
+    assert np.allclose(xs, sorted(x for x, _ in where), atol=0.1), xs
+
+
+def test_two_people_touching_side_by_side_are_two():
+    """Shoulder to shoulder at the same distance: one region in the image, split in two."""
+    people = found(person(-0.26, 3.0), person(0.26, 3.0, height=1.65))
+    assert len(people) == 2
+    assert not (people[0].mask & people[1].mask).any()
+    xs = sorted(float(p.centroid[0]) for p in people)
+    assert xs[0] < -0.1 and xs[1] > 0.1
+
+
+def test_a_person_partly_hidden_by_another_stays_one_person():
+    """One behind the other, the front one hiding half of the one behind (the torso's side, an
+    arm, a leg): what is seen of the person behind, cut in pieces, is one person."""
+    people = found(person(0.0, 2.4), person(0.3, 3.6, height=1.85))
+    assert len(people) == 2
+    front, behind = people
+    assert 1.6 < behind.height_m < 2.0 and abs(float(behind.centroid[0]) - 0.3) < 0.2
+    cols = np.nonzero(behind.mask)[1]
+    front_cols = np.nonzero(front.mask)[1]
+    assert cols.max() + 3 >= front_cols.min()  # it disappears behind the one in front (to its left: +X)
+    assert behind.n_points < 0.6 * front.n_points * (3.6 / 2.4) ** -2
+
+
+def test_furniture_is_no_person():
+    table = box_mesh([0.5, SCENE.floor_y + 0.375, 3.0], [1.2, 0.75, 0.8])
+    chair = merge_meshes(
+        [
+            box_mesh([-0.8, SCENE.floor_y + 0.225, 2.8], [0.45, 0.45, 0.45]),
+            box_mesh([-0.8, SCENE.floor_y + 0.7, 3.0], [0.45, 0.5, 0.05]),
+        ]
+    )
+    assert found(table, chair) == []
+    shelf = box_mesh([1.4, SCENE.floor_y + 1.4, 3.5], [0.8, 0.4, 0.3])  # up on the wall, off the floor
+    people = found(table, chair, shelf, person(-0.2, 3.6))
+    assert len(people) == 1 and abs(float(people[0].centroid[0]) + 0.2) < 0.15
+    assert len(found(table, person(-0.2, 3.6), use_background=True)) == 1  # with the empty room too
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="uint16"):
+        segment_people(np.zeros(CAMERA.shape, np.float32), CAMERA)
+
+
+@pytest.mark.skipif(not FIVE_PEOPLE.is_file(), reason="reference data directory absent")
+def test_the_real_frame_of_five_people_gives_five():
+    """PCL's five_people.pcd (real Kinect v1, the office kept, no background frame; two pairs
+    touching): the floor from the frame itself, five people, each 1.4-1.7 m of them seen (feet
+    cut by the image for the nearest), none overlapping, at 1.8-2.8 m."""
+    rec = pcd_to_recording(read_pcd(FIVE_PEOPLE))
+    depth = rec.depth[0]
+    floor = estimate_floor(depth, rec.intrinsics)
+    people = segment_people(depth, rec.intrinsics, floor=floor)
+    assert len(people) == 5
+    total = np.sum([p.mask.astype(int) for p in people], axis=0)
+    assert total.max() == 1
+    for p in people:
+        assert 1.4 < p.height_m < 1.75 and 0.35 < p.width_m < 0.6 and 1.8 < p.centroid[2] < 2.85
+    assert sorted(round(float(p.centroid[0]), 1) for p in people) == pytest.approx([-0.7, -0.5, 0.0, 0.6, 0.9], abs=0.1)
