@@ -209,7 +209,7 @@ def _person_shaped(
 
 
 @njit(cache=True)
-def _label(z, jump_m):
+def _label(z: np.ndarray, jump_m: float) -> tuple[np.ndarray, int]:
     """4-connected regions of the pixels with z > 0, neighbours joined when their depths differ by
     less than ``jump_m`` times max(1, z / 2): (labels (H, W) int32, 0 for none; their count)."""
     height, width = z.shape
