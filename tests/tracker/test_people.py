@@ -119,3 +119,46 @@ def test_the_real_frame_of_five_people_gives_five():
     for p in people:
         assert 1.4 < p.height_m < 1.75 and 0.35 < p.width_m < 0.6 and 1.8 < p.centroid[2] < 2.85
     assert sorted(round(float(p.centroid[0]), 1) for p in people) == pytest.approx([-0.7, -0.5, 0.0, 0.6, 0.9], abs=0.1)
+
+
+def test_person_only_keeps_the_kth_nearest_person_of_every_frame():
+    from depthpose.recording import Recording
+    from depthpose.tracker.people import person_only
+
+    depth, background = frame(person(-0.6, 2.6), person(0.6, 3.4))
+    recording = Recording(
+        depth=np.stack([depth, depth]), timestamps=np.array([0.0, 1 / 30]), intrinsics=CAMERA, background=background
+    )
+    near, far, none = (person_only(recording, k) for k in (0, 1, 2))
+    for k, rec in ((0, near), (1, far)):
+        kept = rec.depth[0] > 0
+        assert kept.sum() > 1000 and (rec.depth[0][kept] == depth[kept]).all() and rec.meta["person"] == k
+        cols = np.nonzero(kept)[1]
+        assert (cols.mean() > CAMERA.cx) == (k == 0)  # the near one stands at -0.6 m: the image's right
+    assert not (near.depth[0] > 0)[far.depth[0] > 0].any()
+    assert not none.depth.any()  # fewer people than asked for: empty frames
+    with pytest.raises(ValueError, match="index"):
+        person_only(recording, -1)
+
+
+@pytest.mark.skipif(not FIVE_PEOPLE.is_file(), reason="reference data directory absent")
+def test_track_follows_the_two_nearest_of_the_five_people(tmp_path, data_dir):
+    """`depthpose track five.npz --person K`: the skeleton of the K-th nearest person on their body
+    (looked at: upright, arms along the sides, for the nearest two)."""
+    import json
+
+    from depthpose.cli import main
+
+    rec_path = tmp_path / "five.npz"
+    assert main(["import", "pcd", str(FIVE_PEOPLE), "--out", str(rec_path)]) == 0
+    rec = pcd_to_recording(read_pcd(FIVE_PEOPLE))
+    people = segment_people(rec.depth[0], rec.intrinsics, floor=estimate_floor(rec.depth[0], rec.intrinsics))
+    for k in (0, 1):
+        out = tmp_path / f"p{k}.json"
+        assert main(["--data", str(data_dir), "track", str(rec_path), "--person", str(k), "--out", str(out)]) == 0
+        joints = np.array(json.loads(out.read_text())["frames"][0]["joints"], dtype=float)
+        uv = np.rint(rec.intrinsics.project(joints)).astype(int)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < 640) & (uv[:, 1] >= 0) & (uv[:, 1] < 480)
+        on = np.zeros(20, bool)
+        on[inside] = people[k].mask[uv[inside, 1], uv[inside, 0]]
+        assert on.sum() >= 16, (k, on)  # the others cut by the image's bottom or on the silhouette's edge

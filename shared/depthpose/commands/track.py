@@ -70,6 +70,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="K",
         help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)",
     )
+    parser.add_argument(
+        "--person",
+        type=int,
+        metavar="K",
+        help="several people in view: track the K-th nearest (0: the nearest), the others and the room left "
+        "out (depthpose.tracker.people; the floor from the background or the first frame)",
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="RESULT.json")
     add_data_option(parser)
     parser.set_defaults(func=run)
@@ -120,6 +127,13 @@ def run(args: argparse.Namespace) -> int:
         data_dir=args.data,
         plugin_options=args.plugin_option,
     )
+    if args.person is not None:
+        from depthpose.tracker.people import person_only
+
+        try:
+            recording = person_only(recording, args.person)
+        except ValueError as exc:
+            raise CommandError(f"--person: {exc}") from None
     downsample = args.downsample or (2 if recording.intrinsics.width > 320 else 1)
     if downsample < 1:
         raise CommandError(f"--downsample must be >= 1, got {downsample}")

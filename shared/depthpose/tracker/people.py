@@ -22,13 +22,14 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from depthpose._jit import njit
 from depthpose.camera import Intrinsics
-from depthpose.tracker.floor import Floor
+from depthpose.recording import Recording
+from depthpose.tracker.floor import Floor, estimate_floor
 
 #: Regions of fewer readings are noise (flying pixels, speckle), left out before joining.
 MIN_FRAGMENT_POINTS = 30
@@ -239,3 +240,28 @@ def _label(z: np.ndarray, jump_m: float) -> tuple[np.ndarray, int]:
                             stack[top] = rr * width + cc
                             top += 1
     return labels, n
+
+
+def person_only(recording: Recording, index: int = 0, *, params: PeopleParams = PeopleParams()) -> Recording:
+    """``recording`` with each frame's readings restricted to its ``index``-th person, nearest
+    first (0: the nearest; a frame with fewer people is empty), for a tracker that follows one.
+
+    The floor comes from the background frame, or without one from the first frame.
+
+    Raises
+    ------
+    ValueError
+        A negative ``index``, or no floor in view (:func:`depthpose.tracker.floor.estimate_floor`).
+    """
+    if index < 0:
+        raise ValueError(f"`index` must be >= 0 (0: the nearest person), got {index}")
+    scene = recording.background if recording.background is not None else recording.depth[0]
+    floor = estimate_floor(scene, recording.intrinsics)
+    depth = np.zeros_like(recording.depth)
+    for k in range(len(recording)):
+        found = segment_people(
+            recording.depth[k], recording.intrinsics, floor=floor, background_mm=recording.background, params=params
+        )
+        if index < len(found):
+            depth[k][found[index].mask] = recording.depth[k][found[index].mask]
+    return replace(recording, depth=depth, meta={**recording.meta, "person": index})
