@@ -31,8 +31,11 @@ from depthpose.camera import Intrinsics
 from depthpose.recording import Recording
 from depthpose.tracker.floor import Floor, estimate_floor
 
-#: Regions of fewer readings are noise (flying pixels, speckle), left out before joining.
+#: Regions of fewer readings are noise (flying pixels, speckle), left out before joining: fewer
+#: than this many, or than this share of what a whole person at their distance shows (an arm
+#: held away from the body shows more).
 MIN_FRAGMENT_POINTS = 30
+FRAGMENT_SHARE = 0.02
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,20 +96,21 @@ def segment_people(
         background = np.asarray(background_mm, dtype=np.float64) / 1000.0
         keep &= (background == 0) | (z < background - params.background_m)
     labels, n = _label(np.where(keep, z, 0.0), params.jump_m)
-    regions = []
-    for label in range(1, n + 1):
-        mask = labels == label
-        count = int(mask.sum())
-        centroid_z = float(z[mask].mean())
-        if (
-            count
-            < params.min_points_at_1m * (intrinsics.fx * intrinsics.fy) / (525.0 * 525.0) / max(centroid_z, 0.5) ** 2
-        ):
-            continue
-        regions.append(mask)
-    people = _merged([_describe(m, points, height) for m in regions], up, params)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    mean_z = np.bincount(labels.ravel(), weights=z.ravel(), minlength=n + 1) / np.maximum(sizes, 1)
+    per_m2 = params.min_points_at_1m * (intrinsics.fx * intrinsics.fy) / (525.0 * 525.0)
+    expected = per_m2 / np.maximum(mean_z, 0.5) ** 2  # a whole person's readings at that distance
+    fragments = [
+        label for label in range(1, n + 1) if sizes[label] >= max(MIN_FRAGMENT_POINTS, FRAGMENT_SHARE * expected[label])
+    ]
+    people = _merged([_describe(labels == label, points, height) for label in fragments], up, params)
     split = [part for p in people for part in _split(p, points, height, up, floor, params)]
-    shaped = [p for p in split if _person_shaped(p, points, height, floor, params)]
+    shaped = [
+        p
+        for p in split
+        if p.n_points >= per_m2 / max(float(p.centroid[2]), 0.5) ** 2
+        and _person_shaped(p, points, height, floor, params)
+    ]
     return sorted(shaped, key=lambda p: float(np.linalg.norm(p.centroid)))
 
 
@@ -124,33 +128,43 @@ def _describe(mask: np.ndarray, points: np.ndarray, height: np.ndarray) -> Perso
 
 
 def _merged(people: list[Person], up: np.ndarray, params: PeopleParams) -> list[Person]:
-    """Regions whose places on the floor lie within ``merge_m`` joined (one person cut apart)."""
-    merged = list(people)
-    changed = True
-    while changed:
-        changed = False
-        for a in range(len(merged)):
-            for b in range(a + 1, len(merged)):
-                da = merged[a].centroid - (merged[a].centroid @ up) * up
-                db = merged[b].centroid - (merged[b].centroid @ up) * up
-                if np.linalg.norm(da - db) < params.merge_m:
-                    mask = merged[a].mask | merged[b].mask
-                    n = merged[a].n_points + merged[b].n_points
-                    centroid = (merged[a].centroid * merged[a].n_points + merged[b].centroid * merged[b].n_points) / n
-                    merged[a] = Person(
-                        mask=mask,
-                        n_points=n,
-                        centroid=centroid,
-                        height_m=max(merged[a].height_m, merged[b].height_m),
-                        width_m=max(merged[a].width_m, merged[b].width_m),
-                        depth_m=max(merged[a].depth_m, merged[b].depth_m),
-                    )
-                    del merged[b]
-                    changed = True
-                    break
-            if changed:
-                break
-    return merged
+    """Regions whose places on the floor lie within ``merge_m`` of each other joined (one person
+    cut apart; transitively)."""
+    if len(people) < 2:
+        return people
+    centres = np.array([p.centroid for p in people])
+    flat = centres - np.outer(centres @ up, up)
+    near = np.linalg.norm(flat[:, None] - flat[None], axis=-1) < params.merge_m
+    group = list(range(len(people)))
+
+    def root(k: int) -> int:
+        while group[k] != k:
+            group[k] = group[group[k]]
+            k = group[k]
+        return k
+
+    for a, b in zip(*np.nonzero(np.triu(near, 1))):
+        group[root(int(a))] = root(int(b))
+    joined: dict[int, list[Person]] = {}
+    for k, person in enumerate(people):
+        joined.setdefault(root(k), []).append(person)
+    out = []
+    for parts in joined.values():
+        if len(parts) == 1:
+            out.append(parts[0])
+            continue
+        n = sum(q.n_points for q in parts)
+        out.append(
+            Person(
+                mask=np.logical_or.reduce([q.mask for q in parts]),
+                n_points=n,
+                centroid=np.sum([q.centroid * q.n_points for q in parts], axis=0) / n,
+                height_m=max(q.height_m for q in parts),
+                width_m=max(q.width_m for q in parts),
+                depth_m=max(q.depth_m for q in parts),
+            )
+        )
+    return out
 
 
 def _split(
@@ -242,6 +256,21 @@ def _label(z: np.ndarray, jump_m: float) -> tuple[np.ndarray, int]:
     return labels, n
 
 
+def person_readings(depth_mm: np.ndarray, person: Person, *, grow_px: int = 6, margin_m: float = 0.25) -> np.ndarray:
+    """``depth_mm`` with only ``person``'s readings kept (0 elsewhere), for a tracker that follows
+    one person: their pixels, grown by ``grow_px`` to the readings at most ``margin_m`` in front
+    of or behind their nearest and farthest ones (the soles and the floor they stand on, which
+    segmentation took away with the floor: the tracker's own preparation tells them apart)."""
+    import cv2
+
+    size = 2 * grow_px + 1
+    near = cv2.dilate(person.mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+    z = depth_mm[person.mask]
+    lo, hi = int(z.min()) - 1000 * margin_m, int(z.max()) + 1000 * margin_m
+    keep = near & (depth_mm >= lo) & (depth_mm <= hi)
+    return np.where(keep, depth_mm, 0).astype(depth_mm.dtype)
+
+
 def person_only(recording: Recording, index: int = 0, *, params: PeopleParams = PeopleParams()) -> Recording:
     """``recording`` with each frame's readings restricted to its ``index``-th person, nearest
     first (0: the nearest; a frame with fewer people is empty), for a tracker that follows one.
@@ -263,5 +292,5 @@ def person_only(recording: Recording, index: int = 0, *, params: PeopleParams = 
             recording.depth[k], recording.intrinsics, floor=floor, background_mm=recording.background, params=params
         )
         if index < len(found):
-            depth[k][found[index].mask] = recording.depth[k][found[index].mask]
+            depth[k] = person_readings(recording.depth[k], found[index])
     return replace(recording, depth=depth, meta={**recording.meta, "person": index})
