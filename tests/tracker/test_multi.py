@@ -105,3 +105,35 @@ def test_bad_settings_are_refused():
         MultiParams(max_people=0)
     with pytest.raises(ValueError, match="max_people"):
         MultiParams(max_people=7)
+
+
+def test_a_person_hidden_for_a_second_keeps_their_id_and_is_back_within_10_frames(data_dir, crossing):
+    """A panel (no person: flat) stands in front of the one actor for 1 s: the id stays, nobody is
+    new, and within 10 frames after it goes the pose is under 10 cm again (measured: 65 mm at
+    once, 54-95 mm over the 10 frames, 64-66 before)."""
+    from depthpose.sim.render import render_depth
+    from depthpose.sim.scene import box_mesh
+
+    body, database, _, _ = crossing
+    actor = load_body_model(data_dir, "female1605")
+    motion = load_motion("02_05", actor.rest_joints, data_dir=data_dir, fps=30).slice_time(0.0, 2.7)
+    a = simulate_clip(
+        motion, actor, CAMERA, sensor_preset("kinect-half"), scene=SCENE, placement=Placement(3.5), seed=3
+    )
+    vertices, faces = box_mesh([0.0, SCENE.floor_y + 1.1, 2.3], [1.6, 2.2, 0.1])
+    rendered = render_depth(vertices, faces, CAMERA)
+    panel = np.where(np.isfinite(rendered), np.round(rendered * 1000), 0).astype(np.uint16)
+    tracker = MultiTracker(body, database)
+    events, errors = [], []
+    for k in range(len(a)):
+        depth = np.where(panel > 0, panel, a.depth[k]) if 30 <= k < 60 else a.depth[k]
+        frame = tracker.track(depth, CAMERA, a.background, t=k / 30)
+        events += frame.events
+        tracked = frame.tracked
+        errors.append(
+            1000 * float(np.nanmean(joint_errors(tracked[0].estimate.joints, a.joints[k]))) if tracked else np.nan
+        )
+        if 30 <= k < 60:
+            assert [p.id for p in frame.people] == [1] and frame.people[0].person is None  # kept, unseen
+    assert events == [("appeared", 1), ("tracked", 1)]
+    assert np.nanmin(errors[60:70]) < 100 and np.nanmean(errors[60:70]) < 100, errors[60:70]

@@ -97,6 +97,9 @@ def test_furniture_is_no_person():
     people = found(table, chair, shelf, person(-0.2, 3.6))
     assert len(people) == 1 and abs(float(people[0].centroid[0]) + 0.2) < 0.15
     assert len(found(table, person(-0.2, 3.6), use_background=True)) == 1  # with the empty room too
+    door = box_mesh([0.0, SCENE.floor_y + 1.0, 2.5], [0.9, 2.0, 0.04])  # a door's height and width, flat
+    panel = box_mesh([0.0, SCENE.floor_y + 1.1, 2.3], [1.6, 2.2, 0.1])  # a screen wider than anyone
+    assert found(door) == [] and found(panel) == []
 
 
 def test_bad_input_is_refused():

@@ -16,8 +16,9 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
    rest too low to be anyone (furniture); a person with the arms spread stays whole (each half
    is wider than that).
 5. A region is a person when it is shaped like one: standing on the floor (its lowest reading
-   near it, when the floor is known), 0.9-2.3 m tall, at most 2 m wide (arms spread) and 1 m
-   deep, with enough readings for its distance.  Walls, desks and chairs are not.
+   near it, when the floor is known), 0.9-2.3 m tall, at most 2 m wide (arms spread), 5 cm to
+   1 m deep (round, not flat), with enough readings for its distance.  Walls, doors, desks and
+   chairs are not.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ class PeopleParams:
     #: A region wider than this may be people touching: split when every part is a person.
     max_single_width_m: float = 0.75
     max_depth_m: float = 1.0
+    #: A body is round: the readings of a person span at least this in depth (a door, a panel
+    #: or a wall seen face-on span the sensor's noise).
+    min_depth_m: float = 0.05
     #: The lowest reading of a person within this of the floor (when the floor is known).
     max_lift_m: float = 0.5
     #: At least this many readings at 1 m (fewer with the square of the distance).
@@ -219,7 +223,7 @@ def _person_shaped(
     return (
         params.min_height_m <= person.height_m <= params.max_height_m
         and person.width_m <= params.max_width_m
-        and person.depth_m <= params.max_depth_m
+        and params.min_depth_m <= person.depth_m <= params.max_depth_m
     )
 
 
