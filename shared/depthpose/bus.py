@@ -69,6 +69,9 @@ SUPERVISOR_ENV = "DEPTHPOSE_SUPERVISOR_PID"
 #: Set by the supervisor in a standby process (:func:`await_promotion`): the file descriptor
 #: on which it says that it is ready.
 STANDBY_ENV = "DEPTHPOSE_STANDBY"
+#: Set by the supervisor in a process that will have a standby: the file descriptor on which it
+#: says that it has produced its first output (:func:`announce_warm`).
+WARM_ENV = "DEPTHPOSE_WARM_FD"
 #: The exit code of a supervised node that stayed unhealthy (``NodeSettings.restart_after_s``).
 EXIT_UNHEALTHY = 75
 
@@ -566,6 +569,19 @@ def supervised() -> bool:
     return os.environ.get(SUPERVISOR_ENV, "").isdigit()
 
 
+def announce_warm() -> None:
+    """Tell the supervisor, once, that this process has produced its first output (its kernels
+    compiled or loaded): its standby starts now, not while this one is still compiling
+    (:data:`WARM_ENV`; nothing without a supervisor)."""
+    fd = os.environ.pop(WARM_ENV, "")
+    if fd.isdigit():
+        try:
+            os.write(int(fd), b"warm\n")
+            os.close(int(fd))
+        except OSError:
+            pass
+
+
 def await_promotion(warm_up: Callable[[], object] | None = None) -> bool:
     """A standby's wait (:data:`STANDBY_ENV` set by the supervisor), else nothing: True at once.
 
@@ -820,6 +836,7 @@ class ServiceNode:
             self._warm_after_s = time.monotonic() - self._started
             self.publish_metrics_soon()
             log.warning("%s[%s]: first output %.1f s after start", self.service, self.camera, self._warm_after_s)
+            announce_warm()
         return True
 
     def step(self, timeout: float) -> None:

@@ -79,8 +79,8 @@ def test_stop_terminates_every_child_and_kills_one_that_ignores_sigterm(caplog, 
 
 
 #: A child with a standby's wait (depthpose.bus.await_promotion): it writes "standby <pid>" to the
-#: file of its argument when it waits, "<pid>" once it runs (promoted, or started as no standby),
-#: and exits 0 when its stdin closes unpromoted.
+#: file of its argument when it waits, "<pid>" once it runs (promoted, or started as no standby)
+#: and then says it is warm (its standby may start), and exits 0 when its stdin closes unpromoted.
 WAITER = (
     "import os, signal, sys, time\n"
     "signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))\n"
@@ -90,6 +90,7 @@ WAITER = (
     "if not bus.await_promotion(ready):\n"
     "    sys.exit(0)\n"
     "open(sys.argv[1], 'a').write(f'{os.getpid()}\\n')\n"
+    "bus.announce_warm()\n"
     "time.sleep(600)\n"
 )
 
@@ -99,7 +100,8 @@ def _lines(path) -> list[str]:
 
 
 def test_a_killed_child_with_a_standby_is_replaced_by_it_and_a_new_standby_follows(caplog, tmp_path, monkeypatch):
-    """The standby warms up and waits; a SIGKILL of the child promotes it (no new interpreter:
+    """Once the child says it is warm a standby starts, warms up and waits (none before: two
+    processes compiling at once slow a first start); a SIGKILL of the child promotes it (no new interpreter:
     the new pid is the standby's, running at the next poll), counted as a restart, and another
     standby is started STANDBY_DELAY_S later; stop ends the standby too."""
     import depthpose.services.supervisor as supervisor_module
@@ -139,7 +141,7 @@ def test_a_standby_that_dies_is_replaced_after_a_delay_and_never_promoted(caplog
         [ServiceSpec("w", (sys.executable, "-c", WAITER, str(log)), standby=True)], backoff=Backoff(initial_s=0.05)
     )
     with supervisor:
-        wait_until(lambda: len(_lines(log)) == 2, 20.0, "the child running and its standby waiting")
+        wait_until(lambda: supervisor.poll() or len(_lines(log)) == 2, 20.0, "the child warm and its standby waiting")
         first, standby = supervisor.pids()["w"], supervisor.standby_pids()["w"]
         os.kill(standby, signal.SIGKILL)
         wait_until(lambda: supervisor.poll() or "the standby of w" in caplog.text, 5.0, "the dead standby noticed")

@@ -72,6 +72,11 @@ def test_up_restarts_a_killed_features_service_and_stops_cleanly(tmp_path, data_
                 return found if {"capture", "features", "lookup", "fusion"} <= set(found) else None
 
             before = wait_until(pipeline, 10.0, "the four pipeline services")
+            wait_until(  # started once features has had its first output
+                lambda: "started a standby of features" in (tmp_path / "up.out").read_text(),
+                START_TIMEOUT_S,
+                "the standby of features",
+            )
             os.kill(before["features"], signal.SIGKILL)
             killed_at = time.monotonic()
             wait_until(

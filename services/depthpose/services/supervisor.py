@@ -9,12 +9,14 @@ A child that exits while the supervisor runs is restarted after a back-off that 
 with each failure in a row (``initial_s`` up to ``max_s``) and starts over once a child has
 run ``stable_s`` seconds; every restart is logged and counted.
 
-A child whose spec asks for a *standby* has a second process started beside it that does its
-imports, loads its models, runs its kernels once and then waits
-(:func:`depthpose.bus.await_promotion`).  When the child exits, its restart promotes the
+A child whose spec asks for a *standby* has a second process started beside it, once the child
+has produced its first output (:func:`depthpose.bus.announce_warm`; at most
+:data:`STANDBY_FALLBACK_S` after its start: two processes compiling the same kernels on an empty
+cache made the first pose 43 % later), that does its imports, loads its models, runs its kernels
+once and then waits (:func:`depthpose.bus.await_promotion`).  When the child exits, its restart promotes the
 standby (a line on its stdin) instead of starting a new interpreter, and a new standby is
 started :data:`STANDBY_DELAY_S` later (not at once: it would take the promoted process's CPU
-while that one starts).  A killed stage is then back in the time of a session and a frame, not
+while that one starts); one standby warms up at a time.  A killed stage is then back in the time of a session and a frame, not
 of a start (``bench faults``: docs/services.md).
 """
 
@@ -31,7 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from depthpose.bus import STANDBY_ENV, SUPERVISOR_ENV
+from depthpose.bus import STANDBY_ENV, SUPERVISOR_ENV, WARM_ENV
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +67,8 @@ class Backoff:
 #: A new standby is started this long after its predecessor was promoted (seconds), or after
 #: a standby died (then doubling, as a child's back-off).
 STANDBY_DELAY_S = 2.0
+#: A child's first standby starts when the child says it is warm, or this long after its start.
+STANDBY_FALLBACK_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ class _Child:
         self.standby_ready: int | None = None  # the pipe on which the standby says it is ready; None: it did
         self.standby_at: float | None = None  # when to start the next standby
         self.standby_failures = 0  # standbys that died in a row
+        self.warm: int | None = None  # the pipe on which the child says it is warm; None: it did, or none
 
 
 class Supervisor:
@@ -163,9 +168,6 @@ class Supervisor:
         with self._lock:
             for child in self._children.values():
                 self._spawn(child)
-            for child in self._children.values():
-                if child.spec.standby:
-                    self._spawn_standby(child)
 
     def add(self, spec: ServiceSpec) -> None:
         """Start one more child (a name not in use)."""
@@ -174,8 +176,6 @@ class Supervisor:
                 raise ValueError(f"a service {spec.name!r} runs already")
             child = self._children[spec.name] = _Child(spec)
             self._spawn(child)
-            if spec.standby:
-                self._spawn_standby(child)
 
     def remove(self, name: str) -> int | None:
         """Stop one child and forget it; returns its exit code."""
@@ -183,9 +183,10 @@ class Supervisor:
             child = self._children.pop(name)
             return self._terminate([child]).get(name)
 
-    def _popen(self, child: _Child, *, ready_fd: int | None = None) -> subprocess.Popen:
+    def _popen(self, child: _Child, *, ready_fd: int | None = None, warm_fd: int | None = None) -> subprocess.Popen:
         """The child's process; a standby's (stdin a pipe) when given ``ready_fd``, the write end
-        of the pipe on which it says that it is ready."""
+        of the pipe on which it says that it is ready; ``warm_fd``: the one on which a child says
+        that it produced its first output."""
         output = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -193,19 +194,36 @@ class Supervisor:
         try:
             return subprocess.Popen(
                 child.spec.argv,
-                env=self.env if ready_fd is None else {**self.env, STANDBY_ENV: str(ready_fd)},
+                env={
+                    **self.env,
+                    **({} if ready_fd is None else {STANDBY_ENV: str(ready_fd)}),
+                    **({} if warm_fd is None else {WARM_ENV: str(warm_fd)}),
+                },
                 stdin=subprocess.DEVNULL if ready_fd is None else subprocess.PIPE,
                 stdout=output,
                 stderr=subprocess.STDOUT if output else None,
                 start_new_session=True,
-                pass_fds=() if ready_fd is None else (ready_fd,),
+                pass_fds=tuple(fd for fd in (ready_fd, warm_fd) if fd is not None),
             )
         finally:
             if output is not None:
                 output.close()
 
     def _spawn(self, child: _Child) -> None:
-        child.process = self._popen(child)
+        if not child.spec.standby:
+            child.process = self._popen(child)
+        else:  # it will say when it is warm: then its standby starts
+            read_end, write_end = os.pipe()
+            try:
+                child.process = self._popen(child, warm_fd=write_end)
+            except BaseException:
+                os.close(read_end)
+                raise
+            finally:
+                os.close(write_end)
+            os.set_blocking(read_end, False)
+            self._close_warm(child)
+            child.warm = read_end
         child.started = time.monotonic()
         child.restart_at = None
         log.info("started %s (pid %d)", child.spec.name, child.process.pid)
@@ -226,10 +244,28 @@ class Supervisor:
         log.info("started a standby of %s (pid %d)", child.spec.name, child.standby.pid)
 
     @staticmethod
+    def _close_warm(child: _Child) -> None:
+        if child.warm is not None:
+            os.close(child.warm)
+            child.warm = None
+
+    @staticmethod
     def _close_ready(child: _Child) -> None:
         if child.standby_ready is not None:
             os.close(child.standby_ready)
             child.standby_ready = None
+
+    @staticmethod
+    def _said(fd: int | None) -> bool:
+        """Whether a line came on the pipe ``fd`` (non-blocking)."""
+        if fd is None:
+            return False
+        try:
+            return bool(os.read(fd, 64))
+        except BlockingIOError:
+            return False
+        except OSError:
+            return True
 
     def standbys_ready(self) -> bool:
         """Whether every child that has standbys has one that is ready (warmed up, waiting)."""
@@ -252,13 +288,12 @@ class Supervisor:
             except OSError:  # it died just now
                 standby = None
             if standby is not None:
+                self._close_warm(child)  # a promoted standby is warm
                 child.process, child.started, child.restart_at = standby, now, None
                 child.standby_at = now + STANDBY_DELAY_S
                 log.info("promoted the standby of %s (pid %d)", child.spec.name, standby.pid)
                 return
-        self._spawn(child)
-        if child.spec.standby and child.standby_at is None:
-            child.standby_at = now + STANDBY_DELAY_S
+        self._spawn(child)  # its standby follows once it is warm
 
     def poll(self) -> None:
         """Notice exited children and restart those whose back-off is over."""
@@ -295,15 +330,8 @@ class Supervisor:
         """A standby that died is noted (and replaced after a back-off); one that is due is started."""
         if self._stopping or not child.spec.standby:
             return
-        if child.standby_ready is not None:  # has it said that it is ready?
-            try:
-                said = os.read(child.standby_ready, 64)
-            except BlockingIOError:
-                said = b""
-            except OSError:
-                said = b"?"
-            if said:
-                self._close_ready(child)
+        if self._said(child.standby_ready):  # the standby is ready
+            self._close_ready(child)
         if child.standby is not None and (code := child.standby.poll()) is not None:
             child.standby_failures += 1
             delay = self.backoff.max_s if child.standby_failures > 3 else STANDBY_DELAY_S * 2**child.standby_failures
@@ -318,8 +346,13 @@ class Supervisor:
             child.standby, child.standby_at = None, now + delay
         elif child.standby is not None and now - child.started >= self.backoff.stable_s:
             child.standby_failures = 0
-        if child.standby is None and child.standby_at is not None and now >= child.standby_at:
-            self._spawn_standby(child)
+        if child.standby is None and child.standby_at is None and child.restart_at is None:
+            if self._said(child.warm) or now - child.started >= STANDBY_FALLBACK_S:
+                self._close_warm(child)
+                child.standby_at = now  # the child is warm (or has had its time): its standby now
+        warming = any(c.standby is not None and c.standby_ready is not None for c in self._children.values())
+        if child.standby is None and child.standby_at is not None and now >= child.standby_at and not warming:
+            self._spawn_standby(child)  # one standby warms up at a time: each takes a core for a while
 
     def run(self, should_stop: Callable[[], bool], *, period_s: float = 0.05) -> None:
         """Poll every ``period_s`` until ``should_stop()``."""
@@ -340,6 +373,7 @@ class Supervisor:
                     child.standby.stdin.close()
                 child.standby.terminate()
             self._close_ready(child)
+            self._close_warm(child)
         running = [c for c in children if c.process is not None and c.process.poll() is None]
         for child in running:
             child.process.send_signal(signal.SIGTERM)

@@ -146,6 +146,7 @@ def main(settings: GatewaySettings) -> int:
             time.sleep(SUPERVISOR_CHECK_S)
 
     threading.Thread(target=watch_supervisor, name="supervisor-watch", daemon=True).start()
+    bus.announce_warm()  # nothing to compile: its standby may start
     log.info("gateway: http://%s:%d/ (viewer), /docs (API)", settings.host, settings.port)
     # uvicorn handles SIGINT/SIGTERM while it runs, then raises the signal again for the
     # handler it found: this one, so that a stop on a signal exits 0 like the other services.
