@@ -16,8 +16,8 @@ cache made the first pose 43 % later), that does its imports, loads its models, 
 once and then waits (:func:`depthpose.bus.await_promotion`).  When the child exits, its restart promotes the
 standby (a line on its stdin) instead of starting a new interpreter, and a new standby is
 started :data:`STANDBY_DELAY_S` later (not at once: it would take the promoted process's CPU
-while that one starts); one standby warms up at a time.  A killed stage is then back in the time of a session and a frame, not
-of a start (``bench faults``: docs/services.md).
+while that one starts); one standby warms up at a time.  A killed stage is then back in the
+time of a session and a frame, not of a start (``bench faults``: docs/services.md).
 """
 
 from __future__ import annotations
