@@ -209,37 +209,33 @@ class Supervisor:
             if output is not None:
                 output.close()
 
-    def _spawn(self, child: _Child) -> None:
-        if not child.spec.standby:
-            child.process = self._popen(child)
-        else:  # it will say when it is warm: then its standby starts
-            read_end, write_end = os.pipe()
-            try:
-                child.process = self._popen(child, warm_fd=write_end)
-            except BaseException:
-                os.close(read_end)
-                raise
-            finally:
-                os.close(write_end)
-            os.set_blocking(read_end, False)
-            self._close_warm(child)
-            child.warm = read_end
-        child.started = time.monotonic()
-        child.restart_at = None
-        log.info("started %s (pid %d)", child.spec.name, child.process.pid)
-
-    def _spawn_standby(self, child: _Child) -> None:
+    def _popen_signalling(self, child: _Child, *, standby: bool) -> tuple[subprocess.Popen, int]:
+        """The child's process (a standby's when ``standby``) with a pipe on which it says that it
+        is ready (a standby) or warm (a child); the pipe's non-blocking read end."""
         read_end, write_end = os.pipe()
         try:
-            child.standby = self._popen(child, ready_fd=write_end)
+            process = self._popen(child, ready_fd=write_end) if standby else self._popen(child, warm_fd=write_end)
         except BaseException:
             os.close(read_end)
             raise
         finally:
             os.close(write_end)
         os.set_blocking(read_end, False)
+        return process, read_end
+
+    def _spawn(self, child: _Child) -> None:
+        if not child.spec.standby:
+            child.process = self._popen(child)
+        else:  # it will say when it is warm: then its standby starts
+            self._close_warm(child)
+            child.process, child.warm = self._popen_signalling(child, standby=False)
+        child.started = time.monotonic()
+        child.restart_at = None
+        log.info("started %s (pid %d)", child.spec.name, child.process.pid)
+
+    def _spawn_standby(self, child: _Child) -> None:
         self._close_ready(child)
-        child.standby_ready = read_end
+        child.standby, child.standby_ready = self._popen_signalling(child, standby=True)
         child.standby_at = None
         log.info("started a standby of %s (pid %d)", child.spec.name, child.standby.pid)
 
