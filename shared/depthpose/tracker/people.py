@@ -89,8 +89,7 @@ def segment_people(
             f"`depth_mm` must be {intrinsics.shape} uint16 millimetres, got {depth_mm.shape} {depth_mm.dtype}"
         )
     z = depth_mm.astype(np.float64) / 1000.0
-    rows, cols = np.mgrid[0 : intrinsics.height, 0 : intrinsics.width]
-    points = np.stack([(intrinsics.cx - cols) / intrinsics.fx * z, (intrinsics.cy - rows) / intrinsics.fy * z, z], -1)
+    points = intrinsics.backproject(z).astype(np.float64)
     keep = depth_mm > 0
     up = np.array([0.0, 1.0, 0.0]) if floor is None else floor.normal
     height = points @ up + (0.0 if floor is None else floor.height_m)
