@@ -165,3 +165,7 @@ def test_track_follows_the_two_nearest_of_the_five_people(tmp_path, data_dir):
         on = np.zeros(20, bool)
         on[inside] = people[k].mask[uv[inside, 1], uv[inside, 0]]
         assert on.sum() >= 16, (k, on)  # the others cut by the image's bottom or on the silhouette's edge
+    assert (
+        main(["--data", str(data_dir), "track", str(rec_path), "--person", "-1", "--out", str(tmp_path / "x.json")])
+        == 1
+    )
