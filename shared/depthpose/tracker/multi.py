@@ -14,7 +14,9 @@ Events: ``appeared``, ``tracked``, ``untracked`` (still seen), ``lost``, in that
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -55,44 +57,38 @@ class _Track:
     place: np.ndarray  # (3,) where the person stands (their centroid), camera frame
     velocity: np.ndarray  # (3,) metres per second
     seen_at: float
-    tracker: Tracker | None = None
+    tracked: bool = False
 
 
 @dataclass(frozen=True)
-class PersonResult:
-    """One person in one frame."""
+class SeenPerson:
+    """One person of a frame as :class:`PeopleTracker` follows them."""
 
     id: int
-    person: Person | None  # None: not seen in this frame (kept, hidden or away for a moment)
-    estimate: PoseEstimate | None  # their pose when tracked and seen
+    person: Person | None  # None: not seen in this frame (kept: hidden, or away for a moment)
+    tracked: bool  # one of the ``max_people`` followed by a tracker
+    place: np.ndarray  # (3,) where they stand (their centroid; hidden: where last seen), camera frame
 
 
 @dataclass(frozen=True)
-class MultiFrame:
-    """The people of one frame, nearest first (those seen), and what happened."""
+class PeopleFrame:
+    """The people of one frame: those seen nearest first, then those hidden; and the events."""
 
-    people: list[PersonResult]
+    people: list[SeenPerson]
     events: list[tuple[str, int]] = field(default_factory=list)  # (kind of EVENTS, id)
 
     @property
-    def tracked(self) -> list[PersonResult]:
-        return [p for p in self.people if p.estimate is not None]
+    def tracked(self) -> list[SeenPerson]:
+        """The people seen and tracked in this frame, nearest first."""
+        return [p for p in self.people if p.tracked and p.person is not None]
 
 
-class MultiTracker:
-    """Several people of one camera (module docstring), one :class:`Tracker` per tracked person."""
+class PeopleTracker:
+    """Who is in view, with ids kept over the frames, and who of them is tracked (module
+    docstring): the part of :class:`MultiTracker` that the features service runs."""
 
-    def __init__(
-        self,
-        body: BodyModel,
-        database: PoseDatabase | None,
-        *,
-        params: MultiParams = MultiParams(),
-        tracker_params: TrackerParams = TrackerParams(),
-        mode: str = "hybrid",
-    ) -> None:
-        self.body, self.database, self.params = body, database, params
-        self.tracker_params, self.mode = tracker_params, mode
+    def __init__(self, params: MultiParams = MultiParams()) -> None:
+        self.params = params
         self._tracks: dict[int, _Track] = {}
         self._next_id = 1
         self._floor: tuple[np.ndarray | None, Floor | None] | None = None  # (its background, the floor)
@@ -103,9 +99,9 @@ class MultiTracker:
         self._next_id = 1
         self._floor = None
 
-    def track(
+    def update(
         self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None, *, t: float
-    ) -> MultiFrame:
+    ) -> PeopleFrame:
         """The people of one frame at time ``t`` (seconds) and their events."""
         floor = self._floor_of(background_mm, depth_mm, intrinsics)
         found = segment_people(
@@ -127,21 +123,16 @@ class MultiTracker:
                     track.velocity = 0.5 * track.velocity + 0.5 * (person.centroid - track.place) / dt
                 track.place, track.seen_at = person.centroid, t
             seen.append((track, person))
-        # The nearest seen are tracked; a tracked person keeps their tracker.
+        # The nearest seen are tracked; a person hidden for a moment stays tracked.
         wanted = {track.id for track, _ in seen[: self.params.max_people]}
         for track, _ in seen:
-            if track.id in wanted and track.tracker is None:
-                track.tracker = Tracker(self.body, self.database, mode=self.mode, params=self.tracker_params)
+            if track.id in wanted and not track.tracked:
+                track.tracked = True
                 events.append(("tracked", track.id))
-            elif track.id not in wanted and track.tracker is not None:
-                track.tracker = None
+            elif track.id not in wanted and track.tracked:
+                track.tracked = False
                 events.append(("untracked", track.id))
-        results = []
-        for track, person in seen:
-            estimate = None
-            if track.tracker is not None:
-                estimate = track.tracker.track(person_readings(depth_mm, person), intrinsics, background_mm)
-            results.append(PersonResult(track.id, person, estimate))
+        people = [SeenPerson(track.id, person, track.tracked, track.place) for track, person in seen]
         seen_ids = {track.id for track, _ in seen}
         for track in list(self._tracks.values()):
             if track.id in seen_ids:
@@ -150,9 +141,9 @@ class MultiTracker:
                 del self._tracks[track.id]
                 events.append(("lost", track.id))
             else:
-                results.append(PersonResult(track.id, None, None))  # hidden for now: the tracker waits
+                people.append(SeenPerson(track.id, None, track.tracked, track.place))
         events.sort(key=lambda e: EVENTS.index(e[0]))
-        return MultiFrame(results, events)
+        return PeopleFrame(people, events)
 
     def _floor_of(self, background_mm: np.ndarray | None, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Floor | None:
         """The floor, from the background (once per background) or without one from the first
@@ -184,3 +175,79 @@ class MultiTracker:
                 matched[k] = self._tracks[track_id]
                 used.add(track_id)
         return matched
+
+
+@dataclass(frozen=True)
+class PersonResult:
+    """One person in one frame."""
+
+    id: int
+    person: Person | None  # None: not seen in this frame (kept, hidden or away for a moment)
+    estimate: PoseEstimate | None  # their pose when tracked and seen
+
+
+@dataclass(frozen=True)
+class MultiFrame:
+    """The people of one frame, nearest first (those seen), and what happened."""
+
+    people: list[PersonResult]
+    events: list[tuple[str, int]] = field(default_factory=list)  # (kind of EVENTS, id)
+
+    @property
+    def tracked(self) -> list[PersonResult]:
+        return [p for p in self.people if p.estimate is not None]
+
+
+class MultiTracker:
+    """Several people of one camera (module docstring): a :class:`PeopleTracker`, and one
+    :class:`Tracker` per tracked person, kept while they are tracked (hidden for a moment too)."""
+
+    def __init__(
+        self,
+        body: BodyModel,
+        database: PoseDatabase | None,
+        *,
+        params: MultiParams = MultiParams(),
+        tracker_params: TrackerParams = TrackerParams(),
+        mode: str = "hybrid",
+    ) -> None:
+        self.body, self.database, self.params = body, database, params
+        self.tracker_params, self.mode = tracker_params, mode
+        self.people = PeopleTracker(params)
+        self._trackers: dict[int, Tracker] = {}
+
+    def reset(self) -> None:
+        """Forget everyone (a new sequence); ids start over."""
+        self.people.reset()
+        self._trackers.clear()
+
+    def track(
+        self, depth_mm: np.ndarray, intrinsics: Intrinsics, background_mm: np.ndarray | None = None, *, t: float
+    ) -> MultiFrame:
+        """The people of one frame at time ``t`` (seconds) and their events."""
+        frame = self.people.update(depth_mm, intrinsics, background_mm, t=t)
+        follow_trackers(
+            self._trackers, frame, lambda: Tracker(self.body, self.database, mode=self.mode, params=self.tracker_params)
+        )
+        results = []
+        for seen in frame.people:
+            estimate = None
+            if seen.tracked and seen.person is not None:
+                tracker = self._trackers[seen.id]
+                estimate = tracker.track(person_readings(depth_mm, seen.person), intrinsics, background_mm)
+            results.append(PersonResult(seen.id, seen.person, estimate))
+        return MultiFrame(results, frame.events)
+
+
+T = TypeVar("T")
+
+
+def follow_trackers(state: dict[int, T], frame: PeopleFrame, new: Callable[[], T]) -> None:
+    """Per-person state (a tracker, a features extractor, ...) kept in step with ``frame``: made
+    for each person tracked, dropped for those no longer tracked or lost."""
+    tracked = {p.id for p in frame.people if p.tracked}
+    for person_id in [k for k in state if k not in tracked]:
+        del state[person_id]
+    for person_id in tracked:
+        if person_id not in state:
+            state[person_id] = new()

@@ -60,6 +60,16 @@ class PeopleParams:
     #: At least this many readings at 1 m (fewer with the square of the distance).
     min_points_at_1m: int = 20_000
     merge_m: float = 0.35
+    #: Segment on every k-th pixel of each row and column so that the image is at most this wide
+    #: (the cost falls with k squared: 27 ms at 640x480 whole, 6 ms sampled to 320 wide).  The
+    #: masks are the sampled ones grown back to the full image.  Not narrower: at 160 pixels a
+    #: person 4 m away, half hidden by another, is too few pixels to be found (the crossing of
+    #: tests/tracker/test_multi.py: 195 mm against 149 at 320).
+    max_width_px: int = 320
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_width_px, bool) or int(self.max_width_px) < 16:
+            raise ValueError(f"`max_width_px` must be >= 16, got {self.max_width_px!r}")
 
 
 @dataclass(frozen=True)
@@ -82,12 +92,52 @@ def segment_people(
     background_mm: np.ndarray | None = None,
     params: PeopleParams = PeopleParams(),
 ) -> list[Person]:
-    """The people in a depth frame (uint16 mm, 0 = no reading), nearest first (module docstring)."""
+    """The people in a depth frame (uint16 mm, 0 = no reading), nearest first (module docstring).
+
+    The frame is sampled down to :attr:`PeopleParams.max_width_px` (every k-th pixel) for the
+    work; the people's masks and point counts are those of the whole frame."""
     depth_mm = np.asarray(depth_mm)
     if depth_mm.shape != intrinsics.shape or depth_mm.dtype != np.uint16:
         raise ValueError(
             f"`depth_mm` must be {intrinsics.shape} uint16 millimetres, got {depth_mm.shape} {depth_mm.dtype}"
         )
+    step = -(-intrinsics.width // params.max_width_px)
+    if step == 1:
+        return _segment(depth_mm, intrinsics, floor, background_mm, params)
+    sampled = Intrinsics(
+        intrinsics.fx / step,
+        intrinsics.fy / step,
+        intrinsics.cx / step,
+        intrinsics.cy / step,
+        -(-intrinsics.width // step),
+        -(-intrinsics.height // step),
+    )
+    background = None if background_mm is None else np.asarray(background_mm)[::step, ::step]
+    people = _segment(depth_mm[::step, ::step], sampled, floor, background, params)
+    height, width = intrinsics.shape
+
+    def grown(a: np.ndarray) -> np.ndarray:
+        return np.repeat(np.repeat(a, step, axis=0), step, axis=1)[:height, :width]
+
+    # A sampled pixel stands for its block: the block's readings at its depth (no step between).
+    sampled_z = grown(depth_mm[::step, ::step]).astype(np.float64)
+    near = np.abs(depth_mm - sampled_z) < 1000.0 * params.jump_m * np.maximum(1.0, sampled_z / 2000.0)
+    near &= depth_mm > 0
+    out = []
+    for p in people:
+        mask = grown(p.mask) & near
+        out.append(replace(p, mask=mask, n_points=int(mask.sum())))
+    return out
+
+
+def _segment(
+    depth_mm: np.ndarray,
+    intrinsics: Intrinsics,
+    floor: Floor | None,
+    background_mm: np.ndarray | None,
+    params: PeopleParams,
+) -> list[Person]:
+    """:func:`segment_people` at the resolution given."""
     z = depth_mm.astype(np.float64) / 1000.0
     points = intrinsics.backproject(z).astype(np.float64)
     keep = depth_mm > 0
