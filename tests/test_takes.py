@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bvh_harness import bvh_joint_positions
-from depthpose.messages import PoseMessage
+from depthpose.messages import NO_PERSON, PersonInView, PoseMessage
 from depthpose.orientations import Orientations
 from depthpose.skeleton import JOINT_NAMES, N_JOINTS
 from depthpose.takes import NODES, Take, TakeError, TakeRecorder, bvh_text, euler_zxy, take_paths
@@ -49,6 +49,8 @@ def message(camera: str, seq: int, *, stream: int = 1, person: bool = True, fps:
         view_angle=0.0 if person else math.nan,
         extrema=np.zeros((0, 3)),
         orientations=o,
+        person=1 if person else NO_PERSON,
+        people=(PersonInView(1, "tracked", (0.0, 0.0, 3.0)),) if person else (),
     )
 
 

@@ -51,7 +51,17 @@ import zenoh
 
 from depthpose import bus
 from depthpose.engines import EnginePose, orientations_of, to_engine
-from depthpose.messages import SCHEMA_VERSION, WINNERS, MessageError, PoseMessage, decode
+from depthpose.messages import (
+    EVENT_KINDS,
+    MAX_PEOPLE_LISTED,
+    NO_PERSON,
+    PERSON_STATES,
+    SCHEMA_VERSION,
+    WINNERS,
+    MessageError,
+    PoseMessage,
+    decode,
+)
 from depthpose.orientations import Orientations
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, TRACKING_STATES
 from depthpose.smoothing import OneEuroFilter, OneEuroSettings
@@ -60,6 +70,8 @@ log = logging.getLogger(__name__)
 
 TrackingState = Literal["not_tracked", "inferred", "tracked"]
 Winner = Literal["local", "database", "none"]
+PersonState = Literal["tracked", "detected", "hidden"]
+EventKind = Literal["appeared", "tracked", "untracked", "lost"]
 Point = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]  # (w, x, y, z)
 #: A quaternion of a pose may be this far from unit length (JSON keeps 17 digits; 1e-6 for hand-made ones).
@@ -383,6 +395,70 @@ class Joint(_Fields):
 
 
 @dataclass(frozen=True, kw_only=True)
+class Person(_Fields):
+    """One person in view in a frame (:attr:`SkeletonPose.people`)."""
+
+    _WHAT: ClassVar[str] = "person"
+
+    id: int = field(metadata=_doc("the person's id: kept while they stay in view, not reused"))
+    state: PersonState = field(
+        metadata=_doc(
+            "tracked (a skeleton is estimated), detected (seen, not tracked: more people than "
+            "--max-people) or hidden (not seen in this frame, kept for a moment)"
+        )
+    )
+    position: Point = field(metadata=_doc("where they stand (their centroid; hidden: where last seen), metres"))
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "id", _int("person", "id", self.id))
+        if self.id < 1:
+            _fail("person", "id", "an id >= 1", self.id)
+        put(self, "state", _str("person", "state", self.state, PERSON_STATES))
+        put(self, "position", _xyz("person", "position", self.position))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "state": self.state, "position": list(self.position)}
+
+    def _compact_json(self) -> str:
+        return f'{{"id":{self.id},"state":{_json_str(self.state)},"position":{_json_xyz(self.position)}}}'
+
+
+@dataclass(frozen=True, kw_only=True)
+class PersonEvent(_Fields):
+    """Something that happened to a person in a frame (:attr:`SkeletonPose.events`)."""
+
+    _WHAT: ClassVar[str] = "event"
+
+    kind: EventKind = field(metadata=_doc("appeared, tracked, untracked (still seen) or lost"))
+    person: int = field(metadata=_doc("the person's id"))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", _str("event", "kind", self.kind, EVENT_KINDS))
+        object.__setattr__(self, "person", _int("event", "person", self.person))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "person": self.person}
+
+    def _compact_json(self) -> str:
+        return f'{{"kind":{_json_str(self.kind)},"person":{self.person}}}'
+
+
+def _entries(what: str, cls: type[_Fields], value: object) -> tuple:
+    """A tuple of ``cls`` (Person, PersonEvent) from themselves or their dicts."""
+    items = _sequence("pose", what, value, f"a list of {cls._WHAT}s")
+    if len(items) > 4 * MAX_PEOPLE_LISTED:
+        _fail("pose", what, f"at most {4 * MAX_PEOPLE_LISTED} entries", f"{len(items)} entries")
+    out = []
+    for k, item in enumerate(items):
+        try:
+            out.append(item if isinstance(item, cls) else cls.from_dict(item))
+        except PoseValidationError as exc:
+            raise PoseValidationError("pose", f"`{what}[{k}]`: {exc.detail}") from None
+    return tuple(out)
+
+
+@dataclass(frozen=True, kw_only=True)
 class SkeletonPose(_Fields):
     """The pose of one depth frame: what the gateway's JSON holds and game clients use.
 
@@ -410,6 +486,16 @@ class SkeletonPose(_Fields):
     extrema: tuple[Point, ...] = field(metadata=_doc("geodesic extrema of the body, camera frame, metres"))
     timings_ms: dict[str, float] = field(metadata=_doc("per-stage processing time of this frame, ms"))
     note: str = ""
+    person: int = field(
+        default=NO_PERSON,
+        metadata=_doc("whose pose this is: a tracked person's id (people); 0 when no one is tracked"),
+    )
+    people: tuple[Person, ...] = field(
+        default=(), metadata=_doc("everyone in view in this frame (and hidden for a moment), nearest first")
+    )
+    events: tuple[PersonEvent, ...] = field(
+        default=(), metadata=_doc("what happened to people in this frame (the same in each pose of the frame)")
+    )
 
     def __post_init__(self) -> None:
         what, put = "pose", object.__setattr__
@@ -436,6 +522,9 @@ class SkeletonPose(_Fields):
         timings = {_str(what, "timings_ms", k): _float(what, f"timings_ms[{k!r}]", v) for k, v in items}
         put(self, "timings_ms", timings)
         put(self, "note", _str(what, "note", self.note))
+        put(self, "person", _int(what, "person", self.person))
+        put(self, "people", _entries("people", Person, self.people))
+        put(self, "events", _entries("events", PersonEvent, self.events))
 
     @classmethod
     def from_message(cls, message: PoseMessage) -> SkeletonPose:
@@ -470,6 +559,11 @@ class SkeletonPose(_Fields):
             ),
             timings_ms=dict(message.timings_ms),
             note=message.note,
+            person=message.person,
+            people=tuple(
+                Person(id=p.id, state=cast(PersonState, p.state), position=p.position) for p in message.people
+            ),
+            events=tuple(PersonEvent(kind=cast(EventKind, e.kind), person=e.person) for e in message.events),
         )
 
     @classmethod
@@ -496,6 +590,9 @@ class SkeletonPose(_Fields):
             "extrema": [list(p) for p in self.extrema],
             "timings_ms": dict(self.timings_ms),
             "note": self.note,
+            "person": self.person,
+            "people": [p.to_dict() for p in self.people],
+            "events": [e.to_dict() for e in self.events],
         }
 
     def _compact_json(self) -> str:
@@ -509,7 +606,9 @@ class SkeletonPose(_Fields):
             f'"local_only":{_JSON_BOOL[self.local_only]},"carried":{_JSON_BOOL[self.carried]},'
             f'"view_angle":{view_angle},"extrema":[{",".join(map(_json_xyz, self.extrema))}],'
             f'"timings_ms":{{{",".join(f"{s(k)}:{f(v)}" for k, v in self.timings_ms.items())}}},'
-            f'"note":{s(self.note)}}}'
+            f'"note":{s(self.note)},"person":{self.person},'
+            f'"people":[{",".join(p._compact_json() for p in self.people)}],'
+            f'"events":[{",".join(e._compact_json() for e in self.events)}]}}'
         )
 
     def joint(self, name: str) -> Joint:

@@ -37,11 +37,16 @@ from depthpose.orientations import Orientations
 from depthpose.skeleton import N_JOINTS, TRACKING_STATES
 
 #: The version of this schema (what :func:`encode` writes).  Version 2 added the pose's
-#: ``orientations``; everything else is as in version 1.
-SCHEMA_VERSION = 2
+#: ``orientations``; version 3 several people: the pose's ``person``, ``people`` and ``events``,
+#: and features and hypotheses per person.
+SCHEMA_VERSION = 3
 #: The versions :func:`decode` reads; a message of another is rejected (reason ``schema``).  A
-#: version 1 pose has no ``orientations`` (None).
-READABLE_SCHEMAS: tuple[int, ...] = (1, 2)
+#: version 1 pose has no ``orientations`` (None); a version 1 or 2 pose is of person 1 (0 without
+#: a person) and lists no people.
+READABLE_SCHEMAS: tuple[int, ...] = (1, 2, 3)
+#: The oldest version read per message type, where it is newer than the oldest of all: the
+#: features and hypothesis messages of version 3 hold several people, in another layout.
+OLDEST_SCHEMA: dict[str, int] = {"features": 3, "hypothesis": 3}
 
 #: Why a message is rejected: ``malformed`` (not a msgpack map, too large), ``schema``
 #: (missing or other schema version), ``type`` (another message type than expected),
@@ -297,6 +302,86 @@ def _optional_orientations(m: dict, pose: JointRotations | None) -> Orientations
         raise MessageError("field", f"`orientations.{str(exc).lstrip('`')}") from None
 
 
+# ----------------------------------------------------------------------------- people
+
+#: What a person of a frame is to the tracker: ``tracked`` (seen, and one of those it follows),
+#: ``detected`` (seen, not followed: more people than ``--max-people``), ``hidden`` (not seen in
+#: this frame but kept for a moment: behind another, or stepped out of view; their id stays).
+PERSON_STATES: tuple[str, ...] = ("tracked", "detected", "hidden")
+#: What can happen to a person in a frame, in the order reported (``depthpose.tracker.multi.EVENTS``).
+EVENT_KINDS: tuple[str, ...] = ("appeared", "tracked", "untracked", "lost")
+#: A frame lists at most this many people (the Kinect SDK saw 6).
+MAX_PEOPLE_LISTED = 32
+#: Person ids are 1 and up; 0 in a pose message means no one.
+NO_PERSON = 0
+
+
+@dataclass(frozen=True, slots=True)
+class PersonInView:
+    """One person of a frame: their id, what the tracker does with them, where they stand."""
+
+    id: int  # >= 1, kept while they stay in view, not reused
+    state: str  # one of PERSON_STATES
+    position: tuple[float, float, float]  # their centroid (hidden: where last seen), metres, camera frame
+
+
+@dataclass(frozen=True, slots=True)
+class PersonEvent:
+    """Something that happened to a person in a frame."""
+
+    kind: str  # one of EVENT_KINDS
+    person: int
+
+
+def _people_to_wire(people: tuple[PersonInView, ...]) -> list:
+    return [{"id": p.id, "state": p.state, "position": [float(x) for x in p.position]} for p in people]
+
+
+def _people_from_wire(m: dict) -> tuple[PersonInView, ...]:
+    wire = _get(m, "people", list)
+    if len(wire) > MAX_PEOPLE_LISTED:
+        raise MessageError("field", f"`people` lists at most {MAX_PEOPLE_LISTED}, got {len(wire)}")
+    people = []
+    for k, entry in enumerate(wire):
+        if not isinstance(entry, dict):
+            raise MessageError("field", f"`people[{k}]` must be a map")
+        position = _get(entry, "position", list)
+        if len(position) != 3 or not all(
+            isinstance(x, (float, int)) and not isinstance(x, bool) and math.isfinite(x) and abs(x) <= MAX_RANGE_M
+            for x in position
+        ):
+            raise MessageError("field", f"`people[{k}].position` must be 3 finite numbers within {MAX_RANGE_M:g} m")
+        people.append(
+            PersonInView(
+                id=_int(entry, "id", minimum=1),
+                state=_str(entry, "state", PERSON_STATES),
+                position=(float(position[0]), float(position[1]), float(position[2])),
+            )
+        )
+    if len({p.id for p in people}) != len(people):
+        raise MessageError("field", "`people` lists a person twice")
+    return tuple(people)
+
+
+def _events_to_wire(events: tuple[PersonEvent, ...]) -> list:
+    return [{"kind": e.kind, "person": e.person} for e in events]
+
+
+def _events_from_wire(m: dict, people: tuple[PersonInView, ...]) -> tuple[PersonEvent, ...]:
+    wire = _get(m, "events", list)
+    if len(wire) > 4 * MAX_PEOPLE_LISTED:
+        raise MessageError("field", f"`events` holds at most {4 * MAX_PEOPLE_LISTED}, got {len(wire)}")
+    events = []
+    for k, entry in enumerate(wire):
+        if not isinstance(entry, dict):
+            raise MessageError("field", f"`events[{k}]` must be a map")
+        events.append(PersonEvent(kind=_str(entry, "kind", EVENT_KINDS), person=_int(entry, "person", minimum=1)))
+    listed = {p.id for p in people}
+    if any(e.person not in listed for e in events if e.kind != "lost"):
+        raise MessageError("field", "`events` name a person who is not in `people` (only a lost one is not)")
+    return tuple(events)
+
+
 # ----------------------------------------------------------------------------- messages
 
 
@@ -391,9 +476,13 @@ def background_content_id(depth: np.ndarray) -> int:
     return zlib.crc32(repr(data.shape).encode() + data.tobytes()) or 1
 
 
+#: At most this many people are tracked at once (``depthpose.tracker.multi.MAX_PEOPLE``).
+MAX_TRACKED_PEOPLE = 6
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
-class FeaturesMessage(_Header):
-    """The features stage's output (``depthpose/<camera>/features``, paper Sect. 2, 3.2).
+class PersonFeatures:
+    """The features of one tracked person in a frame (paper Sect. 2, 3.2).
 
     The cloud travels in the camera frame together with the normalising transform
     (``centroid``, ``view_angle``): the normalised cloud is that transform applied to it,
@@ -404,12 +493,11 @@ class FeaturesMessage(_Header):
     fields are those of the tracker's ``FrameFeatures`` (:mod:`depthpose.tracker.wire` converts).
     """
 
-    TYPE: ClassVar[str] = "features"
-
-    has_person: bool
+    person: int  # the id of PersonInView
+    has_person: bool  # False: the person's readings held no body this frame
     intrinsics: Intrinsics
     cloud: np.ndarray  # (n, 3) float32 metres, camera frame
-    depth_m: np.ndarray  # (H, W) float32 metres, the prepared depth image (0: none)
+    depth_m: np.ndarray  # (H, W) float32 metres, the prepared depth image of this person (0: none)
     centroid: np.ndarray  # (3,) float64, the pivot of the normalisation
     view_angle: float  # smoothed viewing direction, radians (NaN: no person)
     extrema: np.ndarray  # (<=20, 3) float64 geodesic extrema, camera frame
@@ -418,8 +506,8 @@ class FeaturesMessage(_Header):
 
     def to_wire(self) -> dict:
         return {
-            **self._header(),
             **({} if self.to_camera is None else {"to_camera": pack_array(self.to_camera, "<f8")}),
+            "person": self.person,
             "has_person": bool(self.has_person),
             "intrinsics": _intrinsics_to_wire(self.intrinsics),
             "cloud": pack_array(self.cloud, "<f4"),
@@ -431,7 +519,7 @@ class FeaturesMessage(_Header):
         }
 
     @classmethod
-    def from_wire(cls, m: dict) -> FeaturesMessage:
+    def from_wire(cls, m: dict) -> PersonFeatures:
         intrinsics = _intrinsics_from_wire(m)
         has_person = _get(m, "has_person", bool)
         cloud = unpack_array(m.get("cloud"), "cloud", "<f4", (None, 3))
@@ -461,7 +549,7 @@ class FeaturesMessage(_Header):
                 unpack_array(m["to_camera"], "to_camera", "<f8", (3, 3))[None], "to_camera"
             )[0]
         return cls(
-            **cls._header_from(m),
+            person=_int(m, "person", minimum=1),
             has_person=has_person,
             cloud=cloud,
             intrinsics=intrinsics,
@@ -474,32 +562,112 @@ class FeaturesMessage(_Header):
         )
 
 
+def _check_tracked(ids: list[int], people: tuple[PersonInView, ...], name: str) -> None:
+    """The people a per-person list names: each once, at most MAX_TRACKED_PEOPLE, and tracked in ``people``."""
+    if len(ids) > MAX_TRACKED_PEOPLE or len(set(ids)) != len(ids):
+        raise MessageError("field", f"`{name}` names at most {MAX_TRACKED_PEOPLE} people, each once")
+    tracked = {p.id for p in people if p.state == "tracked"}
+    if not set(ids) <= tracked:
+        raise MessageError("field", f"`{name}` names a person whom `people` does not list as tracked")
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
-class HypothesisMessage(_Header):
-    """The database hypothesis of a frame (``depthpose/<camera>/hypothesis``, paper Sect. 3.3)."""
+class FeaturesMessage(_Header):
+    """The features stage's output for a frame (``depthpose/<camera>/features``): the people in
+    view and the features of each tracked one (:class:`PersonFeatures`)."""
 
-    TYPE: ClassVar[str] = "hypothesis"
+    TYPE: ClassVar[str] = "features"
 
-    pose: JointRotations  # the chosen database pose in the camera frame, unrefined
-    previous_seq: int = -1  # seq of the final pose the lookup followed; -1: none
-    lookup_ms: float = 0.0
+    tracked: tuple[PersonFeatures, ...]  # nearest first
+    people: tuple[PersonInView, ...] = ()  # everyone in view (and hidden for a moment), nearest first
+    events: tuple[PersonEvent, ...] = ()
+    timings_ms: dict[str, float] = field(default_factory=dict)  # "segment": finding the people
+
+    @property
+    def has_person(self) -> bool:
+        """Whether any tracked person's features hold a body."""
+        return any(p.has_person for p in self.tracked)
 
     def to_wire(self) -> dict:
         return {
             **self._header(),
-            "pose": _pose_to_wire(self.pose),
-            "previous_seq": self.previous_seq,
+            "tracked": [p.to_wire() for p in self.tracked],
+            "people": _people_to_wire(self.people),
+            "events": _events_to_wire(self.events),
+            "timings_ms": {k: float(v) for k, v in self.timings_ms.items()},
+        }
+
+    @classmethod
+    def from_wire(cls, m: dict) -> FeaturesMessage:
+        wire = _get(m, "tracked", list)
+        if len(wire) > MAX_TRACKED_PEOPLE:
+            raise MessageError("field", f"`tracked` holds at most {MAX_TRACKED_PEOPLE} people, got {len(wire)}")
+        tracked = []
+        for k, entry in enumerate(wire):
+            if not isinstance(entry, dict):
+                raise MessageError("field", f"`tracked[{k}]` must be a map")
+            try:
+                tracked.append(PersonFeatures.from_wire(entry))
+            except MessageError as exc:
+                raise MessageError(exc.reason, f"`tracked[{k}]`: {exc.detail}") from None
+        people = _people_from_wire(m)
+        _check_tracked([p.person for p in tracked], people, "tracked")
+        return cls(
+            **cls._header_from(m),
+            tracked=tuple(tracked),
+            people=people,
+            events=_events_from_wire(m, people),
+            timings_ms=_float_map(m, "timings_ms"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class PersonHypothesis:
+    """The database hypothesis of one tracked person."""
+
+    person: int
+    pose: JointRotations  # the chosen database pose in the camera frame, unrefined
+    previous_seq: int = -1  # seq of this person's final pose the lookup followed; -1: none
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class HypothesisMessage(_Header):
+    """The database hypotheses of a frame (``depthpose/<camera>/hypothesis``, paper Sect. 3.3):
+    one per tracked person with a body."""
+
+    TYPE: ClassVar[str] = "hypothesis"
+
+    hypotheses: tuple[PersonHypothesis, ...]
+    lookup_ms: float = 0.0  # all of them
+
+    def to_wire(self) -> dict:
+        return {
+            **self._header(),
+            "hypotheses": [
+                {"person": h.person, "pose": _pose_to_wire(h.pose), "previous_seq": h.previous_seq}
+                for h in self.hypotheses
+            ],
             "lookup_ms": float(self.lookup_ms),
         }
 
     @classmethod
     def from_wire(cls, m: dict) -> HypothesisMessage:
-        return cls(
-            **cls._header_from(m),
-            pose=_pose_from_wire(m, "pose"),
-            previous_seq=_int(m, "previous_seq", minimum=-1),
-            lookup_ms=_float(m, "lookup_ms"),
-        )
+        wire = _get(m, "hypotheses", list)
+        hypotheses = []
+        for k, entry in enumerate(wire):
+            if not isinstance(entry, dict):
+                raise MessageError("field", f"`hypotheses[{k}]` must be a map")
+            hypotheses.append(
+                PersonHypothesis(
+                    person=_int(entry, "person", minimum=1),
+                    pose=_pose_from_wire(entry, "pose"),
+                    previous_seq=_int(entry, "previous_seq", minimum=-1),
+                )
+            )
+        ids = [h.person for h in hypotheses]
+        if len(ids) > MAX_TRACKED_PEOPLE or len(set(ids)) != len(ids):
+            raise MessageError("field", f"`hypotheses` names at most {MAX_TRACKED_PEOPLE} people, each once")
+        return cls(**cls._header_from(m), hypotheses=tuple(hypotheses), lookup_ms=_float(m, "lookup_ms"))
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -532,10 +700,21 @@ class PoseMessage(_Header):
     #: The joints' orientations with the person's bone lengths (depthpose.orientations): their
     #: forward kinematics gives ``joints``.  None without a person, and from a version 1 sender.
     orientations: Orientations | None = None
+    #: Whose pose this is: the id of one of ``people`` (tracked); NO_PERSON (0) when no one is
+    #: tracked in this frame.  A frame has one pose message per tracked person.
+    person: int = NO_PERSON
+    #: Everyone in view in this frame (and hidden for a moment), nearest first: the same list in
+    #: each pose message of the frame.
+    people: tuple[PersonInView, ...] = ()
+    #: What happened to people in this frame: the same list in each pose message of the frame.
+    events: tuple[PersonEvent, ...] = ()
 
     def to_wire(self) -> dict:
         return {
             **self._header(),
+            "person": self.person,
+            "people": _people_to_wire(self.people),
+            "events": _events_to_wire(self.events),
             **({} if self.bone_scales is None else {"bone_scales": pack_array(self.bone_scales, "<f8")}),
             "t_pose_ns": self.t_pose_ns,
             "latency_ms": float(self.latency_ms),
@@ -576,7 +755,17 @@ class PoseMessage(_Header):
         if has_person and not np.isfinite(joints).all():
             raise MessageError("field", "with a person, `joints` must be finite")
         pose = _optional_pose_from_wire(m, "pose")
-        orientations = _optional_orientations(m, pose) if m.get("schema", SCHEMA_VERSION) >= 2 else None
+        schema = m.get("schema", SCHEMA_VERSION)
+        orientations = _optional_orientations(m, pose) if schema >= 2 else None
+        if schema >= 3:
+            person, people = _int(m, "person"), _people_from_wire(m)
+            events = _events_from_wire(m, people)
+            if has_person and person == NO_PERSON:
+                raise MessageError("field", "a pose with a person names the person (`person` >= 1)")
+            if person != NO_PERSON:
+                _check_tracked([person], people, "person")
+        else:  # one person, before ids
+            person, people, events = (1 if has_person else NO_PERSON), (), ()
         return cls(
             **cls._header_from(m),
             t_pose_ns=_int(m, "t_pose_ns"),
@@ -595,6 +784,9 @@ class PoseMessage(_Header):
             note=_str(m, "note"),
             bone_scales=_optional_bone_scales(m),
             orientations=orientations,
+            person=person,
+            people=people,
+            events=events,
         )
 
     @property
@@ -703,8 +895,13 @@ def decode(payload: bytes, kind: type[M]) -> M:
     if not isinstance(m, dict):
         raise MessageError("malformed", f"a message is a map, got {type(m).__name__}")
     if type(m.get("schema")) is not int or m["schema"] not in READABLE_SCHEMAS:
-        readable = " and ".join(map(str, READABLE_SCHEMAS))
+        readable = ", ".join(map(str, READABLE_SCHEMAS[:-1])) + f" and {READABLE_SCHEMAS[-1]}"
         raise MessageError("schema", f"schema version {m.get('schema')!r}, this depthpose reads {readable}")
     if m.get("type") != kind.TYPE:
         raise MessageError("type", f"expected a {kind.TYPE} message, got {m.get('type')!r}")
+    oldest = OLDEST_SCHEMA.get(kind.TYPE, READABLE_SCHEMAS[0])
+    if m["schema"] < oldest:
+        raise MessageError(
+            "schema", f"a {kind.TYPE} message of schema version {m['schema']}: this depthpose reads {oldest} and later"
+        )
     return kind.from_wire(m)

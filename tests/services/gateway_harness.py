@@ -17,7 +17,7 @@ from service_harness import START_TIMEOUT_S, Network, Processes, free_port, wait
 
 from depthpose import bus
 from depthpose.camera import Intrinsics
-from depthpose.messages import FrameMessage, MetricsMessage, PoseMessage, encode
+from depthpose.messages import NO_PERSON, FrameMessage, MetricsMessage, PersonInView, PoseMessage, encode
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, N_JOINTS
 
 #: The stick figure at rest: metres, camera frame (+X to the camera's left), facing the camera
@@ -73,11 +73,23 @@ def timings(seq: int) -> dict[str, float]:
 
 
 def pose_message(
-    camera: str, seq: int, *, has_person: bool = True, stream: int = 7, t_capture_ns: int = 1_700_000_000_000_000_000
+    camera: str,
+    seq: int,
+    *,
+    has_person: bool = True,
+    stream: int = 7,
+    t_capture_ns: int = 1_700_000_000_000_000_000,
+    person: int = 1,
+    people: tuple[PersonInView, ...] | None = None,
+    offset_m: float = 0.0,
 ) -> PoseMessage:
-    """A synthetic pose message of frame ``seq`` (NaN joints without a person)."""
+    """A synthetic pose message of frame ``seq`` (NaN joints without a person) of ``person``
+    (``offset_m`` to the camera's left of the waving pose), who is the one tracked person in view
+    unless ``people`` says who is."""
     t_capture = t_capture_ns + seq * 33_333_333
-    joints = waving_joints(seq) if has_person else np.full((N_JOINTS, 3), np.nan)
+    joints = waving_joints(seq) + [offset_m, 0.0, 0.0] if has_person else np.full((N_JOINTS, 3), np.nan)
+    if people is None:
+        people = (PersonInView(person, "tracked", tuple(map(float, joints[1]))),) if has_person else ()
     states = (
         tuple("inferred" if name == "HandLeft" else "tracked" for name in JOINT_NAMES)
         if has_person
@@ -102,6 +114,8 @@ def pose_message(
         scores={"local": (0.01, 0.02)} if has_person else {},
         timings_ms=timings(seq),
         note="" if has_person else "no person in view",
+        person=person if has_person else NO_PERSON,
+        people=people,
     )
 
 

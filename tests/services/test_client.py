@@ -88,7 +88,8 @@ def test_the_json_is_what_pydantic_wrote_byte_for_byte():
             assert adapter.validate_json(pose.to_json()) == pose == SkeletonPose.from_json(pose.to_json())
     schema = adapter.json_schema()
     assert schema["additionalProperties"] is False and schema["title"] == "SkeletonPose"
-    assert set(schema["required"]) == {f.name for f in dataclasses.fields(SkeletonPose)} - {"note"}
+    optional = {"note", "person", "people", "events"}  # (schema 3's three: absent from an older gateway's JSON)
+    assert set(schema["required"]) == {f.name for f in dataclasses.fields(SkeletonPose)} - optional
     joint = schema["$defs"]["Joint"]
     assert joint["additionalProperties"] is False and joint["properties"]["state"]["enum"] == [
         "not_tracked",

@@ -13,6 +13,7 @@ import pytest
 from depthpose.camera import SR4000
 from depthpose.messages import (
     MAX_MESSAGE_BYTES,
+    NO_PERSON,
     REASONS,
     SCHEMA_VERSION,
     BackgroundMessage,
@@ -22,6 +23,10 @@ from depthpose.messages import (
     JointRotations,
     MessageError,
     MetricsMessage,
+    PersonEvent,
+    PersonFeatures,
+    PersonHypothesis,
+    PersonInView,
     PoseMessage,
     background_content_id,
     decode,
@@ -51,10 +56,25 @@ def _frame() -> FrameMessage:
     )
 
 
-def _features(has_person: bool = True) -> FeaturesMessage:
+PEOPLE = (PersonInView(3, "tracked", (0.1, 0.0, 3.0)), PersonInView(1, "detected", (-1.0, 0.1, 4.0)))
+
+
+def _in_frame(*tracked: PersonFeatures) -> FeaturesMessage:
+    """The features message of a frame whose tracked people are ``tracked`` (of PEOPLE)."""
+    return FeaturesMessage(**HEADER, tracked=tracked, people=PEOPLE, events=(PersonEvent("appeared", 3),))
+
+
+def _tamper_person(person: PersonFeatures, **changes) -> bytes:
+    """The features message of ``person`` with fields of the person's map replaced."""
+    wire = msgpack.unpackb(encode(_in_frame(person)))
+    wire["tracked"][0].update(changes)
+    return msgpack.packb(wire)
+
+
+def _features(has_person: bool = True) -> PersonFeatures:
     n = 500 if has_person else 3
-    return FeaturesMessage(
-        **HEADER,
+    return PersonFeatures(
+        person=3,
         has_person=has_person,
         cloud=(rng.normal(size=(n, 3)) * 0.3 + [0.0, 0.0, 3.0]).astype(np.float32),  # a body 3 m away
         depth_m=rng.random(SR4000.shape).astype(np.float32),
@@ -84,6 +104,11 @@ def _pose_message(has_person: bool = True) -> PoseMessage:
         scores={"local": (0.01, 0.02)} if has_person else {},
         timings_ms={"prep": 1.0, "total": 9.5},
         note="no database hypothesis within 25 ms",
+        person=3 if has_person else NO_PERSON,
+        people=(PersonInView(3, "tracked", (0.1, 0.0, 3.0)), PersonInView(1, "detected", (-1.0, 0.1, 4.0)))
+        if has_person
+        else (),
+        events=(PersonEvent("tracked", 3), PersonEvent("lost", 2)) if has_person else (),
     )
 
 
@@ -106,20 +131,28 @@ def test_every_message_round_trips_exactly():
 
     for has_person in (True, False):
         sent = _features(has_person)
-        f = decode(encode(sent), FeaturesMessage)
+        message = decode(encode(_in_frame(sent)), FeaturesMessage)
+        assert message.people == PEOPLE and message.events == (PersonEvent("appeared", 3),)
+        assert message.has_person is has_person and message.timings_ms == {}
+        (f,) = message.tracked
+        assert f.person == 3
         for name in ("cloud", "depth_m", "centroid", "extrema"):
             np.testing.assert_array_equal(getattr(f, name), getattr(sent, name))
             assert getattr(f, name).dtype == getattr(sent, name).dtype
         assert f.has_person is has_person and f.timings_ms == sent.timings_ms
         assert f.intrinsics == SR4000 and (f.view_angle == 0.3 or math.isnan(f.view_angle))
-        assert f.to_camera is None and "to_camera" not in msgpack.unpackb(encode(sent))  # a level camera
+        assert f.to_camera is None and "to_camera" not in msgpack.unpackb(encode(_in_frame(sent)))["tracked"][0]
     levelled = dataclasses.replace(_features(), to_camera=_rotations(1)[0])
-    np.testing.assert_array_equal(decode(encode(levelled), FeaturesMessage).to_camera, levelled.to_camera)
+    got = decode(encode(_in_frame(levelled)), FeaturesMessage).tracked[0]
+    np.testing.assert_array_equal(got.to_camera, levelled.to_camera)
+    nobody = decode(encode(FeaturesMessage(**HEADER, tracked=())), FeaturesMessage)
+    assert nobody.tracked == () and nobody.people == () and not nobody.has_person
 
-    pose = _pose()
-    h = decode(encode(HypothesisMessage(**HEADER, pose=pose, previous_seq=40, lookup_ms=0.8)), HypothesisMessage)
-    np.testing.assert_array_equal(h.pose.rotations, pose.rotations)
-    assert h.previous_seq == 40 and h.seq == 41
+    poses = (PersonHypothesis(3, _pose(), previous_seq=40), PersonHypothesis(5, _pose()))
+    h = decode(encode(HypothesisMessage(**HEADER, hypotheses=poses, lookup_ms=0.8)), HypothesisMessage)
+    assert [(x.person, x.previous_seq) for x in h.hypotheses] == [(3, 40), (5, -1)] and h.seq == 41
+    for got, sent in zip(h.hypotheses, poses):
+        np.testing.assert_array_equal(got.pose.rotations, sent.pose.rotations)
 
     for has_person in (True, False):
         sent = _pose_message(has_person)
@@ -184,7 +217,7 @@ def _tamper(message, **changes) -> bytes:
         (encode(_frame()) + b"\x00", "malformed", "not msgpack"),
         (pickle.dumps({"schema": 1}), "malformed", "not msgpack"),
         (msgpack.packb(msgpack.ExtType(1, b"x")), "malformed", "not msgpack"),
-        (_tamper(_frame(), schema=3), "schema", "schema version 3, this depthpose reads 1 and 2"),
+        (_tamper(_frame(), schema=4), "schema", "schema version 4, this depthpose reads 1, 2 and 3"),
         (_tamper(_frame(), schema="1"), "schema", "schema version"),
         (msgpack.packb({"type": "frame"}), "schema", "schema version None"),
         (_tamper(_frame(), type="pose"), "type", "expected a frame"),
@@ -223,30 +256,33 @@ def test_arrays_must_have_their_dtype_shape_and_byte_count():
 
 def test_messages_that_make_no_sense_are_rejected():
     f = _features()
+    nan_centroid = msgpack.unpackb(encode(_in_frame(_features(False))))["tracked"][0]["centroid"]
     with pytest.raises(MessageError, match="finite"):  # a person without a centroid
-        decode(_tamper(f, centroid=msgpack.unpackb(encode(_features(False)))["centroid"]), FeaturesMessage)
+        decode(_tamper_person(f, centroid=nan_centroid), FeaturesMessage)
     # Finite but absurd coordinates or depths (a flipped exponent bit) are refused: kernels index by them.
     far = _features()
     cloud = far.cloud.copy()
     cloud[7, 1] = -3.2e37
     with pytest.raises(MessageError, match="within 100 m"):
-        decode(encode(dataclasses.replace(far, cloud=cloud)), FeaturesMessage)
+        decode(encode(_in_frame(dataclasses.replace(far, cloud=cloud))), FeaturesMessage)
     for bad in (-0.5, np.nan, 1e30):
         depth = far.depth_m.copy()
         depth[3, 4] = bad
         with pytest.raises(MessageError, match="`depth_m` must hold depths"):
-            decode(encode(dataclasses.replace(far, depth_m=depth)), FeaturesMessage)
+            decode(encode(_in_frame(dataclasses.replace(far, depth_m=depth))), FeaturesMessage)
     cloud = far.cloud.copy()
     cloud[9, 2] = 1e-5  # micrometres before the lens
     with pytest.raises(MessageError, match="0.05 m or more"):
-        decode(encode(dataclasses.replace(far, cloud=cloud)), FeaturesMessage)
+        decode(encode(_in_frame(dataclasses.replace(far, cloud=cloud))), FeaturesMessage)
     for fx, cx in ((1e300, SR4000.cx), (SR4000.fx, -3.0)):
         odd = dataclasses.replace(SR4000, fx=fx, cx=cx)
         with pytest.raises(MessageError, match="no depth camera|principal point"):
             decode(encode(dataclasses.replace(_frame(), intrinsics=odd)), FrameMessage)
     too_many = np.zeros((21, 3))
     with pytest.raises(MessageError, match="at most 20"):
-        decode(_tamper(f, extrema={"dtype": "<f8", "shape": [21, 3], "data": too_many.tobytes()}), FeaturesMessage)
+        decode(
+            _tamper_person(f, extrema={"dtype": "<f8", "shape": [21, 3], "data": too_many.tobytes()}), FeaturesMessage
+        )
     p = _pose_message()
     with pytest.raises(MessageError, match="states"):
         decode(_tamper(p, states=["tracked"] * 19), PoseMessage)
@@ -265,15 +301,21 @@ def test_messages_that_make_no_sense_are_rejected():
         rotations[k] = broken
         with pytest.raises(MessageError, match=rf"rotations\[{k}\]` is not a rotation"):
             decode(encode(dataclasses.replace(p, pose=JointRotations(p.pose.root_position, rotations))), PoseMessage)
-    h = HypothesisMessage(**HEADER, pose=_pose(), previous_seq=40, lookup_ms=0.8)
+    pose = _pose()
     with pytest.raises(MessageError, match="is not a rotation"):
-        shear = h.pose.rotations.copy()
+        shear = pose.rotations.copy()
         shear[0, 0, 1] += 0.01
-        decode(encode(dataclasses.replace(h, pose=JointRotations(h.pose.root_position, shear))), HypothesisMessage)
+        sheared = PersonHypothesis(3, JointRotations(pose.root_position, shear))
+        decode(encode(HypothesisMessage(**HEADER, hypotheses=(sheared,))), HypothesisMessage)
+    with pytest.raises(MessageError, match="each once"):
+        twice = (PersonHypothesis(3, pose), PersonHypothesis(3, pose))
+        decode(encode(HypothesisMessage(**HEADER, hypotheses=twice)), HypothesisMessage)
     with pytest.raises(MessageError, match=r"`to_camera\[0\]` is not a rotation"):
-        decode(encode(dataclasses.replace(_features(), to_camera=np.diag([1.0, 1.0, -1.0]))), FeaturesMessage)
+        decode(
+            encode(_in_frame(dataclasses.replace(_features(), to_camera=np.diag([1.0, 1.0, -1.0])))), FeaturesMessage
+        )
     with pytest.raises(MessageError, match="`to_camera` must be finite"):
-        decode(encode(dataclasses.replace(_features(), to_camera=np.full((3, 3), np.nan))), FeaturesMessage)
+        decode(encode(_in_frame(dataclasses.replace(_features(), to_camera=np.full((3, 3), np.nan)))), FeaturesMessage)
     with pytest.raises(MessageError, match="with a person, `joints` must be finite"):
         joints = p.joints.copy()
         joints[5, 1] = np.nan
@@ -331,7 +373,7 @@ def test_a_pose_carries_its_orientations_and_they_give_its_joints():
     np.testing.assert_allclose(np.linalg.norm(o.absolute, axis=1), 1.0, atol=1e-12)
     assert np.abs(o.joints() - got.joints).max() < 1e-3  # forward kinematics gives the joints (1e-15 m)
     wire = msgpack.unpackb(encode(sent))
-    assert wire["schema"] == 2 and wire["orientations"]["absolute"]["shape"] == [20, 4]
+    assert wire["schema"] == SCHEMA_VERSION and wire["orientations"]["absolute"]["shape"] == [20, 4]
     assert decode(encode(_pose_message(has_person=False)), PoseMessage).orientations is None
 
 
@@ -342,8 +384,8 @@ def test_a_schema_1_pose_still_decodes_without_orientations():
     old = decode(msgpack.packb({**wire, "schema": 1}), PoseMessage)
     assert old.orientations is None and old.has_person and old.pose is not None
     np.testing.assert_array_equal(old.joints, _tamper_free_joints(wire))
-    for kind, message in ((FrameMessage, _frame()), (FeaturesMessage, _features())):  # every type of schema 1
-        assert decode(_tamper(message, schema=1), kind).seq == 41
+    assert old.person == 1 and old.people == () and old.events == ()  # one person, before ids
+    assert decode(_tamper(_frame(), schema=1), FrameMessage).seq == 41  # the frame's layout is schema 1's
     # Schema 2 requires the key (nil without orientations).
     with pytest.raises(MessageError, match="`orientations` is missing"):
         decode(msgpack.packb(wire), PoseMessage)
@@ -371,3 +413,51 @@ def test_bad_orientations_are_rejected(change, words):
     assert info.value.reason in ("field", "array")
     with pytest.raises(MessageError, match="need the `pose`"):
         decode(msgpack.packb({**wire, "pose": None}), PoseMessage)
+
+
+# ----------------------------------------------------------------------------- people (schema 3)
+
+
+def test_a_pose_names_its_person_and_lists_the_people_of_its_frame():
+    sent = _pose_message()
+    got = decode(encode(sent), PoseMessage)
+    assert got.person == 3 and got.people == sent.people and got.events == sent.events
+    wire = msgpack.unpackb(encode(sent))
+    assert wire["people"][0] == {"id": 3, "state": "tracked", "position": [0.1, 0.0, 3.0]}
+    assert wire["events"] == [{"kind": "tracked", "person": 3}, {"kind": "lost", "person": 2}]
+    nobody = decode(encode(_pose_message(has_person=False)), PoseMessage)
+    assert nobody.person == NO_PERSON and nobody.people == ()
+
+
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"person": 0}, "names the person"),
+        ({"person": 1}, "does not list as tracked"),  # person 1 is only detected
+        ({"person": -2}, "`person` must be >= 0"),
+        ({"people": [{"id": 3, "state": "tracked", "position": [0, 0, 3]}] * 2}, "a person twice"),
+        ({"people": [{"id": 3, "state": "dancing", "position": [0, 0, 3]}]}, "`state` must be one of"),
+        ({"people": [{"id": 3, "state": "tracked", "position": [0, float("nan"), 3]}]}, "3 finite numbers"),
+        ({"people": [{"id": 0, "state": "tracked", "position": [0, 0, 3]}]}, "`id` must be >= 1"),
+        ({"people": [{"id": k, "state": "detected", "position": [0, 0, 3]} for k in range(1, 40)]}, "at most 32"),
+        ({"events": [{"kind": "tracked", "person": 9}]}, "not in `people`"),
+        ({"events": [{"kind": "exploded", "person": 3}]}, "`kind` must be one of"),
+    ],
+)
+def test_bad_people_are_rejected(changes, words):
+    with pytest.raises(MessageError, match=words) as info:
+        decode(_tamper(_pose_message(), **changes), PoseMessage)
+    assert info.value.reason == "field"
+
+
+def test_features_name_only_tracked_people_and_older_layouts_are_refused_clearly():
+    with pytest.raises(MessageError, match="does not list as tracked"):
+        decode(encode(dataclasses.replace(_in_frame(_features()), people=PEOPLE[1:])), FeaturesMessage)
+    with pytest.raises(MessageError, match="at most 6"):
+        decode(_tamper(_in_frame(), tracked=[{}] * 7), FeaturesMessage)
+    for kind, message in ((FeaturesMessage, _in_frame(_features())), (HypothesisMessage, None)):
+        wire = {"schema": 2, "type": kind.TYPE, **HEADER} if message is None else msgpack.unpackb(encode(message))
+        with pytest.raises(MessageError, match=f"a {kind.TYPE} message of schema version 2: this depthpose reads 3"):
+            decode(msgpack.packb({**wire, "schema": 2}), kind)
+    lost_only = dataclasses.replace(_in_frame(), events=(PersonEvent("lost", 8),))  # a lost person is listed no more
+    assert decode(encode(lost_only), FeaturesMessage).events == (PersonEvent("lost", 8),)

@@ -24,8 +24,8 @@ from depthpose.recording import Recording
 from depthpose.services.supervisor import depthpose_argv
 from depthpose.smoothing import OneEuroFilter, OneEuroSettings
 from depthpose.tracker.database import PoseDatabase
-from depthpose.tracker.evaluate import track_recording
-from depthpose.tracker.tracker import Tracker
+from depthpose.tracker.multi import MultiTracker
+from depthpose.tracker.tracker import no_person_estimate
 
 #: Poses through the services equal the in-process tracker's to this (metres): both run the
 #: same floating-point operations on the same inputs (arrays travel as raw bytes, float64
@@ -67,11 +67,22 @@ def start_pipeline(net: Network, camera: str) -> None:
     net.wait_alive(camera)
 
 
+def nearest_estimates(body, database, recording: Recording) -> list:
+    """The in-process tracker's estimates of the nearest tracked person in each frame (the one
+    person of these clips), as the services find and track people."""
+    tracker = MultiTracker(body, database)
+    estimates = []
+    for frame in recording:
+        people = tracker.track(frame.depth, recording.intrinsics, recording.background, t=frame.index / 30).tracked
+        estimates.append(people[0].estimate if people else no_person_estimate(None))
+    return estimates
+
+
 @pytest.fixture(scope="module")
 def in_process(body, small_db, clips):
     """The in-process tracker's estimates on each clip."""
     database = PoseDatabase.load(small_db)
-    return [track_recording(Tracker(body, database), Recording.load(path)).estimates for path in clips]
+    return [nearest_estimates(body, database, Recording.load(path)) for path in clips]
 
 
 def frame_by_frame(net: Network, camera: str, recording) -> None:
@@ -145,7 +156,7 @@ def test_a_tilted_camera_through_the_services_is_levelled_as_in_process(network,
     messages), the poses come out in the camera's frame as the in-process tracker's.  Not bit
     for bit: lookup follows the published pose, which is turned into the camera's frame and
     back (1e-16 m), where the in-process tracker keeps the level one."""
-    estimates = track_recording(Tracker(body, PoseDatabase.load(small_db)), Recording.load(tilted_clip)).estimates
+    estimates = nearest_estimates(body, PoseDatabase.load(small_db), Recording.load(tilted_clip))
     features = []
     subscriber = network.session.declare_subscriber(
         bus.features_key("a"), lambda sample: features.append(decode(sample.payload.to_bytes(), FeaturesMessage))
@@ -158,8 +169,9 @@ def test_a_tilted_camera_through_the_services_is_levelled_as_in_process(network,
     finally:
         subscriber.undeclare()
     assert_same_as_in_process(poses.poses, estimates, "a", atol=1e-6)
-    tilt = np.degrees(np.arccos([f.to_camera[1, 1] for f in features]))
-    assert len(features) == len(estimates) and np.allclose(tilt, 15.0, atol=1.5), tilt
+    assert len(features) == len(estimates) and all(len(f.tracked) == 1 for f in features)
+    tilt = np.degrees(np.arccos([f.tracked[0].to_camera[1, 1] for f in features]))
+    assert np.allclose(tilt, 15.0, atol=1.5), tilt
 
 
 def test_two_cameras_at_once_stay_separate(network, clips, in_process):
@@ -232,23 +244,8 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
     wrong_version = msgpack.packb({**wire, "schema": 99})
     wrong_dtype = msgpack.packb({**wire, "depth": {**wire["depth"], "dtype": "<f4"}})
     other_camera = encode(dataclasses.replace(frame, camera="zz"))
-    features = encode(
-        FeaturesMessage(
-            camera="a",
-            stream=1,
-            seq=0,
-            t_capture_ns=1,
-            has_person=False,
-            cloud=np.zeros((0, 3), np.float32),
-            depth_m=np.zeros(SR4000.shape, np.float32),
-            intrinsics=SR4000,
-            centroid=np.full(3, np.nan),
-            view_angle=float("nan"),
-            extrema=np.zeros((0, 3)),
-            timings_ms={"prep": 0.0, "extrema": 0.0},
-        )
-    )
-    features_v3 = msgpack.packb({**msgpack.unpackb(features), "schema": 3})  # a schema not read
+    features = encode(FeaturesMessage(camera="a", stream=1, seq=0, t_capture_ns=1, tracked=()))
+    features_v2 = msgpack.packb({**msgpack.unpackb(features), "schema": 2})  # one person, before ids: not read
     sends = [  # (key, payload, services that must reject it, reason)
         ("frame", b"\xc1 not msgpack", ["features"], "malformed"),
         ("frame", msgpack.packb([1, 2, 3]), ["features"], "malformed"),
@@ -256,7 +253,7 @@ def test_malformed_and_wrong_version_messages_are_rejected_and_counted(network):
         ("frame", wrong_version, ["features"], "schema"),
         ("frame", wrong_dtype, ["features"], "array"),
         ("frame", other_camera, ["features"], "camera"),
-        ("features", features_v3, ["lookup", "fusion"], "schema"),
+        ("features", features_v2, ["lookup", "fusion"], "schema"),
         ("hypothesis", b"\x00\x01", ["fusion"], "malformed"),
         ("pose", msgpack.packb({"schema": 1, "type": "pose"}), ["lookup"], "field"),
     ]

@@ -111,10 +111,8 @@ def test_the_final_pose_after_lookups_output_does_not_make_it_degraded(tmp_path,
     """Lookup answers a frame, then the frame's final pose arrives and no frame follows (a camera
     that stalls): no output is owed for that pose, so lookup stays healthy (it used to call itself
     degraded and be restarted along with capture)."""
-    import numpy as np
     from gateway_harness import pose_message
 
-    from depthpose.camera import SR4000
     from depthpose.messages import FeaturesMessage, encode
 
     camera = "quiet"
@@ -123,20 +121,7 @@ def test_the_final_pose_after_lookups_output_does_not_make_it_degraded(tmp_path,
         network = Network(processes)
         network.service("lookup", camera, "--db", str(small_db), "--watchdog", str(WATCHDOG_S))
         network.wait_alive(camera, services=("lookup",))
-        features = FeaturesMessage(
-            camera=camera,
-            stream=7,
-            seq=0,
-            t_capture_ns=1,
-            has_person=False,
-            intrinsics=SR4000,
-            cloud=np.zeros((0, 3), np.float32),
-            depth_m=np.zeros(SR4000.shape, np.float32),
-            centroid=np.full(3, np.nan),
-            view_angle=float("nan"),
-            extrema=np.zeros((0, 3)),
-            timings_ms={"prep": 0.0, "extrema": 0.0},
-        )
+        features = FeaturesMessage(camera=camera, stream=7, seq=0, t_capture_ns=1, tracked=())
 
         def lookup():
             found = bus.query_metrics(network.session, camera, "lookup")

@@ -7,14 +7,27 @@ import math
 import numpy as np
 
 from depthpose.camera import SR4000
-from depthpose.messages import MAX_EXTREMA, FeaturesMessage, PoseMessage, decode, encode
+from depthpose.messages import (
+    EVENT_KINDS,
+    MAX_EXTREMA,
+    MAX_TRACKED_PEOPLE,
+    FeaturesMessage,
+    PersonEvent,
+    PersonInView,
+    PoseMessage,
+    decode,
+    encode,
+)
 from depthpose.skeleton import N_JOINTS
 from depthpose.tracker.localopt import Pose
+from depthpose.tracker.multi import EVENTS, MAX_PEOPLE, PeopleFrame, SeenPerson
+from depthpose.tracker.people import Person
 from depthpose.tracker.tracker import N_VOTING_EXTREMA, FrameFeatures, PoseEstimate
 from depthpose.tracker.wire import (
     estimate_to_message,
-    features_from_message,
-    features_to_message,
+    people_to_wire,
+    person_features_from_wire,
+    person_features_to_wire,
     pose_from_wire,
     pose_to_wire,
 )
@@ -36,13 +49,43 @@ def _features() -> FrameFeatures:
     )
 
 
-def test_the_wire_holds_as_many_extrema_as_the_vote_uses():
+PEOPLE = (PersonInView(4, "tracked", (0.1, 0.0, 3.0)), PersonInView(2, "detected", (1.0, 0.0, 4.0)))
+
+
+def _message(features: FrameFeatures) -> FeaturesMessage:
+    return FeaturesMessage(**HEADER, tracked=(person_features_to_wire(4, features),), people=PEOPLE)
+
+
+def test_the_wire_holds_as_many_extrema_as_the_vote_uses_and_as_many_people_as_are_tracked():
     assert MAX_EXTREMA == N_VOTING_EXTREMA
+    assert MAX_TRACKED_PEOPLE == MAX_PEOPLE and EVENT_KINDS == EVENTS
+
+
+def test_the_people_of_a_frame_go_on_the_wire_with_their_state_and_events():
+    mask = np.zeros(SR4000.shape, bool)
+    seen = Person(mask=mask, n_points=0, centroid=np.array([0.1, 0.0, 3.0]), height_m=1.7, width_m=0.5, depth_m=0.3)
+    frame = PeopleFrame(
+        [
+            SeenPerson(4, seen, True, seen.centroid),
+            SeenPerson(2, seen, False, np.array([1.0, 0.0, 4.0])),
+            SeenPerson(1, None, True, np.array([-1.0, 0.0, 3.5])),
+        ],
+        [("appeared", 4), ("lost", 3)],
+    )
+    people, events = people_to_wire(frame)
+    assert [(p.id, p.state, p.position) for p in people] == [
+        (4, "tracked", (0.1, 0.0, 3.0)),
+        (2, "detected", (1.0, 0.0, 4.0)),
+        (1, "hidden", (-1.0, 0.0, 3.5)),
+    ]
+    assert events == (PersonEvent("appeared", 4), PersonEvent("lost", 3))
 
 
 def test_features_round_trip_through_a_message():
     sent = _features()
-    got = features_from_message(decode(encode(features_to_message(sent, **HEADER)), FeaturesMessage))
+    message = decode(encode(_message(sent)), FeaturesMessage)
+    assert message.people == PEOPLE and message.tracked[0].person == 4
+    got = person_features_from_wire(message.tracked[0])
     for name in ("cloud", "depth_m", "centroid", "extrema"):
         np.testing.assert_array_equal(getattr(got, name), getattr(sent, name))
         assert getattr(got, name).dtype == getattr(sent, name).dtype
@@ -55,7 +98,7 @@ def test_features_round_trip_through_a_message():
 
 
 def test_an_estimate_becomes_the_pose_message_of_its_frame():
-    frame = features_to_message(_features(), **HEADER)
+    frame = _message(_features())
     pose = Pose(rng.normal(size=3), np.tile(np.eye(3), (N_JOINTS, 1, 1)))
     estimate = PoseEstimate(
         joints=rng.normal(size=(N_JOINTS, 3)),
@@ -74,13 +117,20 @@ def test_an_estimate_becomes_the_pose_message_of_its_frame():
     message = decode(
         encode(
             estimate_to_message(
-                frame, estimate, carried=True, local_only=False, t_pose_ns=t_pose_ns, timings_ms={"total": 12.0}
+                frame,
+                estimate,
+                person=4,
+                carried=True,
+                local_only=False,
+                t_pose_ns=t_pose_ns,
+                timings_ms={"total": 12.0},
             )
         ),
         PoseMessage,
     )
     assert (message.camera, message.stream, message.seq, message.t_capture_ns) == tuple(HEADER.values())
     assert math.isclose(message.latency_ms, 12.5) and message.winner == "database" and message.carried
+    assert message.person == 4 and message.people == PEOPLE
     np.testing.assert_array_equal(message.joints, estimate.joints)
     np.testing.assert_array_equal(message.extrema, estimate.extrema20)
     back = pose_from_wire(message.carried_pose)

@@ -16,7 +16,8 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
    rest too low to be anyone (furniture); a person with the arms spread stays whole (each half
    is wider than that).
 5. A region is a person when it is shaped like one: standing on the floor (its lowest reading
-   near it, when the floor is known), 0.9-2.3 m tall, at most 2 m wide (arms spread), 5 cm to
+   near it, when the floor is known), 0.9-2.3 m tall (0.45 m when the image's bottom or top edge
+   cuts it: an upper body close to the camera), at most 2 m wide (arms spread), 5 cm to
    1 m deep (round, not flat), with enough readings for its distance.  Walls, doors, desks and
    chairs are not.
 """
@@ -37,6 +38,8 @@ from depthpose.tracker.floor import Floor, estimate_floor
 #: held away from the body shows more).
 MIN_FRAGMENT_POINTS = 30
 FRAGMENT_SHARE = 0.02
+#: A region within this many rows of the image's bottom or top edge is cut by it.
+CUT_ROWS = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +50,8 @@ class PeopleParams:
     background_m: float = 0.10
     jump_m: float = 0.10
     min_height_m: float = 0.9
+    #: The shortest a person cut by the image's bottom or top edge may look (an upper body).
+    min_cut_height_m: float = 0.45
     max_height_m: float = 2.3
     max_width_m: float = 2.0
     #: A region wider than this may be people touching: split when every part is a person.
@@ -267,10 +272,13 @@ def _person_shaped(
     person: Person, points: np.ndarray, height: np.ndarray, floor: Floor | None, params: PeopleParams
 ) -> bool:
     h = height[person.mask]
-    if floor is not None and float(np.percentile(h, 0.5)) > params.max_lift_m:
+    # Cut by the image's bottom or top edge (close to the camera: legs or head out of view): what
+    # is seen of a person may be short and need not reach the floor.
+    cut = bool(person.mask[-CUT_ROWS:].any() or person.mask[:CUT_ROWS].any())
+    if not cut and floor is not None and float(np.percentile(h, 0.5)) > params.max_lift_m:
         return False  # floating: a desk top, a shelf, a picture on the wall
     return (
-        params.min_height_m <= person.height_m <= params.max_height_m
+        (params.min_cut_height_m if cut else params.min_height_m) <= person.height_m <= params.max_height_m
         and person.width_m <= params.max_width_m
         and params.min_depth_m <= person.depth_m <= params.max_depth_m
     )

@@ -99,6 +99,12 @@ class PrepParams:
         if int(self.max_points) != self.max_points or self.max_points < 0:
             raise ValueError(f"`max_points` must be an integer >= 0 (0: no bound), got {self.max_points!r}")
 
+    def check_image(self, shape: tuple[int, ...]) -> None:
+        """Raise ValueError unless ``downsample`` divides an image of ``shape`` (H, W)."""
+        base = int(self.downsample)
+        if shape[0] % base or shape[1] % base:
+            raise ValueError(f"`params.downsample` ({base}) must divide the image size {tuple(shape)}")
+
 
 @dataclass(frozen=True, slots=True)
 class PreparedFrame:
@@ -302,9 +308,8 @@ def working_background(background_mm: np.ndarray, camera_shape: tuple[int, int],
 
 
 def _block_size(params: PrepParams, block: int | None, shape: tuple[int, int]) -> int:
+    params.check_image(shape)
     base = int(params.downsample)
-    if shape[0] % base or shape[1] % base:
-        raise ValueError(f"`params.downsample` ({base}) must divide the image size {shape}")
     if block is None:
         return base
     if int(block) != block or block < base or block % base:

@@ -658,10 +658,10 @@ class Fusion:
         return tuple(TRACKING_STATES[2] if t else TRACKING_STATES[1] for t in tracked)
 
 
-def no_person_estimate(features: FrameFeatures, note: str = "no person in view") -> PoseEstimate:
-    """The explicit "no person" answer for a frame."""
+def no_person_estimate(features: FrameFeatures | None, note: str = "no person in view") -> PoseEstimate:
+    """The explicit "no person" answer for a frame (None: no one's features were made)."""
     timings = dict.fromkeys(STAGES, 0.0)
-    timings.update(features.timings_ms)
+    timings.update({} if features is None else features.timings_ms)
     timings["total"] = sum(timings.values())
     return PoseEstimate(
         joints=np.full((N_JOINTS, 3), np.nan),

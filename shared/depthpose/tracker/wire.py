@@ -10,8 +10,9 @@ a decoded message's arrays are read-only views of the payload.
 
 from __future__ import annotations
 
-from depthpose.messages import FeaturesMessage, JointRotations, PoseMessage
+from depthpose.messages import FeaturesMessage, JointRotations, PersonEvent, PersonFeatures, PersonInView, PoseMessage
 from depthpose.tracker.localopt import Pose
+from depthpose.tracker.multi import PeopleFrame
 from depthpose.tracker.tracker import FrameFeatures, PoseEstimate
 
 
@@ -25,15 +26,10 @@ def pose_from_wire(pose: JointRotations) -> Pose:
     return Pose(pose.root_position, pose.rotations)
 
 
-def features_to_message(
-    features: FrameFeatures, *, camera: str, stream: int, seq: int, t_capture_ns: int
-) -> FeaturesMessage:
-    """The features message of a frame's features, for the frame these header fields name."""
-    return FeaturesMessage(
-        camera=camera,
-        stream=stream,
-        seq=seq,
-        t_capture_ns=t_capture_ns,
+def person_features_to_wire(person: int, features: FrameFeatures) -> PersonFeatures:
+    """The wire form of one tracked person's features."""
+    return PersonFeatures(
+        person=person,
         has_person=features.has_person,
         intrinsics=features.intrinsics,
         cloud=features.cloud,
@@ -46,31 +42,46 @@ def features_to_message(
     )
 
 
-def features_from_message(message: FeaturesMessage) -> FrameFeatures:
-    """The tracker's features of a (validated) features message."""
+def person_features_from_wire(person: PersonFeatures) -> FrameFeatures:
+    """The tracker's features of one tracked person of a (validated) features message."""
     return FrameFeatures(
-        has_person=message.has_person,
-        cloud=message.cloud,
-        depth_m=message.depth_m,
-        intrinsics=message.intrinsics,
-        centroid=message.centroid,
-        view_angle=message.view_angle,
-        extrema=message.extrema,
-        timings_ms=message.timings_ms,
-        to_camera=message.to_camera,
+        has_person=person.has_person,
+        cloud=person.cloud,
+        depth_m=person.depth_m,
+        intrinsics=person.intrinsics,
+        centroid=person.centroid,
+        view_angle=person.view_angle,
+        extrema=person.extrema,
+        timings_ms=person.timings_ms,
+        to_camera=person.to_camera,
     )
+
+
+def people_to_wire(frame: PeopleFrame) -> tuple[tuple[PersonInView, ...], tuple[PersonEvent, ...]]:
+    """The people of a frame and their events as the messages list them."""
+    people = tuple(
+        PersonInView(
+            id=p.id,
+            state="hidden" if p.person is None else "tracked" if p.tracked else "detected",
+            position=(float(p.place[0]), float(p.place[1]), float(p.place[2])),
+        )
+        for p in frame.people
+    )
+    return people, tuple(PersonEvent(kind, person) for kind, person in frame.events)
 
 
 def estimate_to_message(
     frame: FeaturesMessage,
     estimate: PoseEstimate,
     *,
+    person: int,
     carried: bool,
     local_only: bool,
     t_pose_ns: int,
     timings_ms: dict[str, float],
 ) -> PoseMessage:
-    """The pose message of a tracker estimate, for the frame whose features ``frame`` holds."""
+    """The pose message of ``person``'s estimate (NO_PERSON: no one tracked), for the frame whose
+    features ``frame`` holds (with its people and events)."""
     return PoseMessage(
         camera=frame.camera,
         stream=frame.stream,
@@ -92,4 +103,7 @@ def estimate_to_message(
         scores=dict(estimate.scores),
         timings_ms=timings_ms,
         note=estimate.note,
+        person=person,
+        people=frame.people,
+        events=frame.events,
     )

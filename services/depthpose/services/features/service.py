@@ -1,8 +1,11 @@
-"""The features service: frames in, features out (paper Sect. 2 and 3.2).
+"""The features service: frames in, features out (paper Sect. 2 and 3.2), for each person.
 
-Subscribes ``depthpose/<camera>/frame`` (newest frame wins; the dropped ones are counted)
-and runs :class:`depthpose.tracker.tracker.FeatureExtractor` on each: preparation, the
-viewing direction and the geodesic extrema.  Publishes ``depthpose/<camera>/features``.
+Subscribes ``depthpose/<camera>/frame`` (newest frame wins; the dropped ones are counted),
+finds the people in each (:class:`depthpose.tracker.multi.PeopleTracker`: ids kept over the
+frames, the ``max_people`` nearest tracked) and runs a
+:class:`depthpose.tracker.tracker.FeatureExtractor` of each tracked person on their readings:
+preparation, the viewing direction and the geodesic extrema.  Publishes one
+``depthpose/<camera>/features`` message per frame with the people and each tracked one's features.
 The background model a frame names is taken from ``depthpose/<camera>/background`` (the
 publication, or a query when it was missed).  A new stream resets the viewing-direction
 smoother, as :meth:`Tracker.reset` does.
@@ -20,12 +23,14 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
-from depthpose.messages import BackgroundMessage, FrameMessage, MessageError, decode, encode
+from depthpose.messages import BackgroundMessage, FeaturesMessage, FrameMessage, MessageError, decode, encode
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_features
+from depthpose.tracker.multi import MAX_PEOPLE, MultiParams, PeopleTracker, follow_trackers
+from depthpose.tracker.people import person_readings
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import FeatureExtractor
-from depthpose.tracker.wire import features_to_message
+from depthpose.tracker.wire import people_to_wire, person_features_to_wire
 
 log = logging.getLogger(__name__)
 
@@ -48,10 +53,13 @@ class FeaturesSettings:
 
     node: bus.NodeSettings = bus.NodeSettings()
     downsample: int | None = None  # None: default_downsample of the frame width
+    #: How many of the people in view are tracked, the nearest first (the others are detected).
+    max_people: int = MultiParams().max_people
 
     def __post_init__(self) -> None:
         if self.downsample is not None and self.downsample < 1:
             raise ValueError(f"`downsample` must be >= 1, got {self.downsample}")
+        MultiParams(max_people=self.max_people)  # checks it
 
 
 class FeaturesNode(bus.ServiceNode):
@@ -62,20 +70,15 @@ class FeaturesNode(bus.ServiceNode):
     def __init__(self, session: zenoh.Session, settings: FeaturesSettings) -> None:
         super().__init__(session, settings.node)
         self.downsample = settings.downsample
+        self.people = PeopleTracker(MultiParams(max_people=settings.max_people))
         self._frames = self.inbox(bus.frame_key(self.camera), "frame", capacity=bus.ORDERED_INBOX)
         self._backgrounds = self.inbox(bus.background_key(self.camera), "background")
         self._features_pub = self.publisher(bus.features_key(self.camera))
-        self._extractors: dict[int, FeatureExtractor] = {}
+        self._extractors: dict[int, FeatureExtractor] = {}  # person id -> their extractor
         self._background: BackgroundMessage | None = None
         #: background id -> when (monotonic s) capture last did not serve it (the negative cache)
         self._unserved: dict[int, float] = {}
         self._stream: int | None = None
-
-    def _extractor(self, width: int) -> FeatureExtractor:
-        factor = self.downsample or default_downsample(width)
-        if factor not in self._extractors:
-            self._extractors[factor] = FeatureExtractor(PrepParams(downsample=factor))
-        return self._extractors[factor]
 
     def step(self, timeout: float) -> None:
         frame = self.take_newest(self._frames, FrameMessage, "frame", timeout)
@@ -84,22 +87,39 @@ class FeaturesNode(bus.ServiceNode):
         usable, background = self._background_for(frame)
         if not usable:
             return
-        extractor = self._extractor(frame.intrinsics.width)
         if frame.stream != self._stream:
-            for e in self._extractors.values():
-                e.reset()
+            self.people.reset()
+            self._extractors.clear()
             self._stream = frame.stream
+        factor = self.downsample or default_downsample(frame.intrinsics.width)
+        prep = PrepParams(downsample=factor)
+        prep.check_image(frame.depth.shape)  # at once, not when a person first comes into view
         t = time.perf_counter()
-        features = extractor.extract(frame.depth, frame.intrinsics, background)
+        in_view = self.people.update(frame.depth, frame.intrinsics, background, t=frame.t_capture_ns / 1e9)
+        segment_ms = (time.perf_counter() - t) * 1e3
+        follow_trackers(self._extractors, in_view, lambda: FeatureExtractor(prep))
+        tracked = []
+        for seen in in_view.tracked:
+            assert seen.person is not None
+            readings = person_readings(frame.depth, seen.person)
+            features = self._extractors[seen.id].extract(readings, frame.intrinsics, background)
+            tracked.append(person_features_to_wire(seen.id, features))
         self.timings.add("features", (time.perf_counter() - t) * 1e3)
-        self._features_pub.put(
-            encode(
-                features_to_message(
-                    features, camera=self.camera, stream=frame.stream, seq=frame.seq, t_capture_ns=frame.t_capture_ns
-                )
-            )
+        self.timings.add("segment", segment_ms)
+        people, events = people_to_wire(in_view)
+        message = FeaturesMessage(
+            camera=self.camera,
+            stream=frame.stream,
+            seq=frame.seq,
+            t_capture_ns=frame.t_capture_ns,
+            tracked=tuple(tracked),
+            people=people,
+            events=events,
+            timings_ms={"segment": segment_ms},
         )
+        self._features_pub.put(encode(message))
         self.counters.add("published")
+        self.counters.add("people_seen", sum(p.state != "hidden" for p in people))
 
     def _background_for(self, frame: FrameMessage) -> tuple[bool, np.ndarray | None]:
         """(usable, background depth): the background the frame names (None: it names none);
@@ -170,10 +190,18 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         metavar="K",
         help="work on K x K blocks of pixels (default: 2 for images wider than 320, else 1)",
     )
+    parser.add_argument(
+        "--max-people",
+        type=int,
+        default=MultiParams().max_people,
+        metavar="N",
+        help=f"track the N nearest people in view, 1-{MAX_PEOPLE} (default {MultiParams().max_people}); "
+        "the others are listed as detected",
+    )
 
 
 def settings_from(ns: argparse.Namespace, *, data_dir: Path | None = None) -> FeaturesSettings:
-    return FeaturesSettings(node=bus.node_settings(ns), downsample=ns.downsample)
+    return FeaturesSettings(node=bus.node_settings(ns), downsample=ns.downsample, max_people=ns.max_people)
 
 
 def main(settings: FeaturesSettings) -> int:

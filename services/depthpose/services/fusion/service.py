@@ -1,10 +1,12 @@
-"""The fusion service: the final pose of each frame (paper Sect. 3.1 and 3.4).
+"""The fusion service: the final pose of each tracked person in each frame (paper Sect. 3.1 and 3.4).
 
 Subscribes ``depthpose/<camera>/features`` (newest wins) and
-``depthpose/<camera>/hypothesis``; per frame it runs
-:meth:`depthpose.tracker.tracker.Fusion.fuse` on the previous final pose (its own state)
-and the lookup's database hypothesis of the same frame, and publishes the winner on
-``depthpose/<camera>/pose``: 20 joints, tracking states, the winner, per-stage timings
+``depthpose/<camera>/hypothesis``; per frame and tracked person it runs
+:meth:`depthpose.tracker.tracker.Fusion.fuse` on the person's previous final pose (its own
+state, one per person, dropped when they are no longer tracked) and the lookup's database
+hypothesis of the same frame and person, and publishes the winner on
+``depthpose/<camera>/pose`` (one message per tracked person; one of person 0 without a
+tracked person): 20 joints, tracking states, the winner, per-stage timings
 and the capture-to-pose latency: the pose's time is taken on capture's clock (this host's plus
 the offset :class:`depthpose.bus.ClockOffset` measures), so that the latency does not subtract two
 machines' wall clocks.
@@ -34,13 +36,21 @@ import zenoh
 
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
-from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
+from depthpose.messages import (
+    NO_PERSON,
+    FeaturesMessage,
+    HypothesisMessage,
+    JointRotations,
+    PersonFeatures,
+    PoseMessage,
+    encode,
+)
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_fusion
 from depthpose.smoothing import SMOOTHING_METHODS, OneEuroFilter, OneEuroSettings
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
-from depthpose.tracker.wire import estimate_to_message, features_from_message, pose_from_wire
+from depthpose.tracker.wire import estimate_to_message, person_features_from_wire, pose_from_wire
 
 log = logging.getLogger(__name__)
 
@@ -82,18 +92,17 @@ class FusionNode(bus.ServiceNode):
     ) -> None:
         super().__init__(session, settings.node)
         self.hypothesis_timeout_s = settings.hypothesis_timeout_ms / 1e3
-        self.fusion = Fusion(body, params)
+        self.body, self.params, self.smoothing = body, params, settings.smoothing
+        self._people: dict[int, _PersonState] = {}  # tracked person id -> their state
         self._rest = DatabaseLookup(body, None, params)  # the start pose without a database
         self._features = self.inbox(bus.features_key(self.camera), "features", capacity=bus.ORDERED_INBOX)
         self._hypotheses = self.inbox(bus.hypothesis_key(self.camera), "hypothesis", capacity=HYPOTHESIS_BACKLOG)
         self._lookups = bus.AliveSet(self, "lookup", self.camera)
         self._capture_clock = bus.ClockOffset(self, "capture")  # capture may run on another host
         self._pose_pub = self.publisher(bus.pose_key(self.camera))
-        self._previous: Pose | None = None
         self._stream: int | None = None
-        self._pending: dict[int, HypothesisMessage] = {}  # seq -> hypothesis of the current stream
+        self._pending: dict[int, HypothesisMessage] = {}  # seq -> hypotheses of the current stream
         self._next_seq = 0  # hypotheses of earlier frames are stale
-        self._smoother = None if settings.smoothing is None else OneEuroFilter(settings.smoothing)
 
     def step(self, timeout: float) -> None:
         message = self.take_newest(self._features, FeaturesMessage, "features", timeout)
@@ -102,49 +111,82 @@ class FusionNode(bus.ServiceNode):
                 self._keep(early, self._next_seq)
             return
         if message.stream != self._stream:
-            self._stream, self._previous = message.stream, None
+            self._stream = message.stream
             self._capture_clock.refresh()  # a new capture, maybe elsewhere
             self._pending.clear()
-            self.fusion.reset()
-            if self._smoother is not None:
-                self._smoother.reset()
+            self._people.clear()
         self._next_seq = message.seq + 1
-        features = features_from_message(message)
+        tracked = {p.person for p in message.tracked}
+        self._people = {k: v for k, v in self._people.items() if k in tracked}  # no longer tracked: forgotten
+        hypotheses: dict[int, JointRotations] = {}
         lookup_ms = wait_ms = 0.0
-        local_only = False
-        if not features.has_person:
-            self._previous = None
-            self.fusion.no_person()
-            estimate, carry = no_person_estimate(features), None
-        else:
+        missing = ""
+        if message.has_person:
             t = time.perf_counter()
             hypothesis, missing = self._hypothesis_for(message)
             wait_ms = (time.perf_counter() - t) * 1e3
-            database_pose, note = None, ""
             if hypothesis is not None:
-                database_pose, lookup_ms = pose_from_wire(hypothesis.pose), hypothesis.lookup_ms
+                hypotheses = {h.person: h.pose for h in hypothesis.hypotheses}
+                lookup_ms = hypothesis.lookup_ms
+        for person in message.tracked or (None,):
+            self._publish(message, person, hypotheses, missing, lookup_ms=lookup_ms, wait_ms=wait_ms)
+
+    def _publish(
+        self,
+        message: FeaturesMessage,
+        person: PersonFeatures | None,
+        hypotheses: dict[int, JointRotations],
+        missing: str,
+        *,
+        lookup_ms: float,
+        wait_ms: float,
+    ) -> None:
+        """The pose of one tracked person (None: no one tracked) in this frame, published."""
+        local_only = False
+        person_id = NO_PERSON if person is None else person.person
+        if person is None or not person.has_person:
+            carry = None
+            estimate = no_person_estimate(None if person is None else person_features_from_wire(person))
+            state = None if person is None else self._people.get(person_id)
+            if state is not None:  # their readings held no body this frame: the next starts afresh
+                state.previous = None
+                state.fusion.no_person()
+        else:
+            state = self._people.setdefault(person_id, _PersonState(self.body, self.params, self.smoothing))
+            features = person_features_from_wire(person)
+            database_pose, note = None, ""
+            if person_id in hypotheses:
+                database_pose = pose_from_wire(hypotheses[person_id])
             else:
-                local_only, note = True, missing
+                local_only = True
+                note = missing or f"no database hypothesis for person {person_id}"
                 self.counters.add("local_only")
-                if self._previous is None:
+                if state.previous is None:
                     database_pose = self._rest.hypothesis(features, None)
                     note += "; initialised from the rest pose"
-            estimate, carry = self.fusion.fuse(features, self._previous, database_pose, note=note)
-            self._previous = carry
+            estimate, carry = state.fusion.fuse(features, state.previous, database_pose, note=note)
+            state.previous = carry
         timings = {stage: estimate.timings_ms.get(stage, 0.0) for stage in STAGES}
         timings["lookup"] = lookup_ms
         timings["total"] = sum(timings.values())
         timings["hypothesis_wait"] = wait_ms
         t_pose_ns = time.time_ns() + self._capture_clock.offset_ns  # on capture's clock, as t_capture_ns
         pose = estimate_to_message(
-            message, estimate, carried=carry is not None, local_only=local_only, t_pose_ns=t_pose_ns, timings_ms=timings
+            message,
+            estimate,
+            person=person_id,
+            carried=carry is not None,
+            local_only=local_only,
+            t_pose_ns=t_pose_ns,
+            timings_ms=timings,
         )
-        if self._smoother is not None:
-            pose = smoothed(pose, self._smoother)
+        state = self._people.get(person_id)
+        if state is not None and state.smoother is not None:
+            pose = smoothed(pose, state.smoother)
         self._pose_pub.put(encode(pose))
         self.counters.add("published")
         self.timings.add("latency", pose.latency_ms)
-        self.timings.add("fusion", estimate.timings_ms["local_opt"] + estimate.timings_ms["voting"])
+        self.timings.add("fusion", estimate.timings_ms.get("local_opt", 0.0) + estimate.timings_ms.get("voting", 0.0))
 
     def _hypothesis_for(self, message: FeaturesMessage) -> tuple[HypothesisMessage | None, str]:
         """The lookup's hypothesis of this frame, or None and why it is missing.
@@ -184,6 +226,15 @@ class FusionNode(bus.ServiceNode):
         self._pending[hypothesis.seq] = hypothesis
         while len(self._pending) > HYPOTHESIS_BACKLOG:
             del self._pending[min(self._pending)]
+
+
+class _PersonState:
+    """What fusion carries from frame to frame for one tracked person."""
+
+    def __init__(self, body: BodyModel, params: TrackerParams, smoothing: OneEuroSettings | None) -> None:
+        self.fusion = Fusion(body, params)
+        self.previous: Pose | None = None
+        self.smoother = None if smoothing is None else OneEuroFilter(smoothing)
 
 
 def smoothed(pose: PoseMessage, smoother: OneEuroFilter) -> PoseMessage:

@@ -1,9 +1,9 @@
-"""The lookup service: the database hypothesis of each frame (paper Sect. 3.3).
+"""The lookup service: the database hypothesis of each tracked person (paper Sect. 3.3).
 
-Holds the pose database and runs :class:`depthpose.tracker.tracker.DatabaseLookup` on the
-features of ``depthpose/<camera>/features`` (newest wins), publishing the chosen database
-pose on ``depthpose/<camera>/hypothesis``.  It follows the final poses on
-``depthpose/<camera>/pose``: the pose fusion carried out of the previous frame feeds the
+Holds the pose database and runs :class:`depthpose.tracker.tracker.DatabaseLookup` on each
+tracked person's features of ``depthpose/<camera>/features`` (newest wins), publishing the
+chosen database poses on ``depthpose/<camera>/hypothesis``.  It follows each person's final
+poses on ``depthpose/<camera>/pose``: the pose fusion carried out of the previous frame feeds the
 permutation rule and the temporal term, as in the in-process tracker.  A pose older than
 ``follow_max_age`` frames, or of another stream, is not followed (the lookup then works as
 on a first frame).
@@ -21,13 +21,13 @@ import zenoh
 
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
-from depthpose.messages import FeaturesMessage, HypothesisMessage, PoseMessage, encode
+from depthpose.messages import FeaturesMessage, HypothesisMessage, PersonFeatures, PersonHypothesis, PoseMessage, encode
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_lookup
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import DatabaseLookup, TrackerParams
-from depthpose.tracker.wire import features_from_message, pose_from_wire, pose_to_wire
+from depthpose.tracker.wire import person_features_from_wire, pose_from_wire, pose_to_wire
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,7 @@ class LookupNode(bus.ServiceNode):
         # The final pose of a frame comes after this node's hypothesis of it: no output is owed.
         self._poses = self.inbox(bus.pose_key(self.camera), "pose", watched=False)
         self._hypothesis_pub = self.publisher(bus.hypothesis_key(self.camera))
-        self._last_pose: PoseMessage | None = None
+        self._last_poses: dict[int, PoseMessage] = {}  # person id -> their newest final pose
 
     def step(self, timeout: float) -> None:
         message = self.take_newest(self._features, FeaturesMessage, "features", timeout)
@@ -85,13 +85,10 @@ class LookupNode(bus.ServiceNode):
         if not message.has_person:
             self.counters.add("no_person")
             return
-        previous, previous_seq = self._previous_for(message)
+        listed = {p.id for p in message.people}
+        self._last_poses = {k: v for k, v in self._last_poses.items() if k in listed}  # the lost are gone
         t = time.perf_counter()
-        bone_scales = None if self._last_pose is None else self._last_pose.bone_scales
-        features = features_from_message(message)
-        if previous is not None and features.to_camera is not None:
-            previous = previous.turned(features.to_camera.T)  # the published pose into the level frame
-        pose = self.lookup.hypothesis(features, previous, bone_scales)
+        hypotheses = tuple(self._hypothesis(message, person) for person in message.tracked if person.has_person)
         lookup_ms = (time.perf_counter() - t) * 1e3
         self.timings.add("lookup", lookup_ms)
         self._hypothesis_pub.put(
@@ -101,24 +98,34 @@ class LookupNode(bus.ServiceNode):
                     stream=message.stream,
                     seq=message.seq,
                     t_capture_ns=message.t_capture_ns,
-                    pose=pose_to_wire(pose),
-                    previous_seq=previous_seq,
+                    hypotheses=hypotheses,
                     lookup_ms=lookup_ms,
                 )
             )
         )
         self.counters.add("published")
 
+    def _hypothesis(self, message: FeaturesMessage, person: PersonFeatures) -> PersonHypothesis:
+        """The database hypothesis of one tracked person, following their previous final pose."""
+        previous, previous_seq = self._previous_for(message, person.person)
+        last = self._last_poses.get(person.person)
+        bone_scales = None if last is None else last.bone_scales
+        features = person_features_from_wire(person)
+        if previous is not None and features.to_camera is not None:
+            previous = previous.turned(features.to_camera.T)  # the published pose into the level frame
+        pose = self.lookup.hypothesis(features, previous, bone_scales)
+        return PersonHypothesis(person=person.person, pose=pose_to_wire(pose), previous_seq=previous_seq)
+
     def _follow(self) -> None:
-        """Keep the newest final pose received."""
+        """Keep each person's newest final pose received."""
         for payload in self._poses.take_all():
             pose = self.decode(payload, PoseMessage, "pose")
-            if pose is not None:
-                self._last_pose = pose
+            if pose is not None and pose.person != 0:
+                self._last_poses[pose.person] = pose
 
-    def _previous_for(self, message: FeaturesMessage) -> tuple[Pose | None, int]:
-        """The carried pose of a recent earlier frame of the same stream, and its seq (-1: none)."""
-        last = self._last_pose
+    def _previous_for(self, message: FeaturesMessage, person: int) -> tuple[Pose | None, int]:
+        """The person's carried pose of a recent earlier frame of the same stream, and its seq (-1: none)."""
+        last = self._last_poses.get(person)
         if (
             last is None
             or last.stream != message.stream
