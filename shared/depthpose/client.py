@@ -683,12 +683,12 @@ def _joints(value: object) -> tuple[Joint, ...]:
     return tuple(joints)
 
 
-#: The cameras a :class:`PoseSmoother` keeps a filter for, at most (the longest unseen go first).
+#: The (camera, person) pairs a :class:`PoseSmoother` keeps a filter for, at most (the longest unseen go first).
 SMOOTHER_MAX_CAMERAS = 64
 
 
 class PoseSmoother:
-    """Smooths the joint positions of a stream of poses: a One Euro filter per camera
+    """Smooths the joint positions of a stream of poses: a One Euro filter per camera and person
     (:mod:`depthpose.smoothing`; the trade-off between jitter and lag, and what the defaults
     measure, is documented there).
 
@@ -705,13 +705,15 @@ class PoseSmoother:
 
     def __init__(self, settings: OneEuroSettings = OneEuroSettings()) -> None:
         self.settings = settings
-        self._filters: dict[str, tuple[int, OneEuroFilter]] = {}  # camera -> (stream, filter)
+        #: (camera, person) -> (stream, filter)
+        self._filters: dict[tuple[str, int], tuple[int, OneEuroFilter]] = {}
 
     def __call__(self, pose: SkeletonPose) -> SkeletonPose:
-        stream, filter_ = self._filters.pop(pose.camera, (pose.stream, None))
+        key = (pose.camera, pose.person)
+        stream, filter_ = self._filters.pop(key, (pose.stream, None))
         if filter_ is None or stream != pose.stream:
             filter_ = OneEuroFilter(self.settings)
-        self._filters[pose.camera] = (pose.stream, filter_)  # the most recent last
+        self._filters[key] = (pose.stream, filter_)  # the most recent last
         while len(self._filters) > SMOOTHER_MAX_CAMERAS:
             del self._filters[next(iter(self._filters))]
         if not pose.has_person:

@@ -25,7 +25,7 @@ from websockets.sync.client import connect as ws_connect
 
 from depthpose import bus
 from depthpose.client import PoseSmoother, SkeletonPose
-from depthpose.messages import REASONS, SCHEMA_VERSION, encode
+from depthpose.messages import MAX_TRACKED_PEOPLE, REASONS, SCHEMA_VERSION, PersonEvent, PersonInView, encode
 from depthpose.skeleton import JOINT_NAMES
 from depthpose.smoothing import OneEuroSettings
 
@@ -591,7 +591,7 @@ def test_poses_on_ever_new_camera_ids_grow_neither_the_histograms_nor_the_smooth
     metrics, smoothed = PrometheusMetrics(state), SmoothedPoses()
     state.pose_observers += [metrics.observe, smoothed.observe]
     first = SkeletonPose.from_message(noisy_still_pose("c0", 0))
-    smoothed.latest("c0", OneEuroSettings(), first)  # a smoothed stream is asked for
+    smoothed.latest(OneEuroSettings(), first)  # a smoothed stream is asked for
     for k in range(10 * MAX_CAMERAS):  # as the zenoh callback hands them over
         state._on_pose(SkeletonPose.from_message(noisy_still_pose(f"c{k}", 1)))
     families = text_string_to_metric_families(generate_latest(metrics.registry).decode())
@@ -599,7 +599,7 @@ def test_poses_on_ever_new_camera_ids_grow_neither_the_histograms_nor_the_smooth
     cameras = {s.labels["camera"] for s in latency.samples}
     assert len(cameras) <= MAX_CAMERAS + 1 and f"c{10 * MAX_CAMERAS - 1}" in cameras
     ((_, latest, _),) = smoothed._streams.values()
-    assert len(latest) == MAX_CAMERAS
+    assert len(latest) == MAX_CAMERAS * MAX_TRACKED_PEOPLE  # (camera, person) pairs
 
 
 def test_metrics_reports_on_ever_new_camera_ids_are_bounded_and_a_live_instance_is_kept():
@@ -632,3 +632,72 @@ def test_metrics_reports_on_ever_new_camera_ids_are_bounded_and_a_live_instance_
     assert "c0" in cameras and f"x{10 * MAX_CAMERAS - 1}" in cameras and "x0" not in cameras
     assert len(state._reported) == MAX_CAMERAS + 1 and ("c0", "features", "c0.host.1") in state._reported
     assert state._forgotten == 9 * MAX_CAMERAS
+
+
+def two_people_frame(camera: str, seq: int, *, second: bool = True, events=()) -> list:
+    """The pose messages of a frame with person 4 (tracked, nearest), person 2 (tracked, 0.8 m to
+    the camera's left; left out with ``second=False``) and person 9 (detected)."""
+    people = (
+        PersonInView(4, "tracked", (0.0, 0.0, 3.0)),
+        *((PersonInView(2, "tracked", (0.8, 0.0, 3.4)),) if second else ()),
+        PersonInView(9, "detected", (-1.5, 0.0, 4.5)),
+    )
+    frame = [pose_message(camera, seq, person=4, people=people)]
+    if second:
+        frame.append(pose_message(camera, seq, person=2, people=people, offset_m=0.8))
+    return [dataclasses.replace(m, events=tuple(events)) for m in frame]
+
+
+def test_two_people_each_served_listed_streamed_and_counted(system):
+    gw, publishers = system.gateway, system.publishers
+    system.tokens.up("fusion", "duo")
+    wait_until(lambda: gw.get("/api/v1/cameras/duo").status_code == 200, ARRIVAL_S, "duo known")
+    with ws_connect(gw.ws_url("?camera=duo")) as every, ws_connect(gw.ws_url("?camera=duo&person=2")) as second:
+        wait_until(
+            lambda: gw.get("/api/v1/metrics").json()["gateway"]["websocket_clients"] == 2, ARRIVAL_S, "two clients"
+        )
+        appeared = [PersonEvent("appeared", 4), PersonEvent("appeared", 2), PersonEvent("tracked", 4)]
+        for seq in range(3):
+            for message in two_people_frame("duo", seq, events=appeared if seq == 0 else ()):
+                publishers.pose(message)
+        got = [json.loads(every.recv(timeout=ARRIVAL_S)) for _ in range(6)]
+        assert [(p["seq"], p["person"]) for p in got] == [(0, 4), (0, 2), (1, 4), (1, 2), (2, 4), (2, 2)]
+        assert [p["id"] for p in got[0]["people"]] == [4, 2, 9] and got[0]["events"][0] == {
+            "kind": "appeared",
+            "person": 4,
+        }
+        only = [json.loads(second.recv(timeout=ARRIVAL_S)) for _ in range(3)]
+        assert {p["person"] for p in only} == {2}
+    wait_for_seq(gw, "duo", 2)
+    main = gw.get("/api/v1/cameras/duo/pose").json()
+    assert main["person"] == 4  # the camera's pose: its nearest tracked person
+    two = gw.get("/api/v1/cameras/duo/people/2/pose").json()
+    assert two["person"] == 2 and two["seq"] == 2
+    np.testing.assert_allclose(
+        [j["position"][0] for j in two["joints"]], [j["position"][0] + 0.8 for j in main["joints"]], atol=1e-9
+    )
+    people = gw.get("/api/v1/cameras/duo/people").json()
+    assert [(p["id"], p["state"], p["has_pose"]) for p in people["people"]] == [
+        (4, "tracked", True),
+        (2, "tracked", True),
+        (9, "detected", False),
+    ]
+    assert [(e["seq"], e["kind"], e["person"]) for e in people["events"]] == [
+        (0, "appeared", 4),
+        (0, "appeared", 2),
+        (0, "tracked", 4),
+    ]  # once, though both poses of frame 0 carried them
+    info = gw.get("/api/v1/cameras/duo").json()
+    assert (info["people_tracked"], info["people_detected"]) == (2, 1)
+    prometheus = gw.get("/metrics").text
+    assert 'depthpose_people{camera="duo",state="tracked"} 2.0' in prometheus
+    assert 'depthpose_people{camera="duo",state="detected"} 1.0' in prometheus
+    # Person 2 is no longer tracked: their pose is no longer served, the camera's stays.
+    for message in two_people_frame("duo", 3, second=False, events=[PersonEvent("lost", 2)]):
+        publishers.pose(message)
+    wait_for_seq(gw, "duo", 3)
+    r = gw.get("/api/v1/cameras/duo/people/2/pose")
+    assert r.status_code == 404 and r.json()["detail"]["error"] == "unknown_person"
+    assert "tracked: 4" in r.json()["detail"]["message"]
+    assert gw.get("/api/v1/cameras/duo/people/0/pose").status_code == 422
+    assert gw.get("/api/v1/cameras/duo/people").json()["events"][-1] == {"seq": 3, "kind": "lost", "person": 2}

@@ -43,7 +43,29 @@ class CameraInfo(BaseModel):
     last_seq: int | None
     last_pose_age_s: float | None = Field(description="seconds since the last pose arrived")
     has_person: bool | None = Field(description="whether the last pose found a person")
+    people_tracked: int = Field(description="people the newest frame tracks (a skeleton each)")
+    people_detected: int = Field(description="people the newest frame sees but does not track (--max-people)")
     depth: DepthInfo | None = Field(description="the newest depth frame, served at depth.png")
+
+
+class PersonInfo(BaseModel):
+    id: int = Field(description="the person's id: kept while they stay in view, not reused")
+    state: Literal["tracked", "detected", "hidden"]
+    position: list[float] = Field(description="where they stand (centroid), metres, camera frame")
+    has_pose: bool = Field(description="their pose is served at people/{id}/pose")
+
+
+class EventInfo(BaseModel):
+    seq: int = Field(description="the frame it happened in")
+    kind: Literal["appeared", "tracked", "untracked", "lost"]
+    person: int
+
+
+class PeopleInfo(BaseModel):
+    camera: str
+    seq: int | None = Field(description="the newest frame a pose came of; null before the first")
+    people: list[PersonInfo] = Field(description="everyone in view in that frame, nearest first")
+    events: list[EventInfo] = Field(description="the recent events, oldest first")
 
 
 class CameraList(BaseModel):

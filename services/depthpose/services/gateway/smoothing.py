@@ -22,6 +22,7 @@ from fastapi import Depends, Query
 from starlette.requests import HTTPConnection
 
 from depthpose.client import PoseSmoother, SkeletonPose
+from depthpose.messages import MAX_TRACKED_PEOPLE
 from depthpose.services.gateway.state import MAX_CAMERAS
 from depthpose.smoothing import OneEuroSettings
 
@@ -67,10 +68,10 @@ class SmoothedPoses:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        #: settings -> (its smoother, camera -> the newest smoothed pose's JSON (at most MAX_CAMERAS,
+        #: settings -> (its smoother, (camera, person) -> the newest smoothed pose's JSON (at most MAX_CAMERAS,
         #: the longest quiet dropped first), when last asked for)
         self._streams: collections.OrderedDict[
-            OneEuroSettings, tuple[PoseSmoother, collections.OrderedDict[str, str], list[float]]
+            OneEuroSettings, tuple[PoseSmoother, collections.OrderedDict[tuple[str, int], str], list[float]]
         ] = collections.OrderedDict()
 
     def observe(self, pose: SkeletonPose) -> None:
@@ -79,13 +80,14 @@ class SmoothedPoses:
             for settings in [s for s, (_, _, asked) in self._streams.items() if now - asked[0] > IDLE_S]:
                 del self._streams[settings]
             for smoother, latest, _ in self._streams.values():
-                latest[pose.camera] = smoother(pose).to_json()
-                latest.move_to_end(pose.camera)
-                while len(latest) > MAX_CAMERAS:
+                key = (pose.camera, pose.person)
+                latest[key] = smoother(pose).to_json()
+                latest.move_to_end(key)
+                while len(latest) > MAX_CAMERAS * MAX_TRACKED_PEOPLE:
                     latest.popitem(last=False)
 
-    def latest(self, camera: str, settings: OneEuroSettings, raw: SkeletonPose) -> str:
-        """The newest smoothed pose of ``camera`` (``raw``: its newest pose), as JSON."""
+    def latest(self, settings: OneEuroSettings, raw: SkeletonPose) -> str:
+        """The newest smoothed pose of the camera and person of ``raw`` (their newest pose), as JSON."""
         with self._lock:
             found = self._streams.get(settings)
             if found is None:
@@ -95,9 +97,10 @@ class SmoothedPoses:
             self._streams.move_to_end(settings)
             smoother, latest, asked = found
             asked[0] = time.monotonic()
-            text = latest.get(camera)
-            if text is None:  # a new setting or camera: it starts at the newest pose
-                text = latest[camera] = smoother(raw).to_json()
+            key = (raw.camera, raw.person)
+            text = latest.get(key)
+            if text is None:  # a new setting, camera or person: it starts at the newest pose
+                text = latest[key] = smoother(raw).to_json()
             return text
 
 

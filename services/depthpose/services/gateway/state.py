@@ -29,8 +29,8 @@ import numpy as np
 import zenoh
 
 from depthpose import bus
-from depthpose.client import PoseSubscriber, SkeletonPose
-from depthpose.messages import FrameMessage, MessageError, MetricsMessage, decode
+from depthpose.client import Person, PoseSubscriber, SkeletonPose
+from depthpose.messages import NO_PERSON, FrameMessage, MessageError, MetricsMessage, decode
 from depthpose.services.gateway import schemas
 from depthpose.services.gateway.settings import PIPELINE
 
@@ -106,11 +106,17 @@ class PoseListener:
     counted (a client never makes the gateway's memory grow).
     """
 
-    def __init__(self, camera: str | None, loop: asyncio.AbstractEventLoop, capacity: int) -> None:
-        self.camera = camera
+    def __init__(
+        self, camera: str | None, loop: asyncio.AbstractEventLoop, capacity: int, person: int | None = None
+    ) -> None:
+        self.camera, self.person = camera, person
         self.dropped = 0
         self._loop = loop
         self._queue: asyncio.Queue[str] = asyncio.Queue(capacity)
+
+    def wants(self, pose: SkeletonPose) -> bool:
+        """Whether this listener streams ``pose`` (its camera; its person, when it asked for one)."""
+        return self.camera in (None, pose.camera) and self.person in (None, pose.person)
 
     def offer(self, text: str) -> None:
         """Queue a pose (any thread)."""
@@ -129,15 +135,25 @@ class PoseListener:
         return await self._queue.get()
 
 
+#: Events kept per camera for ``/people`` (the newest).
+RECENT_EVENTS = 32
+
+
 @dataclass
 class _Camera:
     """The poses and frames of one camera."""
 
     window: int
     poses: int = 0
+    #: The newest pose of the camera's main person: the nearest tracked one (or of no one).
     latest: SkeletonPose | None = None
     latest_json: str | None = None
     latest_at: float = 0.0
+    #: Tracked person id -> (their newest pose, its JSON), for those the newest frame tracks.
+    by_person: dict[int, tuple[SkeletonPose, str]] = field(default_factory=dict)
+    frame_key: tuple[int, int] | None = None  # (stream, seq) of the newest frame a pose came of
+    people: tuple[Person, ...] = ()  # of the newest frame
+    events: collections.deque = field(default_factory=lambda: collections.deque(maxlen=RECENT_EVENTS))
     arrivals: collections.deque = field(default_factory=lambda: collections.deque(maxlen=256))
     latency: collections.deque = field(init=False)
     stage_ms: dict[str, collections.deque] = field(init=False)
@@ -152,8 +168,19 @@ class _Camera:
 
     def add(self, pose: SkeletonPose, text: str, now: float) -> None:
         self.poses += 1
-        self.latest, self.latest_json, self.latest_at = pose, text, now
-        self.arrivals.append(now)
+        key = (pose.stream, pose.seq)
+        if key != self.frame_key:  # the first pose of a frame: its people and events
+            self.frame_key, self.people = key, pose.people
+            self.arrivals.append(now)
+            self.events.extend((pose.seq, e) for e in pose.events)
+            tracked = {p.id for p in pose.people if p.state == "tracked"}
+            self.by_person = {k: v for k, v in self.by_person.items() if k in tracked}
+        if pose.person != NO_PERSON:
+            self.by_person[pose.person] = (pose, text)
+        main = next((p.id for p in pose.people if p.state == "tracked"), NO_PERSON)
+        if pose.person == main or self.latest is None:
+            self.latest, self.latest_json = pose, text
+        self.latest_at = now
         self.latency.append(pose.latency_ms)
         for stage, keys in STAGE_TIMINGS.items():
             if (stage == "features" or pose.has_person) and all(k in pose.timings_ms for k in keys):
@@ -320,7 +347,7 @@ class GatewayState:
         now = time.monotonic()
         with self._lock:
             self._camera(pose.camera).add(pose, text, now)
-            listeners = [lst for lst in self._listeners if lst.camera in (None, pose.camera)]
+            listeners = [lst for lst in self._listeners if lst.wants(pose)]
         for listener in listeners:
             listener.offer(text)
         for observe in self.pose_observers:
@@ -377,8 +404,9 @@ class GatewayState:
 
     # --- WebSocket listeners
 
-    def listen(self, camera: str | None, loop: asyncio.AbstractEventLoop) -> PoseListener:
-        listener = PoseListener(camera, loop, self.websocket_queue)
+    def listen(self, camera: str | None, loop: asyncio.AbstractEventLoop, person: int | None = None) -> PoseListener:
+        """A WebSocket's listener of the poses of ``camera`` (None: every camera) and ``person`` (None: everyone)."""
+        listener = PoseListener(camera, loop, self.websocket_queue, person)
         with self._lock:
             self._listeners.add(listener)
         return listener
@@ -438,14 +466,36 @@ class GatewayState:
                 last_seq=latest.seq if latest else None,
                 last_pose_age_s=now - entry.latest_at if latest else None,
                 has_person=latest.has_person if latest else None,
+                people_tracked=sum(p.state == "tracked" for p in entry.people) if entry else 0,
+                people_detected=sum(p.state == "detected" for p in entry.people) if entry else 0,
                 depth=depth,
             )
 
-    def latest_pose(self, camera: str) -> tuple[SkeletonPose | None, str | None]:
-        """The newest pose of ``camera`` and its JSON (None, None before the first one)."""
+    def latest_pose(self, camera: str, person: int | None = None) -> tuple[SkeletonPose | None, str | None]:
+        """The newest pose of ``camera``'s main person (the nearest tracked), or of ``person``
+        while the newest frame tracks them, and its JSON (None, None when there is none)."""
         with self._lock:
             entry = self._cameras.get(camera)
-            return (entry.latest, entry.latest_json) if entry else (None, None)
+            if entry is None:
+                return None, None
+            if person is None:
+                return entry.latest, entry.latest_json
+            return entry.by_person.get(person, (None, None))
+
+    def people(self, camera: str) -> schemas.PeopleInfo:
+        """The people of ``camera``'s newest frame and its recent events; KeyError when the camera is not known."""
+        if camera not in self.cameras():
+            raise KeyError(camera)
+        with self._lock:
+            entry = self._cameras.get(camera)
+            if entry is None:
+                return schemas.PeopleInfo(camera=camera, seq=None, people=[], events=[])
+            return schemas.PeopleInfo(
+                camera=camera,
+                seq=entry.frame_key[1] if entry.frame_key else None,
+                people=[schemas.PersonInfo(**p.to_dict(), has_pose=p.id in entry.by_person) for p in entry.people],
+                events=[schemas.EventInfo(seq=seq, **e.to_dict()) for seq, e in entry.events],
+            )
 
     def _decoded_frame(self, camera: str) -> tuple[_Camera, bytes, FrameMessage, float] | None:
         """(state, payload, message, arrival) of the newest frame of ``camera`` (None: none, or

@@ -1,4 +1,4 @@
-"""``/api/v1/cameras``: the cameras, their latest pose and depth frame."""
+"""``/api/v1/cameras``: the cameras, their people, their latest poses and depth frame."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from pydantic import AfterValidator
 
 from depthpose import bus
 from depthpose.client import SkeletonPose
+from depthpose.messages import MAX_PEOPLE_LISTED
 from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.errors import error_detail, unknown_camera
-from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse
+from depthpose.services.gateway.schemas import CameraInfo, CameraList, ErrorResponse, PeopleInfo
 from depthpose.services.gateway.smoothing import SmoothedDep, SmoothingDep
 
 router = APIRouter(prefix="/api/v1/cameras", tags=["cameras"])
@@ -22,6 +23,9 @@ CameraId = Annotated[
     Path(description="camera id: 1-64 letters, digits, '_' or '-'", max_length=64),
     AfterValidator(bus.check_camera_id),
 ]
+
+#: A person id in a path (422 otherwise).
+PersonId = Annotated[int, Path(description="a person's id (>= 1), as `people` lists it", ge=1, le=2**62)]
 
 #: Seconds a client should wait before asking again for what is not there yet.
 RETRY_AFTER_S = 1
@@ -59,12 +63,13 @@ def get_camera(camera: CameraId, state: StateDep) -> CameraInfo:
     },
 )
 def get_pose(camera: CameraId, state: StateDep, smoothing: SmoothingDep, smoothed: SmoothedDep) -> Response:
-    """The newest pose, the same JSON as a WebSocket message of ``/ws/pose``; with ``smooth=1``
-    (or ``smoothing=one-euro`` and its parameters) its joint positions smoothed over the poses
-    before it (docs/gateway.md, "Smoothing")."""
+    """The newest pose of the camera's main person (the nearest tracked one; of no one when no one
+    is tracked), the same JSON as a WebSocket message of ``/ws/pose``; with ``smooth=1`` (or
+    ``smoothing=one-euro`` and its parameters) its joint positions smoothed over the poses before
+    it (docs/gateway.md, "Smoothing").  Every tracked person's: ``people/{person}/pose``."""
     pose, text = state.latest_pose(camera)
     if pose is not None and smoothing is not None:
-        text = smoothed.latest(camera, smoothing, pose)
+        text = smoothed.latest(smoothing, pose)
     if text is None:
         if camera not in state.cameras():
             raise _unknown(state, camera)
@@ -73,6 +78,50 @@ def get_pose(camera: CameraId, state: StateDep, smoothing: SmoothingDep, smoothe
             f"camera {camera!r} has no pose yet (services: "
             f"{', '.join(state.camera_info(camera).services) or 'none alive'})",
         )
+    return Response(text, media_type="application/json")
+
+
+@router.get(
+    "/{camera}/people",
+    response_model=PeopleInfo,
+    responses={404: {"model": ErrorResponse}},
+    summary="The people in view of a camera",
+)
+def get_people(camera: CameraId, state: StateDep) -> PeopleInfo:
+    """Everyone in view in the newest frame (nearest first: id, tracked / detected / hidden, where
+    they stand, whether their pose is served) and the recent events (appeared, tracked, untracked, lost)."""
+    try:
+        return state.people(camera)
+    except KeyError:
+        raise _unknown(state, camera) from None
+
+
+@router.get(
+    "/{camera}/people/{person}/pose",
+    response_model=SkeletonPose,
+    summary="The latest pose of one tracked person",
+    responses={
+        404: {"model": ErrorResponse, "description": "unknown camera, or a person the newest frame does not track"},
+    },
+)
+def get_person_pose(
+    camera: CameraId, person: PersonId, state: StateDep, smoothing: SmoothingDep, smoothed: SmoothedDep
+) -> Response:
+    """The newest pose of ``person`` while the camera's newest frame tracks them (smoothing as for ``pose``)."""
+    pose, text = state.latest_pose(camera, person)
+    if pose is None or text is None:
+        if camera not in state.cameras():
+            raise _unknown(state, camera)
+        tracked = [p.id for p in state.people(camera).people if p.has_pose][:MAX_PEOPLE_LISTED]
+        raise HTTPException(
+            404,
+            error_detail(
+                "unknown_person",
+                f"camera {camera!r} tracks no person {person} now (tracked: {', '.join(map(str, tracked)) or 'none'})",
+            ),
+        )
+    if smoothing is not None:
+        text = smoothed.latest(smoothing, pose)
     return Response(text, media_type="application/json")
 
 

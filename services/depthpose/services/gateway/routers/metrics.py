@@ -31,7 +31,7 @@ from prometheus_client.process_collector import ProcessCollector
 from prometheus_client.registry import Collector
 
 from depthpose.client import SkeletonPose
-from depthpose.messages import REASONS
+from depthpose.messages import PERSON_STATES, REASONS
 from depthpose.services.gateway.deps import StateDep
 from depthpose.services.gateway.schemas import MetricsReport, Percentiles
 from depthpose.services.gateway.state import MAX_CAMERAS, STAGE_TIMINGS, GatewayState
@@ -187,6 +187,17 @@ class _StateCollector(Collector):
         for camera in report.cameras:
             c = camera.camera
             counter("depthpose_poses", "poses the gateway received", ("camera",)).add_metric([c], camera.poses)
+            try:
+                in_view = state.people(c).people
+            except KeyError:  # forgotten meanwhile
+                in_view = []
+            for person_state in PERSON_STATES:
+                gauge(
+                    "depthpose_people",
+                    "people in the camera's newest frame: tracked (a skeleton each), detected (seen, not tracked), "
+                    "hidden (kept for a moment)",
+                    ("camera", "state"),
+                ).add_metric([c, person_state], sum(p.state == person_state for p in in_view))
             if camera.pose_fps is not None:
                 gauge("depthpose_pose_fps", "poses per second over the last seconds", ("camera",)).add_metric(
                     [c], camera.pose_fps

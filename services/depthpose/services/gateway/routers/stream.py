@@ -1,6 +1,7 @@
-"""``WS /ws/pose?camera=ID``: every pose of a camera (or of all cameras) as it arrives.
+"""``WS /ws/pose?camera=ID&person=N``: every pose of a camera (or of all cameras) as it arrives.
 
-Each message is one pose as JSON text (``?smooth=1``: its positions smoothed, see
+Each message is one person's pose as JSON text (a frame with two tracked people: two messages;
+``person=N``: only that person's) (``?smooth=1``: its positions smoothed, see
 :mod:`..smoothing`), the schema of ``GET /api/v1/cameras/{camera}/pose``
 (:class:`depthpose.client.SkeletonPose`).  The server only sends; a client that falls behind by more
 than the gateway's WebSocket queue loses the oldest poses (counted in the metrics).  An
@@ -37,6 +38,7 @@ CameraQuery = Annotated[
     Query(description="camera id; absent: every camera", max_length=64),
     AfterValidator(lambda c: c if c is None else bus.check_camera_id(c)),
 ]
+PersonQuery = Annotated[int | None, Query(description="a person's id; absent: everyone", ge=0, le=2**62)]
 
 
 def origin_allowed(origin: str | None, host: str | None, allowed: tuple[str, ...]) -> bool:
@@ -50,7 +52,11 @@ def origin_allowed(origin: str | None, host: str | None, allowed: tuple[str, ...
 
 @router.websocket("/ws/pose")
 async def pose_stream(
-    websocket: WebSocket, state: StateDep, smoothing: SmoothingDep, camera: CameraQuery = None
+    websocket: WebSocket,
+    state: StateDep,
+    smoothing: SmoothingDep,
+    camera: CameraQuery = None,
+    person: PersonQuery = None,
 ) -> None:
     origin = websocket.headers.get("origin")
     if not origin_allowed(origin, websocket.headers.get("host"), websocket.app.state.allow_origins):
@@ -60,7 +66,7 @@ async def pose_stream(
     if camera is not None and camera not in state.cameras():
         await deny(websocket, 404, unknown_camera(camera, state.cameras()))
         return
-    listener = state.listen(camera, asyncio.get_running_loop())  # before accepting: no pose is missed
+    listener = state.listen(camera, asyncio.get_running_loop(), person)  # before accepting: no pose is missed
     try:
         await websocket.accept()
         smoother = None if smoothing is None else PoseSmoother(smoothing)  # this connection's own filter
