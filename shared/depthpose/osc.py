@@ -7,7 +7,7 @@ The messages are OSCeleton's (Sensebloom, 2010), which many sketches and patches
 address         type tags   meaning
 ==============  ==========  ======================================================
 ``/new_user``   ``i``       a person came into a camera's view (user id)
-``/new_skel``   ``i``       their skeleton is tracked (right after ``/new_user``:
+``/new_skel``   ``i``       their skeleton is tracked (with their first pose:
                             depthpose needs no calibration pose)
 ``/lost_user``  ``i``       the person left, or the camera's poses stopped
 ``/joint``      ``sifff``   joint name, user id, x, y, z; one per tracked or
@@ -16,8 +16,11 @@ address         type tags   meaning
 
 As in OSCeleton, the joints of one pose travel in one bundle (time tag "immediately") and
 each event in a bundle of its own; ``bundle=False`` sends every message as a datagram.
-A depth camera tracks one person here, so each camera is one user, numbered 1, 2, ... in
-the order the cameras are first seen.
+Users are numbered as OSCeleton (NiTE) numbers them: each person in view of any camera (a
+depthpose person id of a camera) is given the smallest user number free at the time (1, 2, ...),
+which is theirs until they are lost and may then be another's.  A person seen but not tracked
+(more than ``--max-people``) is announced by ``/new_user`` and sends no joints; ``/new_skel``
+comes with their first pose.
 
 Coordinates (:data:`COORDINATES`): ``normalised`` is OSCeleton's default mapping of
 millimetres, ``x = (1280 - X) / 2560``, ``y = (1280 - Y) / 2560``, ``z = Z * 7.8125 / 10000``:
@@ -48,6 +51,7 @@ except ModuleNotFoundError as exc:  # `pip install depthpose` alone: say what to
     ) from exc
 
 from depthpose.client import SkeletonPose
+from depthpose.messages import NO_PERSON
 
 log = logging.getLogger(__name__)
 
@@ -160,35 +164,64 @@ class OscBridge:
         self.target = target
         self.settings = settings
         self._client = UDPClient(target[0], target[1])  # resolves the host (IPv4 or IPv6) now
-        self._users: dict[str, int] = {}  # camera -> user id
-        self._tracked: dict[str, float] = {}  # camera -> when its person was last seen
+        self._users: dict[tuple[str, int], int] = {}  # (camera, person id) -> user number
+        self._tracked: dict[tuple[str, int], float] = {}  # (camera, person) -> when their pose last came
+        self._frames: dict[str, tuple[int, int]] = {}  # camera -> (stream, seq) of its newest frame
         self.sent = 0
 
-    def user(self, camera: str) -> int:
-        """The user id of ``camera`` (a new one the first time)."""
-        return self._users.setdefault(camera, len(self._users) + 1)
+    def user(self, camera: str, person: int = 1) -> int:
+        """The user number of ``person`` of ``camera``: the smallest free one the first time."""
+        key = (camera, person)
+        if key not in self._users:
+            taken = set(self._users.values())
+            self._users[key] = next(n for n in range(1, len(taken) + 2) if n not in taken)
+        return self._users[key]
 
     def packets(self, pose: SkeletonPose, now: float) -> list[bytes]:
         """The datagrams a pose makes at time ``now``; updates who is tracked."""
         return [p.dgram for p in self._contents(pose, now)]
 
     def _contents(self, pose: SkeletonPose, now: float) -> list[OscMessage | OscBundle]:
-        user = self.user(pose.camera)
         events: list[OscMessage] = []
+        if self._frames.get(pose.camera) != (pose.stream, pose.seq):  # the frame's events, once
+            self._frames[pose.camera] = (pose.stream, pose.seq)
+            for event in pose.events:
+                key = (pose.camera, event.person)
+                if event.kind == "appeared" and key not in self._users:
+                    events.append(osc_message("/new_user", self.user(*key)))
+                elif event.kind == "untracked":
+                    self._tracked.pop(key, None)
+                elif event.kind == "lost" and key in self._users:
+                    events.append(self._lose(key))
+            if pose.people:  # anyone the frame no longer lists is gone (a lost event missed)
+                listed = {p.id for p in pose.people}
+                gone = [k for k in self._users if k[0] == pose.camera and k[1] not in listed]
+                events += [self._lose(k) for k in gone]
+        key = (pose.camera, pose.person if pose.person != NO_PERSON else 1)  # (1: a sender of one person)
         if pose.has_person:
-            if pose.camera not in self._tracked:
-                events += [osc_message("/new_user", user), osc_message("/new_skel", user)]
-            self._tracked[pose.camera] = now
-        elif self._tracked.pop(pose.camera, None) is not None:
-            events.append(osc_message("/lost_user", user))
+            if key not in self._users:
+                events.append(osc_message("/new_user", self.user(*key)))
+            if key not in self._tracked:
+                events.append(osc_message("/new_skel", self._users[key]))
+            self._tracked[key] = now
+        elif pose.person == NO_PERSON:  # no one tracked: the camera's people are gone
+            events += [self._lose(k) for k in [k for k in self._users if k[0] == pose.camera]]
         joints = [
             osc_message(
-                "/joint", OSCELETON_NAMES[j.name], user, *osc_coordinates(j.position, self.settings.coordinates)
+                "/joint",
+                OSCELETON_NAMES[j.name],
+                self._users[key],
+                *osc_coordinates(j.position, self.settings.coordinates),
             )
             for j in pose.joints
             if pose.has_person and j.position is not None and j.state in self.settings.states
         ]
         return self._pack(events, joints)
+
+    def _lose(self, key: tuple[str, int]) -> OscMessage:
+        """``/lost_user`` of a user, who is forgotten (their number free again)."""
+        self._tracked.pop(key, None)
+        return osc_message("/lost_user", self._users.pop(key))
 
     def _pack(self, events: list[OscMessage], joints: list[OscMessage]) -> list[OscMessage | OscBundle]:
         if not self.settings.bundle:
@@ -201,17 +234,17 @@ class OscBridge:
         self._send(self._contents(pose, now))
 
     def check_lost(self, now: float) -> None:
-        """Send ``/lost_user`` for every camera whose person was not seen for ``lost_after_s``."""
-        lost = [c for c, seen in self._tracked.items() if now - seen > self.settings.lost_after_s]
-        for camera in lost:
-            del self._tracked[camera]
+        """Send ``/lost_user`` for every tracked person whose poses stopped for ``lost_after_s``."""
+        lost = [k for k, seen in self._tracked.items() if now - seen > self.settings.lost_after_s]
+        for camera, person in lost:
             log.info(
-                "osc: camera %s sent no pose for %.1f s; user %d lost",
+                "osc: camera %s sent no pose of person %d for %.1f s; user %d lost",
                 camera,
+                person,
                 self.settings.lost_after_s,
-                self._users[camera],
+                self._users[(camera, person)],
             )
-        self._send(self._pack([osc_message("/lost_user", self._users[c]) for c in lost], []))
+        self._send(self._pack([self._lose(k) for k in lost], []))
 
     def _send(self, packets: Sequence[OscMessage | OscBundle]) -> None:
         for packet in packets:

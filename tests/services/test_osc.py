@@ -4,6 +4,7 @@ osc`` as a process sending to a real UDP socket and to a real python-osc OSC ser
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import threading
 import time
@@ -19,6 +20,7 @@ from pythonosc.osc_server import ThreadingOSCUDPServer
 from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose.client import SkeletonPose
+from depthpose.messages import PersonEvent, PersonInView
 from depthpose.osc import OSCELETON_NAMES, OscBridge, OscSettings, encode_bundle, encode_message, osc_coordinates
 from depthpose.skeleton import JOINT_NAMES
 
@@ -306,3 +308,37 @@ def test_depthpose_osc_smooth_sends_smoothed_joints(network):
         for server in servers.values():
             server.shutdown()
             server.server_close()
+
+
+def test_two_people_of_one_camera_are_two_users_numbered_as_osceleton_does():
+    """Each person is a user with the smallest free number; a detected one is announced without a
+    skeleton; a lost one frees their number for the next person."""
+
+    def frame(seq, people, *events, person=1, offset_m=0.0):
+        message = pose_message("duo", seq, person=person, people=people, offset_m=offset_m)
+        return SkeletonPose.from_message(dataclasses.replace(message, events=tuple(events)))
+
+    def sent(pose, now):
+        return [messages(p)[0] for p in bridge.packets(pose, now=now)]
+
+    both = (PersonInView(5, "tracked", (0.0, 0.0, 3.0)), PersonInView(7, "tracked", (0.8, 0.0, 3.0)))
+    bridge = OscBridge(("127.0.0.1", 9), settings=OscSettings(bundle=False))
+    with bridge:
+        first = sent(frame(0, both, PersonEvent("appeared", 5), PersonEvent("appeared", 7), person=5), 0.0)
+        assert first[:3] == [("/new_user", [1]), ("/new_user", [2]), ("/new_skel", [1])]
+        assert {args[1] for _, args in first[3:]} == {1} and len(first) == 23
+        second = sent(
+            frame(0, both, PersonEvent("appeared", 5), PersonEvent("appeared", 7), person=7, offset_m=0.8), 0.0
+        )
+        assert second[0] == ("/new_skel", [2]) and {args[1] for _, args in second[1:]} == {2}  # events once a frame
+        hands = {args[1]: args[2:] for _, args in first[3:] + second[1:] if args[0] == "r_hand"}
+        np.testing.assert_allclose(hands[1], osc_coordinates(waving_joints(0)[11]), rtol=1e-6)
+        np.testing.assert_allclose(hands[2], osc_coordinates(waving_joints(0)[11] + [0.8, 0, 0]), rtol=1e-6)
+        # Person 5 leaves; person 9 comes, seen but not tracked (max people): announced, no joints.
+        later = (PersonInView(7, "tracked", (0.8, 0.0, 3.0)), PersonInView(9, "detected", (2.0, 0.0, 4.0)))
+        third = sent(frame(1, later, PersonEvent("appeared", 9), PersonEvent("lost", 5), person=7, offset_m=0.8), 0.1)
+        assert third[:2] == [("/new_user", [3]), ("/lost_user", [1])]  # (events come appeared first, lost last)
+        assert {args[1] for _, args in third[2:]} == {2} and len(third) == 22
+        nobody = sent(SkeletonPose.from_message(pose_message("duo", 2, has_person=False)), 0.2)
+        assert sorted(nobody) == [("/lost_user", [2]), ("/lost_user", [3])]
+        assert bridge.user("duo", 11) == 1  # the smallest free number again

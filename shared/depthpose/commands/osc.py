@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Subscribe to the poses over zenoh and send OSCeleton-style messages over UDP: "
         "/joint (joint name, user, x, y, z) for each tracked or inferred joint of every pose, "
         "/new_user and /new_skel when a camera sees a person, /lost_user when it does not any "
-        "more. Each camera is one user (1, 2, ... in the order seen).",
+        "more. Each person in view is a user, numbered as OSCeleton does (the smallest number free).",
     )
     parser.add_argument(
         "--target", required=True, metavar="HOST:PORT", help="where to send (OSCeleton's default port is 7110)"
