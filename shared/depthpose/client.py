@@ -10,7 +10,12 @@
             if hand.position is not None:
                 x, y, z = hand.position          # metres, camera frame
 
-A :class:`SkeletonPose` (the 20 joints of one frame: positions and tracking states) is exactly
+Several people: each tracked person's pose is a pose of its own (``pose.person``, their id),
+``pose.people`` lists everyone in view in that frame and ``pose.events`` what happened to them;
+``PoseSubscriber("cam0", person=2)`` keeps one person's, ``on_event=`` hears each event once and
+:meth:`PoseSubscriber.people` tells who is in view.
+
+A :class:`SkeletonPose` (the 20 joints of one person in one frame: positions and tracking states) is exactly
 what the gateway answers over HTTP and pushes over its WebSocket, as JSON:
 ``pose.to_json()`` is one WebSocket message and ``SkeletonPose.from_json(text)`` reads one, so a
 client may use Zenoh (this module) or the gateway and handle the same type.  Positions are
@@ -756,8 +761,16 @@ class PoseSubscriber:
     smoothing : OneEuroSettings, True or None
         Smooth the joint positions (:class:`PoseSmoother`): ``True`` with the default
         settings; None or False (default): the raw poses.
+    person : int, optional
+        Only this person's poses (a person id of :attr:`SkeletonPose.people`); None (default):
+        every person's.  A frame with two tracked people gives two poses, one per person.
+    on_event : callable, optional
+        ``on_event(camera, event)`` once per :class:`PersonEvent` (appeared, tracked, untracked,
+        lost) as the poses carrying them are taken (on zenoh's thread with ``callback``, else in
+        :meth:`get`): each event once, though every pose of its frame carries it.  With a queue, the
+        events of poses dropped unread (the consumer fell behind) are not seen.
 
-    Use it as a context manager, or call :meth:`close`.
+    Use it as a context manager, or call :meth:`close`.  :meth:`people` tells who is in view.
     """
 
     def __init__(
@@ -772,8 +785,16 @@ class PoseSubscriber:
         queue_size: int = 8,
         connect_timeout: float | None = bus.DEFAULT_CONNECT_TIMEOUT_S,
         smoothing: OneEuroSettings | bool | None = None,
+        person: int | None = None,
+        on_event: Callable[[str, PersonEvent], None] | None = None,
     ) -> None:
         self.key = bus.pose_key(camera)
+        if person is not None and (isinstance(person, bool) or not isinstance(person, int) or person < 0):
+            raise ValueError(f"`person` must be a person id (an int >= 0) or None, got {person!r}")
+        self.person = person
+        self._on_event = on_event
+        #: camera -> ((stream, seq) of the newest frame taken, its people)
+        self._frames: dict[str, tuple[tuple[int, int], tuple[Person, ...]]] = {}
         if smoothing is True:
             smoothing = OneEuroSettings()
         if smoothing not in (None, False) and not isinstance(smoothing, OneEuroSettings):
@@ -811,12 +832,40 @@ class PoseSubscriber:
     def _decode(self, payload: bytes) -> SkeletonPose | None:
         try:
             pose = SkeletonPose.from_payload(payload)
-            return pose if self._smoother is None else self._smoother(pose)
         except MessageError as exc:
             self._counters.add("pose_rejected")
             self._counters.reject(exc.reason)
             self._rejections_log.warning("rejected a pose message on %s: %s", self.key, exc)
             return None
+        self._take_frame(pose)
+        if self.person is not None and pose.person != self.person:
+            return None
+        return pose if self._smoother is None else self._smoother(pose)
+
+    def _take_frame(self, pose: SkeletonPose) -> None:
+        """Note the people of a pose's frame, and report its events, once per frame."""
+        frame = (pose.stream, pose.seq)
+        known = self._frames.get(pose.camera)
+        if known is not None and known[0] == frame:
+            return
+        self._frames.pop(pose.camera, None)
+        self._frames[pose.camera] = (frame, pose.people)
+        while len(self._frames) > SMOOTHER_MAX_CAMERAS:
+            del self._frames[next(iter(self._frames))]
+        if self._on_event is not None:
+            for event in pose.events:
+                try:
+                    self._on_event(pose.camera, event)
+                except Exception:  # a client's bug must not kill zenoh's thread
+                    log.exception("the event callback raised")
+
+    def people(self, camera: str | None = None) -> tuple[Person, ...]:
+        """Everyone in view of ``camera`` (None: the camera of the newest pose) in the newest
+        frame taken, nearest first: id, ``tracked`` / ``detected`` / ``hidden``, position."""
+        if camera is None:
+            camera = next(reversed(self._frames), None) if self._frames else None
+        found = self._frames.get(camera) if camera is not None else None
+        return () if found is None else found[1]
 
     def get(self, timeout: float | None = None) -> SkeletonPose | None:
         """The next valid pose, waiting up to ``timeout`` seconds (None: until one comes or

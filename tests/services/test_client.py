@@ -13,8 +13,9 @@ from gateway_harness import Publishers, jitter_m, noisy_still_pose, pose_message
 from service_harness import Network, Processes, free_port, wait_until
 
 from depthpose import bus
-from depthpose.client import Joint, PoseSmoother, PoseSubscriber, PoseValidationError, SkeletonPose
-from depthpose.messages import MessageError, encode
+from depthpose.client import Joint, Person, PersonEvent, PoseSmoother, PoseSubscriber, PoseValidationError, SkeletonPose
+from depthpose.messages import MessageError, PersonInView, encode
+from depthpose.messages import PersonEvent as WireEvent
 from depthpose.skeleton import JOINT_NAMES
 
 #: How long a pose may take from the publisher to the subscriber (seconds).
@@ -372,3 +373,43 @@ def test_a_pose_with_orientations_carries_them_per_joint_in_its_json():
     assert empty.orientations() is None and empty.in_engine("unity") is None
     with pytest.raises(PoseValidationError, match=r"`orientation` must be a unit quaternion"):
         Joint(name="Head", position=(0.0, 1.0, 2.0), state="tracked", orientation=(1.0, 1.0, 0.0, 0.0))
+
+
+def test_two_people_one_subscriber_each_and_the_events_once_per_frame(network):
+    """Over real zenoh: a frame of two tracked people is two poses; ``person=`` keeps one; the
+    people of the newest frame are known and each event is reported once, though both poses of
+    its frame carry it."""
+    people = (PersonInView(3, "tracked", (0.0, 0.0, 3.0)), PersonInView(8, "tracked", (0.8, 0.0, 3.2)))
+    events = (WireEvent("appeared", 3), WireEvent("appeared", 8), WireEvent("tracked", 3), WireEvent("tracked", 8))
+    publishers = Publishers(network.session)
+    heard: list[tuple[str, PersonEvent]] = []
+    try:
+        with (
+            PoseSubscriber(
+                "duo", connect=(network.endpoint,), queue_size=64, on_event=lambda c, e: heard.append((c, e))
+            ) as every,
+            PoseSubscriber("duo", connect=(network.endpoint,), queue_size=64, person=8) as second,
+        ):
+            publishers.wait_matched(bus.pose_key("duo"))
+            for seq in range(3):
+                for person, offset in ((3, 0.0), (8, 0.8)):
+                    message = pose_message("duo", seq, person=person, people=people, offset_m=offset)
+                    publishers.pose(dataclasses.replace(message, events=events if seq == 0 else ()))
+            got = [every.get(timeout=ARRIVAL_S) for _ in range(6)]
+            assert [(p.seq, p.person) for p in got] == [(0, 3), (0, 8), (1, 3), (1, 8), (2, 3), (2, 8)]
+            assert [(p.seq, p.person) for p in (second.get(timeout=ARRIVAL_S) for _ in range(3))] == [
+                (0, 8),
+                (1, 8),
+                (2, 8),
+            ]
+            assert heard == [("duo", PersonEvent(kind=k, person=p)) for k, p in ((e.kind, e.person) for e in events)]
+            assert every.people("duo") == (
+                Person(id=3, state="tracked", position=(0.0, 0.0, 3.0)),
+                Person(id=8, state="tracked", position=(0.8, 0.0, 3.2)),
+            )
+            assert every.people() == every.people("duo") and every.people("nobody") == ()
+            assert got[1].joint("HandRight").position[0] == pytest.approx(got[0].joint("HandRight").position[0] + 0.8)
+    finally:
+        publishers.close()
+    with pytest.raises(ValueError, match="`person` must be a person id"):
+        PoseSubscriber("x", session=object(), person=-1)  # type: ignore[arg-type]
