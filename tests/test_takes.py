@@ -29,7 +29,9 @@ def orientations(x: float) -> Orientations:
     )
 
 
-def message(camera: str, seq: int, *, stream: int = 1, person: bool = True, fps: float = 30.0) -> PoseMessage:
+def message(
+    camera: str, seq: int, *, stream: int = 1, person: bool = True, fps: float = 30.0, who: int = 1, tracked=(1,)
+) -> PoseMessage:
     o = orientations(0.01 * seq) if person else None
     t = T0 + round(seq * 1e9 / fps)
     return PoseMessage(
@@ -49,8 +51,8 @@ def message(camera: str, seq: int, *, stream: int = 1, person: bool = True, fps:
         view_angle=0.0 if person else math.nan,
         extrema=np.zeros((0, 3)),
         orientations=o,
-        person=1 if person else NO_PERSON,
-        people=(PersonInView(1, "tracked", (0.0, 0.0, 3.0)),) if person else (),
+        person=who if person else NO_PERSON,
+        people=tuple(PersonInView(k, "tracked", (0.0, 0.0, 3.0)) for k in tracked) if person else (),
     )
 
 
@@ -77,6 +79,23 @@ def test_one_take_per_camera_frames_by_seq_at_the_capture_rate():
     assert only_empty.takes() == [] and only_empty.persons == ["cam2"]
     with pytest.raises(TakeError, match="no pose of cam2"):
         Take("cam2", 30.0, (None,))
+
+
+def test_two_people_of_one_camera_are_two_takes():
+    recorder = TakeRecorder()
+    for seq in range(4):
+        recorder.add(message("cam0", seq, who=3, tracked=(3, 5)))
+        if seq != 1:  # person 5's pose of frame 1 lost on the way
+            recorder.add(message("cam0", seq, who=5, tracked=(3, 5)))
+    recorder.add(message("cam0", 4, person=False))  # both stepped out
+    first, second = recorder.takes()
+    assert (first.person, len(first.frames), first.held) == ("cam0", 5, 1)  # the first person keeps the name
+    assert (second.person, len(second.frames), second.held) == ("cam0-5", 5, 2)
+    assert second.frames[1] is None and second.frames[4] is None
+    assert take_paths("take.bvh", recorder.persons) == {
+        "cam0": Path("take-cam0.bvh"),
+        "cam0-5": Path("take-cam0-5.bvh"),
+    }
 
 
 def test_the_bvh_of_a_take_reads_back(tmp_path):

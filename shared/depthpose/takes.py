@@ -4,8 +4,8 @@ A :class:`Take` is one person's poses at the capture rate (a frame without the p
 the nearest pose the take has).  It comes from a ``depthpose track`` result
 (:func:`take_from_result`, ``depthpose export bvh``) or from the pose messages of the running
 system (:class:`TakeRecorder`, ``depthpose watch --bvh``): one code path writes both
-(:func:`write_bvh`).  Today a person is a camera (one person per camera); a take is named by
-its person id (:func:`take_paths`).
+(:func:`write_bvh`).  A take is named by its person (:func:`take_paths`): the camera for the
+first person a camera tracked, ``<camera>-<person id>`` for the others.
 
 The BVH file (the reading of the format is :mod:`depthpose.motion.bvh`'s: a joint's local
 rotation is the product of its rotation channels in the order listed, angles in degrees):
@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from depthpose.messages import PoseMessage
+from depthpose.messages import NO_PERSON, PoseMessage
 from depthpose.orientations import Orientations, bone_axes, quaternion_to_matrix
 from depthpose.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, children
 
@@ -323,26 +323,42 @@ def read_result(path: Path) -> Take:
 
 
 class TakeRecorder:
-    """Takes from pose messages as they arrive, one per person (today: per camera).
+    """Takes from pose messages as they arrive, one per tracked person of each camera.
 
     A pose's frame is its ``seq`` (frames of one capture stream are numbered at the capture
     rate), so frames dropped on the way are held, and the take's timing stays the camera's.  A
-    new stream (capture restarted) continues the take after its last frame.
+    new stream (capture restarted) continues the take after its last frame.  A frame without
+    anyone tracked is a frame without the person in each of the camera's takes.
     """
 
     def __init__(self) -> None:
         self._takes: dict[str, dict[str, Any]] = {}
+        self._names: dict[tuple[str, int], str] = {}  # (camera, person id) -> take name
 
     def add(self, message: PoseMessage) -> None:
+        if message.person == NO_PERSON:
+            for (camera, _), name in self._names.items():
+                if camera == message.camera:
+                    self._add(name, message, None)
+            if not any(camera == message.camera for camera, _ in self._names):
+                self._add(message.camera, message, None)  # a camera without a person yet: listed, no take
+            return
+        key = (message.camera, message.person)
+        if key not in self._names:
+            first = not any(camera == message.camera for camera, _ in self._names)
+            self._names[key] = message.camera if first else f"{message.camera}-{message.person}"
+        self._add(self._names[key], message, message.orientations if message.has_person else None)
+
+    def _add(self, name: str, message: PoseMessage, frame: Orientations | None) -> None:
         take = self._takes.setdefault(
-            message.camera, {"frames": {}, "stream": None, "base": 0, "first": 0, "last": -1, "stamps": []}
+            name, {"frames": {}, "stream": None, "base": 0, "first": 0, "last": -1, "stamps": []}
         )
         if message.stream != take["stream"]:
             take["stream"], take["base"], take["first"] = message.stream, take["last"] + 1, message.seq
         index = take["base"] + message.seq - take["first"]
         if index < take["base"]:  # older than the stream's first message: out of order
             return
-        take["frames"][index] = message.orientations if message.has_person else None
+        take["frames"][index] = frame
         take["last"] = max(take["last"], index)
         take["stamps"].append((message.stream, message.seq, message.t_capture_ns))
 

@@ -44,7 +44,8 @@ def _register_watch(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="TAKE.bvh",
         help="also record the poses as a BVH take, written when watch ends (--seconds or Ctrl-C); one "
-        "file per person (camera): TAKE.bvh for one, TAKE-<camera>.bvh for several (docs/gateway.md)",
+        "file per person: TAKE.bvh for one, TAKE-<camera>.bvh and TAKE-<camera>-<person id>.bvh for several "
+        "(a camera's first person is named by the camera; docs/gateway.md)",
     )
     add_per_frame_bones_option(parser, "--bvh-per-frame-bones")
     parser.set_defaults(func=run_watch)
