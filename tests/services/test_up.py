@@ -205,3 +205,93 @@ def test_a_second_up_on_a_running_system_is_one_clear_line_within_5_s(tmp_path, 
         except subprocess.TimeoutExpired:
             up.kill()
             up.wait()
+
+
+def test_up_runs_several_cameras_each_with_its_own_pipeline(tmp_path, data_dir, small_db, clips):
+    """``--camera-id`` repeated, ``--source`` once per camera: one router and gateway, a pipeline per
+    camera; each camera's poses are its own recording's."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    argv = depthpose_argv(
+        "up",
+        "--camera-id",
+        "left",
+        "--camera-id",
+        "right",
+        "--source",
+        str(clips[0]),
+        "--source",
+        str(clips[1]),
+        "--max-people",
+        "1",
+        "--fps",
+        "15",
+        "--no-standby",
+        "--db",
+        str(small_db),
+        "--endpoint",
+        endpoint,
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--http-port",
+        str(free_port()),
+        data_dir=data_dir,
+    )
+    with open(tmp_path / "up.out", "wb") as out:
+        up = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_until(lambda: _accepts(port), START_TIMEOUT_S, "the router of depthpose up")
+        with (
+            bus.open_session(bus.BusSettings(connect=(endpoint,))) as session,
+            PoseCollector(session, "left") as left,
+            PoseCollector(session, "right") as right,
+        ):
+            for poses, name in ((left, "left"), (right, "right")):
+                poses.wait_for(lambda ps: len(ps) >= 5, START_TIMEOUT_S, f"poses of {name}")
+            for name in ("left", "right"):
+                found = {service for service, _ in bus.alive_instances(session, camera=name)}
+                assert {"capture", "features", "lookup", "fusion"} <= found, (name, found)
+            assert (
+                len(bus.alive_instances(session, "router")) == 1 and len(bus.alive_instances(session, "gateway")) == 1
+            )
+            streams = {name: {p.stream for p in poses.poses} for name, poses in (("left", left), ("right", right))}
+            assert streams["left"].isdisjoint(streams["right"])  # two captures
+        up.send_signal(signal.SIGTERM)
+        assert up.wait(timeout=30) == 0
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    output = (tmp_path / "up.out").read_text()
+    assert (
+        f"camera left, source recording {clips[0]}" in output and f"camera right, source recording {clips[1]}" in output
+    )
+    assert "depthpose/*/pose" in output
+
+
+def test_bad_several_camera_flags_are_one_clear_line(capsys):
+    from depthpose.cli import main
+
+    assert main(["up", "--camera-id", "a", "--camera-id", "a"]) == 1
+    assert "--camera-id names a camera twice: a, a" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "up",
+                "--camera-id",
+                "a",
+                "--camera-id",
+                "b",
+                "--source",
+                "x.npz",
+                "--source",
+                "y.npz",
+                "--source",
+                "z.npz",
+            ]
+        )
+        == 1
+    )
+    assert "3 --source for 2 cameras" in capsys.readouterr().err
+    assert main(["up", "--max-people", "7"]) == 1
+    assert "--max-people must be 1-6, got 7" in capsys.readouterr().err

@@ -13,12 +13,14 @@ import importlib
 import logging
 import socket
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
 from depthpose.cli import CommandError, StopFlag, add_database_option, positive_float
 from depthpose.config import ConfigError, resolve_options, suppress_defaults
+from depthpose.messages import MAX_TRACKED_PEOPLE
 from depthpose.services import SERVICES
 from depthpose.services.gateway.settings import GatewaySettings
 from depthpose.sources.base import SourceError
@@ -144,8 +146,10 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--source",
+        action="append",
         metavar="SPEC",
-        help=f"where the frames come from: {SYNTAX} (docs/cameras.md; default: the simulator)",
+        help=f"where the frames come from: {SYNTAX} (docs/cameras.md; default: the simulator); once per "
+        "--camera-id when repeated",
     )
     parser.add_argument(
         "--background",
@@ -181,9 +185,18 @@ def _register_up(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--camera-id",
-        default=bus.DEFAULT_CAMERA,
+        action="append",
         metavar="ID",
-        help=f"camera id in the key expressions (default {bus.DEFAULT_CAMERA})",
+        help=f"camera id in the key expressions (default {bus.DEFAULT_CAMERA}); repeat it for several cameras on "
+        "this machine, each with its own capture, features, lookup and fusion (docs/services.md, 'Several "
+        "cameras'): all stream the same --source / --motion unless --source is repeated, one per camera, in order",
+    )
+    parser.add_argument(
+        "--max-people",
+        type=int,
+        default=None,
+        metavar="N",
+        help="track the N nearest people in view of each camera, 1-6 (default 2); the others are listed as detected",
     )
     parser.add_argument(
         "--endpoint",
@@ -225,37 +238,74 @@ def add_standby_option(parser: argparse.ArgumentParser) -> None:
 def up_specs(
     *,
     endpoint: str,
-    camera_id: str,
-    capture_args: list[str],
+    camera_id: str | Sequence[str],
+    capture_args: list[str] | Sequence[list[str]],
     db: Path | None = None,
     config: Path | None = None,
     data_dir=None,
     verbose: int = 0,
     http_port: int = GatewaySettings.port,
     standby: bool = True,
+    features_args: Sequence[str] = (),
 ):
-    """The processes of ``depthpose up``: the router, then the pipeline (capture last), each
-    service of the pipeline with a standby unless ``standby`` is False."""
+    """The processes of ``depthpose up``: the router, the pipeline of each camera (capture last)
+    and the gateway, each service of a pipeline with a standby unless ``standby`` is False.
+
+    ``camera_id`` and ``capture_args`` are one camera's, or a list of each camera's (one
+    ``capture_args`` for all, or one per camera); several cameras' processes are named
+    ``<service>-<camera>``."""
     from depthpose.services.supervisor import ServiceSpec, depthpose_argv
 
-    common = ["--connect", endpoint, "--camera-id", camera_id] + (["--config", str(config)] if config else [])
-    per_service = {
-        "features": [],
-        "lookup": ["--db", str(db)] if db else [],
-        "fusion": [],
-        "capture": [*capture_args, "--wait-for", "features", "fusion"],
-        "gateway": ["--port", str(http_port)],
-    }
-    router = ["router", "--listen", endpoint] + (["--config", str(config)] if config else [])
+    cameras = [camera_id] if isinstance(camera_id, str) else list(camera_id)
+    per_camera = [capture_args] * len(cameras) if not capture_args or isinstance(capture_args[0], str) else capture_args
+    if len(per_camera) != len(cameras):
+        raise ValueError(f"{len(per_camera)} capture argument lists for {len(cameras)} cameras")
+    shared = ["--config", str(config)] if config else []
+    router = ["router", "--listen", endpoint, *shared]
     specs = [ServiceSpec("router", depthpose_argv(*router, data_dir=data_dir, verbose=verbose))]
-    for name in ("features", "lookup", "fusion", "gateway", "capture"):
-        specs.append(
-            ServiceSpec(
-                name,
-                depthpose_argv("service", name, *common, *per_service[name], data_dir=data_dir, verbose=verbose),
-                standby=standby,
-            )
+
+    def spec(name: str, camera: str, *args: str) -> ServiceSpec:
+        argv = depthpose_argv(
+            "service",
+            name,
+            "--connect",
+            endpoint,
+            "--camera-id",
+            camera,
+            *shared,
+            *args,
+            data_dir=data_dir,
+            verbose=verbose,
         )
+        return ServiceSpec(name if len(cameras) == 1 else f"{name}-{camera}", argv, standby=standby)
+
+    for camera in cameras:
+        specs += [
+            spec("features", camera, *features_args),
+            spec("lookup", camera, *(["--db", str(db)] if db else [])),
+            spec("fusion", camera),
+        ]
+    specs.append(
+        ServiceSpec(
+            "gateway",
+            depthpose_argv(
+                "service",
+                "gateway",
+                "--connect",
+                endpoint,
+                "--camera-id",
+                cameras[0],
+                *shared,
+                "--port",
+                str(http_port),
+                data_dir=data_dir,
+                verbose=verbose,
+            ),
+            standby=standby,
+        )
+    )
+    for camera, capture in zip(cameras, per_camera):
+        specs.append(spec("capture", camera, *capture, "--wait-for", "features", "fusion"))
     return specs
 
 
@@ -281,11 +331,13 @@ def _check_recording(path: Path) -> None:
         raise CommandError(str(exc)) from None
 
 
-def capture_arguments(args: argparse.Namespace) -> tuple[list[str], str, str]:
-    """The capture service's arguments of ``up``'s flags, what it streams and at which rate (the banner).
+def capture_arguments(args: argparse.Namespace, source_spec: str | None = None) -> tuple[list[str], str, str]:
+    """The capture service's arguments of ``up``'s flags (with ``source_spec``, one of the
+    ``--source`` given), what it streams and at which rate (the banner).
 
     Checks what fails at once (files, the SPEC and its SDK) rather than start a capture that fails.
     """
+    args = argparse.Namespace(**{**vars(args), "source": source_spec})
     if args.recording is not None and args.source is not None:
         raise CommandError("give --source or --recording, not both")
     if args.recording is not None and not args.recording.is_file():
@@ -388,36 +440,60 @@ def check_no_system(endpoint: str, camera_id: str) -> None:
     )
 
 
+def camera_sources(args: argparse.Namespace) -> list[tuple[str, str | None]]:
+    """(camera id, its --source or None) of each camera of ``up``'s flags: ``--camera-id`` (default
+    cam0) once or repeated; ``--source`` once for all or once per camera."""
+    cameras = args.camera_id or [bus.DEFAULT_CAMERA]
+    for camera in cameras:
+        try:
+            bus.check_camera_id(camera)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
+    if len(set(cameras)) != len(cameras):
+        raise CommandError(f"--camera-id names a camera twice: {', '.join(cameras)}")
+    sources = args.source or [None]
+    if len(sources) not in (1, len(cameras)):
+        raise CommandError(
+            f"{len(sources)} --source for {len(cameras)} cameras: give one for all of them, or one per --camera-id"
+        )
+    return list(zip(cameras, sources * len(cameras) if len(sources) == 1 else sources))
+
+
 def run_up(args: argparse.Namespace) -> int:
     from depthpose.services.supervisor import Supervisor
 
-    try:
-        bus.check_camera_id(args.camera_id)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
+    cameras = camera_sources(args)
     if args.db is not None and not args.db.is_file():
         raise CommandError(f"no pose database at {args.db}")
-    capture_args, source, rate = capture_arguments(args)
+    captures = [capture_arguments(args, source) for _, source in cameras]
     if not 1 <= args.http_port <= 65535:
         raise CommandError(f"--http-port must be 1-65535, got {args.http_port}")
-    check_no_system(args.endpoint, args.camera_id)
+    features_args: list[str] = []
+    if args.max_people is not None:
+        if not 1 <= args.max_people <= MAX_TRACKED_PEOPLE:
+            raise CommandError(f"--max-people must be 1-{MAX_TRACKED_PEOPLE}, got {args.max_people}")
+        features_args = ["--max-people", str(args.max_people)]
+    for camera, _ in cameras:
+        check_no_system(args.endpoint, camera)
     check_ports_free(args.endpoint, args.http_port)
     specs = up_specs(
         endpoint=args.endpoint,
-        camera_id=args.camera_id,
-        capture_args=capture_args,
+        camera_id=[camera for camera, _ in cameras],
+        capture_args=[capture for capture, _, _ in captures],
         db=args.db,
         config=args.config,
         data_dir=args.data,
         verbose=args.verbose,
         http_port=args.http_port,
         standby=args.standby,
+        features_args=features_args,
     )
     logging.getLogger("depthpose.services.supervisor").setLevel(logging.INFO)
     stop = StopFlag()
-    cam = args.camera_id
+    lines = [f"camera {camera}, {source} at {rate}" for (camera, _), (_, source, rate) in zip(cameras, captures)]
+    cam = cameras[0][0] if len(cameras) == 1 else "*"
     print(
-        f"depthpose up: camera {cam}, {source} at {rate}\n"
+        f"depthpose up: {'; '.join(lines)}\n"
         f"  router    {args.endpoint}  (zenoh; clients connect here in client mode)\n"
         f"  poses     {bus.pose_key(cam)}  (msgpack, fields in docs/messages.md)\n"
         f"  metrics   {bus.metrics_key(cam)}  (published every second, also queryable)\n"
