@@ -51,7 +51,7 @@ POSE_HZ, FRAME_EVERY, METRICS_EVERY = 20.0, 4, 10
 #: How long the page may take to show something after it appears (seconds).
 PAGE_S = 30.0
 
-#: Canvas pixels of the left (magenta) and right (green) bone colours, and a checksum of all.
+#: Canvas pixels of person 1's left (magenta) and right (pale magenta) bone colours, and a checksum of all.
 CANVAS_PIXELS_JS = """(() => {
   const c = document.querySelector('section[data-camera="%s"] canvas.skeleton');
   const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
@@ -59,7 +59,7 @@ CANVAS_PIXELS_JS = """(() => {
   for (let i = 0; i < d.length; i += 4) {
     const r = d[i], g = d[i + 1], b = d[i + 2];
     if (r > 200 && g < 100 && b > 200) left++;
-    else if (g > 200 && r < 100 && b < 100) right++;
+    else if (r > 200 && g > 130 && g < 190 && b > 200) right++;
     sum = (Math.imul(sum, 31) + r * 3 + g * 5 + b * 7) >>> 0;
   }
   const box = c.getBoundingClientRect();
