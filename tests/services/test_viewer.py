@@ -2,13 +2,18 @@
 DevTools Protocol: the skeleton is drawn and moves with the live poses, the view turns with
 the mouse, the depth picture, timing bars and service health show; a screenshot is saved.
 
+Several people: the frames of a camera with two tracked people and one detected are drawn as two
+skeletons, each in its person's colour, and a dashed box; the legend lists the three, the events
+show; a person no longer listed loses their skeleton, and a camera whose poses stop is emptied.
+
 Without ``chromium`` on the PATH the test skips, except on CI (``CI`` set), where it fails.
-Set ``DEPTHPOSE_SCREENSHOT_DIR`` to keep the screenshot (``viewer.png``) there too.
+Set ``DEPTHPOSE_SCREENSHOT_DIR`` to keep the screenshots (``viewer.png``, ``viewer-two-people.png``) there too.
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import itertools
 import json
 import os
@@ -22,9 +27,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from gateway_harness import Gateway, metrics_message, person_frame, pose_message, start_network_and_gateway, stop
+from gateway_harness import (
+    Gateway,
+    Publishers,
+    metrics_message,
+    person_frame,
+    pose_message,
+    start_network_and_gateway,
+    stop,
+)
 from service_harness import START_TIMEOUT_S, wait_until
 from websockets.sync.client import connect as ws_connect
+
+from depthpose import bus
+from depthpose.messages import PersonEvent, PersonInView
 
 CHROMIUM = shutil.which("chromium")
 if CHROMIUM is None and not os.environ.get("CI"):
@@ -268,3 +284,222 @@ def check_the_page(devtools: DevTools, gateway, tmp_path: Path) -> None:
     assert picture.shape == (HEIGHT, WIDTH, 3)
     magenta = (picture[:, :, 0] > 200) & (picture[:, :, 1] < 100) & (picture[:, :, 2] > 200)
     assert magenta.sum() > 100  # the skeleton is in the screenshot
+
+
+# ----------------------------------------------------------------------------- several people
+
+CROWD = "crowd"
+#: The two tracked people stand this far to either side of the middle (metres: 0.8 m apart).
+APART_M = 0.4
+#: Where the detected person 3 stands (their centroid, camera frame): behind, to the camera's right.
+DETECTED_AT = (-1.3, -0.05, 4.0)
+#: How near (the sum of |R|, |G|, |B| differences) a canvas pixel is to a person's colour to count as it.
+COLOUR_TOLERANCE = 30
+#: The canvas pixels of the camera near each of the colours given (``[[r, g, b], ...]``).
+COLOUR_PIXELS_JS = """((camera, colours) => {
+  const c = document.querySelector(`section[data-camera="${camera}"] canvas.skeleton`);
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  const counts = colours.map(() => 0);
+  for (let i = 0; i < d.length; i += 4) {
+    colours.forEach(([r, g, b], k) => {
+      if (Math.abs(d[i] - r) + Math.abs(d[i + 1] - g) + Math.abs(d[i + 2] - b) <= TOLERANCE) counts[k]++;
+    });
+  }
+  return counts;
+})""".replace("TOLERANCE", str(COLOUR_TOLERANCE))
+
+
+class CrowdStream(threading.Thread):
+    """Publishes the frames of camera CROWD at POSE_HZ, each a pose message per tracked person:
+    ``people = "two"``: persons 1 and 2 tracked APART_M to either side, 3 detected at DETECTED_AT;
+    ``"one"``: person 2 gone (lost); ``"nobody"``: person 1 gone too, person 3 hidden; ``None``:
+    nothing (the camera's poses stop)."""
+
+    def __init__(self, publishers: Publishers) -> None:
+        super().__init__(name="crowd-stream", daemon=True)
+        self.publishers = publishers
+        self.people: str | None = "two"
+        self.stopped = threading.Event()
+
+    def frame(self, seq: int, shown: str | None, people: str) -> list:
+        one = PersonInView(1, "tracked", (APART_M, 0.25, 2.5))
+        two = PersonInView(2, "tracked", (-APART_M, 0.25, 2.5))
+        three = PersonInView(3, "detected", DETECTED_AT)
+        if people == "two":
+            listed, offsets = (one, two, three), {1: APART_M, 2: -APART_M}
+            events = (
+                *(PersonEvent("appeared", i) for i in (1, 2, 3)),
+                PersonEvent("tracked", 1),
+                PersonEvent("tracked", 2),
+            )
+        elif people == "one":
+            listed, offsets, events = (one, three), {1: APART_M}, (PersonEvent("lost", 2),)
+        else:  # no one tracked: a pose of no person, and person 3 hidden where last seen
+            listed, offsets, events = (dataclasses.replace(three, state="hidden"),), {}, (PersonEvent("lost", 1),)
+        first = shown != people  # a frame's events are those of its first frame of this kind
+        messages = [
+            pose_message(CROWD, seq, person=person, people=listed, offset_m=offset)
+            for person, offset in offsets.items()
+        ] or [pose_message(CROWD, seq, has_person=False, people=listed)]
+        return [dataclasses.replace(m, events=events if first else ()) for m in messages]
+
+    def run(self) -> None:
+        start, shown = time.monotonic(), None
+        for seq in itertools.count():
+            if self.stopped.wait(max(0.0, start + seq / POSE_HZ - time.monotonic())):
+                return
+            people = self.people
+            if people is None:
+                continue
+            for message in self.frame(seq, shown, people):
+                self.publishers.pose(message)
+            shown = people
+
+
+def in_section(camera: str, selector: str = "") -> str:
+    """A JS string of the CSS selector of ``selector`` in the camera's section (the section itself without)."""
+    return json.dumps(f'section[data-camera="{camera}"] {selector}'.strip())
+
+
+def rgb(text: str) -> list[int]:
+    """``"rgb(1,2,3)"`` -> ``[1, 2, 3]``."""
+    return [int(v) for v in text[text.index("(") + 1 : text.index(")")].split(",")]
+
+
+def test_the_viewer_draws_each_person_in_their_colour_and_the_detected_as_outlines(live, tmp_path):
+    """Two tracked people, two skeletons in two colours, and person 3 (detected) a dashed box;
+    the legend lists all three and the events show. When the frames no longer list person 2,
+    their skeleton goes; when no one is tracked, person 1's goes too and person 3 (hidden) is a
+    faint outline; when the poses stop, the outline goes (older than the viewer's 0.5 s)."""
+    publishers = Publishers(live.network.session)
+    stream = CrowdStream(publishers)
+    process, url = start_chromium(tmp_path / "profile", tmp_path / "chromium.log")
+    try:
+        with ws_connect(url, max_size=None, open_timeout=PAGE_S) as websocket:
+            devtools = DevTools(websocket)
+            devtools.call(
+                "Emulation.setDeviceMetricsOverride", width=WIDTH, height=HEIGHT, deviceScaleFactor=1, mobile=False
+            )
+            devtools.call("Page.enable")
+            devtools.call("Page.navigate", url=f"{live.gateway.base_url}/")
+            wait_until(lambda: (viewer_stats(devtools) or {}).get("connected"), PAGE_S, "the viewer's WebSocket")
+            publishers.wait_matched(bus.pose_key(CROWD))
+            stream.start()  # after the page listens: it sees the first frame's events
+            check_several_people(devtools, stream, tmp_path)
+    finally:
+        stream.stopped.set()
+        if stream.is_alive():
+            stream.join(timeout=10)
+        publishers.close()
+        stop_chromium(process)
+
+
+def check_several_people(devtools: DevTools, stream: CrowdStream, tmp_path: Path) -> None:
+    def crowd():
+        found = viewer_stats(devtools)
+        return found and found["cameras"].get(CROWD)
+
+    def drawn(camera):
+        skeletons = sorted(s["person"] for s in camera["skeletons"])
+        outlines = [(o["person"], o["state"]) for o in camera["outlines"]]
+        return skeletons, outlines
+
+    def everyone():
+        camera = crowd()
+        return camera if camera and drawn(camera) == ([1, 2], [(3, "detected")]) else None
+
+    camera = wait_until(everyone, PAGE_S, "two skeletons and an outline", poll_s=0.1)
+    colour = {s["person"]: s["colour"] for s in camera["skeletons"]}
+    colour[3] = camera["outlines"][0]["colour"]
+    assert len(set(colour.values())) == 3  # each person in their own colour
+    assert [(p["id"], p["state"], p["colour"]) for p in camera["people"]] == [
+        (1, "tracked", colour[1]),
+        (2, "tracked", colour[2]),
+        (3, "detected", colour[3]),
+    ]
+    assert camera["jointsDrawn"] == 40
+    assert {"person 1 appeared", "person 3 appeared", "person 2 is tracked"} <= set(camera["events"])
+    legend = devtools.evaluate(
+        f"[...document.querySelectorAll({in_section(CROWD, 'ul.people li')})].map((li) => li.textContent).join('|')"
+    )
+    assert legend == "person 1: tracked|person 2: tracked|person 3: detected"
+    events = devtools.evaluate(f"document.querySelector({in_section(CROWD, 'ol.events')}).textContent")
+    assert "person 3 appeared" in events
+
+    def pixels():
+        return dict(
+            zip(
+                (1, 2, 3),
+                devtools.evaluate(
+                    f"{COLOUR_PIXELS_JS}({json.dumps(CROWD)}, {json.dumps([rgb(colour[i]) for i in (1, 2, 3)])})"
+                ),
+            )
+        )
+
+    both = pixels()
+    assert both[1] > 300 and both[2] > 300  # two skeletons
+    assert both[3] > 100  # the dashed box
+
+    shot = screenshot_of(devtools, CROWD)
+    path = tmp_path / "viewer-two-people.png"
+    path.write_bytes(shot)
+    shutil.copy(path, "/tmp/viewer-two-people.png")
+    if os.environ.get("DEPTHPOSE_SCREENSHOT_DIR"):
+        keep = Path(os.environ["DEPTHPOSE_SCREENSHOT_DIR"])
+        keep.mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, keep / path.name)
+    picture = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+    for person in (1, 2, 3):
+        near = np.abs(picture - rgb(colour[person])).sum(axis=2) <= COLOUR_TOLERANCE
+        assert near.sum() > 100, person  # in the screenshot too
+
+    # Person 2 leaves: the frames list persons 1 (tracked) and 3 (detected) only.
+    stream.people = "one"
+
+    def person_2_gone():
+        camera = crowd()
+        return camera if camera and drawn(camera) == ([1], [(3, "detected")]) else None
+
+    camera = wait_until(person_2_gone, PAGE_S, "person 2's skeleton forgotten", poll_s=0.1)
+    assert [p["id"] for p in camera["people"]] == [1, 3]
+    assert "person 2 is lost" in camera["events"]
+    one = pixels()
+    assert one[1] > 300 and one[3] > 100
+    assert one[2] == 0  # nothing of person 2's colour is left
+
+    # No one tracked (poses of no person), person 3 hidden: no skeleton, a faint outline.
+    stream.people = "nobody"
+
+    def nobody_tracked():
+        camera = crowd()
+        return camera if camera and drawn(camera) == ([], [(3, "hidden")]) else None
+
+    camera = wait_until(nobody_tracked, PAGE_S, "no skeleton, person 3 hidden", poll_s=0.1)
+    assert [(p["id"], p["state"]) for p in camera["people"]] == [(3, "hidden")] and camera["jointsDrawn"] == 0
+    assert "person 1 is lost" in camera["events"]
+    assert pixels()[1] == 0
+
+    # The poses stop: the people of the last frame are forgotten too (older than the viewer's 0.5 s).
+    stream.people = None
+    wait_until(lambda: crowd()["people"] == [], PAGE_S, "the people of a camera whose poses stopped forgotten")
+    assert drawn(crowd()) == ([], [])
+
+
+def screenshot_of(devtools: DevTools, camera: str) -> bytes:
+    """A PNG of the camera's section of the page (scrolled into view, once its place on the page
+    stays the same for a moment: the other sections grow as their timings and legends come)."""
+    where = (
+        f"(() => {{ const s = document.querySelector({in_section(camera)});"
+        " s.scrollIntoView(); const r = s.getBoundingClientRect();"
+        " return {x: r.left + scrollX, y: r.top + scrollY, width: r.width, height: r.height}; })()"
+    )
+    boxes = [devtools.evaluate(where)]
+
+    def settled():
+        time.sleep(0.2)
+        boxes.append(devtools.evaluate(where))
+        return boxes[-1] == boxes[-2]
+
+    wait_until(settled, PAGE_S, f"the section of {camera} in its place")
+    clip = {**boxes[-1], "scale": 1}
+    return base64.b64decode(devtools.call("Page.captureScreenshot", format="png", clip=clip)["data"])
