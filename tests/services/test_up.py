@@ -264,7 +264,7 @@ def test_up_runs_several_cameras_each_with_its_own_pipeline(tmp_path, data_dir, 
             up.wait()
     output = (tmp_path / "up.out").read_text()
     assert (
-        f"camera left, source recording {clips[0]}" in output and f"camera right, source recording {clips[1]}" in output
+        f"camera left, source recording:{clips[0]}" in output and f"camera right, source recording:{clips[1]}" in output
     )
     assert "depthpose/*/pose" in output
 
