@@ -8,10 +8,11 @@ import pytest
 
 from depthpose.bench import speed, suite
 from depthpose.bench.speed import scipy_geodesic_extrema
-from depthpose.bench.suite import Actor, Loss, SequenceSpec
+from depthpose.bench.suite import Actor, Loss, PersonSpec, SequenceSpec
 from depthpose.body import load_body_model
 from depthpose.cli import main
 from depthpose.commands import bench_speed
+from depthpose.sim.simulate import Placement
 from depthpose.skeleton import JOINT_NAMES
 from depthpose.tracker.database_build import build_database_from_clips
 from depthpose.tracker.extrema import geodesic_extrema
@@ -24,6 +25,19 @@ TINY_SUITE = (
 )
 #: One short sequence on another body: the base mesh, 1.9 m tall.
 TINY_OTHER_SUITE = (SequenceSpec("tiny-punch-base", "02_05", 1.0, 0.2, ("arms",), actor=Actor("base", 1.9)),)
+#: Two people side by side for a few frames.
+TINY_PEOPLE_SUITE = (
+    SequenceSpec(
+        "tiny-pair",
+        "02_05",
+        1.0,
+        0.2,
+        ("people",),
+        actor=Actor("female1605"),
+        placement=Placement(3.5, lateral_m=0.5),
+        others=(PersonSpec("02_04", 0.0, Actor("proxy741"), Placement(3.6, lateral_m=-0.6)),),
+    ),
+)
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +52,7 @@ def tiny_db(data_dir, tmp_path_factory):
 def test_bench_accuracy_writes_its_tables_and_figures(tiny_db, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(suite, "QUICK_SUITE", TINY_OTHER_SUITE)
     monkeypatch.setattr(suite, "QUICK_OWN_BODY_SUITE", TINY_SUITE)
+    monkeypatch.setattr(suite, "QUICK_PEOPLE_SUITE", TINY_PEOPLE_SUITE)
     assert main(["bench", "accuracy", "--quick", "--actors", "all", "--db", str(tiny_db), "--out", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["benchmark"] == "accuracy" and "cpu" in doc["machine"]
@@ -63,15 +78,25 @@ def test_bench_accuracy_writes_its_tables_and_figures(tiny_db, tmp_path, monkeyp
     assert results["overall"]["all"]["sequences"] == ["tiny-punch-base", "tiny-punch"]
     assert list(results["by_actor"]) == ["base", "male1591 (own body)"]
     assert own["feature_check"]["frames"] <= 6 and results["hardest_sequence"] == "tiny-punch-base"
+    # The two people: apart from the pools, each person matched, together and alone, hybrid only (--quick).
+    (pair,) = results["people"]
+    assert pair["name"] == "tiny-pair" and pair["frames"] == 6 and not {"tiny-pair"} & set(own["sequences"])
+    assert [p["actor"] for p in pair["people"]] == ["female1605", "proxy741"]
+    for p in pair["people"]:
+        m = p["modes"]["hybrid"]
+        assert list(p["modes"]) == ["hybrid"] and len(m["frame_error_mm"]) == 6 and m["ids"]
+        assert 0 < m["alone"]["mean_mm"] < 1000 and m["together"]["frames"] == 6 and p["hidden"] is None
     md = (tmp_path / "results.md").read_text()
     assert "## Feature check" in md and "## Recovery" in md and "| tiny-garbage |" in md
     assert "## Overall, other bodies" in md and "## Overall, the tracking model's own body" in md
     assert "## Per actor" in md and "| tiny-punch-base | 02_05 1-1.2 s, sr4000, base 1.90 m |" in md
+    assert "## Two people" in md and "| tiny-pair | proxy741 | hybrid |" in md
     for png in ("fig5_sequences.png", "error_over_time.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = capsys.readouterr().out
     assert "mean error (mm)" in out and "quick all-actors suite, other bodies: 1 sequences" in out
     assert "quick all-actors suite, own body:" in out and results["suite"] == "quick all-actors"
+    assert "two people" in out and "tiny-pair" in out
 
 
 def test_bench_accuracy_refuses_a_database_holding_a_suite_clip(data_dir, tmp_path, monkeypatch, capsys):

@@ -1,4 +1,5 @@
-"""The evaluation suite's definition: its split, what it covers, its placements, its losses."""
+"""The evaluation suite's definition: its split, what it covers, its placements, its losses, its
+sequences of two people."""
 
 import re
 
@@ -10,11 +11,14 @@ from depthpose.bench.suite import (
     ACTORS,
     FULL_SUITE,
     OWN_BODY_SUITE,
+    PEOPLE_SUITE,
     QUICK_OWN_BODY_SUITE,
+    QUICK_PEOPLE_SUITE,
     QUICK_SUITE,
     TILTED_SUITE,
     Actor,
     Loss,
+    PersonSpec,
     SequenceSpec,
     check_split,
     framing,
@@ -28,27 +32,51 @@ from depthpose.tracker.database_build import EVALUATION_CLIPS, database_clips
 
 
 def test_the_suites_use_only_held_out_clips_and_the_split_is_checked(database_claiming):
-    for specs in (FULL_SUITE, QUICK_SUITE, OWN_BODY_SUITE, QUICK_OWN_BODY_SUITE, FULL_SUITE + OWN_BODY_SUITE):
-        assert {s.clip for s in specs} <= set(EVALUATION_CLIPS)
+    for specs in (
+        FULL_SUITE,
+        QUICK_SUITE,
+        OWN_BODY_SUITE,
+        QUICK_OWN_BODY_SUITE,
+        FULL_SUITE + OWN_BODY_SUITE,
+        PEOPLE_SUITE,
+    ):
+        assert {c for s in specs for c in s.clips} <= set(EVALUATION_CLIPS)
         check_split(specs, database_claiming(("01_02", "02_02")))
     with pytest.raises(ValueError, match=r"holds clip\(s\) 02_05 .*punch-a"):
         check_split(FULL_SUITE, database_claiming(("02_02", "02_05")))
+    with pytest.raises(
+        ValueError, match=r"holds clip\(s\) 02_08 of the evaluation suite \(sequences people-side-by-side\)"
+    ):
+        check_split(PEOPLE_SUITE, database_claiming(("02_08",)))  # the clip of the second person
     twice = (FULL_SUITE[0], FULL_SUITE[0])
     with pytest.raises(ValueError, match="unique"):
         check_split(twice, database_claiming(("02_02",)))
 
 
 def test_the_default_database_clips_leave_the_suite_out(data_dir):
-    assert not {s.clip for s in FULL_SUITE + OWN_BODY_SUITE} & set(database_clips(data_dir))
+    assert not {c for s in FULL_SUITE + OWN_BODY_SUITE + PEOPLE_SUITE for c in s.clips} & set(database_clips(data_dir))
 
 
 def test_the_full_suite_covers_what_the_issue_asks():
-    tags = {t for s in FULL_SUITE + OWN_BODY_SUITE for t in s.tags}
+    tags = {t for s in FULL_SUITE + OWN_BODY_SUITE + PEOPLE_SUITE for t in s.tags}
     documented = set(re.findall(r"^``([\w-]+)`` {2,}", suite_module.__doc__, flags=re.MULTILINE))
     assert (
         tags
         == documented
-        == {"walk", "arms", "fast", "turn", "occlusion", "camera", "actor", "noise", "recovery", "own-body", "tilt"}
+        == {
+            "walk",
+            "arms",
+            "fast",
+            "turn",
+            "occlusion",
+            "camera",
+            "actor",
+            "noise",
+            "recovery",
+            "own-body",
+            "tilt",
+            "people",
+        }
     )
     pitches = sorted(s.scene.pitch_deg for s in FULL_SUITE if "tilt" in s.tags)
     assert pitches == [10.0, 20.0, 30.0] and any(s.scene.roll_deg for s in FULL_SUITE)
@@ -187,20 +215,53 @@ def meshes(data_dir):
     return {name: load_body_model(data_dir, name) for name in ACTOR_MESHES}
 
 
-@pytest.mark.parametrize("specs", [FULL_SUITE, OWN_BODY_SUITE], ids=["default", "own-body"])
+@pytest.mark.parametrize("specs", [FULL_SUITE, OWN_BODY_SUITE, PEOPLE_SUITE], ids=["default", "own-body", "people"])
 def test_every_full_sequence_keeps_the_actor_in_view(meshes, data_dir, specs):
     """All 20 true joints in the image and before the wall in every frame (as in every sequence of the
     suite of 2026-12-17), the taller and shorter actors too."""
-    shares = {s.name: framing(s, meshes[s.actor.mesh], data_dir=data_dir) for s in specs}
+    shares = {s.name: framing(s, meshes, data_dir=data_dir) for s in specs}
     assert min(shares.values()) == 1.0, {n: v for n, v in shares.items() if v < 1.0}
+
+
+def test_the_two_person_sequences():
+    """Side by side, crossing, one hidden behind the other; on other bodies, each person alone the same
+    window, room and noise; the quick suite takes the crossing and the occlusion whole."""
+    assert [s.name for s in PEOPLE_SUITE] == ["people-side-by-side", "people-crossing", "people-occlusion"]
+    assert all(len(s.people) == 2 and "people" in s.tags and not s.own_body for s in PEOPLE_SUITE)
+    assert [s.name for s in QUICK_PEOPLE_SUITE] == ["people-crossing", "people-occlusion"]
+    crossing = PEOPLE_SUITE[1]
+    assert crossing.description.endswith("with base 1.88 m, torso x0.92 (02_05 0-2.8 s)")
+    alone = crossing.alone(1)
+    assert (alone.name, alone.clip, alone.start_s, alone.actor, alone.placement, alone.others) == (
+        "people-crossing/alone-1",
+        "02_05",
+        0.0,
+        ACTORS[3],
+        crossing.others[0].placement,
+        (),
+    )
+    assert alone.noise_seed == crossing.alone(0).noise_seed == crossing.noise_seed and alone.covers == ("walk",)
+    assert crossing.alone(0).people == crossing.people[:1]
+    assert suite_module.people_suite() is PEOPLE_SUITE and suite_module.people_suite(quick=True) is QUICK_PEOPLE_SUITE
+    assert suite_module.people_suite(actors="own") == () and suite_module.people_suite(actors="all") is PEOPLE_SUITE
+    with pytest.raises(ValueError, match="when and only when `others` are given"):
+        SequenceSpec("x", "02_05", 0.0, 1.0, ("people",))
+    with pytest.raises(ValueError, match="when and only when `others` are given"):
+        SequenceSpec("x", "02_05", 0.0, 1.0, ("arms",), others=crossing.others)
+    with pytest.raises(ValueError, match="no injected loss"):
+        SequenceSpec("x", "02_05", 0.0, 1.0, ("people",), others=crossing.others, loss=Loss("garbage", 0.5))
+    with pytest.raises(ValueError, match="`start_s` must be >= 0"):
+        PersonSpec("02_05", -1.0)
 
 
 def test_injected_losses(meshes, data_dir):
     body = meshes["male1591"]
     base = SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",))
-    clean = simulate_sequence(base, body, data_dir=data_dir)
+    clean = simulate_sequence(base, meshes, data_dir=data_dir)
     garbage = simulate_sequence(
-        SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",), loss=Loss("garbage", 0.2)), body, data_dir=data_dir
+        SequenceSpec("loss-test", "02_05", 1.0, 0.5, ("recovery",), loss=Loss("garbage", 0.2)),
+        meshes,
+        data_dir=data_dir,
     )
     k = 6
     assert len(garbage) == len(clean) == 15

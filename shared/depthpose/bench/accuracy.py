@@ -20,13 +20,13 @@ from __future__ import annotations
 import functools
 import logging
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from depthpose.bench.common import Progress, markdown_table, stepper
+from depthpose.bench.common import Progress, int_cell, markdown_table, mm_cell, stepper
 from depthpose.bench.metrics import (
     FEATURE_RADIUS_M,
     WITHIN_M,
@@ -47,8 +47,9 @@ from depthpose.tracker.tracker import MODES, STAGES, PoseEstimate, Tracker, Trac
 
 log = logging.getLogger(__name__)
 
-#: Version of the results document; bumped on every change of its layout.
-RESULTS_FORMAT = 2
+#: Version of the results document; bumped on every change of its layout (3: ``people``, the
+#: two-person sequences, :func:`depthpose.bench.people.summarise`).
+RESULTS_FORMAT = 3
 
 #: The two kinds of body the results pool apart, as the document names them.
 BODIES: tuple[str, ...] = ("other", "own")
@@ -83,15 +84,15 @@ def run_sequence(
     *,
     body: BodyModel,
     database: PoseDatabase,
-    mesh_model: BodyModel,
+    meshes: Mapping[str, BodyModel],
     modes: Sequence[str] = MODES,
     data_dir: str | Path | None = None,
     visibility: VisibilityParams = VisibilityParams(),
     progress: Progress | None = None,
 ) -> SequenceRun:
-    """Simulate ``spec`` (actor ``mesh_model``) and track it with ``body`` in each mode."""
+    """Simulate ``spec`` (its actor's mesh from ``meshes``) and track it with ``body`` in each mode."""
     step = stepper(progress, f"{spec.name}: simulate")
-    recording = simulate_sequence(spec, mesh_model, data_dir=data_dir, progress=step)
+    recording = simulate_sequence(spec, meshes, data_dir=data_dir, progress=step)
     counted = np.ones(len(recording), dtype=bool)
     if spec.loss is not None and spec.loss.kind == "garbage":
         counted[spec.loss.frame] = False
@@ -144,6 +145,18 @@ def _error_estimate(note: str) -> PoseEstimate:
     )
 
 
+def load_meshes(
+    specs: Sequence[SequenceSpec], *, body: BodyModel, data_dir: str | Path | None = None
+) -> dict[str, BodyModel]:
+    """The unscaled body model of every mesh the people of ``specs`` use, by name, each loaded once
+    (:func:`~depthpose.body.load_body_model`; ``body``, unscaled, is one of them)."""
+    meshes: dict[str, BodyModel] = {body.name: body}
+    for mesh in dict.fromkeys(p.actor.mesh for s in specs for p in s.people):
+        if mesh not in meshes:
+            meshes[mesh] = load_body_model(data_dir, mesh)
+    return meshes
+
+
 def run_suite(
     specs: Sequence[SequenceSpec],
     *,
@@ -155,25 +168,26 @@ def run_suite(
 ) -> list[SequenceRun]:
     """Every sequence of ``specs`` in each mode; the split is checked first (:func:`check_split`).
 
-    The actors' meshes are loaded once each (:func:`~depthpose.body.load_body_model`).
+    The actors' meshes are loaded once each (:func:`load_meshes`).
     """
     if not specs:
         raise ValueError("`specs` is empty: no sequence to run")
     unknown = [m for m in modes if m not in MODES]
     if unknown or not modes:
         raise ValueError(f"`modes` must be some of {', '.join(MODES)}, got {list(modes)}")
+    several = [s.name for s in specs if s.others]
+    if several:
+        raise ValueError(f"sequences of several people go through depthpose.bench.people.run_suite, got {several}")
     check_split(specs, database)
-    meshes: dict[str, BodyModel] = {body.name: body}
+    meshes = load_meshes(specs, body=body, data_dir=data_dir)
     runs = []
     for spec in specs:
-        if spec.actor.mesh not in meshes:
-            meshes[spec.actor.mesh] = load_body_model(data_dir, spec.actor.mesh)
         runs.append(
             run_sequence(
                 spec,
                 body=body,
                 database=database,
-                mesh_model=meshes[spec.actor.mesh],
+                meshes=meshes,
                 modes=modes,
                 data_dir=data_dir,
                 progress=progress,
@@ -198,10 +212,14 @@ def summarise(
     *,
     suite_name: str,
     database: PoseDatabase,
+    people: Sequence[dict] = (),
     within_m: float = WITHIN_M,
     radius_m: float = FEATURE_RADIUS_M,
 ) -> dict:
     """The results document of a suite run (standard JSON values, lengths in mm).
+
+    ``people``: the two-person sequences of the run, summarised by
+    :func:`depthpose.bench.people.summarise` (and written out by :func:`depthpose.bench.people.markdown`).
 
     ``overall`` pools the frames of the sequences without an injected loss, per kind of body
     (:data:`BODIES`: ``other`` than the tracking model's, its ``own``; ``all`` when the run has
@@ -263,6 +281,7 @@ def summarise(
         "by_cover": by_cover,
         "hardest_sequence": hardest,
         "sequences": sequences,
+        "people": list(people),
     }
 
 
@@ -464,11 +483,11 @@ def markdown(results: dict, *, header: str = "") -> str:
             rows.append(
                 [
                     mode,
-                    _mm(m["mean_mm"]),
-                    _mm(m["median_frame_mm"]),
+                    mm_cell(m["mean_mm"]),
+                    mm_cell(m["median_frame_mm"]),
                     _pct(m["within_share"]),
                     str(m["frames_without_pose"]),
-                    f"{w['sequence']} #{w['frame']}: {_mm(w['mm'])}",
+                    f"{w['sequence']} #{w['frame']}: {mm_cell(w['mm'])}",
                     _votes(m["voting"]),
                 ]
             )
@@ -491,7 +510,7 @@ def markdown(results: dict, *, header: str = "") -> str:
         lines += markdown_table(
             ["joint"] + [label(m, k) for k in kinds for m in modes],
             [
-                [j] + [_mm(overall[k]["modes"][m]["per_joint_mm"][j]) for k in kinds for m in modes]
+                [j] + [mm_cell(overall[k]["modes"][m]["per_joint_mm"][j]) for k in kinds for m in modes]
                 for j in results["joint_names"]
             ],
         )
@@ -508,7 +527,7 @@ def markdown(results: dict, *, header: str = "") -> str:
             ["actor", "sequences", "frames"] + [f"{m} (mm)" for m in modes] + [f"{m} <10 cm" for m in modes],
             [
                 [key, str(len(p["sequences"])), str(p["frames"])]
-                + [_mm(p["modes"][m]["mean_mm"]) for m in modes]
+                + [mm_cell(p["modes"][m]["mean_mm"]) for m in modes]
                 + [_pct(p["modes"][m]["within_share"]) for m in modes]
                 for key, p in results["by_actor"].items()
             ],
@@ -535,7 +554,7 @@ def markdown(results: dict, *, header: str = "") -> str:
     ]
     rows = [
         [s["name"], s["description"], str(s["counted_frames"])]
-        + [_mm(s["modes"][m]["mean_mm"]) for m in modes]
+        + [mm_cell(s["modes"][m]["mean_mm"]) for m in modes]
         + [_pct(s["modes"][m]["within_share"]) for m in modes]
         + [_votes(s["modes"][modes[0]]["voting"])]
         for s in sequences
@@ -552,7 +571,8 @@ def markdown(results: dict, *, header: str = "") -> str:
     lines += markdown_table(
         ["sequence"] + modes,
         [
-            [s["name"]] + [f"#{s['modes'][m]['worst_frame']}: {_mm(s['modes'][m]['worst_frame_mm'])}" for m in modes]
+            [s["name"]]
+            + [f"#{s['modes'][m]['worst_frame']}: {mm_cell(s['modes'][m]['worst_frame_mm'])}" for m in modes]
             for s in sequences
         ],
     )
@@ -560,7 +580,7 @@ def markdown(results: dict, *, header: str = "") -> str:
     lines += markdown_table(
         ["sequence"] + [_SHORT[j] for j in results["joint_names"]],
         [
-            [s["name"]] + [_mm(s["modes"][modes[0]]["per_joint_mm"][j]) for j in results["joint_names"]]
+            [s["name"]] + [mm_cell(s["modes"][modes[0]]["per_joint_mm"][j]) for j in results["joint_names"]]
             for s in sequences
         ],
     )
@@ -615,9 +635,9 @@ def markdown(results: dict, *, header: str = "") -> str:
                         s["name"],
                         what,
                         m,
-                        _mm(r["pre_loss_median_mm"]),
-                        _int(r["frames_to_within"]),
-                        _int(r["frames_to_pre_loss"]),
+                        mm_cell(r["pre_loss_median_mm"]),
+                        int_cell(r["frames_to_within"]),
+                        int_cell(r["frames_to_pre_loss"]),
                         r["loss_frame_winner"],
                     ]
                 )
@@ -645,7 +665,7 @@ def markdown(results: dict, *, header: str = "") -> str:
     ]
     rows = [
         [kind, tag, str(len(c["sequences"])), str(c["frames"])]
-        + [_mm(c["modes"][m]["mean_mm"]) for m in modes]
+        + [mm_cell(c["modes"][m]["mean_mm"]) for m in modes]
         + [_pct(c["modes"][m]["within_share"]) for m in modes]
         for kind, tags in results["by_cover"].items()
         for tag, c in tags.items()
@@ -658,16 +678,8 @@ def markdown(results: dict, *, header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _mm(value: float | None) -> str:
-    return "-" if value is None else f"{value:.0f}"
-
-
 def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.0f}%"
-
-
-def _int(value: int | None) -> str:
-    return "-" if value is None else str(value)
 
 
 def _votes(voting: dict[str, float]) -> str:

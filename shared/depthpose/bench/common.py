@@ -30,3 +30,13 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]], *, lef
     out = ["| " + " | ".join(headers) + " |", "| " + " | ".join(aligns) + " |"]
     out += ["| " + " | ".join(row) + " |" for row in rows]
     return out
+
+
+def mm_cell(value: float | None) -> str:
+    """A length in millimetres as a table cell, to the millimetre ('-' for none)."""
+    return "-" if value is None else f"{value:.0f}"
+
+
+def int_cell(value: int | None) -> str:
+    """A count as a table cell ('-' for none)."""
+    return "-" if value is None else str(value)

@@ -2,7 +2,7 @@
 
 The paper evaluates on the benchmark of Ganapathi et al. (CVPR 2010): 28 SR4000 sequences
 with mocap markers.  We have no real recordings with ground truth, so the suite renders
-motion capture through the simulator (:func:`depthpose.sim.simulate.simulate_clip`) and
+motion capture through the simulator (:func:`depthpose.sim.simulate.simulate_actors`) and
 compares the tracker with the actor's true joints.
 
 The split is part of the suite's definition: every sequence comes from one of
@@ -44,11 +44,16 @@ What the sequences cover (the ``covers`` of each sequence and the body tag, :att
 ``actor``      a body other than the tracking model's (every sequence of the default suite; in the
                own-body set the female1605 and proxy741 meshes, the model scaled by 0.9 and 1.1,
                and per-bone scales of +-10 %, arms vs legs)
+``people``     two people in view (:data:`PEOPLE_SUITE`, issue 13): side by side, one walking across
+               behind the other, one hidden behind the other for about a second; each person is
+               also tracked alone (:meth:`SequenceSpec.alone`) to compare
 ``own-body``   the tracking model's own body (male1591 unscaled): the inverse crime, reported apart
 
 :data:`QUICK_SUITE` takes twelve sequences of the default suite, cut to at most 2 s, covering
 every tag but ``own-body``; :data:`QUICK_OWN_BODY_SUITE` the same eleven of the own-body set
-(the tilted camera's twelfth has no twin there).
+(the tilted camera's twelfth has no twin there).  The two-person sequences are a suite of their
+own, :data:`PEOPLE_SUITE` (:data:`QUICK_PEOPLE_SUITE`: the crossing and the occlusion), run with
+the default suite (:func:`people_suite`) and reported apart.
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ from __future__ import annotations
 import functools
 import math
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -69,7 +75,7 @@ from depthpose.motion.retarget import retarget
 from depthpose.recording import Recording
 from depthpose.sim.scene import Scene
 from depthpose.sim.sensor import sensor_preset
-from depthpose.sim.simulate import Placement, place_motion, simulate_clip
+from depthpose.sim.simulate import Performer, Placement, place_motion, simulate_actors
 from depthpose.skeleton import JOINT_NAMES
 from depthpose.tracker.database import PoseDatabase
 from depthpose.tracker.database_build import EVALUATION_CLIPS
@@ -196,6 +202,25 @@ class Actor:
 
 
 @dataclass(frozen=True, slots=True)
+class PersonSpec:
+    """A person of a sequence: the clip window's start (the window lasts the sequence's
+    duration), the actor, and where they stand or go (a :class:`Placement` may have a path)."""
+
+    clip: str
+    start_s: float
+    actor: Actor = Actor()
+    placement: Placement = PLACEMENT
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.start_s) and self.start_s >= 0):
+            raise ValueError(f"`start_s` must be >= 0 seconds, got {self.start_s!r}")
+
+
+#: The tag of the sequences with several people (:attr:`SequenceSpec.others`).
+PEOPLE_TAG = "people"
+
+
+@dataclass(frozen=True, slots=True)
 class SequenceSpec:
     """One simulated sequence of the suite.
 
@@ -225,6 +250,9 @@ class SequenceSpec:
     seed : int or None
         Noise seed; default: derived from the name, so that a sequence is the same in the
         full and the quick suite and whatever its position.
+    others : tuple of PersonSpec
+        The other people in view (tag ``people``); the first person is the one of ``clip``,
+        ``start_s``, ``actor`` and ``placement``.
     """
 
     name: str
@@ -239,9 +267,16 @@ class SequenceSpec:
     scene: Scene = ROOM
     loss: Loss | None = None
     seed: int | None = None
+    others: tuple[PersonSpec, ...] = ()
 
     def __post_init__(self) -> None:
         camera_preset(self.camera)  # raises on an unknown preset
+        if (PEOPLE_TAG in self.covers) != bool(self.others):
+            raise ValueError(
+                f"`covers` of {self.name!r} has the tag {PEOPLE_TAG!r} when and only when `others` are given"
+            )
+        if self.others and self.loss is not None:
+            raise ValueError(f"{self.name!r}: a sequence of several people has no injected loss")
         if set(self.covers) & set(BODY_TAGS):
             raise ValueError(
                 f"`covers` of {self.name!r}: the tags {' and '.join(BODY_TAGS)} follow from "
@@ -258,6 +293,32 @@ class SequenceSpec:
     def own_body(self) -> bool:
         """Whether the actor is the tracking model's own body (:attr:`Actor.own_body`)."""
         return self.actor.own_body
+
+    @property
+    def people(self) -> tuple[PersonSpec, ...]:
+        """Every person of the sequence, the first one's fields first, then :attr:`others`."""
+        return (PersonSpec(self.clip, self.start_s, self.actor, self.placement),) + self.others
+
+    @property
+    def clips(self) -> tuple[str, ...]:
+        """The clips of every person, each once."""
+        return tuple(dict.fromkeys(p.clip for p in self.people))
+
+    def alone(self, person: int) -> SequenceSpec:
+        """Person ``person`` of the sequence by themselves: the same window, camera, room and
+        noise seed, so that tracking them alone compares with tracking them among the others."""
+        p = self.people[person]
+        return replace(
+            self,
+            name=f"{self.name}/alone-{person}",
+            clip=p.clip,
+            start_s=p.start_s,
+            actor=p.actor,
+            placement=p.placement,
+            covers=tuple(c for c in self.covers if c != PEOPLE_TAG),
+            seed=self.noise_seed,
+            others=(),
+        )
 
     @property
     def tags(self) -> tuple[str, ...]:
@@ -277,6 +338,9 @@ class SequenceSpec:
                 f"{self.loss.kind} at {self.loss.at_s:g} s"
                 + (f" (skips {self.loss.skip_s:g} s)" if self.loss.kind == "jump" else "")
             )
+        parts += [
+            f"with {p.actor.label} ({p.clip} {p.start_s:g}-{p.start_s + self.duration_s:g} s)" for p in self.others
+        ]
         return ", ".join(parts)
 
 
@@ -539,6 +603,50 @@ TILTED_SUITE: tuple[SequenceSpec, ...] = (
     ),
 )
 
+#: Two people in front of a Kinect at 320x240 (tag ``people``, issue 13), each also tracked alone
+#: (:meth:`SequenceSpec.alone`): side by side, 1.2 m apart; one walking across 4.2 m away behind
+#: the other punching at 2.8 m (hidden for a third of a second); one hidden for about a second
+#: behind a taller one who sidesteps across in front of them (a path on the punches: the feet
+#: do not step).
+PEOPLE_SUITE: tuple[SequenceSpec, ...] = (
+    SequenceSpec(
+        "people-side-by-side",
+        "02_05",
+        10.0,
+        4.0,
+        ("people", "arms"),
+        camera="kinect-half",
+        actor=ACTORS[0],
+        placement=Placement(distance_m=3.2, lateral_m=0.6),
+        scene=_KINECT_ROOM,
+        others=(PersonSpec("02_08", 0.0, ACTORS[1], Placement(distance_m=3.4, lateral_m=-0.6)),),
+    ),
+    SequenceSpec(
+        "people-crossing",
+        "02_01",
+        0.0,
+        2.8,
+        ("people", "walk"),
+        camera="kinect-half",
+        actor=ACTORS[4],
+        placement=Placement(distance_m=4.2, turn_deg=90),
+        scene=_KINECT_ROOM,
+        others=(PersonSpec("02_05", 0.0, ACTORS[3], Placement(distance_m=2.8, lateral_m=0.1)),),
+    ),
+    SequenceSpec(
+        "people-occlusion",
+        "02_05",
+        0.0,
+        4.0,
+        ("people", "arms"),
+        camera="kinect-half",
+        actor=ACTORS[2],
+        placement=Placement(distance_m=4.2),
+        scene=_KINECT_ROOM,
+        others=(PersonSpec("02_05", 5.0, ACTORS[3], Placement(distance_m=2.7, lateral_m=-0.7, to_lateral_m=0.7)),),
+    ),
+)
+
 #: The full suite, the default (see the module docstring): every sequence of the own-body set
 #: on another body, and the tilted camera's: 44 sequences, 5,127 frames (the paper's
 #: benchmark: 28 sequences, 7,900).
@@ -590,6 +698,19 @@ def suite(*, quick: bool = False, actors: str = "other") -> tuple[SequenceSpec, 
     return {"other": other, "own": own, "all": other + own}[actors]
 
 
+#: The two-person sequences of the quick suite: the crossing and the occlusion, whole (the
+#: occlusion needs its second before and after).
+QUICK_PEOPLE_SUITE: tuple[SequenceSpec, ...] = tuple(s for s in PEOPLE_SUITE if s.name != "people-side-by-side")
+
+
+def people_suite(*, quick: bool = False, actors: str = "other") -> tuple[SequenceSpec, ...]:
+    """The two-person sequences run with :func:`suite` ``(quick, actors)``: on other bodies, so
+    none with the own-body set alone (looked up at call time)."""
+    if actors not in ACTOR_SETS:
+        raise ValueError(f"`actors` must be one of {', '.join(ACTOR_SETS)}, got {actors!r}")
+    return () if actors == "own" else QUICK_PEOPLE_SUITE if quick else PEOPLE_SUITE
+
+
 def check_split(specs, database: PoseDatabase) -> None:
     """Refuse a database built from any clip of the suite (the suite's split).
 
@@ -601,9 +722,9 @@ def check_split(specs, database: PoseDatabase) -> None:
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"sequence names must be unique, got {sorted(n for n in names if names.count(n) > 1)}")
-    shared = sorted({s.clip for s in specs} & set(database.clips))
+    shared = sorted({c for s in specs for c in s.clips} & set(database.clips))
     if shared:
-        users = [s.name for s in specs if s.clip in shared]
+        users = [s.name for s in specs if set(s.clips) & set(shared)]
         raise ValueError(
             f"the pose database holds clip(s) {', '.join(shared)} of the evaluation suite "
             f"(sequences {', '.join(users)}); build it without them "
@@ -623,11 +744,14 @@ def _source_motion(clip: str, data_dir: str | None) -> SourceMotion:
     return load_source_motion(clip, data_dir)
 
 
-def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *, data_dir: str | Path | None = None) -> Motion:
-    """The clip window of ``spec`` at :data:`FPS`, with a jump's skipped stretch cut out."""
+def sequence_motion(
+    spec: SequenceSpec, rest_joints: np.ndarray, *, person: int = 0, data_dir: str | Path | None = None
+) -> Motion:
+    """The clip window of ``spec``'s person ``person`` at :data:`FPS`, with a jump's skipped stretch cut out."""
     skip = spec.loss.skip_s if spec.loss is not None else 0.0
-    source = _source_motion(spec.clip, None if data_dir is None else str(data_dir))
-    motion = retarget(source, rest_joints).resample(FPS).slice_time(spec.start_s, spec.duration_s + skip)
+    who = spec.people[person]
+    source = _source_motion(who.clip, None if data_dir is None else str(data_dir))
+    motion = retarget(source, rest_joints).resample(FPS).slice_time(who.start_s, spec.duration_s + skip)
     if skip == 0.0:
         return motion
     t = motion.times()
@@ -641,34 +765,44 @@ def sequence_motion(spec: SequenceSpec, rest_joints: np.ndarray, *, data_dir: st
     )
 
 
+def performers(
+    spec: SequenceSpec, meshes: Mapping[str, BodyModel], *, data_dir: str | Path | None = None
+) -> list[Performer]:
+    """The people of ``spec`` as the simulator takes them; ``meshes``: the unscaled body model of
+    each mesh they use, by name (loaded once by the caller)."""
+    out = []
+    for k, person in enumerate(spec.people):
+        actor = person.actor.body(meshes[person.actor.mesh])
+        out.append(
+            Performer(actor, sequence_motion(spec, actor.rest_joints, person=k, data_dir=data_dir), person.placement)
+        )
+    return out
+
+
 def simulate_sequence(
-    spec: SequenceSpec, mesh_model: BodyModel, *, data_dir: str | Path | None = None, progress=None
+    spec: SequenceSpec, meshes: Mapping[str, BodyModel], *, data_dir: str | Path | None = None, progress=None
 ) -> Recording:
-    """The recording of one sequence, with ground truth and the loss injected.
+    """The recording of one sequence, with ground truth (per person) and the loss injected.
 
     Parameters
     ----------
     spec : SequenceSpec
-    mesh_model : BodyModel
-        The unscaled body model of ``spec.actor.mesh`` (loaded once by the caller).
+    meshes : mapping of str to BodyModel
+        The unscaled body model of each mesh the sequence's people use (:func:`performers`).
     data_dir : path, optional
     progress : callable, optional
         Called with the number of frames simulated.
     """
-    actor = spec.actor.body(mesh_model)
-    motion = sequence_motion(spec, actor.rest_joints, data_dir=data_dir)
     camera = camera_preset(spec.camera)
     sensor = sensor_preset(spec.camera)
     if spec.heavy_noise:
         sensor = sensor.heavy()
     meta = {"sequence": spec.name, "suite_description": spec.description}
-    recording = simulate_clip(
-        motion,
-        actor,
+    recording = simulate_actors(
+        performers(spec, meshes, data_dir=data_dir),
         camera,
         sensor,
         scene=spec.scene,
-        placement=spec.placement,
         seed=spec.noise_seed,
         meta=meta,
         progress=progress,
@@ -683,18 +817,21 @@ def simulate_sequence(
 
 def framing(
     spec: SequenceSpec,
-    mesh_model: BodyModel,
+    meshes: Mapping[str, BodyModel],
     *,
     data_dir: str | Path | None = None,
 ) -> float:
-    """Share of the frames in which every true joint is in the image and before the wall.
+    """Share of the frames in which every true joint of every person is in the image and before the wall.
 
-    A check of the suite's placements (no rendering).
+    A check of the suite's placements (no rendering); ``meshes`` as for :func:`simulate_sequence`.
     """
-    actor = spec.actor.body(mesh_model)
-    motion = sequence_motion(spec, actor.rest_joints, data_dir=data_dir)
-    root, rotations = place_motion(motion, actor, spec.scene, spec.placement)
-    joints = actor.joint_positions(root, rotations)
+    joints = np.concatenate(
+        [
+            p.body.joint_positions(*place_motion(p.motion, p.body, spec.scene, p.placement))
+            for p in performers(spec, meshes, data_dir=data_dir)
+        ],
+        axis=1,
+    )
     camera = camera_preset(spec.camera)
     uv = camera.project(joints)
     inside = (

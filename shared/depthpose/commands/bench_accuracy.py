@@ -1,7 +1,8 @@
 """``depthpose bench accuracy``: the evaluation suite through the tracker's three modes (paper Sect. 4).
 
 Writes ``results.json``, ``results.md`` and the figures ``fig5_sequences.png`` and
-``error_over_time.png`` into ``--out``.  The work is :mod:`depthpose.bench.accuracy`.
+``error_over_time.png`` into ``--out``.  The work is :mod:`depthpose.bench.accuracy`, and for the
+two-person sequences (their ``people`` part of the results) :mod:`depthpose.bench.people`.
 """
 
 from __future__ import annotations
@@ -23,16 +24,20 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
         "turns, every camera preset, heavy noise, injected losses; by default on bodies other "
         "than the tracking model's: the MakeHuman base mesh, female1605 and proxy741 at "
         "1.55-1.95 m with other proportions; see depthpose.bench.suite) and track every sequence "
-        "in the modes hybrid, local and db. Writes results.json, results.md (per sequence, per "
+        "in the modes hybrid, local and db; with the other bodies, two-person sequences (side by "
+        "side, crossing, one hidden behind the other for a second) through the multi-person "
+        "tracker, each person also tracked alone. Writes results.json, results.md (per sequence, per "
         "actor and overall, other bodies and the model's own body apart: mean and per-joint "
         "error, share within 10 cm, worst frame, voting split; the feature check of the "
-        "geodesic extrema; recovery after a loss) and PNG figures into --out.",
+        "geodesic extrema; recovery after a loss; per person of the two-person sequences the error "
+        "together and alone, the ids, the recovery after being hidden) and PNG figures into --out.",
     )
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="the quick suite (every kind of sequence, at most 2 s each; well under 3 minutes) "
-        "instead of the full one (about 4,800 frames)",
+        help="the quick suite (every kind of sequence, at most 2 s each, and two of the two-person "
+        "sequences, tracked in the hybrid mode only; well under 3 minutes) instead of the full one "
+        "(about 5,400 frames)",
     )
     parser.add_argument(
         "--actors",
@@ -86,27 +91,33 @@ def load_tracking_setup(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from depthpose.bench import accuracy, plots
+    from depthpose.bench import accuracy, people, plots
+    from depthpose.tracker.tracker import MODES
 
     prepare_output_dir(args.out)
     body, database = load_tracking_setup(args)
     specs = suite.suite(quick=args.quick, actors=args.actors)
+    people_specs = suite.people_suite(quick=args.quick, actors=args.actors)
+    people_modes = MODES[:1] if args.quick else MODES
     name = ("quick" if args.quick else "full") + {"other": "", "own": " own-body", "all": " all-actors"}[args.actors]
     try:
-        suite.check_split(specs, database)
+        suite.check_split(specs + people_specs, database)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     t0 = time.perf_counter()
-    with tqdm(total=accuracy.frames_to_run(specs), desc="bench accuracy", unit="frame", disable=None) as bar:
+    total = accuracy.frames_to_run(specs) + people.frames_to_run(people_specs, people_modes)
+    data = getattr(args, "data", None)
+    with tqdm(total=total, desc="bench accuracy", unit="frame", disable=None) as bar:
 
         def progress(frames: int, label: str) -> None:
             bar.set_postfix_str(label, refresh=False)
             bar.update(frames)
 
-        runs = accuracy.run_suite(
-            specs, body=body, database=database, data_dir=getattr(args, "data", None), progress=progress
+        runs = accuracy.run_suite(specs, body=body, database=database, data_dir=data, progress=progress)
+        people_runs = people.run_suite(
+            people_specs, body=body, database=database, modes=people_modes, data_dir=data, progress=progress
         )
-    results = accuracy.summarise(runs, suite_name=name, database=database)
+    results = accuracy.summarise(runs, suite_name=name, database=database, people=people.summarise(people_runs))
     machine = machine_info()
     command = (
         "depthpose bench accuracy"
@@ -131,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
             "machine": machine,
             "results": results,
         },
-        accuracy.markdown(results, header=header),
+        accuracy.markdown(results, header=header) + people.markdown(results["people"]),
     )
     try:
         figures = [plots.sequence_bars(results, args.out / "fig5_sequences.png")]
@@ -142,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CommandError(f"cannot write the results in {args.out}: {exc.strerror or exc}") from None
     _print_summary(results)
+    _print_people(results["people"])
     print(f"{elapsed:.0f} s; wrote {args.out / 'results.json'}, results.md, " + ", ".join(p.name for p in figures))
     return 0
 
@@ -178,5 +190,37 @@ def _print_summary(results: dict) -> None:
                 ("within", "within 10 cm (%)", ".1f"),
                 ("local", "won by local (%)", ".0f"),
                 ("database", "won by database (%)", ".0f"),
+            ],
+        )
+
+
+def _print_people(sequences: list[dict]) -> None:
+    """Per person of the two-person sequences: the first mode's error together and alone, ids, recovery."""
+    rows = []
+    for s in sequences:
+        for p in s["people"]:
+            mode, m = next(iter(p["modes"].items()))
+            rows.append(
+                {
+                    "sequence": s["name"],
+                    "person": p["actor"],
+                    "mode": mode,
+                    "together": m["together"]["mean_mm"] or float("nan"),
+                    "alone": m["alone"]["mean_mm"] or float("nan"),
+                    "ids": len(m["ids"]),
+                    "back": "-" if m["frames_to_within_after_hidden"] is None else m["frames_to_within_after_hidden"],
+                }
+            )
+    if rows:
+        print_table(
+            rows,
+            [
+                ("sequence", "two people", "s"),
+                ("person", "person", "s"),
+                ("mode", "mode", "s"),
+                ("together", "together (mm)", ".1f"),
+                ("alone", "alone (mm)", ".1f"),
+                ("ids", "ids", "d"),
+                ("back", "frames to <10 cm after hidden", ""),
             ],
         )
