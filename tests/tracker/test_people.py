@@ -12,7 +12,7 @@ from depthpose.paths import resolve_data_dir
 from depthpose.sim.render import render_depth
 from depthpose.sim.scene import Scene, box_mesh, merge_meshes, stand_in_body
 from depthpose.tracker.floor import estimate_floor
-from depthpose.tracker.people import segment_people
+from depthpose.tracker.people import person_readings, segment_people
 
 CAMERA = camera_preset("kinect-half")
 SCENE = Scene(floor_y=-1.0, wall_z=6.5)
@@ -169,3 +169,33 @@ def test_track_follows_the_two_nearest_of_the_five_people(tmp_path, data_dir):
         main(["--data", str(data_dir), "track", str(rec_path), "--person", "-1", "--out", str(tmp_path / "x.json")])
         == 1
     )
+
+
+def test_a_person_with_the_arms_spread_is_one_person_and_two_touching_are_two(data_dir):
+    """The first frame of CMU 03_02 (arms spread, 1.3 m wide: wider than anyone stands) is one
+    person: a split would cut through the head, where the top does not dip (it was split in two
+    before, and tracked 24 mm worse); two stand-ins shoulder to shoulder are two (their heads
+    stand above where they touch)."""
+    from depthpose.body import load_body_model
+    from depthpose.motion.files import load_motion
+    from depthpose.sim.simulate import Placement, place_motion
+
+    body = load_body_model(data_dir, "base")
+    motion = load_motion("03_02", body.rest_joints, data_dir=data_dir, fps=30).slice_time(0.0, 0.5)
+    root, rotations = place_motion(motion, body, SCENE, Placement(3.2))
+    (one,) = found((body.skin(root[0], rotations[0]), body.triangles))
+    assert one.width_m > 1.1  # arms spread
+    assert len(found(person(-0.22, 3.0), person(0.22, 3.0))) == 2
+
+
+def test_a_persons_readings_are_the_frame_without_the_others():
+    depth, background = frame(person(-0.6, 3.0), person(0.6, 3.6))
+    floor = estimate_floor(background, CAMERA)
+    near, far = segment_people(depth, CAMERA, floor=floor)
+    readings = person_readings(depth, [near, far], 0)
+    assert (readings[far.mask] == 0).all()  # the other person is gone ...
+    assert (readings[near.mask] == depth[near.mask]).all()  # ... this one whole ...
+    soles = (depth > 0) & ~near.mask & ~far.mask & (readings > 0)
+    assert soles.any() and (np.abs(readings[soles].astype(int) - int(np.median(depth[near.mask]))) < 1000).all()
+    assert not ((readings > 0) & (depth > 5000)).any()  # ... and the room far behind them too
+    assert person_readings(depth, [near], 0) is depth  # alone: the whole frame, as for one person

@@ -87,11 +87,10 @@ def warm_up_features() -> FrameFeatures:
     """The features stage once on :func:`warm_up_frame` (a standby's warm-up: loads its kernels):
     the people found, and the features of the person's readings."""
     from depthpose.tracker.multi import PeopleTracker
-    from depthpose.tracker.people import person_readings
 
     depth, background, camera = warm_up_frame()
-    seen = PeopleTracker().update(depth, camera, background, t=0.0).tracked
-    readings = person_readings(depth, seen[0].person) if seen and seen[0].person is not None else depth
+    in_view = PeopleTracker().update(depth, camera, background, t=0.0)
+    readings = in_view.readings_of(depth, in_view.tracked[0]) if in_view.tracked else depth
     return FeatureExtractor(PrepParams()).extract(readings, camera, background)
 
 

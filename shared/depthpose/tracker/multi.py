@@ -82,6 +82,12 @@ class PeopleFrame:
         """The people seen and tracked in this frame, nearest first."""
         return [p for p in self.people if p.tracked and p.person is not None]
 
+    def readings_of(self, depth_mm: np.ndarray, seen: SeenPerson) -> np.ndarray:
+        """The frame's readings for the tracker of ``seen``: everyone else seen taken away
+        (:func:`depthpose.tracker.people.person_readings`)."""
+        visible = [p for p in self.people if p.person is not None]
+        return person_readings(depth_mm, [p.person for p in visible if p.person is not None], visible.index(seen))
+
 
 class PeopleTracker:
     """Who is in view, with ids kept over the frames, and who of them is tracked (module
@@ -233,8 +239,8 @@ class MultiTracker:
         for seen in frame.people:
             estimate = None
             if seen.tracked and seen.person is not None:
-                tracker = self._trackers[seen.id]
-                estimate = tracker.track(person_readings(depth_mm, seen.person), intrinsics, background_mm)
+                readings = frame.readings_of(depth_mm, seen)
+                estimate = self._trackers[seen.id].track(readings, intrinsics, background_mm)
             results.append(PersonResult(seen.id, seen.person, estimate))
         return MultiFrame(results, frame.events)
 

@@ -13,8 +13,8 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
 4. A region wider than one person stands (people touching at the same depth, a person against a
    table) is split in two or three by k-means over the places of its readings on the floor,
    when the parts are people no wider than :attr:`PeopleParams.max_single_width_m` and the
-   rest too low to be anyone (furniture); a person with the arms spread stays whole (each half
-   is wider than that).
+   rest too low to be anyone (furniture), and the region's top dips where the parts meet (a
+   head each); a person with the arms spread stays whole (the cut would run through the head).
 5. A region is a person when it is shaped like one: standing on the floor (its lowest reading
    near it, when the floor is known), 0.9-2.3 m tall (0.45 m when the image's bottom or top edge
    cuts it: an upper body close to the camera), at most 2 m wide (arms spread), 5 cm to
@@ -24,6 +24,7 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,8 +55,10 @@ class PeopleParams:
     min_cut_height_m: float = 0.45
     max_height_m: float = 2.3
     max_width_m: float = 2.0
-    #: A region wider than this may be people touching: split when every part is a person.
+    #: A region wider than this may be people touching: split when every part is a person and
+    #: the region's top dips by ``split_dip_m`` where they meet (a head each, not one head).
     max_single_width_m: float = 0.75
+    split_dip_m: float = 0.15
     max_depth_m: float = 1.0
     #: A body is round: the readings of a person span at least this in depth (a door, a panel
     #: or a wall seen face-on span the sensor's noise).
@@ -246,9 +249,37 @@ def _split(
         single = [
             q.width_m <= params.max_single_width_m and _person_shaped(q, points, height, floor, params) for q in parts
         ]
-        if any(single) and all(ok or q.height_m < params.min_height_m for ok, q in zip(single, parts)):
+        if (
+            any(single)
+            and all(ok or q.height_m < params.min_height_m for ok, q in zip(single, parts))
+            and _dips_between(flat, height[rows, cols], assignment, single, params.split_dip_m)
+        ):
             return parts
     return [person]
+
+
+#: Readings within this of the plane between two parts are where they meet (metres).
+MEETING_BAND_M = 0.05
+
+
+def _dips_between(flat: np.ndarray, h: np.ndarray, assignment: np.ndarray, people: list[bool], dip_m: float) -> bool:
+    """Whether the readings' tops dip by ``dip_m`` where each two neighbouring parts that are
+    ``people`` meet (below the lower of the two parts' tops): two heads side by side, not one
+    person with the arms spread, whom the split would cut through the head."""
+    centres = np.array([flat[assignment == j].mean(axis=0) for j in range(len(people))])
+    axis = centres[-1] - centres[0]
+    order = np.argsort(centres @ axis)
+    for a, b in zip(order, order[1:]):
+        if not (people[a] and people[b]):
+            continue  # a person and furniture: nothing to dip
+        direction = centres[b] - centres[a]
+        direction /= np.linalg.norm(direction)
+        offset = (flat - 0.5 * (centres[a] + centres[b])) @ direction
+        meeting = h[np.abs(offset) < MEETING_BAND_M]
+        tops = [float(np.percentile(h[assignment == j], 99.5)) for j in (a, b)]
+        if len(meeting) and min(tops) - float(np.percentile(meeting, 99.5)) < dip_m:
+            return False
+    return True
 
 
 def _kmeans(x: np.ndarray, k: int, *, iterations: int = 20) -> np.ndarray:
@@ -317,18 +348,43 @@ def _label(z: np.ndarray, jump_m: float) -> tuple[np.ndarray, int]:
     return labels, n
 
 
-def person_readings(depth_mm: np.ndarray, person: Person, *, grow_px: int = 6, margin_m: float = 0.25) -> np.ndarray:
-    """``depth_mm`` with only ``person``'s readings kept (0 elsewhere), for a tracker that follows
-    one person: their pixels, grown by ``grow_px`` to the readings at most ``margin_m`` in front
-    of or behind their nearest and farthest ones (the soles and the floor they stand on, which
-    segmentation took away with the floor: the tracker's own preparation tells them apart)."""
+def person_readings(
+    depth_mm: np.ndarray,
+    people: Sequence[Person],
+    index: int,
+    *,
+    grow_px: int = 2,
+    margin: float = 0.1,
+    ahead_m: float = 0.6,
+    behind_m: float = 0.25,
+) -> np.ndarray:
+    """``depth_mm`` for a tracker that follows ``people[index]``: the readings around them.
+
+    Alone in view, the whole frame (the tracker then works as on one person, exactly).  With
+    others, their readings go (their pixels grown by ``grow_px``: the mixed pixels at their
+    outline), and of the rest those within the person's box in the image (grown by ``margin`` of
+    its size) and from ``ahead_m`` in front of their nearest reading to ``behind_m`` behind their
+    farthest stay (what is left of the others, farther off, goes too).  So what segmentation gave
+    no one but belongs to the person stays (an arm reaching forward that a depth step cut off, the
+    soles taken with the floor): the tracker's own preparation and body graph (paper Sect. 2)
+    tell the person from the rest."""
     import cv2
 
+    if len(people) == 1:
+        return depth_mm
+    person = people[index]
+    rows, cols = np.nonzero(person.mask)
+    if len(rows) == 0:
+        return np.zeros_like(depth_mm)
+    pad_r = int(np.ceil(margin * (rows.max() - rows.min() + 1)))
+    pad_c = int(np.ceil(margin * (cols.max() - cols.min() + 1)))
+    box = np.zeros(depth_mm.shape, dtype=bool)
+    box[max(0, rows.min() - pad_r) : rows.max() + pad_r + 1, max(0, cols.min() - pad_c) : cols.max() + pad_c + 1] = True
+    z = depth_mm[rows, cols]
+    keep = box & (depth_mm >= int(z.min()) - 1000 * ahead_m) & (depth_mm <= int(z.max()) + 1000 * behind_m)
+    others = np.logical_or.reduce([p.mask for k, p in enumerate(people) if k != index])
     size = 2 * grow_px + 1
-    near = cv2.dilate(person.mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
-    z = depth_mm[person.mask]
-    lo, hi = int(z.min()) - 1000 * margin_m, int(z.max()) + 1000 * margin_m
-    keep = near & (depth_mm >= lo) & (depth_mm <= hi)
+    keep &= ~cv2.dilate(others.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
     return np.where(keep, depth_mm, 0).astype(depth_mm.dtype)
 
 
@@ -353,5 +409,5 @@ def person_only(recording: Recording, index: int = 0, *, params: PeopleParams = 
             recording.depth[k], recording.intrinsics, floor=floor, background_mm=recording.background, params=params
         )
         if index < len(found):
-            depth[k] = person_readings(recording.depth[k], found[index])
+            depth[k] = person_readings(recording.depth[k], found, index)
     return replace(recording, depth=depth, meta={**recording.meta, "person": index})

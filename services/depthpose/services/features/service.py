@@ -27,7 +27,6 @@ from depthpose.messages import BackgroundMessage, FeaturesMessage, FrameMessage,
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_features
 from depthpose.tracker.multi import MAX_PEOPLE, MultiParams, PeopleTracker, follow_trackers
-from depthpose.tracker.people import person_readings
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import FeatureExtractor
 from depthpose.tracker.wire import people_to_wire, person_features_to_wire
@@ -101,7 +100,7 @@ class FeaturesNode(bus.ServiceNode):
         tracked = []
         for seen in in_view.tracked:
             assert seen.person is not None
-            readings = person_readings(frame.depth, seen.person)
+            readings = in_view.readings_of(frame.depth, seen)
             features = self._extractors[seen.id].extract(readings, frame.intrinsics, background)
             tracked.append(person_features_to_wire(seen.id, features))
         self.timings.add("features", (time.perf_counter() - t) * 1e3)
