@@ -152,7 +152,9 @@ class FusionNode(bus.ServiceNode):
                 state.previous = None
                 state.fusion.no_person()
         else:
-            state = self._people.setdefault(person_id, _PersonState(self.body, self.params, self.smoothing))
+            state = self._people.get(person_id)
+            if state is None:  # a person newly tracked (their Fusion takes ~80 ms to make: once)
+                state = self._people[person_id] = _PersonState(self.body, self.params, self.smoothing)
             features = person_features_from_wire(person)
             database_pose, note = None, ""
             if person_id in hypotheses:
