@@ -390,3 +390,4 @@ def test_watch_prints_the_poses_arriving(network, clips):
     rates = [float(line.split()[1]) for line in lines[1:] if line.startswith("a: ")]
     assert len(rates) >= 2 and all(5 < r < 25 for r in rates), watch.stdout  # about 15 poses/s
     assert "latency p50" in lines[1] and "person 100%" in lines[1]
+    assert "frames/s, people: 1 tracked, 0 more in view)" in lines[1]

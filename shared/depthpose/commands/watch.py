@@ -84,8 +84,12 @@ def summary_line(camera: str, poses: list[PoseMessage], seconds: float) -> str:
     winners = collections.Counter(p.winner for p in poses)
     person = sum(p.has_person for p in poses)
     local_only = sum(p.local_only for p in poses)
+    frames = len({(p.stream, p.seq) for p in poses})
     text = f"{camera}: {len(poses) / seconds:5.1f} poses/s"
     if poses:
+        newest = poses[-1].people
+        tracked = sum(p.state == "tracked" for p in newest)
+        text += f" ({frames / seconds:.1f} frames/s, people: {tracked} tracked, {len(newest) - tracked} more in view)"
         text += (
             f", latency p50 {np.percentile(latency, 50):5.1f} ms p99 {np.percentile(latency, 99):5.1f} ms"
             f", person {100 * person / len(poses):3.0f}%, winners "
