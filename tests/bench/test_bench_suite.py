@@ -225,10 +225,10 @@ def test_every_full_sequence_keeps_the_actor_in_view(meshes, data_dir, specs):
 
 def test_the_two_person_sequences():
     """Side by side, crossing, one hidden behind the other; on other bodies, each person alone the same
-    window, room and noise; the quick suite takes the crossing and the occlusion whole."""
+    window, room and noise; the quick suite takes the crossing whole."""
     assert [s.name for s in PEOPLE_SUITE] == ["people-side-by-side", "people-crossing", "people-occlusion"]
     assert all(len(s.people) == 2 and "people" in s.tags and not s.own_body for s in PEOPLE_SUITE)
-    assert [s.name for s in QUICK_PEOPLE_SUITE] == ["people-crossing", "people-occlusion"]
+    assert QUICK_PEOPLE_SUITE == PEOPLE_SUITE[1:2] and PEOPLE_SUITE[1].name == "people-crossing"
     crossing = PEOPLE_SUITE[1]
     assert crossing.description.endswith("with base 1.88 m, torso x0.92 (02_05 0-2.8 s)")
     alone = crossing.alone(1)

@@ -39,8 +39,8 @@ from depthpose.tracker.tracker import MODES, Tracker, TrackerParams
 log = logging.getLogger(__name__)
 
 #: A person is hidden while less than this share of their surface is in sight (the simulator's
-#: ``people_visible``): what is left of them is not found as a person (measured on
-#: ``people-occlusion``: found again from 0.4-0.5 seen).
+#: ``people_visible``): half of a body is no pose to follow (on ``people-occlusion`` the
+#: MultiTracker loses sight of the person under a third seen and finds them again from there).
 HIDDEN_SHARE = 0.5
 
 

@@ -52,8 +52,8 @@ What the sequences cover (the ``covers`` of each sequence and the body tag, :att
 :data:`QUICK_SUITE` takes twelve sequences of the default suite, cut to at most 2 s, covering
 every tag but ``own-body``; :data:`QUICK_OWN_BODY_SUITE` the same eleven of the own-body set
 (the tilted camera's twelfth has no twin there).  The two-person sequences are a suite of their
-own, :data:`PEOPLE_SUITE` (:data:`QUICK_PEOPLE_SUITE`: the crossing and the occlusion), run with
-the default suite (:func:`people_suite`) and reported apart.
+own, :data:`PEOPLE_SUITE` (:data:`QUICK_PEOPLE_SUITE`: the crossing), run with the default suite
+(:func:`people_suite`) and reported apart.
 """
 
 from __future__ import annotations
@@ -698,9 +698,9 @@ def suite(*, quick: bool = False, actors: str = "other") -> tuple[SequenceSpec, 
     return {"other": other, "own": own, "all": other + own}[actors]
 
 
-#: The two-person sequences of the quick suite: the crossing and the occlusion, whole (the
-#: occlusion needs its second before and after).
-QUICK_PEOPLE_SUITE: tuple[SequenceSpec, ...] = tuple(s for s in PEOPLE_SUITE if s.name != "people-side-by-side")
+#: The two-person sequence of the quick suite: the crossing, whole (2.8 s: the same figures as
+#: the full suite's; cut to 2 s the walker passes behind the other at another step and time).
+QUICK_PEOPLE_SUITE: tuple[SequenceSpec, ...] = tuple(s for s in PEOPLE_SUITE if s.name == "people-crossing")
 
 
 def people_suite(*, quick: bool = False, actors: str = "other") -> tuple[SequenceSpec, ...]:

@@ -35,9 +35,8 @@ def register(benchmarks: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="the quick suite (every kind of sequence, at most 2 s each, and two of the two-person "
-        "sequences, tracked in the hybrid mode only; well under 3 minutes) instead of the full one "
-        "(about 5,400 frames)",
+        help="the quick suite (every kind of sequence, at most 2 s each, and the two-person crossing "
+        "tracked in the hybrid mode only; under a minute) instead of the full one (about 5,400 frames)",
     )
     parser.add_argument(
         "--actors",
