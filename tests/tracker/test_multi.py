@@ -68,7 +68,7 @@ def test_two_people_crossing_keep_their_ids_and_are_tracked_as_well_as_alone(tra
     together_mm = [1000 * float(np.nanmean(errors[:, k])) for k in range(2)]
     alone_mm = [1000 * float(np.nanmean(track_recording(Tracker(body, database), r).errors)) for r in alone]
     print(f"mean joint error (mm), tracked together: {together_mm}, alone: {alone_mm}")
-    for k in range(2):  # measured: 194 against 178 alone, 57 against 60
+    for k in range(2):  # measured: 200 against 178 alone, 60 against 60
         assert together_mm[k] <= 1.2 * alone_mm[k], (together_mm, alone_mm)
 
 
