@@ -61,3 +61,22 @@ def tilted_clip(body, data_dir, tmp_path_factory) -> Path:
     return simulated_clip(
         body, data_dir, tmp_path_factory.mktemp("tilted") / "t.npz", seconds=0.5, seed=5, pitch_deg=15.0
     )
+
+
+@pytest.fixture(scope="session")
+def two_people_clip(data_dir, tmp_path_factory) -> Path:
+    """Two actors side by side 0.9 m apart, 3 m from a Kinect at half resolution (female1605
+    boxing to the camera's left, the base mesh walking on the spot to its right), 0.5 s."""
+    from depthpose.body import load_body_model
+    from depthpose.camera import KINECT_HALF
+    from depthpose.motion.files import load_motion
+    from depthpose.sim.sensor import sensor_preset
+    from depthpose.sim.simulate import Performer, Placement, simulate_actors
+
+    performers = []
+    for mesh, clip, lateral in (("female1605", "02_05", 0.45), ("base", "02_01", -0.45)):
+        actor = load_body_model(data_dir, mesh)
+        motion = load_motion(clip, actor.rest_joints, data_dir=data_dir, fps=30).slice_time(0.0, 0.5)
+        performers.append(Performer(actor, motion, Placement(3.0, lateral_m=lateral)))
+    recording = simulate_actors(performers, KINECT_HALF, sensor_preset("kinect-half"), seed=6)
+    return recording.save(tmp_path_factory.mktemp("two-people") / "two.npz")

@@ -67,6 +67,18 @@ def start_pipeline(net: Network, camera: str) -> None:
     net.wait_alive(camera)
 
 
+def people_estimates(body, database, recording: Recording) -> list[dict[int, object]]:
+    """The in-process tracker's estimates of every tracked person in each frame, by id."""
+    tracker = MultiTracker(body, database)
+    return [
+        {
+            p.id: p.estimate
+            for p in tracker.track(f.depth, recording.intrinsics, recording.background, t=f.index / 30).tracked
+        }
+        for f in recording
+    ]
+
+
 def nearest_estimates(body, database, recording: Recording) -> list:
     """The in-process tracker's estimates of the nearest tracked person in each frame (the one
     person of these clips), as the services find and track people."""
@@ -172,6 +184,37 @@ def test_a_tilted_camera_through_the_services_is_levelled_as_in_process(network,
     assert len(features) == len(estimates) and all(len(f.tracked) == 1 for f in features)
     tilt = np.degrees(np.arccos([f.tracked[0].to_camera[1, 1] for f in features]))
     assert np.allclose(tilt, 15.0, atol=1.5), tilt
+
+
+def test_two_people_through_the_services_are_two_poses_a_frame_as_in_process(network, two_people_clip, body, small_db):
+    """A frame of two people is two pose messages, one per person id, each person's joints those
+    of the in-process tracker's; the people and events travel with them."""
+    recording = Recording.load(two_people_clip)
+    estimates = people_estimates(body, PoseDatabase.load(small_db), recording)
+    assert all(len(e) == 2 for e in estimates)
+    with PoseCollector(network.session, "a") as poses:
+        frame_by_frame(network, "a", two_people_clip)
+        poses.wait_for(lambda ps: len(ps) >= 2 * len(estimates), START_TIMEOUT_S, f"{2 * len(estimates)} poses")
+        assert network.processes.running["capture-a"].wait(timeout=30) == 0
+    by_frame: dict[int, dict[int, object]] = {}
+    for pose in poses.poses:
+        by_frame.setdefault(pose.seq, {})[pose.person] = pose
+    assert sorted(by_frame) == list(range(len(estimates)))
+    for seq, expected in enumerate(estimates):
+        got = by_frame[seq]
+        assert set(got) == set(expected) == {1, 2}
+        for person, estimate in expected.items():
+            np.testing.assert_allclose(got[person].joints, estimate.joints, rtol=0, atol=JOINT_TOLERANCE_M)
+            assert sorted((p.id, p.state) for p in got[person].people) == [(1, "tracked"), (2, "tracked")]
+    first = by_frame[0][1]
+    assert [(e.kind, e.person) for e in first.events] == [
+        ("appeared", 1),
+        ("appeared", 2),
+        ("tracked", 1),
+        ("tracked", 2),
+    ]
+    # Person 1, the nearest at the start, is the boxer on the camera's left (+X).
+    assert by_frame[0][1].joints[0, 0] > 0 > by_frame[0][2].joints[0, 0]
 
 
 def test_two_cameras_at_once_stay_separate(network, clips, in_process):

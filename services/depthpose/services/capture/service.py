@@ -17,8 +17,9 @@ published once on ``depthpose/<camera>/background`` and served there on request
 
 Pacing (``--pace``): ``realtime`` publishes each frame at its due time (the recording's
 timestamps or ``--fps``); stages that cannot keep up drop stale frames.  ``max`` goes as
-fast as the pipeline processes every frame: the next frame goes out when the pose of the
-previous one has come back (one frame in flight), or after ``--pose-timeout`` (counted).
+fast as the pipeline processes every frame: the next frame goes out when the poses of the
+previous one have come back (one per person it tracks; one frame in flight), or after
+``--pose-timeout`` (counted).
 That is the data flow of the in-process tracker, frame by frame, for comparisons with it.
 (More frames in flight would not help: sent together they reach the features stage
 together, and its newest-wins input drops all but one.)
@@ -37,7 +38,15 @@ import zenoh
 
 from depthpose import bus
 from depthpose.camera import CAMERA_PRESETS
-from depthpose.messages import BackgroundMessage, FrameMessage, PoseMessage, background_content_id, encode
+from depthpose.messages import (
+    MAX_TRACKED_PEOPLE,
+    NO_PERSON,
+    BackgroundMessage,
+    FrameMessage,
+    PoseMessage,
+    background_content_id,
+    encode,
+)
 from depthpose.sources.base import FrameSource, SourceError, SourceFrame
 from depthpose.sources.collect import load_background
 from depthpose.sources.reader import FrameReader
@@ -163,8 +172,10 @@ class CaptureNode(bus.ServiceNode):
             self._background_payload = encode(self._background)
             self._background_pub = self.publisher(bus.background_key(self.camera))
             self.declare(session.declare_queryable(bus.background_key(self.camera), self._serve_background))
-        self._poses = self.inbox(bus.pose_key(self.camera), "pose") if settings.pace == "max" else None
+        poses = 2 * MAX_TRACKED_PEOPLE  # room for a frame's poses, one per tracked person
+        self._poses = self.inbox(bus.pose_key(self.camera), "pose", capacity=poses) if settings.pace == "max" else None
         self._awaiting: tuple[int, float] | None = None  # max: (seq, deadline) of the frame in flight
+        self._returned: set[int] = set()  # max: the persons whose pose of the frame in flight came back
         self._start: float | None = None  # monotonic time of the stream's start
         self._next: SourceFrame | None = None  # the frame waiting for its due time
 
@@ -271,16 +282,21 @@ class CaptureNode(bus.ServiceNode):
         self.seq += 1
 
     def _pose_returned(self, timeout: float) -> bool:
-        """Whether the pose of the frame in flight came back (or its time is up)."""
+        """Whether the poses of the frame in flight came back, one of each person it tracks (or
+        their time is up)."""
         assert self._awaiting is not None and self._poses is not None  # a frame is in flight
         seq, deadline = self._awaiting
         payload = self._poses.take(min(timeout, max(0.0, deadline - time.monotonic())))
         if payload is not None:
             pose = self.decode(payload, PoseMessage, "pose")
             if pose is not None and pose.stream == self.stream and pose.seq >= seq:
-                self._awaiting = None
-                return True
+                self._returned = set() if pose.seq > seq else self._returned | {pose.person}
+                tracked = {p.id for p in pose.people if p.state == "tracked"}
+                if pose.seq > seq or pose.person == NO_PERSON or tracked <= self._returned:
+                    self._awaiting, self._returned = None, set()
+                    return True
         if time.monotonic() >= deadline:
+            self._returned = set()
             log.warning(
                 "capture[%s]: no pose for frame %d within %.1f s; going on",
                 self.camera,

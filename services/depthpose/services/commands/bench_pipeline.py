@@ -28,7 +28,6 @@ so that drops growing over a long run (``--seconds 300``) show.
 from __future__ import annotations
 
 import argparse
-import os
 import socket
 import tempfile
 import threading
@@ -349,15 +348,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def rss_mb(pid: int) -> float | None:
+    """The resident memory of a process (MB), or None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return None
+
+
 def supervisor_rss_mb(supervisor) -> float:
     """The resident memory of every process the supervisor runs (standbys too), MB."""
-    total = 0
-    for pid in [*supervisor.pids().values(), *supervisor.standby_pids().values()]:
-        if pid is None:
-            continue
-        try:
-            with open(f"/proc/{pid}/statm") as fh:
-                total += int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-        except (FileNotFoundError, ProcessLookupError):
-            continue
-    return total / 1e6
+    pids = [*supervisor.pids().values(), *supervisor.standby_pids().values()]
+    return sum(mb for pid in pids if pid is not None and (mb := rss_mb(pid)) is not None)

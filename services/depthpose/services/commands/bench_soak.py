@@ -35,6 +35,7 @@ from depthpose.services.commands.bench_pipeline import (
     add_simulated_clip_options,
     free_port,
     latency_summary,
+    rss_mb,
 )
 from depthpose.services.commands.up import up_specs
 
@@ -76,18 +77,6 @@ class Sample:
     poses: int  # poses received since the sample before
     interval_s: float
     gateway_ok: bool
-
-
-def rss_mb(pid: int) -> float | None:
-    """The resident memory of a process (MB), or None when it is gone."""
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except (FileNotFoundError, ProcessLookupError):
-        return None
-    return None
 
 
 def memory_summary(samples: list[Sample]) -> dict[str, dict[str, float]]:
@@ -156,7 +145,7 @@ class _Run:
     rows: list[np.ndarray] = field(default_factory=list)
 
     def sample(self, t_s: float, interval_s: float) -> Sample:
-        rows = self.log.take()
+        rows = self.log.take(CAMERA_ID)
         self.rows.append(rows)
         counters = {m.service: m.counters for m in bus.query_metrics(self.session, CAMERA_ID)}
         memory = {
@@ -224,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
             if not soak.log.first.wait(FIRST_POSE_TIMEOUT_S):
                 raise CommandError(f"no pose within {FIRST_POSE_TIMEOUT_S:.0f} s of starting")
             time.sleep(args.warmup)  # the warm-up, left out
-            soak.log.take()
+            soak.log.take(CAMERA_ID)
             start = last = time.monotonic()
             soak.sample(0.0, 0.0)
             while last - start < total_s:

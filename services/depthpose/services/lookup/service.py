@@ -21,7 +21,15 @@ import zenoh
 
 from depthpose import bus
 from depthpose.body import MESHES, BodyModel
-from depthpose.messages import FeaturesMessage, HypothesisMessage, PersonFeatures, PersonHypothesis, PoseMessage, encode
+from depthpose.messages import (
+    MAX_TRACKED_PEOPLE,
+    FeaturesMessage,
+    HypothesisMessage,
+    PersonFeatures,
+    PersonHypothesis,
+    PoseMessage,
+    encode,
+)
 from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_lookup
 from depthpose.tracker.database import PoseDatabase
@@ -73,7 +81,8 @@ class LookupNode(bus.ServiceNode):
         self.lookup = DatabaseLookup(body, database, params)
         self._features = self.inbox(bus.features_key(self.camera), "features", capacity=bus.ORDERED_INBOX)
         # The final pose of a frame comes after this node's hypothesis of it: no output is owed.
-        self._poses = self.inbox(bus.pose_key(self.camera), "pose", watched=False)
+        # One per tracked person a frame: room for a frame's poses, so none is lost to another's.
+        self._poses = self.inbox(bus.pose_key(self.camera), "pose", capacity=2 * MAX_TRACKED_PEOPLE, watched=False)
         self._hypothesis_pub = self.publisher(bus.hypothesis_key(self.camera))
         self._last_poses: dict[int, PoseMessage] = {}  # person id -> their newest final pose
 
