@@ -18,7 +18,7 @@ standing person kept (issue "Several people": segmentation; the paper tracks one
 5. A region is a person when it is shaped like one: standing on the floor (its lowest reading
    near it, when the floor is known), 0.9-2.3 m tall (0.45 m when the image's bottom or top edge
    cuts it: an upper body close to the camera), at most 2 m wide (arms spread), 5 cm to
-   1 m deep (round, not flat), with enough readings for its distance.  Walls, doors, desks and
+   1.3 m deep (round, not flat), with enough readings for its distance.  Walls, doors, desks and
    chairs are not.
 """
 
@@ -59,7 +59,8 @@ class PeopleParams:
     #: the region's top dips by ``split_dip_m`` where they meet (a head each, not one head).
     max_single_width_m: float = 0.75
     split_dip_m: float = 0.15
-    max_depth_m: float = 1.0
+    #: A person lunging (a punch forward, a foot back) is 1.0-1.1 m deep; a body is never 1.3 m.
+    max_depth_m: float = 1.3
     #: A body is round: the readings of a person span at least this in depth (a door, a panel
     #: or a wall seen face-on span the sensor's noise).
     min_depth_m: float = 0.05

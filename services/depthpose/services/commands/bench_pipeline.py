@@ -158,6 +158,7 @@ def latency_summary(rows: np.ndarray, seconds: float) -> dict:
         # A backlog shows as latency growing through the phase.
         "latency_p50_first_third_ms": float(np.median(thirds[0])),
         "latency_p50_last_third_ms": float(np.median(thirds[-1])),
+        "latency_p99_last_third_ms": float(np.percentile(thirds[-1], 99)),
         "local_only": int(rows[:, 4].sum()),
     }
 
