@@ -714,6 +714,9 @@ class PoseSmoother:
         self._filters: dict[tuple[str, int], tuple[int, OneEuroFilter]] = {}
 
     def __call__(self, pose: SkeletonPose) -> SkeletonPose:
+        if pose.person == NO_PERSON:  # no one tracked: every filter of the camera starts afresh
+            for gone in [k for k in self._filters if k[0] == pose.camera]:
+                del self._filters[gone]
         key = (pose.camera, pose.person)
         stream, filter_ = self._filters.pop(key, (pose.stream, None))
         if filter_ is None or stream != pose.stream:

@@ -189,3 +189,28 @@ def test_the_block_size_bounds_a_close_bodys_points_and_comes_back_with_a_margin
     assert widths[2:5] == [80, 106, 106]
     # 5,000 pixels: too few points at 6x6 to be a person (~130 at most), 2x2 from the next frame.
     assert widths[5:] == [106, 320] and seen[6][2]
+
+
+def test_a_local_hypothesis_fitted_ahead_gives_the_same_pose_as_fitting_it_in_the_vote(body, boxing):
+    """The fusion service fits the local hypothesis while the lookup works (Fusion.fit_local):
+    the same final pose as the fit inside fuse, for another frame's fit refused."""
+    from depthpose.tracker.tracker import DatabaseLookup, FeatureExtractor, Fusion
+
+    extractor, lookup = FeatureExtractor(), DatabaseLookup(body, None)
+    plain, ahead = Fusion(body), Fusion(body)
+    previous = None
+    for k in range(4):
+        features = extractor.extract(boxing.depth[k], boxing.intrinsics, boxing.background)
+        start = lookup.hypothesis(features, None)
+        if previous is None:
+            estimate, previous = plain.fuse(features, None, start)
+            ahead.fuse(features, None, start)
+            continue
+        local = ahead.fit_local(features, previous)
+        a, carry_a = ahead.fuse(features, previous, start, local=local)
+        b, carry_b = plain.fuse(features, previous, start)
+        np.testing.assert_array_equal(a.joints, b.joints)
+        assert a.winner == b.winner and a.timings_ms["local_opt"] > 0
+        with pytest.raises(ValueError, match="other features or another previous pose"):
+            ahead.fuse(features, carry_a, start, local=local)
+        previous = carry_b

@@ -153,6 +153,17 @@ class FrameFeatures:
         return Silhouette.of(self.depth_m, self.intrinsics)
 
 
+@dataclass(frozen=True, eq=False)
+class LocalFit:
+    """The "local" hypothesis fitted ahead of the vote (:meth:`Fusion.fit_local`)."""
+
+    features: FrameFeatures
+    previous: Pose
+    index: CloudIndex  # the frame's cloud index, shared with the database fit and the vote
+    pose: Pose
+    ms: float  # the fit's time
+
+
 @dataclass(frozen=True, slots=True)
 class PoseEstimate:
     """The tracker's answer for one frame (camera frame, metres).
@@ -537,6 +548,15 @@ class Fusion:
         if np.max(np.abs(estimate / self.group_scales - 1.0)) > self.params.shape_change:
             self._set_shape(estimate)
 
+    def fit_local(self, features: FrameFeatures, previous: Pose) -> LocalFit:
+        """The "local" hypothesis of a frame alone (Sect. 3.1): ``previous`` locally optimised,
+        for :meth:`fuse` (``local=``) to vote on once the database pose is there; the fit needs
+        no database pose, so a pipeline runs it while the lookup works."""
+        t = time.perf_counter()
+        index = CloudIndex(features.cloud, features.intrinsics)
+        pose = self._fit(self.optimiser, previous, index, features)
+        return LocalFit(features, previous, index, pose, (time.perf_counter() - t) * 1e3)
+
     def fuse(
         self,
         features: FrameFeatures,
@@ -545,29 +565,37 @@ class Fusion:
         *,
         refine_database: bool = True,
         note: str = "",
+        local: LocalFit | None = None,
     ) -> tuple[PoseEstimate, Pose | None]:
         """The final pose of a frame (camera frame) and the pose to carry to the next (the
         features' frame; None: lost).
 
-        ``previous`` is locally optimised into the "local" hypothesis; ``database_pose`` is
-        refined (unless ``refine_database`` is False, the ``db`` ablation) into the
-        "database" hypothesis; the vote picks one.  At least one must be given.  Without a
-        previous pose the frame is fused ``initial_passes`` times, each pass's result the
-        next one's previous pose (the database pose is refined once).
+        ``previous`` is locally optimised into the "local" hypothesis (or was, by
+        :meth:`fit_local`: ``local``); ``database_pose`` is refined (unless ``refine_database``
+        is False, the ``db`` ablation) into the "database" hypothesis; the vote picks one.  At
+        least one must be given.  Without a previous pose the frame is fused
+        ``initial_passes`` times, each pass's result the next one's previous pose (the database
+        pose is refined once).
         """
         if previous is None and database_pose is None:
             raise ValueError("fuse needs the previous pose, a database pose, or both")
+        if local is not None and (local.features is not features or local.previous is not previous):
+            raise ValueError("`local` is the fit of other features or another previous pose")
         self._absent = 0
         timings = dict.fromkeys(STAGES, 0.0)
         timings.update(features.timings_ms)
-        index = CloudIndex(features.cloud, features.intrinsics)  # shared by both fits and the vote
+        # Shared by both fits and the vote.
+        index = CloudIndex(features.cloud, features.intrinsics) if local is None else local.index
         silhouette = features.silhouette
         refined: Pose | None = None  # the database pose refined: the same in every pass
         passes = self.params.initial_passes if previous is None and refine_database else 1
         for _ in range(passes):
             t = time.perf_counter()
             hypotheses: dict[str, Pose] = {}
-            if previous is not None:
+            if local is not None:
+                hypotheses["local"] = local.pose
+                timings["local_opt"] += local.ms
+            elif previous is not None:
                 hypotheses["local"] = self._fit(self.optimiser, previous, index, features)
             if database_pose is not None:
                 if refined is None:

@@ -332,11 +332,15 @@ def _check_recording(path: Path) -> None:
 
 
 def capture_arguments(args: argparse.Namespace, source_spec: str | None = None) -> tuple[list[str], str, str]:
-    """The capture service's arguments of ``up``'s flags (with ``source_spec``, one of the
-    ``--source`` given), what it streams and at which rate (the banner).
+    """The capture service's arguments of ``up``'s flags (``source_spec``: one camera's of the
+    ``--source`` given, else ``args.source``), what it streams and at which rate (the banner).
 
     Checks what fails at once (files, the SPEC and its SDK) rather than start a capture that fails.
     """
+    if source_spec is None and isinstance(args.source, list):
+        source_spec = args.source[0] if len(args.source) == 1 else None
+    elif source_spec is None:
+        source_spec = args.source
     args = argparse.Namespace(**{**vars(args), "source": source_spec})
     if args.recording is not None and args.source is not None:
         raise CommandError("give --source or --recording, not both")

@@ -49,7 +49,15 @@ from depthpose.services import KERNELS_FIRST_RUN
 from depthpose.services.kernels import compiling, warm_up_fusion
 from depthpose.smoothing import SMOOTHING_METHODS, OneEuroFilter, OneEuroSettings
 from depthpose.tracker.localopt import Pose
-from depthpose.tracker.tracker import STAGES, DatabaseLookup, Fusion, TrackerParams, no_person_estimate
+from depthpose.tracker.tracker import (
+    STAGES,
+    DatabaseLookup,
+    FrameFeatures,
+    Fusion,
+    LocalFit,
+    TrackerParams,
+    no_person_estimate,
+)
 from depthpose.tracker.wire import estimate_to_message, person_features_from_wire, pose_from_wire
 
 log = logging.getLogger(__name__)
@@ -118,6 +126,13 @@ class FusionNode(bus.ServiceNode):
         self._next_seq = message.seq + 1
         tracked = {p.person for p in message.tracked}
         self._people = {k: v for k, v in self._people.items() if k in tracked}  # no longer tracked: forgotten
+        # The local hypotheses need no database pose: fitted while the lookup works (Sect. 3.1).
+        local: dict[int, tuple[FrameFeatures, LocalFit]] = {}
+        for seen in message.tracked:
+            state = self._people.get(seen.person)
+            if seen.has_person and state is not None and state.previous is not None:
+                features = person_features_from_wire(seen)
+                local[seen.person] = (features, state.fusion.fit_local(features, state.previous))
         hypotheses: dict[int, JointRotations] = {}
         lookup_ms = wait_ms = 0.0
         missing = ""
@@ -129,7 +144,8 @@ class FusionNode(bus.ServiceNode):
                 hypotheses = {h.person: h.pose for h in hypothesis.hypotheses}
                 lookup_ms = hypothesis.lookup_ms
         for person in message.tracked or (None,):
-            self._publish(message, person, hypotheses, missing, lookup_ms=lookup_ms, wait_ms=wait_ms)
+            prefit = None if person is None else local.get(person.person)
+            self._publish(message, person, hypotheses, missing, prefit, lookup_ms=lookup_ms, wait_ms=wait_ms)
 
     def _publish(
         self,
@@ -137,11 +153,13 @@ class FusionNode(bus.ServiceNode):
         person: PersonFeatures | None,
         hypotheses: dict[int, JointRotations],
         missing: str,
+        prefit: tuple[FrameFeatures, LocalFit] | None,
         *,
         lookup_ms: float,
         wait_ms: float,
     ) -> None:
-        """The pose of one tracked person (None: no one tracked) in this frame, published."""
+        """The pose of one tracked person (None: no one tracked) in this frame, published
+        (``prefit``: their features and local hypothesis, fitted already)."""
         local_only = False
         person_id = NO_PERSON if person is None else person.person
         if person is None or not person.has_person:
@@ -155,7 +173,7 @@ class FusionNode(bus.ServiceNode):
             state = self._people.get(person_id)
             if state is None:  # a person newly tracked (their Fusion takes ~80 ms to make: once)
                 state = self._people[person_id] = _PersonState(self.body, self.params, self.smoothing)
-            features = person_features_from_wire(person)
+            features = person_features_from_wire(person) if prefit is None else prefit[0]
             database_pose, note = None, ""
             if person_id in hypotheses:
                 database_pose = pose_from_wire(hypotheses[person_id])
@@ -166,7 +184,8 @@ class FusionNode(bus.ServiceNode):
                 if state.previous is None:
                     database_pose = self._rest.hypothesis(features, None)
                     note += "; initialised from the rest pose"
-            estimate, carry = state.fusion.fuse(features, state.previous, database_pose, note=note)
+            local = None if prefit is None else prefit[1]
+            estimate, carry = state.fusion.fuse(features, state.previous, database_pose, note=note, local=local)
             state.previous = carry
         timings = {stage: estimate.timings_ms.get(stage, 0.0) for stage in STAGES}
         timings["lookup"] = lookup_ms
