@@ -124,3 +124,31 @@ def test_track_errors_are_clear(tmp_path, data_dir):
         run_track([str(broken), "--out", str(tmp_path / "r.json"), "--data", str(data_dir)])
     with pytest.raises(SystemExit):
         run_track([str(broken), "--mode", "nosuchmode", "--out", str(tmp_path / "r.json")])
+
+
+def test_track_follows_several_people_as_the_services_do(data_dir, tmp_path, capsys):
+    """`depthpose simulate --add-actor` then `depthpose track --max-people 2`: each frame names its
+    people, each tracked person's pose, and each true person's error against the one matched."""
+    from depthpose.cli import main
+
+    rec = tmp_path / "two.npz"
+    argv = ["--data", str(data_dir), "simulate", "--motion", "02_05", "--frames", "8", "--lateral", "0.5"]
+    argv += ["--add-actor", "motion=02_01,actor=base,distance=3.6,lateral=-0.5", "--out", str(rec)]
+    assert main(argv) == 0
+    out = tmp_path / "two.json"
+    assert main(["--data", str(data_dir), "track", str(rec), "--max-people", "2", "--out", str(out)]) == 0
+    frames = json.loads(out.read_text())["frames"]
+    assert len(frames) == 8
+    for frame in frames:
+        assert sorted(p["state"] for p in frame["people"]) == ["tracked", "tracked"]
+        assert sorted(frame["poses"]) == ["1", "2"] and frame["person"] == 1  # the nearer, first seen
+        assert frame["joints"] == frame["poses"]["1"]["joints"]  # the frame's own fields: the nearest's
+        assert [t["id"] for t in frame["true_people"]] == [1, 2]  # the first actor (3.2 m) is the nearer
+        assert all(t["mean_joint_error_mm"] < 250 for t in frame["true_people"])
+    assert [e["kind"] for e in frames[0]["events"]] == ["appeared", "appeared", "tracked", "tracked"]
+    assert main(["--data", str(data_dir), "track", str(rec), "--max-people", "9", "--out", str(out)]) == 1
+    assert "--max-people must be 1-6, got 9" in capsys.readouterr().err
+    assert (
+        main(["--data", str(data_dir), "track", str(rec), "--max-people", "2", "--person", "0", "--out", str(out)]) == 1
+    )
+    assert "give --person or --max-people, not both" in capsys.readouterr().err

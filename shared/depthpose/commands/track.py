@@ -21,7 +21,8 @@ from depthpose.sources.collect import collect_recording, load_background
 from depthpose.sources.spec import SYNTAX, SourceOptions, open_source, parse_plugin_options, parse_spec
 from depthpose.tracker.database import DatabaseFormatError, PoseDatabase
 from depthpose.tracker.database_build import load_or_build_default_database
-from depthpose.tracker.evaluate import track_recording
+from depthpose.tracker.evaluate import track_people, track_recording
+from depthpose.tracker.multi import MAX_PEOPLE, MultiFrame, MultiParams, MultiTracker
 from depthpose.tracker.preprocess import PrepParams
 from depthpose.tracker.tracker import MODES, Tracker, TrackerParams
 
@@ -77,6 +78,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="several people in view: track the K-th nearest (0: the nearest), the others and the room left "
         "out (depthpose.tracker.people; the floor from the background or the first frame)",
     )
+    parser.add_argument(
+        "--max-people",
+        type=int,
+        metavar="N",
+        help="several people in view: follow them as the services do (ids kept over the frames, the N nearest "
+        "tracked, 1-6) and write each tracked person's pose per frame (`people`, `poses`); the frame's own "
+        "fields are the nearest tracked person's",
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="RESULT.json")
     add_data_option(parser)
     parser.set_defaults(func=run)
@@ -127,6 +136,10 @@ def run(args: argparse.Namespace) -> int:
         data_dir=args.data,
         plugin_options=args.plugin_option,
     )
+    if args.person is not None and args.max_people is not None:
+        raise CommandError("give --person or --max-people, not both")
+    if args.max_people is not None and not 1 <= args.max_people <= MAX_PEOPLE:
+        raise CommandError(f"--max-people must be 1-{MAX_PEOPLE}, got {args.max_people}")
     if args.person is not None:
         from depthpose.tracker.people import person_only
 
@@ -139,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--downsample must be >= 1, got {downsample}")
     body = load_body_model(args.data)
     database = load_database(args.db, args.data, body)
-    tracker = Tracker(body, database, mode=args.mode, params=TrackerParams(prep=PrepParams(downsample=downsample)))
+    params = TrackerParams(prep=PrepParams(downsample=downsample))
     notice = (
         "track: first run: numba compiles the tracker's kernels (tens of seconds; cached in the depthpose cache "
         "for the next runs)"
@@ -148,8 +161,16 @@ def run(args: argparse.Namespace) -> int:
         tqdm(total=len(recording), desc=f"track ({args.mode})", unit="frame", disable=None) as bar,
         compile_notice(lambda text: tqdm.write(text, file=sys.stderr), notice),
     ):
-        run_ = track_recording(tracker, recording, progress=lambda done: bar.update(done - bar.n))
-    result = _result_document(args, recording, run_)
+        progress = lambda done: bar.update(done - bar.n)  # noqa: E731
+        if args.max_people is None:
+            run_ = track_recording(Tracker(body, database, mode=args.mode, params=params), recording, progress=progress)
+            people = None
+        else:
+            multi = MultiTracker(
+                body, database, params=MultiParams(max_people=args.max_people), tracker_params=params, mode=args.mode
+            )
+            run_, people = track_people(multi, recording, progress=progress)
+    result = _result_document(args, recording, run_, people)
     try:
         args.out.write_text(json.dumps(result, indent=1, allow_nan=False))
     except OSError as exc:  # taken away during the work
@@ -173,7 +194,43 @@ def _points(array: np.ndarray) -> list:
     return [[None if not math.isfinite(c) else round(float(c), 5) for c in p] for p in np.asarray(array)]
 
 
-def _result_document(args, recording: Recording, run_) -> dict:
+def _people_rows(frame: MultiFrame, truth: np.ndarray | None) -> dict:
+    """The people of one frame in a result: who is in view, each tracked person's pose and, with
+    ground truth per person, each true person matched (:func:`depthpose.bench.people.match_people`)."""
+    row: dict = {
+        "person": frame.tracked[0].id if frame.tracked else 0,
+        "people": [
+            {
+                "id": p.id,
+                "state": "hidden" if p.person is None else ("tracked" if p.estimate is not None else "detected"),
+                "position": None if p.person is None else _points(p.person.centroid[None])[0],
+            }
+            for p in frame.people
+        ],
+        "events": [{"kind": kind, "person": person} for kind, person in frame.events],
+        "poses": {
+            str(p.id): {
+                "joints": _points(p.estimate.joints),
+                "states": list(p.estimate.states),
+                "winner": p.estimate.winner,
+            }
+            for p in frame.tracked
+            if p.estimate is not None
+        },
+    }
+    if truth is not None:
+        from depthpose.bench.people import match_people
+
+        tracked = [(p.id, p.estimate.joints) for p in frame.tracked if p.estimate is not None and p.estimate.has_person]
+        errors, ids = match_people(tracked, truth)
+        row["true_people"] = [
+            {"id": int(i), "mean_joint_error_mm": _finite(1000 * float(np.nanmean(e))) if i else None}
+            for e, i in zip(errors, ids)
+        ]
+    return row
+
+
+def _result_document(args, recording: Recording, run_, people: list[MultiFrame] | None = None) -> dict:
     frames = []
     for k, est in enumerate(run_.estimates):
         row = {
@@ -194,6 +251,9 @@ def _result_document(args, recording: Recording, run_) -> dict:
         if run_.errors is not None:
             row["joint_error_mm"] = [_finite(1000 * e) for e in run_.errors[k]]
             row["mean_joint_error_mm"] = _finite(1000 * np.nanmean(run_.errors[k])) if est.has_person else None
+        if people is not None:
+            truth = None if recording.people_joints is None else recording.people_joints[k]
+            row.update(_people_rows(people[k], truth))
         frames.append(row)
     summary = {
         "frames": len(run_.estimates),

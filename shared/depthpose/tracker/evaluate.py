@@ -9,7 +9,8 @@ import numpy as np
 
 from depthpose.recording import Recording
 from depthpose.skeleton import JOINT_NAMES
-from depthpose.tracker.tracker import STAGES, PoseEstimate, Tracker
+from depthpose.tracker.multi import MultiFrame, MultiTracker
+from depthpose.tracker.tracker import STAGES, PoseEstimate, Tracker, no_person_estimate
 
 
 def joint_errors(estimated: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -64,3 +65,26 @@ def track_recording(
     if recording.joints is not None:
         errors = joint_errors(np.stack([e.joints for e in estimates]), recording.joints)
     return TrackRun(estimates=estimates, errors=errors)
+
+
+def track_people(
+    multi: MultiTracker, recording: Recording, *, progress: Callable[[int], object] | None = None
+) -> tuple[TrackRun, list[MultiFrame]]:
+    """Every frame of ``recording`` through ``multi`` (reset first), as the services follow several
+    people: the run of the nearest tracked person of each frame (errors against the recording's
+    ``joints`` when it holds one person) and every frame's people."""
+    multi.reset()
+    frames, estimates = [], []
+    for frame in recording:
+        found = multi.track(frame.depth, recording.intrinsics, recording.background, t=float(frame.timestamp))
+        frames.append(found)
+        tracked = found.tracked
+        estimates.append(
+            tracked[0].estimate if tracked and tracked[0].estimate is not None else no_person_estimate(None)
+        )
+        if progress is not None:
+            progress(frame.index + 1)
+    errors = None
+    if recording.joints is not None and recording.people_joints is None:
+        errors = joint_errors(np.stack([e.joints for e in estimates]), recording.joints)
+    return TrackRun(estimates=estimates, errors=errors), frames
