@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import weakref
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -151,6 +152,30 @@ class FrameFeatures:
     def silhouette(self) -> Silhouette:
         """The body's silhouette in ``depth_m`` (made once, on first use)."""
         return Silhouette.of(self.depth_m, self.intrinsics)
+
+
+#: The base optimisers of a body, made once per body and parameters: a LocalOptimiser does not
+#: change once made (``reshaped`` makes another), so every person's :class:`Fusion` shares them,
+#: and a person newly tracked costs no set-up (20-80 ms a Fusion before).
+_BASE_OPTIMISERS: dict[tuple[int, LocalOptParams, int], tuple[weakref.ref, tuple[LocalOptimiser, ...]]] = {}
+
+
+def _base_optimisers(body: BodyModel, params: TrackerParams) -> tuple[LocalOptimiser, ...]:
+    """The local fit's, the database fit's and the vote's optimisers of ``body`` (shared)."""
+    key = (id(body), params.local, params.database_iterations)
+    found = _BASE_OPTIMISERS.get(key)
+    if found is not None and found[0]() is body:
+        return found[1]
+    made = (
+        LocalOptimiser(body, params.local),
+        LocalOptimiser(body, replace(params.local, iterations=params.database_iterations)),
+        # The same numba skinning over every vertex: the posed mesh of the vote.
+        LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))),
+    )
+    for stale in [k for k, (ref, _) in _BASE_OPTIMISERS.items() if ref() is None]:
+        del _BASE_OPTIMISERS[stale]
+    _BASE_OPTIMISERS[key] = (weakref.ref(body), made)
+    return made
 
 
 @dataclass(frozen=True, eq=False)
@@ -494,12 +519,7 @@ class Fusion:
     def __init__(self, body: BodyModel, params: TrackerParams = TrackerParams()) -> None:
         self.body = body
         self.params = params
-        self._base = (
-            LocalOptimiser(body, params.local),
-            LocalOptimiser(body, replace(params.local, iterations=params.database_iterations)),
-            # The same numba skinning over every vertex: the posed mesh of the vote.
-            LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))),
-        )
+        self._base = _base_optimisers(body, params)
         self.optimiser, self.database_optimiser, self._mesh = self._base
         self._segment_of_c = body.segment[self.optimiser.subset]
         self._arms = ArmChooser(

@@ -18,7 +18,7 @@ fusion went on without a database hypothesis.  The first ``--warmup`` seconds of
 phase are left out (kernels loading, the first stream's start).
 
 ``--people 2`` streams a simulated recording of two people side by side (other meshes than
-the tracking model's, each with their own motion) instead of one: a pose message per tracked
+the tracking model's, each with their own motion, both in place) instead of one: a pose message per tracked
 person per frame, so poses per second are twice the frames.  ``--cameras N`` runs N cameras at
 once, each with its own pipeline as ``depthpose up --camera-id`` repeated starts them, and
 measures the paced phase only, per camera; the drops are also given per third of the phase,
@@ -205,8 +205,9 @@ def _measure(session, log: PoseLog, cameras: list[str], *, warmup: float, second
 
 
 def two_people_recording(args: argparse.Namespace, out: Path) -> Path:
-    """A recording of two people side by side 0.9 m apart, 3 m from the camera (female1605 punching
-    to the camera's left, the base mesh walking on the spot to its right: 02_05 and 02_01), for
+    """A recording of two people side by side 0.9 m apart, 3 m from the camera (female1605 with
+    ``--motion`` to the camera's left, the base mesh with 02_10 to its right: clips that stay in
+    place, so that the loop does not make a person jump and come back as someone new), for
     ``--clip-seconds``; where ``bench pipeline --people 2`` streams from."""
     from depthpose.body import load_body_model
     from depthpose.camera import camera_preset
@@ -215,7 +216,7 @@ def two_people_recording(args: argparse.Namespace, out: Path) -> Path:
     from depthpose.sim.simulate import Performer, Placement, simulate_actors
 
     performers = []
-    for mesh, clip, lateral in (("female1605", args.motion, 0.45), ("base", "02_01", -0.45)):
+    for mesh, clip, lateral in (("female1605", args.motion, 0.45), ("base", "02_10", -0.45)):
         body = load_body_model(args.data, mesh)
         motion = load_motion(clip, body.rest_joints, data_dir=args.data, fps=30).slice_time(0.0, args.clip_seconds)
         performers.append(Performer(body, motion, Placement(3.0, lateral_m=lateral, turn_deg=0.0)))
