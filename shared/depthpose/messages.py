@@ -333,18 +333,24 @@ class PersonEvent:
     person: int
 
 
+def _maps(m: dict, name: str, most: int) -> list[dict]:
+    """The list of maps ``m[name]``, checked: at most ``most`` of them, each a map."""
+    wire = _get(m, name, list)
+    if len(wire) > most:
+        raise MessageError("field", f"`{name}` holds at most {most}, got {len(wire)}")
+    for k, entry in enumerate(wire):
+        if not isinstance(entry, dict):
+            raise MessageError("field", f"`{name}[{k}]` must be a map")
+    return wire
+
+
 def _people_to_wire(people: tuple[PersonInView, ...]) -> list:
     return [{"id": p.id, "state": p.state, "position": [float(x) for x in p.position]} for p in people]
 
 
 def _people_from_wire(m: dict) -> tuple[PersonInView, ...]:
-    wire = _get(m, "people", list)
-    if len(wire) > MAX_PEOPLE_LISTED:
-        raise MessageError("field", f"`people` lists at most {MAX_PEOPLE_LISTED}, got {len(wire)}")
     people = []
-    for k, entry in enumerate(wire):
-        if not isinstance(entry, dict):
-            raise MessageError("field", f"`people[{k}]` must be a map")
+    for k, entry in enumerate(_maps(m, "people", MAX_PEOPLE_LISTED)):
         position = _get(entry, "position", list)
         if len(position) != 3 or not all(
             isinstance(x, (float, int)) and not isinstance(x, bool) and math.isfinite(x) and abs(x) <= MAX_RANGE_M
@@ -368,13 +374,8 @@ def _events_to_wire(events: tuple[PersonEvent, ...]) -> list:
 
 
 def _events_from_wire(m: dict, people: tuple[PersonInView, ...]) -> tuple[PersonEvent, ...]:
-    wire = _get(m, "events", list)
-    if len(wire) > 4 * MAX_PEOPLE_LISTED:
-        raise MessageError("field", f"`events` holds at most {4 * MAX_PEOPLE_LISTED}, got {len(wire)}")
     events = []
-    for k, entry in enumerate(wire):
-        if not isinstance(entry, dict):
-            raise MessageError("field", f"`events[{k}]` must be a map")
+    for entry in _maps(m, "events", 4 * MAX_PEOPLE_LISTED):
         events.append(PersonEvent(kind=_str(entry, "kind", EVENT_KINDS), person=_int(entry, "person", minimum=1)))
     listed = {p.id for p in people}
     if any(e.person not in listed for e in events if e.kind != "lost"):
@@ -599,13 +600,8 @@ class FeaturesMessage(_Header):
 
     @classmethod
     def from_wire(cls, m: dict) -> FeaturesMessage:
-        wire = _get(m, "tracked", list)
-        if len(wire) > MAX_TRACKED_PEOPLE:
-            raise MessageError("field", f"`tracked` holds at most {MAX_TRACKED_PEOPLE} people, got {len(wire)}")
         tracked = []
-        for k, entry in enumerate(wire):
-            if not isinstance(entry, dict):
-                raise MessageError("field", f"`tracked[{k}]` must be a map")
+        for k, entry in enumerate(_maps(m, "tracked", MAX_TRACKED_PEOPLE)):
             try:
                 tracked.append(PersonFeatures.from_wire(entry))
             except MessageError as exc:
@@ -652,11 +648,8 @@ class HypothesisMessage(_Header):
 
     @classmethod
     def from_wire(cls, m: dict) -> HypothesisMessage:
-        wire = _get(m, "hypotheses", list)
         hypotheses = []
-        for k, entry in enumerate(wire):
-            if not isinstance(entry, dict):
-                raise MessageError("field", f"`hypotheses[{k}]` must be a map")
+        for entry in _maps(m, "hypotheses", MAX_TRACKED_PEOPLE):
             hypotheses.append(
                 PersonHypothesis(
                     person=_int(entry, "person", minimum=1),
