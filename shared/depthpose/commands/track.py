@@ -199,14 +199,7 @@ def _people_rows(frame: MultiFrame, truth: np.ndarray | None) -> dict:
     ground truth per person, each true person matched (:func:`depthpose.bench.people.match_people`)."""
     row: dict = {
         "person": frame.tracked[0].id if frame.tracked else 0,
-        "people": [
-            {
-                "id": p.id,
-                "state": "hidden" if p.person is None else ("tracked" if p.estimate is not None else "detected"),
-                "position": None if p.person is None else _points(p.person.centroid[None])[0],
-            }
-            for p in frame.people
-        ],
+        "people": [{"id": p.id, "state": p.state, "position": _points(p.place[None])[0]} for p in frame.in_view.people],
         "events": [{"kind": kind, "person": person} for kind, person in frame.events],
         "poses": {
             str(p.id): {

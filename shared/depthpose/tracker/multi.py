@@ -69,6 +69,11 @@ class SeenPerson:
     tracked: bool  # one of the ``max_people`` followed by a tracker
     place: np.ndarray  # (3,) where they stand (their centroid; hidden: where last seen), camera frame
 
+    @property
+    def state(self) -> str:
+        """``hidden`` (not seen in this frame), ``tracked`` or ``detected`` (seen, not tracked)."""
+        return "hidden" if self.person is None else "tracked" if self.tracked else "detected"
+
 
 @dataclass(frozen=True)
 class PeopleFrame:
@@ -197,7 +202,12 @@ class MultiFrame:
     """The people of one frame, nearest first (those seen), and what happened."""
 
     people: list[PersonResult]
-    events: list[tuple[str, int]] = field(default_factory=list)  # (kind of EVENTS, id)
+    in_view: PeopleFrame  # who is in view, as the PeopleTracker followed them
+
+    @property
+    def events(self) -> list[tuple[str, int]]:
+        """(kind of EVENTS, id) of the frame, in that order."""
+        return self.in_view.events
 
     @property
     def tracked(self) -> list[PersonResult]:
@@ -242,7 +252,7 @@ class MultiTracker:
                 readings = frame.readings_of(depth_mm, seen)
                 estimate = self._trackers[seen.id].track(readings, intrinsics, background_mm)
             results.append(PersonResult(seen.id, seen.person, estimate))
-        return MultiFrame(results, frame.events)
+        return MultiFrame(results, frame)
 
 
 T = TypeVar("T")

@@ -62,7 +62,7 @@ def people_to_wire(frame: PeopleFrame) -> tuple[tuple[PersonInView, ...], tuple[
     people = tuple(
         PersonInView(
             id=p.id,
-            state="hidden" if p.person is None else "tracked" if p.tracked else "detected",
+            state=p.state,
             position=(float(p.place[0]), float(p.place[1]), float(p.place[2])),
         )
         for p in frame.people
