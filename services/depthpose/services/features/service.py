@@ -99,7 +99,6 @@ class FeaturesNode(bus.ServiceNode):
         follow_trackers(self._extractors, in_view, lambda: FeatureExtractor(prep))
         tracked = []
         for seen in in_view.tracked:
-            assert seen.person is not None
             readings = in_view.readings_of(frame.depth, seen)
             features = self._extractors[seen.id].extract(readings, frame.intrinsics, background)
             tracked.append(person_features_to_wire(seen.id, features))

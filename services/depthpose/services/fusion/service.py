@@ -52,7 +52,6 @@ from depthpose.tracker.localopt import Pose
 from depthpose.tracker.tracker import (
     STAGES,
     DatabaseLookup,
-    FrameFeatures,
     Fusion,
     LocalFit,
     TrackerParams,
@@ -127,12 +126,11 @@ class FusionNode(bus.ServiceNode):
         tracked = {p.person for p in message.tracked}
         self._people = {k: v for k, v in self._people.items() if k in tracked}  # no longer tracked: forgotten
         # The local hypotheses need no database pose: fitted while the lookup works (Sect. 3.1).
-        local: dict[int, tuple[FrameFeatures, LocalFit]] = {}
+        local: dict[int, LocalFit] = {}
         for seen in message.tracked:
             state = self._people.get(seen.person)
             if seen.has_person and state is not None and state.previous is not None:
-                features = person_features_from_wire(seen)
-                local[seen.person] = (features, state.fusion.fit_local(features, state.previous))
+                local[seen.person] = state.fusion.fit_local(person_features_from_wire(seen), state.previous)
         hypotheses: dict[int, JointRotations] = {}
         lookup_ms = wait_ms = 0.0
         missing = ""
@@ -153,13 +151,13 @@ class FusionNode(bus.ServiceNode):
         person: PersonFeatures | None,
         hypotheses: dict[int, JointRotations],
         missing: str,
-        prefit: tuple[FrameFeatures, LocalFit] | None,
+        prefit: LocalFit | None,
         *,
         lookup_ms: float,
         wait_ms: float,
     ) -> None:
         """The pose of one tracked person (None: no one tracked) in this frame, published
-        (``prefit``: their features and local hypothesis, fitted already)."""
+        (``prefit``: their local hypothesis, fitted already, with their features)."""
         local_only = False
         person_id = NO_PERSON if person is None else person.person
         if person is None or not person.has_person:
@@ -171,9 +169,9 @@ class FusionNode(bus.ServiceNode):
                 state.fusion.no_person()
         else:
             state = self._people.get(person_id)
-            if state is None:  # a person newly tracked (their Fusion takes ~80 ms to make: once)
+            if state is None:  # a person newly tracked
                 state = self._people[person_id] = _PersonState(self.body, self.params, self.smoothing)
-            features = person_features_from_wire(person) if prefit is None else prefit[0]
+            features = person_features_from_wire(person) if prefit is None else prefit.features
             database_pose, note = None, ""
             if person_id in hypotheses:
                 database_pose = pose_from_wire(hypotheses[person_id])
@@ -184,8 +182,7 @@ class FusionNode(bus.ServiceNode):
                 if state.previous is None:
                     database_pose = self._rest.hypothesis(features, None)
                     note += "; initialised from the rest pose"
-            local = None if prefit is None else prefit[1]
-            estimate, carry = state.fusion.fuse(features, state.previous, database_pose, note=note, local=local)
+            estimate, carry = state.fusion.fuse(features, state.previous, database_pose, note=note, local=prefit)
             state.previous = carry
         timings = {stage: estimate.timings_ms.get(stage, 0.0) for stage in STAGES}
         timings["lookup"] = lookup_ms
