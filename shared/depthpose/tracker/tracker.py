@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-import weakref
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -156,15 +155,17 @@ class FrameFeatures:
 
 #: The base optimisers of a body, made once per body and parameters: a LocalOptimiser does not
 #: change once made (``reshaped`` makes another), so every person's :class:`Fusion` shares them,
-#: and a person newly tracked costs no set-up (20-80 ms a Fusion before).
-_BASE_OPTIMISERS: dict[tuple[int, LocalOptParams, int], tuple[weakref.ref, tuple[LocalOptimiser, ...]]] = {}
+#: and a person newly tracked costs no set-up (20-80 ms a Fusion before).  The optimisers hold
+#: their body, so the cache keeps the bodies it serves: the newest :data:`BASE_OPTIMISER_BODIES`.
+_BASE_OPTIMISERS: dict[tuple[int, LocalOptParams, int], tuple[BodyModel, tuple[LocalOptimiser, ...]]] = {}
+BASE_OPTIMISER_BODIES = 8
 
 
 def _base_optimisers(body: BodyModel, params: TrackerParams) -> tuple[LocalOptimiser, ...]:
     """The local fit's, the database fit's and the vote's optimisers of ``body`` (shared)."""
     key = (id(body), params.local, params.database_iterations)
     found = _BASE_OPTIMISERS.get(key)
-    if found is not None and found[0]() is body:
+    if found is not None and found[0] is body:
         return found[1]
     made = (
         LocalOptimiser(body, params.local),
@@ -172,9 +173,9 @@ def _base_optimisers(body: BodyModel, params: TrackerParams) -> tuple[LocalOptim
         # The same numba skinning over every vertex: the posed mesh of the vote.
         LocalOptimiser(replace(body, correspondence_vertices=np.arange(body.n_vertices))),
     )
-    for stale in [k for k, (ref, _) in _BASE_OPTIMISERS.items() if ref() is None]:
-        del _BASE_OPTIMISERS[stale]
-    _BASE_OPTIMISERS[key] = (weakref.ref(body), made)
+    _BASE_OPTIMISERS[key] = (body, made)
+    while len(_BASE_OPTIMISERS) > BASE_OPTIMISER_BODIES:
+        del _BASE_OPTIMISERS[next(iter(_BASE_OPTIMISERS))]
     return made
 
 
