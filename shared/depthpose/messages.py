@@ -563,10 +563,15 @@ class PersonFeatures:
         )
 
 
-def _check_tracked(ids: list[int], people: tuple[PersonInView, ...], name: str) -> None:
-    """The people a per-person list names: each once, at most MAX_TRACKED_PEOPLE, and tracked in ``people``."""
+def _each_once(ids: list[int], name: str) -> None:
+    """The people a per-person list names: at most MAX_TRACKED_PEOPLE, each once."""
     if len(ids) > MAX_TRACKED_PEOPLE or len(set(ids)) != len(ids):
         raise MessageError("field", f"`{name}` names at most {MAX_TRACKED_PEOPLE} people, each once")
+
+
+def _check_tracked(ids: list[int], people: tuple[PersonInView, ...], name: str) -> None:
+    """The people a per-person list names: each once, at most MAX_TRACKED_PEOPLE, and tracked in ``people``."""
+    _each_once(ids, name)
     tracked = {p.id for p in people if p.state == "tracked"}
     if not set(ids) <= tracked:
         raise MessageError("field", f"`{name}` names a person whom `people` does not list as tracked")
@@ -657,9 +662,7 @@ class HypothesisMessage(_Header):
                     previous_seq=_int(entry, "previous_seq", minimum=-1),
                 )
             )
-        ids = [h.person for h in hypotheses]
-        if len(ids) > MAX_TRACKED_PEOPLE or len(set(ids)) != len(ids):
-            raise MessageError("field", f"`hypotheses` names at most {MAX_TRACKED_PEOPLE} people, each once")
+        _each_once([h.person for h in hypotheses], "hypotheses")
         return cls(**cls._header_from(m), hypotheses=tuple(hypotheses), lookup_ms=_float(m, "lookup_ms"))
 
 

@@ -336,17 +336,15 @@ class TakeRecorder:
         self._names: dict[tuple[str, int], str] = {}  # (camera, person id) -> take name
 
     def add(self, message: PoseMessage) -> None:
+        names = [name for (camera, _), name in self._names.items() if camera == message.camera]
         if message.person == NO_PERSON:
-            for (camera, _), name in self._names.items():
-                if camera == message.camera:
-                    self._add(name, message, None)
-            if not any(camera == message.camera for camera, _ in self._names):
-                self._add(message.camera, message, None)  # a camera without a person yet: listed, no take
+            # Each of the camera's takes without their person; a camera without one yet: listed, no take.
+            for name in names or [message.camera]:
+                self._add(name, message, None)
             return
         key = (message.camera, message.person)
         if key not in self._names:
-            first = not any(camera == message.camera for camera, _ in self._names)
-            self._names[key] = message.camera if first else f"{message.camera}-{message.person}"
+            self._names[key] = f"{message.camera}-{message.person}" if names else message.camera
         self._add(self._names[key], message, message.orientations if message.has_person else None)
 
     def _add(self, name: str, message: PoseMessage, frame: Orientations | None) -> None:

@@ -23,6 +23,7 @@ from depthpose import bus
 from depthpose.body import MESHES, BodyModel
 from depthpose.messages import (
     MAX_TRACKED_PEOPLE,
+    NO_PERSON,
     FeaturesMessage,
     HypothesisMessage,
     PersonFeatures,
@@ -129,7 +130,7 @@ class LookupNode(bus.ServiceNode):
         """Keep each person's newest final pose received."""
         for payload in self._poses.take_all():
             pose = self.decode(payload, PoseMessage, "pose")
-            if pose is not None and pose.person != 0:
+            if pose is not None and pose.person != NO_PERSON:
                 self._last_poses[pose.person] = pose
 
     def _previous_for(self, message: FeaturesMessage, person: int) -> tuple[Pose | None, int]:
