@@ -700,4 +700,8 @@ def test_two_people_each_served_listed_streamed_and_counted(system):
     assert r.status_code == 404 and r.json()["detail"]["error"] == "unknown_person"
     assert "tracked: 4" in r.json()["detail"]["message"]
     assert gw.get("/api/v1/cameras/duo/people/0/pose").status_code == 422
+    for bad in ("-1", "two"):  # a WebSocket for no person id: refused at its handshake, as HTTP's 422
+        with pytest.raises(InvalidStatus) as refused:
+            ws_connect(gw.ws_url(f"?camera=duo&person={bad}"))
+        assert refused.value.response.status_code == 422
     assert gw.get("/api/v1/cameras/duo/people").json()["events"][-1] == {"seq": 3, "kind": "lost", "person": 2}
